@@ -1,0 +1,106 @@
+"""``technomap simulate``: one spectrogram of a rotating planet's transmitters."""
+from __future__ import annotations
+
+import math
+
+import click
+
+from .params import QuantityType, friendly_errors
+
+_DEG = click.FloatRange(0.0, 180.0)
+
+
+@click.command()
+@click.option("--out", default="spectrogram.zarr", show_default=True, type=click.Path(),
+              help="Output zarr v3 store.")
+@click.option("--plot", "plot_path", type=click.Path(), help="Also write a Fig. 3-style PNG.")
+@click.option("--sources", default="cities", show_default=True,
+              help="'cities', 'ylm:L,M[,re|im][,coeff][+...]', or a CSV path with lat,lon,power (deg).")
+@click.option("--min-population", default=100_000, show_default=True, type=click.IntRange(15_000),
+              help="City threshold (people); power = population.")
+@click.option("--model", type=click.Choice(["horizon", "gaussian", "delta"]), default="horizon",
+              show_default=True, help="Emission model (horizon = physically honest default).")
+@click.option("--tilt", default=0.0, show_default=True, type=_DEG,
+              help="Axis polar angle θ [deg], 0 = perpendicular to the line of sight; range [0, 180].")
+@click.option("--azimuth", default=0.0, show_default=True, type=float, help="Axis azimuth φ [deg].")
+@click.option("--beam-width", default=2.9, show_default=True, type=click.FloatRange(0, 90, min_open=True),
+              help="Vertical beam width γ [deg], range (0, 90].")
+@click.option("--beam-profile", type=click.Choice(["box", "gaussian"]), default="box", show_default=True,
+              help="Horizon beam: box in elevation, or Gaussian truncated at the horizon.")
+@click.option("--line-width", default=0.0, show_default=True, type=click.FloatRange(0.0),
+              help="Gaussian line σ as a fractional offset (0 = monochromatic); must be >= 0.")
+@click.option("--times", "n_times", default=1200, show_default=True, type=click.IntRange(1),
+              help="Time bins (>= 1).")
+@click.option("--rotations", default=1.0, show_default=True, type=click.FloatRange(0, min_open=True),
+              help="Time span in rotation periods.")
+@click.option("--channels", default=600, show_default=True, type=click.IntRange(2),
+              help="Frequency channels (>= 2).")
+@click.option("--span", default=2e-6, show_default=True, type=click.FloatRange(0, min_open=True),
+              help="Half-span of the band as a fractional offset (band = ±span).")
+@click.option("--f0", type=QuantityType("Hz"), help="Rest frequency (e.g. 1.42GHz); enables --channel-width.")
+@click.option("--channel-width", type=QuantityType("Hz"),
+              help="Channel width in Hz (needs --f0); overrides --span.")
+@click.option("--radius", type=QuantityType("km"), default="6371km", show_default=True, help="Planet radius.")
+@click.option("--period", type=QuantityType("h"), default="23.9344696h", show_default=True,
+              help="Sidereal rotation period.")
+@click.option("--snr", type=click.FloatRange(0, min_open=True),
+              help="Add noise so the brightest pixel has this SNR (paper convention).")
+@click.option("--telescope", help="Add link-budget noise for this catalogue telescope (see `technomap telescopes`).")
+@click.option("--sefd", type=QuantityType("Jy"), help="Link-budget noise with an explicit SEFD instead of --telescope.")
+@click.option("--distance", type=QuantityType("lyr"), help="Distance to the planet (link budget), e.g. 10lyr.")
+@click.option("--eirp-per-person", type=QuantityType("W"), help="EIRP per unit source power (link budget), e.g. 1W.")
+@click.option("--eirp-total", type=QuantityType("W"), help="Total EIRP of all transmitters (alternative scale).")
+@click.option("--dnu", type=QuantityType("Hz"), help="Channel width for the link budget (default from --f0 and the grid).")
+@click.option("--npol", default=1, show_default=True, type=click.IntRange(1, 2), help="Polarisations summed.")
+@click.option("--noise", "noise_kind", type=click.Choice(["gaussian", "chi2"]), default="gaussian", show_default=True)
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Noise seed (>= 0).")
+@friendly_errors
+def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam_width, beam_profile,
+             line_width, n_times, rotations, channels, span, f0, channel_width, radius, period, snr,
+             telescope, sefd, distance, eirp_per_person, eirp_total, dnu, npol, noise_kind, seed):
+    """Simulate the time-resolved spectrum P(t, Δf) of a rotating planet (paper Section 2).
+
+    Defaults reproduce the paper's Fig. 3: Earth with its axis perpendicular to the line of
+    sight, cities >= 100,000 people, γ = 2.9°, 1200 × 600 pixels over one sidereal day,
+    ±2e-6 fractional offset. Frequencies are fractional offsets Δf/f0 (positive =
+    blueshift); times are seconds since the prime meridian faced the observer.
+    """
+    from workers.emission import make_model
+    from workers.geometry import Planet
+    from workers.grids import FrequencyGrid, TimeGrid
+    from workers.products import write_product
+    from workers.simulate import simulate_product
+    from workers.transmitters import catalog_from_spec
+
+    planet = Planet(radius.to_value("m"), period.to_value("s"), math.radians(tilt), math.radians(azimuth))
+    kw = {"beam_width": math.radians(beam_width), "line_sigma": line_width}
+    if model == "horizon":
+        kw["profile"] = beam_profile
+    emission = make_model(model, **kw)
+    times = TimeGrid.rotations(planet.period, n_times, rotations)
+    if channel_width is not None:
+        if f0 is None:
+            raise click.BadParameter("needs --f0 to convert Hz to a fractional offset", param_hint="--channel-width")
+        step = (channel_width / f0).decompose().value
+        freqs = FrequencyGrid(-channels * step / 2, step, channels)
+    else:
+        freqs = FrequencyGrid.symmetric(span, channels)
+    tx = catalog_from_spec(sources, min_population)
+    from mission.noise_options import make_noise
+
+    noise = make_noise(snr=snr, telescope=telescope, sefd=sefd, distance=distance,
+                       eirp_per_unit=eirp_per_person, eirp_total=eirp_total, dnu=dnu, f0=f0,
+                       freqs=freqs, times=times, total_power=tx.total_power, npol=npol,
+                       kind=noise_kind, seed=seed)
+    extra = {"seed": seed}
+    if f0 is not None:
+        extra["f0_hz"] = f0.to_value("Hz")
+    ds, truth = simulate_product(tx, emission, planet, times, freqs, noise=noise, extra=extra)
+    path = write_product(ds, out, groups={"truth": truth})
+    click.echo(f"wrote {path}: power(time={times.n}, frequency={freqs.n}), {len(tx)} sources, "
+               f"model={model}, B/f0={planet.doppler_span:.4g}")
+    if plot_path:
+        from workers.plots.spectrogram import plot_spectrogram
+
+        plot_spectrogram(ds, plot_path)
+        click.echo(f"wrote {plot_path}")
