@@ -200,3 +200,13 @@ def test_bad_sources_rejected():
 def test_bad_parameters_name_the_field(factory, field):
     with pytest.raises(ValueError, match=field):
         factory()
+
+
+def test_line_broadening_matches_exact_channel_integrals():
+    rng = np.random.default_rng(6)
+    lat, lon = np.arcsin(rng.uniform(-0.9, 0.9, 60)), rng.uniform(-np.pi, np.pi, 60)
+    model = HorizonBeam(line_sigma=2.5 * F600.step)
+    fast = synthesize(lat, lon, np.ones(60), model, EARTH, T1200, F600)
+    _, flat, w = pixel_deposits(lat, lon, np.ones(60), model, EARTH, T1200, F600)  # exact stencil
+    exact = np.bincount(flat, w, minlength=fast.size).reshape(fast.shape)
+    assert np.abs(fast - exact).sum() / exact.sum() < 2e-3

@@ -24,6 +24,7 @@ contributes W/(Ω A |sin χ_c|) of power-time at u(χ_c).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -230,6 +231,10 @@ def synthesize(lat, lon, power, model, planet: Planet, times: TimeGrid, freqs: F
             raise ValueError(f"sources: {name} contains NaN or infinite values")
     if np.any(np.abs(lat) > np.pi / 2 + 1e-12):
         raise ValueError("sources: lat must be within [-90, 90] deg")
+    if model.line_sigma > 0:
+        fine, matrix = line_broadening(freqs, model.line_sigma)
+        tone = dataclasses.replace(model, line_sigma=0.0)
+        return synthesize(lat, lon, power, tone, planet, times, fine, phase0=phase0, chunk=chunk) @ matrix
     out = np.zeros(times.n * freqs.n)
     for sl in _chunks(lat, model, planet, times, freqs, chunk):
         _, flat, w = pixel_deposits(lat[sl], lon[sl], power[sl], model, planet, times, freqs, phase0)
@@ -357,7 +362,35 @@ def synthesize_catalog(tx, model, planet: Planet, times: TimeGrid, freqs: Freque
 
     Grid catalogues use the exact ring-convolution fast path when the sampling allows.
     """
+    if model.line_sigma > 0:
+        fine, matrix = line_broadening(freqs, model.line_sigma)
+        tone = dataclasses.replace(model, line_sigma=0.0)
+        return synthesize_catalog(tx, tone, planet, times, fine, phase0=phase0) @ matrix
     fast = _ring_convolution(tx, model, planet, times, freqs, phase0)
     if fast is not None:
         return fast
     return synthesize(tx.lat, tx.lon, tx.power, model, planet, times, freqs, phase0=phase0)
+
+
+def line_broadening(freqs: FrequencyGrid, line_sigma: float, oversample: int = 4):
+    """Fine tone grid and the matrix that applies a Gaussian line profile to it.
+
+    A finite line width is the same for every transmitter, so it is applied after the
+    tone deposit: tones are deposited exactly on a grid ``oversample`` times finer than
+    ``freqs`` (padded by 6σ on each side, so tones just outside the band still leak in),
+    then each fine cell c spreads into coarse channel j with the exact channel integral
+    Φ((e_{j+1} − v_c)/σ) − Φ((e_j − v_c)/σ) of a Gaussian centred on the cell centre v_c.
+    The only approximation is placing a tone at its fine-cell centre: a relative error
+    ~(Δu/oversample)²/(24 σ²). Power is conserved up to the 6σ truncation.
+
+    Returns
+    -------
+    (FrequencyGrid, ndarray of shape (fine.n, freqs.n))
+    """
+    pad = int(math.ceil(6.0 * line_sigma / freqs.step)) + 1
+    fine = FrequencyGrid(freqs.start - pad * freqs.step, freqs.step / oversample,
+                         (freqs.n + 2 * pad) * oversample)
+    v = fine.centers[:, None]
+    e = freqs.edges[None, :]
+    cdf = ndtr((e - v) / line_sigma)
+    return fine, np.diff(cdf, axis=1)
