@@ -48,12 +48,14 @@ def _ragged(counts):
     return parent, within
 
 
-def _deposit_tone(k, ua, ub, w, src, freqs: FrequencyGrid, line_sigma):
+def _deposit_tone(k, ua, ub, w, src, freqs: FrequencyGrid, line_sigma, deposit="overlap"):
     """Channel deposits of tone segments ua→ub in time bins ``k`` with weights ``w``.
 
     Returns (src, flat, weight) triplets, flat = k·n_chan + j, dropping out-of-band power.
     A monochromatic tone is split by exact overlap of its (linear) segment with the at most
     two channels it touches; a Gaussian line by the exact channel integral of its profile.
+    ``deposit="cic"`` instead shares the segment midpoint linearly between the two nearest
+    channel centres (second-order accurate input for a later smooth line profile).
     """
     nchan = freqs.n
     outs = []
@@ -66,6 +68,11 @@ def _deposit_tone(k, ua, ub, w, src, freqs: FrequencyGrid, line_sigma):
             lo = freqs.start + j * freqs.step
             frac = ndtr((lo + freqs.step - um) / line_sigma) - ndtr((lo - um) / line_sigma)
             outs.append((j, frac))
+    elif deposit == "cic":
+        x = (0.5 * (ua + ub) - freqs.start) / freqs.step - 0.5
+        j0 = np.floor(x).astype(np.int64)
+        f1 = x - j0
+        outs = [(j0, 1.0 - f1), (j0 + 1, f1)]
     else:
         ja = np.floor((ua - freqs.start) / freqs.step).astype(np.int64)
         jb = np.floor((ub - freqs.start) / freqs.step).astype(np.int64)
@@ -82,7 +89,7 @@ def _deposit_tone(k, ua, ub, w, src, freqs: FrequencyGrid, line_sigma):
     return np.concatenate(S), np.concatenate(F), np.concatenate(W)
 
 
-def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0):
+def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="overlap"):
     """Triplets (source, flat pixel, weight) for a beam model (horizon or Gaussian)."""
     omega, b = planet.omega, planet.doppler_span
     tr = track(lat, planet.tilt, planet.azimuth)
@@ -95,7 +102,7 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0):
         ps, kk = np.repeat(pole, times.n), np.tile(np.arange(times.n), pole.size)
         zero = np.zeros(kk.size)
         parts.append(_deposit_tone(kk, zero, zero, (power * model.gain(C))[ps], ps, freqs,
-                                   model.line_sigma))
+                                   model.line_sigma, deposit))
     # visibility arcs in χ: cos χ ∈ [(lo−C)/A, (hi−C)/A]
     with np.errstate(divide="ignore", invalid="ignore"):
         c_lo, c_hi = (lo - C) / A, (hi - C) / A
@@ -151,11 +158,11 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0):
         w = w * model.gain(A[s_i] * np.cos(ca + 0.5 * h) + C[s_i])
     bA = b * A[s_i]
     parts.append(_deposit_tone(k[piece], -bA * np.sin(ca), -bA * np.sin(ca + h), w, s_i, freqs,
-                               model.line_sigma))
+                               model.line_sigma, deposit))
     return tuple(np.concatenate(x) for x in zip(*parts))
 
 
-def _delta_chunk(lat, lon, power, model, planet, times, freqs, phase0):
+def _delta_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="overlap"):
     """Triplets for the delta beam: exact limb crossings, W/(Ω A |sin χ_c|) each."""
     omega, b = planet.omega, planet.doppler_span
     tr = track(lat, planet.tilt, planet.azimuth)
@@ -177,11 +184,11 @@ def _delta_chunk(lat, lon, power, model, planet, times, freqs, phase0):
     sin_c = np.sin(chi_c[c])
     w = power[s] * model.equivalent_width / (omega * A[s] * np.abs(sin_c)) / times.step
     u = -b * A[s] * sin_c
-    return _deposit_tone(k, u, u, w, s, freqs, model.line_sigma)
+    return _deposit_tone(k, u, u, w, s, freqs, model.line_sigma, deposit)
 
 
 def pixel_deposits(lat, lon, power, model, planet: Planet, times: TimeGrid, freqs: FrequencyGrid,
-                   phase0: float = 0.0):
+                   phase0: float = 0.0, deposit: str = "overlap"):
     """Sparse form of :func:`synthesize`: (source index, flat pixel k·n_chan + j, weight).
 
     Summing ``weight`` per flat pixel gives the spectrogram; keeping the source index gives
@@ -189,11 +196,11 @@ def pixel_deposits(lat, lon, power, model, planet: Planet, times: TimeGrid, freq
     """
     kernel = _delta_chunk if isinstance(model, DeltaModel) else _beam_chunk
     return kernel(np.asarray(lat, float), np.asarray(lon, float), np.asarray(power, float),
-                  model, planet, times, freqs, phase0)
+                  model, planet, times, freqs, phase0, deposit)
 
 
 def synthesize(lat, lon, power, model, planet: Planet, times: TimeGrid, freqs: FrequencyGrid,
-               *, phase0: float = 0.0, chunk: int = DEFAULT_CHUNK) -> np.ndarray:
+               *, phase0: float = 0.0, chunk: int = DEFAULT_CHUNK, deposit: str = "overlap") -> np.ndarray:
     """Bin-integrated spectrogram of point transmitters (paper Eqs. 1–5 and 10).
 
     Parameters
@@ -231,13 +238,14 @@ def synthesize(lat, lon, power, model, planet: Planet, times: TimeGrid, freqs: F
             raise ValueError(f"sources: {name} contains NaN or infinite values")
     if np.any(np.abs(lat) > np.pi / 2 + 1e-12):
         raise ValueError("sources: lat must be within [-90, 90] deg")
-    if model.line_sigma > 0:
+    if model.line_sigma >= 0.5 * freqs.step:  # narrower lines: exact stencil, already cheap
         fine, matrix = line_broadening(freqs, model.line_sigma)
         tone = dataclasses.replace(model, line_sigma=0.0)
-        return synthesize(lat, lon, power, tone, planet, times, fine, phase0=phase0, chunk=chunk) @ matrix
+        return synthesize(lat, lon, power, tone, planet, times, fine, phase0=phase0, chunk=chunk,
+                          deposit="cic") @ matrix
     out = np.zeros(times.n * freqs.n)
     for sl in _chunks(lat, model, planet, times, freqs, chunk):
-        _, flat, w = pixel_deposits(lat[sl], lon[sl], power[sl], model, planet, times, freqs, phase0)
+        _, flat, w = pixel_deposits(lat[sl], lon[sl], power[sl], model, planet, times, freqs, phase0, deposit)
         out += np.bincount(flat, w, minlength=out.size)
     return out.reshape(times.n, freqs.n)
 
@@ -315,7 +323,7 @@ def visible_power_time(lat, power, model, planet: Planet) -> np.ndarray:
 
 
 def _ring_convolution(tx, model, planet: Planet, times: TimeGrid, freqs: FrequencyGrid,
-                      phase0: float, max_classes: int = 16):
+                      phase0: float, max_classes: int = 16, deposit: str = "overlap"):
     """Fast path for grid catalogues: one track template per latitude ring.
 
     All cells of a ring share (A, β, C) and differ only in longitude, i.e. by a time shift
@@ -341,7 +349,7 @@ def _ring_convolution(tx, model, planet: Planet, times: TimeGrid, freqs: Frequen
     rot = TimeGrid(times.start, times.step, n_rot)
     lat_t = np.repeat(grid.lat, n_cls)
     lon_t = np.tile(grid.lon[:n_cls], grid.n_lat)
-    s, flat, w = pixel_deposits(lat_t, lon_t, np.ones(lat_t.size), model, planet, rot, freqs, phase0)
+    s, flat, w = pixel_deposits(lat_t, lon_t, np.ones(lat_t.size), model, planet, rot, freqs, phase0, deposit)
     ring, r = np.divmod(s, n_cls)
     kt, ch = np.divmod(flat, freqs.n)
     cells = np.asarray(tx.power, float).reshape(grid.n_lat, grid.n_lon)
@@ -357,19 +365,19 @@ def _ring_convolution(tx, model, planet: Planet, times: TimeGrid, freqs: Frequen
 
 
 def synthesize_catalog(tx, model, planet: Planet, times: TimeGrid, freqs: FrequencyGrid,
-                       *, phase0: float = 0.0) -> np.ndarray:
+                       *, phase0: float = 0.0, deposit: str = "overlap") -> np.ndarray:
     """:func:`synthesize` for a :class:`~workers.transmitters.Transmitters` catalogue.
 
     Grid catalogues use the exact ring-convolution fast path when the sampling allows.
     """
-    if model.line_sigma > 0:
+    if model.line_sigma >= 0.5 * freqs.step:
         fine, matrix = line_broadening(freqs, model.line_sigma)
         tone = dataclasses.replace(model, line_sigma=0.0)
-        return synthesize_catalog(tx, tone, planet, times, fine, phase0=phase0) @ matrix
-    fast = _ring_convolution(tx, model, planet, times, freqs, phase0)
+        return synthesize_catalog(tx, tone, planet, times, fine, phase0=phase0, deposit="cic") @ matrix
+    fast = _ring_convolution(tx, model, planet, times, freqs, phase0, deposit=deposit)
     if fast is not None:
         return fast
-    return synthesize(tx.lat, tx.lon, tx.power, model, planet, times, freqs, phase0=phase0)
+    return synthesize(tx.lat, tx.lon, tx.power, model, planet, times, freqs, phase0=phase0, deposit=deposit)
 
 
 def line_broadening(freqs: FrequencyGrid, line_sigma: float, oversample: int = 4):
@@ -380,7 +388,7 @@ def line_broadening(freqs: FrequencyGrid, line_sigma: float, oversample: int = 4
     ``freqs`` (padded by 6σ on each side, so tones just outside the band still leak in),
     then each fine cell c spreads into coarse channel j with the exact channel integral
     Φ((e_{j+1} − v_c)/σ) − Φ((e_j − v_c)/σ) of a Gaussian centred on the cell centre v_c.
-    The only approximation is placing a tone at its fine-cell centre: a relative error
+    The only approximation is to
     ~(Δu/oversample)²/(24 σ²). Power is conserved up to the 6σ truncation.
 
     Returns
