@@ -1,0 +1,306 @@
+"""``technomap export``, ``import`` and ``truth``: interoperate with the SETI pipeline.
+
+* ``export`` writes a spectrogram product as FBH5 or sigproc ``.fil`` (blimpy, turboSETI and
+  setigen read both), optionally split into turboSETI-sized files;
+* ``import`` reads a filterbank file as a spectrogram product, so the inversion can run on
+  pipeline data;
+* ``truth`` lists every limb crossing of every transmitter (CSV) for injection–recovery.
+
+The formats and their quirks are documented in :mod:`workers.filterbank`; the crossing
+geometry in :mod:`workers.truth`.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+
+import click
+
+from .params import QuantityType, friendly_errors
+
+#: product attribute → (header quantity, CLI option) of the observation metadata
+_OBS_FIELDS = {"obs_start_mjd": ("tstart", "--tstart MJD"), "source_name": ("source_name", "--source-name"),
+               "ra_deg": ("src_raj", "--ra DEG"), "dec_deg": ("src_dej", "--dec DEG")}
+
+
+def _note(msg):
+    click.echo(f"note: {msg}", err=True)
+
+
+def _resolve(attrs, key, option_value):
+    """The option if given, else the product attribute, else a one-line error naming both."""
+    if option_value is not None:
+        return option_value
+    if key in attrs:
+        return attrs[key]
+    field, opt = _OBS_FIELDS[key]
+    raise click.UsageError(f"{field}: the product has no '{key}' attribute; pass {opt} "
+                           f"(real observation values only, no placeholders)")
+
+
+def _pointing(telescope, ra_deg, dec_deg, tstart_mjd):
+    """(az, za) [deg] of the target from a catalogue telescope at tstart, or None."""
+    if not telescope:
+        return None
+    from mission.catalogs import get_telescope
+
+    try:
+        site = get_telescope(telescope)
+    except KeyError:
+        return None
+    import astropy.units as u
+    from astropy.coordinates import AltAz, EarthLocation, SkyCoord
+    from astropy.time import Time
+
+    from mission.ephemeris import configure_offline
+
+    configure_offline()
+    loc = EarthLocation.from_geodetic(site.lon, site.lat, site.height)
+    t = Time(tstart_mjd, format="mjd", scale="utc")
+    aa = SkyCoord(ra_deg * u.deg, dec_deg * u.deg, frame="icrs").transform_to(AltAz(obstime=t, location=loc))
+    return float(aa.az.to_value(u.deg)), 90.0 - float(aa.alt.to_value(u.deg))
+
+
+@click.command()
+@click.argument("spectrogram", type=click.Path())
+@click.option("--out", required=True, type=click.Path(),
+              help="Output file (.h5 for FBH5, .fil for sigproc). With --split, files are "
+                   "named OUT_0000.h5, OUT_0001.h5, ...")
+@click.option("--format", "fmt", type=click.Choice(["fbh5", "fil"]),
+              help="File format; default from the --out suffix (.h5/.hdf5 → fbh5, .fil → fil).")
+@click.option("--f0", type=QuantityType("Hz"), help="Rest frequency, e.g. 1.42GHz (default: the product's f0_hz).")
+@click.option("--order", type=click.Choice(["descending", "ascending"]), default="descending",
+              show_default=True, help="Channel order: descending (foff < 0, the usual filterbank order) or ascending.")
+@click.option("--compression", type=click.Choice(["none", "bitshuffle"]), default="none", show_default=True,
+              help="FBH5 compression (bitshuffle needs `pip install hdf5plugin`).")
+@click.option("--variable", type=click.Choice(["power", "signal"]), default="power", show_default=True,
+              help="Which product variable to export (signal = noise-free, when present).")
+@click.option("--tstart", type=float, help="MJD (UTC) of the first bin's start, if the product has no obs_start_mjd.")
+@click.option("--source-name", help="Target name, if the product has no source_name.")
+@click.option("--ra", type=click.FloatRange(0, 360), help="Target RA J2000 [deg], if the product has no ra_deg.")
+@click.option("--dec", type=click.FloatRange(-90, 90), help="Target Dec J2000 [deg], if the product has no dec_deg.")
+@click.option("--telescope", help="Telescope name (sigproc telescope_id), if the product has no telescope.")
+@click.option("--split-seconds", type=click.FloatRange(0, min_open=True),
+              help="Split into files of at most this duration [s] (power-of-two spectra each, for turboSETI).")
+@click.option("--split", "split_n", type=click.IntRange(1),
+              help="Split into files of N spectra each (N a power of two).")
+@friendly_errors
+def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, source_name, ra, dec,
+           telescope, split_seconds, split_n):
+    """Export SPECTROGRAM (a technomap zarr product) as FBH5 or sigproc filterbank.
+
+    Channel j is written at f0 (1 + u_j), u the product's fractional offsets. tstart, the
+    source name and coordinates must be real values: they come from the product
+    (obs_start_mjd, source_name, ra_deg, dec_deg, telescope, f0_hz) or from the options.
+    turboSETI searches straight drifts over a whole file, while a limb crossing lasts
+    γ/Ω (≈ 12 min for Earth): split long products with --split-seconds.
+    """
+    import numpy as np
+
+    from workers import filterbank as fb
+    from workers.grids import TimeGrid
+    from workers.products import decode_grids, open_product
+
+    if fmt is None:
+        ext = os.path.splitext(out)[1].lower()
+        fmt = {".h5": "fbh5", ".hdf5": "fbh5", ".fil": "fil"}.get(ext)
+        if fmt is None:
+            raise click.BadParameter(f"cannot tell the format from {out!r}; use a .h5 or .fil "
+                                     f"name or pass --format", param_hint="--format")
+    if fmt == "fil" and compression != "none":
+        raise click.BadParameter("compression applies to FBH5 only", param_hint="--compression")
+    if split_seconds is not None and split_n is not None:
+        raise click.UsageError("give --split-seconds or --split, not both")
+    ds = open_product(spectrogram, "spectrogram")
+    a = ds.attrs
+    if variable not in ds:
+        raise click.BadParameter(f"the product has no {variable!r} variable", param_hint="--variable")
+    if f0 is not None:
+        f0_hz = f0.to_value("Hz")
+    elif "f0_hz" in a:
+        f0_hz = float(a["f0_hz"])
+    else:
+        raise click.UsageError("f0: the product has no 'f0_hz' attribute; pass --f0 (e.g. 1.42GHz)")
+    tstart_mjd = float(_resolve(a, "obs_start_mjd", tstart))
+    name = str(_resolve(a, "source_name", source_name))
+    ra_deg = float(_resolve(a, "ra_deg", ra))
+    dec_deg = float(_resolve(a, "dec_deg", dec))
+    scope = telescope if telescope is not None else a.get("telescope")
+    tid, known = fb.telescope_id(scope)
+    if not known:
+        _note(f"telescope {scope!r} has no sigproc telescope_id; writing telescope_id = 0 (fake)"
+              if scope else "no telescope given (--telescope); writing telescope_id = 0 (fake)")
+    if "az_start_deg" in a and "za_start_deg" in a:
+        az, za = float(a["az_start_deg"]), float(a["za_start_deg"])
+    else:
+        pt = _pointing(scope, ra_deg, dec_deg, tstart_mjd)
+        if pt is None:
+            az = za = 0.0
+            _note("az_start/za_start unknown (telescope site not in the catalogue); writing 0")
+        else:
+            az, za = pt
+    times, freqs = decode_grids(ds)
+    power = np.asarray(ds[variable].values, dtype=float)
+    descending = order == "descending"
+    block = fb.to_file_order(power, descending)
+
+    if split_seconds is None and split_n is None:
+        pieces = [(0, times.n, out)]
+    else:
+        per = split_n if split_n is not None else fb.power_of_two_floor(split_seconds / times.step)
+        bounds = fb.split_bounds(times.n, per)
+        stem, ext = os.path.splitext(out)
+        ext = ext or (".h5" if fmt == "fbh5" else ".fil")
+        pieces = [(i0, i1, f"{stem}_{k:04d}{ext}") for k, (i0, i1) in enumerate(bounds)]
+        left = times.n - bounds[-1][1]
+        if left:
+            _note(f"{left} spectra after the last whole file of {per} are not exported")
+    for i0, i1, path in pieces:
+        sub = TimeGrid(times.start + i0 * times.step, times.step, i1 - i0)
+        hdr = fb.make_header(f0_hz, freqs, sub, tstart_mjd=tstart_mjd + i0 * times.step / 86400.0,
+                             source_name=name, ra_deg=ra_deg, dec_deg=dec_deg, telescope_id=tid,
+                             descending=descending, nfpc=a.get("nfpc"), az_deg=az, za_deg=za,
+                             rawdatafile=os.path.basename(os.path.normpath(spectrogram)))
+        if fmt == "fbh5":
+            extra = {"technomap_f0_hz": f0_hz, "technomap_frequency_start": freqs.start,
+                     "technomap_channel_width": freqs.step, "technomap_time_start_s": sub.start,
+                     "technomap_variable": variable}
+            fb.write_fbh5(path, hdr, block[i0:i1], compression=None if compression == "none" else compression,
+                          extra=extra)
+        else:
+            fb.write_fil(path, hdr, block[i0:i1])
+        click.echo(f"wrote {path}: {fmt}, {i1 - i0} spectra x {freqs.n} channels, "
+                   f"fch1 = {hdr['fch1']:.9f} MHz, foff = {hdr['foff'] * 1e6:.6g} Hz, "
+                   f"tsamp = {hdr['tsamp']:.6g} s")
+
+
+@click.command("import")
+@click.argument("file", type=click.Path())
+@click.option("--out", required=True, type=click.Path(), help="Output zarr v3 spectrogram product.")
+@click.option("--f0", type=QuantityType("Hz"),
+              help="Reference frequency (default: the file's technomap f0, else the band centre).")
+@click.option("--rotation-period", type=QuantityType("h"), default="23.9344696h", show_default=True,
+              help="Sidereal rotation period of the observed planet.")
+@click.option("--radius", type=QuantityType("km"), default="6371km", show_default=True, help="Planet radius.")
+@click.option("--tilt", type=click.FloatRange(0, 180), default=0.0, show_default=True,
+              help="Axis polar angle θ [deg].")
+@click.option("--azimuth", type=float, default=0.0, show_default=True, help="Axis azimuth φ [deg].")
+@click.option("--phase-origin", type=float,
+              help="MJD at which the prime meridian faced the observer (sets the time axis); "
+                   "default: the file's technomap value, else the file start (t = 0).")
+@friendly_errors
+def import_(file, out, f0, rotation_period, radius, tilt, azimuth, phase_origin):
+    """Import FILE (FBH5 .h5 or sigproc .fil) as a technomap spectrogram product.
+
+    Frequencies become fractional offsets u = f/f0 − 1 (ascending, channel centres); power
+    keeps the file's units. The planet is given by the options (Earth by default) and the
+    emission model is recorded as "observed".
+    """
+    import h5py
+
+    from workers import filterbank as fb
+    from workers.geometry import Planet
+    from workers.products import spectrogram_dataset, write_product
+
+    if not os.path.isfile(file):
+        raise click.BadParameter(f"{file} does not exist", param_hint="FILE")
+    if h5py.is_hdf5(file):
+        header, data, extra = fb.read_fbh5(file)
+        kind = "fbh5"
+    else:
+        header, data = fb.read_fil(file)
+        extra, kind = {}, "fil"
+    f0_hz = f0.to_value("Hz") if f0 is not None else None
+    if f0_hz is None and "technomap_f0_hz" not in extra:
+        _note("the file carries no f0; using the band centre (pass --f0 to choose)")
+    if phase_origin is not None:
+        if "tstart" not in header:
+            raise click.UsageError("tstart: the file has no tstart, so --phase-origin cannot be used")
+        t0 = (header["tstart"] - phase_origin) * 86400.0
+    elif "technomap_time_start_s" in extra:
+        t0 = float(extra["technomap_time_start_s"])
+    else:
+        t0 = 0.0
+        _note("time axis starts at 0 s (file start); pass --phase-origin MJD to align it with the rotation")
+    power, times, freqs, f0_used = fb.spectrogram_from_file(header, data, f0_hz, time_start_s=t0, extra=extra)
+    planet = Planet(radius.to_value("m"), rotation_period.to_value("s"), math.radians(tilt), math.radians(azimuth))
+    obs = {"f0_hz": f0_used, "import_format": kind, "import_file": os.path.basename(file)}
+    if "tstart" in header:
+        obs["obs_start_mjd"] = header["tstart"]
+    if header.get("source_name"):
+        obs["source_name"] = header["source_name"]
+    if "src_raj" in header:
+        obs["ra_deg"] = header["src_raj"] * 15.0
+    if "src_dej" in header:
+        obs["dec_deg"] = header["src_dej"]
+    if "telescope_id" in header:
+        obs["telescope_id"] = header["telescope_id"]
+        tname = fb.telescope_name(header["telescope_id"])
+        if tname and header["telescope_id"] != 0:
+            obs["telescope"] = tname
+    for k in ("machine_id", "nfpc", "az_start", "za_start", "rawdatafile"):
+        if k in header and header[k] != "":
+            obs[f"fb_{k}"] = header[k]
+    ds = spectrogram_dataset(power, times, freqs, planet=planet, model=fb.ObservedModel(),
+                             power_unit="1", extra=obs)
+    path = write_product(ds, out)
+    click.echo(f"wrote {path}: power(time={times.n}, frequency={freqs.n}) from {kind} {file}, "
+               f"f0 = {f0_used:.9g} Hz, channel width = {freqs.step * f0_used:.6g} Hz")
+
+
+@click.command()
+@click.argument("spectrogram", type=click.Path())
+@click.option("--out", required=True, type=click.Path(), help="Output CSV, one row per limb crossing.")
+@click.option("--f0", type=QuantityType("Hz"), help="Rest frequency for the Hz columns (default: the product's f0_hz).")
+@friendly_errors
+def truth(spectrogram, out, f0):
+    """List every limb crossing of every transmitter in SPECTROGRAM's truth group (CSV).
+
+    Columns: name (if any), source index, lat_deg, lon_deg, power, crossing (rising =
+    blueshifted, setting = redshifted), start/end times [s since the phase origin], the
+    offsets (start, end, mean, range; fractional), drift rate [1/s], and with f0 the same in
+    Hz and Hz/s. Crossings are computed analytically from the product's planet, model and
+    grids.
+    """
+    import numpy as np
+    import xarray as xr
+
+    from workers.products import decode_grids, decode_model, decode_planet, open_product
+    from workers.truth import truth_table
+
+    ds = open_product(spectrogram, "spectrogram")
+    try:
+        tg = xr.open_zarr(spectrogram, group="truth", consolidated=False)
+    except Exception:  # noqa: BLE001 - any failure means the group is absent
+        raise click.UsageError(f"truth: {spectrogram} has no 'truth' group (imported or "
+                               f"observed products carry no transmitters)") from None
+    if ds.attrs.get("model") == "observed":
+        raise click.UsageError("model: the product is observed data; it has no emission model")
+    times, freqs = decode_grids(ds)
+    f0_hz = f0.to_value("Hz") if f0 is not None else ds.attrs.get("f0_hz")
+    tr = {k: np.asarray(tg[k].values) for k in ("lat", "lon", "power", "name") if k in tg}
+    rows = truth_table(tr, decode_model(ds), decode_planet(ds), times,
+                       f0_hz=None if f0_hz is None else float(f0_hz), band=(freqs.start, freqs.end),
+                       phase0=float(ds.attrs.get("phase0_rad", 0.0)))
+    if not rows:
+        raise click.ClickException("no transmitter is visible inside the product's time span")
+    fields = list(rows[0])
+    parent = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(parent):
+        raise click.BadParameter(f"directory {parent} does not exist", param_hint="--out")
+    tmp = f"{out}.tmp-{os.getpid()}"
+    try:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=fields)
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    n_src = len({r["source"] for r in rows})
+    click.echo(f"wrote {out}: {len(rows)} crossings of {n_src} transmitters"
+               + ("" if f0_hz is not None else " (no f0: Hz columns omitted; pass --f0)"))
