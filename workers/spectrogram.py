@@ -39,6 +39,29 @@ DEFAULT_CHUNK = 100_000
 _MAX_SUB = 64
 
 
+class Drift:
+    """A Doppler factor common to all transmitters: u_obs = (1 + β(t)) u + β(t).
+
+    β(t) (fractional, positive = blueshift) is linearly interpolated between samples
+    (``times`` [s], ``beta``); ``max_rate`` bounds |dβ/dt| so the synthesizer can keep every
+    tone segment within a channel.
+    """
+
+    def __init__(self, times, beta):
+        self.times = np.asarray(times, float)
+        self.beta = np.asarray(beta, float)
+        if self.times.shape != self.beta.shape or self.times.size < 1:
+            raise ValueError("drift: times and beta must be equal-length 1-D arrays")
+        if self.times.size > 1:
+            self.max_rate = float(np.max(np.abs(np.diff(self.beta) / np.diff(self.times))))
+        else:
+            self.max_rate = 0.0
+
+    def apply(self, t, u):
+        beta = np.interp(t, self.times, self.beta)
+        return (1.0 + beta) * u + beta
+
+
 def _ragged(counts):
     """For ragged expansion: (parent index, position within parent) of every child."""
     counts = np.asarray(counts, np.int64)
@@ -89,7 +112,7 @@ def _deposit_tone(k, ua, ub, w, src, freqs: FrequencyGrid, line_sigma, deposit="
     return np.concatenate(S), np.concatenate(F), np.concatenate(W)
 
 
-def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="overlap"):
+def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="overlap", drift=None):
     """Triplets (source, flat pixel, weight) for a beam model (horizon or Gaussian)."""
     omega, b = planet.omega, planet.doppler_span
     tr = track(lat, planet.tilt, planet.azimuth)
@@ -143,11 +166,13 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="o
     du_tol = freqs.step if model.line_sigma == 0 else 0.5 * min(freqs.step, model.line_sigma)
     mc = np.minimum(1.0, np.maximum(np.abs(np.cos(chi_a)), np.abs(np.cos(chi_a + dchi))) + dchi)
     nsub = 1 + np.floor(b * Ap * mc * dchi / du_tol)
+    if drift is not None:
+        nsub = nsub + np.floor(drift.max_rate * (pb - pa) / du_tol)
     if np.isfinite(model.resolution):
         nsub = np.maximum(nsub, 1 + np.floor(Ap * dchi / model.resolution))
     nsub = np.minimum(nsub, _MAX_SUB).astype(np.int64)
     if np.all(nsub == 1):
-        piece, h, ca = slice(None), dchi, chi_a
+        piece, h, ca, within = slice(None), dchi, chi_a, 0
     else:
         piece, within = _ragged(nsub)
         h = dchi[piece] / nsub[piece]
@@ -157,12 +182,15 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="o
     if np.isfinite(model.resolution):
         w = w * model.gain(A[s_i] * np.cos(ca + 0.5 * h) + C[s_i])
     bA = b * A[s_i]
-    parts.append(_deposit_tone(k[piece], -bA * np.sin(ca), -bA * np.sin(ca + h), w, s_i, freqs,
-                               model.line_sigma, deposit))
+    ua, ub = -bA * np.sin(ca), -bA * np.sin(ca + h)
+    if drift is not None:
+        ta = pa[piece] + within * (h / omega)
+        ua, ub = drift.apply(ta, ua), drift.apply(ta + h / omega, ub)
+    parts.append(_deposit_tone(k[piece], ua, ub, w, s_i, freqs, model.line_sigma, deposit))
     return tuple(np.concatenate(x) for x in zip(*parts))
 
 
-def _delta_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="overlap"):
+def _delta_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="overlap", drift=None):
     """Triplets for the delta beam: exact limb crossings, W/(Ω A |sin χ_c|) each."""
     omega, b = planet.omega, planet.doppler_span
     tr = track(lat, planet.tilt, planet.azimuth)
@@ -184,11 +212,13 @@ def _delta_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="
     sin_c = np.sin(chi_c[c])
     w = power[s] * model.equivalent_width / (omega * A[s] * np.abs(sin_c)) / times.step
     u = -b * A[s] * sin_c
+    if drift is not None:
+        u = drift.apply(t, u)
     return _deposit_tone(k, u, u, w, s, freqs, model.line_sigma, deposit)
 
 
 def pixel_deposits(lat, lon, power, model, planet: Planet, times: TimeGrid, freqs: FrequencyGrid,
-                   phase0: float = 0.0, deposit: str = "overlap"):
+                   phase0: float = 0.0, deposit: str = "overlap", drift=None):
     """Sparse form of :func:`synthesize`: (source index, flat pixel k·n_chan + j, weight).
 
     Summing ``weight`` per flat pixel gives the spectrogram; keeping the source index gives
@@ -196,11 +226,12 @@ def pixel_deposits(lat, lon, power, model, planet: Planet, times: TimeGrid, freq
     """
     kernel = _delta_chunk if isinstance(model, DeltaModel) else _beam_chunk
     return kernel(np.asarray(lat, float), np.asarray(lon, float), np.asarray(power, float),
-                  model, planet, times, freqs, phase0, deposit)
+                  model, planet, times, freqs, phase0, deposit, drift)
 
 
 def synthesize(lat, lon, power, model, planet: Planet, times: TimeGrid, freqs: FrequencyGrid,
-               *, phase0: float = 0.0, chunk: int = DEFAULT_CHUNK, deposit: str = "overlap") -> np.ndarray:
+               *, phase0: float = 0.0, chunk: int = DEFAULT_CHUNK, deposit: str = "overlap",
+               drift=None) -> np.ndarray:
     """Bin-integrated spectrogram of point transmitters (paper Eqs. 1–5 and 10).
 
     Parameters
@@ -221,6 +252,9 @@ def synthesize(lat, lon, power, model, planet: Planet, times: TimeGrid, freqs: F
         Extra rotation angle [rad] added to Ω t (e.g. a planner-supplied phase).
     chunk : int
         Sources processed together (memory bound).
+    drift : Drift, optional
+        A common Doppler factor (orbit, observer motion) applied to every tone:
+        u_obs = (1 + β(t)) u + β(t). The spectrogram is then in the observer's frame.
 
     Returns
     -------
@@ -242,10 +276,11 @@ def synthesize(lat, lon, power, model, planet: Planet, times: TimeGrid, freqs: F
         fine, matrix = line_broadening(freqs, model.line_sigma)
         tone = dataclasses.replace(model, line_sigma=0.0)
         return synthesize(lat, lon, power, tone, planet, times, fine, phase0=phase0, chunk=chunk,
-                          deposit="cic") @ matrix
+                          deposit="cic", drift=drift) @ matrix
     out = np.zeros(times.n * freqs.n)
     for sl in _chunks(lat, model, planet, times, freqs, chunk):
-        _, flat, w = pixel_deposits(lat[sl], lon[sl], power[sl], model, planet, times, freqs, phase0, deposit)
+        _, flat, w = pixel_deposits(lat[sl], lon[sl], power[sl], model, planet, times, freqs, phase0,
+                                    deposit, drift)
         out += np.bincount(flat, w, minlength=out.size)
     return out.reshape(times.n, freqs.n)
 

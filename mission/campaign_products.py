@@ -1,0 +1,80 @@
+"""After the blocks: invert the stack into the store's ``map`` group and draw the plots."""
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+from .planner import CampaignPlan, plan_campaign
+from .spec import CampaignSpec
+
+
+def plan_from_store(store: str) -> CampaignPlan:
+    """Re-plan the campaign recorded in a store (planning is deterministic)."""
+    from workers.campaign_store import PRODUCT, store_attrs
+
+    attrs = store_attrs(store)
+    if attrs.get("technomap_product") != PRODUCT:
+        raise ValueError(f"store: {store} is not a campaign store")
+    return plan_campaign(CampaignSpec.model_validate(json.loads(attrs["spec"])))
+
+
+def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
+    """The stack as a one-rotation spectrogram: (power, TimeGrid, FrequencyGrid, planet, σ per row)."""
+    import xarray as xr
+
+    from workers.geometry import Planet
+    from workers.grids import TimeGrid
+
+    ds = xr.open_zarr(store, group=group, consolidated=False)
+    stack = np.asarray(ds["stack"].values, float)
+    weight = np.asarray(ds.weight.values, float)
+    n_phase = stack.shape[0]
+    times = TimeGrid(0.0, plan.planet.period / n_phase, n_phase)
+    b0 = plan.blocks[0]
+    tilt = float(np.mean(np.concatenate([b.tilt for b in plan.blocks])))
+    az = float(np.mean(np.concatenate([b.azimuth for b in plan.blocks])))
+    planet = Planet(plan.planet.radius, plan.planet.period, tilt, az)
+    with np.errstate(divide="ignore"):
+        sigma = np.where(weight > 0, 1.0 / np.sqrt(weight), np.inf)
+    if plan.noise_convention == "none":
+        sigma = np.where(weight > 0, 1.0, np.inf)
+    phase0 = float(b0.psi[0] - plan.planet.omega * b0.time_s[0]) if plan.spec.observer.kind != "moon" else 0.0
+    return stack, times, plan.rest, planet, sigma, phase0
+
+
+def finish_products(plan: CampaignPlan, store: str, plots: bool = True) -> list[str]:
+    """Invert the stack (if the inversion is available) and write plots; return report lines."""
+    lines = []
+    try:
+        from .mapping import invert_to_store
+    except ImportError:  # inversion not built in this checkout
+        invert_to_store = None
+    if invert_to_store is not None:
+        lines += invert_to_store(plan, store)
+    if plots:
+        lines += write_plots(plan, store)
+    lines.append(f"products: {os.path.abspath(store)} (groups: stack, stack_uncorrected"
+                 f"{', map' if invert_to_store else ''})")
+    return lines
+
+
+def write_plots(plan: CampaignPlan, store: str) -> list[str]:
+    import xarray as xr
+
+    from workers.plots.spectrogram import plot_spectrogram
+
+    base = os.path.splitext(os.path.abspath(store.rstrip("/")))[0]
+    out = []
+    for group in ("stack", "stack_uncorrected"):
+        ds = xr.open_zarr(store, group=group, consolidated=False).load()
+        hours = ds.phase.values / plan.planet.omega / 3600.0
+        view = xr.Dataset({"power": (("time", "frequency"), np.nan_to_num(ds["stack"].values))},
+                          coords={"time": hours * 3600.0, "frequency": ds.frequency.values},
+                          attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
+        path = f"{base}_{group}.png"
+XX
+        out.append(f"wrote {path}")
+    return out

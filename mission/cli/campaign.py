@@ -1,0 +1,124 @@
+"""``technomap campaign``: example, validate, plan, run, status and invert multi-night campaigns."""
+from __future__ import annotations
+
+import sys
+
+import click
+
+from .params import friendly_errors
+
+
+@click.group()
+def campaign():
+    """Multi-night observing campaigns run as Dask tasks into a zarr store."""
+
+
+def _load(spec_path):
+    from mission.spec import SpecError, example_spec, load_spec
+
+    if spec_path is None:
+        return example_spec("distant")
+    if spec_path in ("ground", "moon", "distant"):
+        return example_spec(spec_path)
+    try:
+        return load_spec(spec_path)
+    except SpecError as exc:
+        for line in exc.lines:
+            click.echo(f"{spec_path}: {line}", err=True)
+        raise click.exceptions.Exit(2)
+
+
+@campaign.command()
+@click.option("--observer", type=click.Choice(["ground", "moon", "distant"]), default="distant", show_default=True)
+@click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True)
+def example(observer, fmt):
+    """Print a small valid campaign spec of each observer kind."""
+    from mission.spec import dump_spec, example_spec
+
+    click.echo(dump_spec(example_spec(observer), fmt))
+
+
+@campaign.command()
+@click.argument("spec", type=click.Path(dir_okay=False))
+def validate(spec):
+    """Check SPEC (YAML or JSON); print every error with its field path."""
+    s = _load(spec)
+    click.echo(f"{spec}: valid campaign {s.name!r} (schema_version {s.schema_version}, hash {s.spec_hash()[:12]})")
+
+
+@campaign.command()
+@click.argument("spec", required=False)
+@click.option("--plot", "plot_path", type=click.Path(), help="Draw the rotational-phase coverage (PNG).")
+@friendly_errors
+def plan(spec, plot_path):
+    """Print the blocks of SPEC (a file, or ground|moon|distant for an example)."""
+    from mission.planner import describe, plan_campaign
+
+    p = plan_campaign(_load(spec))
+    for line in describe(p):
+        click.echo(line)
+    if plot_path:
+        from mission.plots_campaign import plot_coverage
+
+        plot_coverage(p, plot_path)
+        click.echo(f"wrote {plot_path}")
+
+
+@campaign.command()
+@click.argument("spec", required=False)
+@click.option("--out", default="campaign.zarr", show_default=True, type=click.Path(), help="Campaign zarr store (path or fsspec URL).")
+@click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", help="tcp://HOST:8786 (default: embedded LocalCluster).")
+@click.option("--workers", "n_workers", default=2, show_default=True, type=click.IntRange(1, 64), help="LocalCluster workers.")
+@click.option("--plots/--no-plots", default=True, show_default=True, help="Write PNGs beside the store.")
+@friendly_errors
+def run(spec, out, scheduler, n_workers, plots):
+    """Run SPEC (default: the distant example) end to end: blocks, stack, map, plots.
+
+    Re-running on an existing store resumes: done blocks are skipped, never recomputed.
+    """
+    from mission.cluster import dask_client
+    from mission.planner import plan_campaign
+    from mission.runner import run_blocks, stack_store
+
+    s = _load(spec)
+    p = plan_campaign(s)  # every check happens before anything is submitted
+    click.echo(f"campaign {s.name!r}: {p.n_blocks} blocks x {p.n_time} x {p.n_chan} -> {out}")
+    with dask_client(scheduler, n_workers) as client:
+        click.echo(f"dask dashboard: {client.dashboard_link}")
+        with click.progressbar(length=p.n_blocks, label="blocks", file=sys.stderr) as bar:
+            state = {"n": 0}
+
+            def progress(done, total):
+                bar.update(done - state["n"])
+                state["n"] = done
+
+            res = run_blocks(p, out, client, on_progress=progress)
+        click.echo(f"blocks: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s)")
+        stack_store(p, out, client)
+    from mission.campaign_products import finish_products
+
+    for line in finish_products(p, out, plots=plots):
+        click.echo(line)
+
+
+@campaign.command()
+@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@friendly_errors
+def status(store):
+    """Blocks done / total of a campaign STORE."""
+    from mission.runner import store_status
+
+    done, total = store_status(store)
+    click.echo(f"{store}: {done}/{total} blocks done")
+
+
+@campaign.command("invert")
+@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.option("--plots/--no-plots", default=True, show_default=True)
+@friendly_errors
+def invert_cmd(store, plots):
+    """Invert the stacked products of STORE into its ``map`` group."""
+    from mission.campaign_products import finish_products, plan_from_store
+
+    for line in finish_products(plan_from_store(store), store, plots=plots):
+        click.echo(line)

@@ -1,0 +1,360 @@
+"""Campaign planner: spec → blocks with per-sample geometry and Doppler terms (offline astropy).
+
+For every block (a night at a ground site, or a fixed-length block for a Moon-based or
+distant observer) and every time sample it records
+
+* ``time_s``   seconds since the phase origin (the campaign start), bin centres;
+* ``psi``      rotation angle of the prime meridian (the paper's Ω t, plus the start phase;
+               from the ephemeris for Earth seen from the Moon);
+* ``tilt``, ``azimuth``  the axis orientation (θ, φ) (time-varying for the Moon);
+* ``fold_phase``  rotation phase relative to the observer, minus the sub-observer longitude,
+               used for stacking (equal to ψ for a fixed axis with φ = 0);
+* ``beta``     the common Doppler factor of all transmitters, f_obs = f_emit (1 + β):
+               (1 + β) = (1 + v_bc/c) / ((1 + v_K/c)(1 + γ/c)(1 + v_EM/c)) with v_bc the
+               observer's barycentric correction (astropy's sign: added to a measured RV),
+               v_K the planet's Keplerian radial velocity and γ the systemic velocity
+               (receding positive), v_EM the Earth–Moon radial velocity (Moon observer).
+
+Each block's observed band is the rest band shifted and widened to hold β's range within
+the block, on the rest channel lattice. Everything is checked before any task is
+submitted; a target that never rises, or a campaign with no observable time, is an error.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from workers.emission import make_model
+from workers.geometry import Planet
+from workers.grids import FrequencyGrid
+from workers.orbit import C_M_S, kepler_radial_velocity, k_planet_from_star
+
+from .spec import CampaignSpec
+
+#: largest block × time × channel count one campaign may have (service limit too)
+MAX_PIXELS = 2_000_000_000
+#: Moon blocks are synthesized in segments of at most this many seconds of fixed geometry
+MOON_SEGMENT_S = 1800.0
+
+
+class PlanError(ValueError):
+    """The campaign cannot be planned (one line naming the cause and the fix)."""
+
+
+@dataclass
+class Block:
+    """One block of a campaign (arrays have one entry per valid time sample)."""
+
+    index: int
+    start_mjd: float
+    t0: float  # start of the first bin, seconds since the phase origin
+    n_time: int
+    time_s: np.ndarray
+    mjd: np.ndarray
+    psi: np.ndarray
+    tilt: np.ndarray
+    azimuth: np.ndarray
+    fold_phase: np.ndarray
+    beta: np.ndarray
+    v_bary: np.ndarray
+    v_orbit: np.ndarray
+    v_moon: np.ndarray
+    freq_start: float  # observed-frame fractional offset of the lower edge of channel 0
+    noise_sigma: float = 0.0
+    paper_tilt: np.ndarray | None = None
+    paper_azimuth: np.ndarray | None = None
+
+
+@dataclass
+class CampaignPlan:
+    spec: CampaignSpec
+    spec_hash: str
+    planet: Planet
+    model: object
+    rest: FrequencyGrid
+    time_step: float
+    n_time: int  # per block (max over blocks; shorter blocks are padded)
+    n_chan: int  # observed channels per block
+    blocks: list = field(default_factory=list)
+    target_name: str = ""
+    ra_deg: float | None = None
+    dec_deg: float | None = None
+    distance_m: float | None = None
+    telescope: str | None = None
+    sefd_jy: float | None = None
+    f0_hz: float = 1e9
+    noise_convention: str = "none"
+    eirp_per_unit_w: float | None = None
+    fold_period_s: float = 0.0
+
+    @property
+    def n_blocks(self) -> int:
+        return len(self.blocks)
+
+    @property
+    def pixels(self) -> int:
+        return self.n_blocks * self.n_time * self.n_chan
+
+    def coverage(self, n_phase: int = 72) -> np.ndarray:
+        """Fraction of time samples falling in each of ``n_phase`` rotation-phase bins."""
+        ph = np.concatenate([b.fold_phase for b in self.blocks]) % (2 * math.pi)
+        counts = np.bincount((ph / (2 * math.pi) * n_phase).astype(int) % n_phase, minlength=n_phase)
+        return counts / max(1, counts.sum())
+
+
+def _resolve_target(spec: CampaignSpec):
+    from mission.catalogs import get_target
+
+    t = spec.target
+    if t.name is not None:
+        cat = get_target(t.name)
+        ra, dec, dist = cat.ra.to_value("deg"), cat.dec.to_value("deg"), cat.distance.to_value("m")
+        ra = t.ra if t.ra is not None else ra
+        dec = t.dec if t.dec is not None else dec
+        dist = t.distance * 3.0856775814913673e16 if t.distance is not None else dist
+        return cat, cat.name, ra, dec, dist
+    dist = t.distance * 3.0856775814913673e16 if t.distance is not None else None
+    return None, spec.name, t.ra, t.dec, dist
+
+
+def _orbit_velocity(spec: CampaignSpec, cat, mjd: np.ndarray) -> tuple[np.ndarray, float]:
+    """Planet Keplerian radial velocity (m/s, receding positive) and the systemic γ (m/s)."""
+    o = spec.target.orbit
+    if o == "none":
+        return np.zeros_like(mjd), 0.0
+    if o == "catalog":
+        if cat is None:
+            return np.zeros_like(mjd), 0.0
+        if cat.k is not None and cat.mp is not None and cat.mstar is not None:
+            k_pl = k_planet_from_star(cat.k.to_value("m/s"), cat.mstar.to_value("kg"), cat.mp.to_value("kg"))
+        else:
+            from workers.orbit import k_from_masses
+
+            k_star = k_from_masses(cat.mp.to_value("kg"), cat.mstar.to_value("kg"), cat.period.to_value("s"))
+            k_pl = k_planet_from_star(k_star, cat.mstar.to_value("kg"), cat.mp.to_value("kg"))
+        # circular orbit, periastron epoch unknown: phase zero at MJD 61000 (documented estimate)
+        v = kepler_radial_velocity((mjd - 61000.0) * 86400.0, cat.period.to_value("s"), float(k_pl), 0.0,
+                                   math.pi / 2, 0.0)
+        return v, cat.rv.to_value("m/s")
+    v = kepler_radial_velocity((mjd - o.t_periastron) * 86400.0, o.period * 86400.0, o.k_planet * 1e3,
+                               o.eccentricity, math.radians(o.omega), 0.0)
+    return v, o.systemic_rv * 1e3
+
+
+def _rest_grid(spec: CampaignSpec) -> FrequencyGrid:
+    obs = spec.observation
+    if obs.channel_width is not None:
+        step = obs.channel_width / (obs.f0 * 1e9)
+        return FrequencyGrid(-obs.channels * step / 2, step, obs.channels)
+    return FrequencyGrid.symmetric(obs.span, obs.channels)
+
+
+def _windows(spec: CampaignSpec, start, telescope, ra, dec):
+    """Observing windows (astropy Times) for the observer kind."""
+    from astropy.time import Time, TimeDelta
+
+    obs = spec.observation
+    kind = spec.observer.kind
+    if kind != "ground":
+        d = TimeDelta(obs.block_duration * 3600.0, format="sec")
+        return [(start + i * d, start + (i + 1) * d) for i in range(obs.nights)]
+    from astropy.coordinates import SkyCoord
+    import astropy.units as u
+
+    from .ephemeris import max_altitude_deg, observing_windows
+
+    el = telescope.min_elevation.to_value("deg")
+    lat = telescope.lat.to_value("deg")
+    if max_altitude_deg(lat, dec) < el:
+        raise PlanError(f"target: {spec.target.name or (ra, dec)} never rises above the minimum elevation "
+                        f"{el:g} deg at {telescope.name} (maximum altitude {float(max_altitude_deg(lat, dec)):.1f} deg); "
+                        "choose another telescope or target")
+    coord = SkyCoord(ra=ra * u.deg, dec=dec * u.deg, frame="icrs")
+    sun = spec.observer.sun_max_altitude
+    wins = observing_windows(telescope.location, coord, start, obs.nights, el, sun)
+    merged = []
+    for a, b in wins:  # windows split at the 24-h night boundaries are merged back
+        if merged and abs((a - merged[-1][1]).sec) < 1.0:
+            merged[-1] = (merged[-1][0], b)
+        else:
+            merged.append((a, b))
+    return merged
+
+
+def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
+    """Check and plan the whole campaign (no task is submitted here).
+
+    Raises
+    ------
+    PlanError
+        Target never rises, no observable time, campaign too large, ...
+    """
+    from astropy.time import Time
+
+    from mission.catalogs import Telescope, get_telescope
+
+    from .ephemeris import configure_offline
+
+    configure_offline()
+    obs, kind = spec.observation, spec.observer.kind
+    p = spec.target.planet
+    if kind == "moon":
+        planet = Planet()  # Earth; the axis comes from the ephemeris per sample
+    else:
+        planet = Planet(p.radius * 1e3, p.rotation_period * 3600.0, math.radians(p.tilt), math.radians(p.azimuth))
+    em = spec.emission
+    kw = {"beam_width": math.radians(em.beam_width), "line_sigma": em.line_width}
+    if em.model == "horizon":
+        kw["profile"] = em.beam_profile
+    model = make_model(em.model, **kw)
+    rest = _rest_grid(spec)
+    step = obs.time_step if obs.time_step is not None else planet.period / 1200.0
+    cat, name, ra, dec, dist = _resolve_target(spec)
+    tel = spec.observer.telescope
+    telescope = None
+    if tel is not None:
+        telescope = get_telescope(tel) if isinstance(tel, str) else Telescope.from_dict(tel.to_catalog_dict())
+    start = Time(obs.start, scale="utc")
+    windows = _windows(spec, start, telescope, ra, dec)
+    if kind == "ground" and ra is None:
+        raise PlanError("target: a ground campaign needs coordinates")
+    plan = CampaignPlan(spec=spec, spec_hash=spec.spec_hash(), planet=planet, model=model, rest=rest,
+                        time_step=step, n_time=0, n_chan=0, target_name=name or spec.name,
+                        ra_deg=ra, dec_deg=dec, distance_m=dist,
+                        telescope=telescope.name if telescope else None, f0_hz=obs.f0 * 1e9,
+                        fold_period_s=planet.period if kind != "moon" else 24.8412 * 3600.0)
+    blocks = []
+    for a, b in windows:
+        n = int(math.floor((b - a).sec / step + 1e-9))
+        if n < 1:
+            continue
+        t0 = (a - start).sec
+        centers = t0 + step * (np.arange(n) + 0.5)
+        mjd = start.mjd + centers / 86400.0
+        blocks.append((t0, n, centers, mjd, a.mjd))
+    if not blocks:
+        raise PlanError("observation: the campaign has no observable time (every window is shorter than one "
+                        f"time step of {step:g} s); lower observation.time_step or add nights")
+    n_max = max(b[1] for b in blocks)
+    if len(blocks) * n_max * (rest.n + 64) > MAX_PIXELS:
+        raise PlanError(f"observation: campaign too large ({len(blocks)} blocks x {n_max} samples x "
+                        f"{rest.n} channels > {MAX_PIXELS:.0e} pixels); reduce nights, channels or resolution")
+    all_mjd = np.concatenate([b[3] for b in blocks])
+    times_all = Time(all_mjd, format="mjd", scale="utc")
+    # --- Doppler terms and geometry per sample ----------------------------------------
+    v_bary = np.zeros(all_mjd.size)
+    v_moon = np.zeros(all_mjd.size)
+    if kind == "ground":
+        from astropy.coordinates import SkyCoord
+        import astropy.units as u
+
+        from .ephemeris import barycentric_velocity
+
+        coord = SkyCoord(ra=ra * u.deg, dec=dec * u.deg, frame="icrs")
+        v_bary = np.asarray(barycentric_velocity(telescope.location, coord, times_all), float)
+    if kind == "moon":
+        from .ephemeris import moon_view_interpolated, paper_moon_approximation
+
+        view = moon_view_interpolated(times_all)
+        paper = paper_moon_approximation(times_all, start)
+        psi, tilt, azim = view.psi_rad, view.theta_rad, view.phi_rad
+        fold = np.unwrap(-view.sub_observer_lon_rad)
+        v_moon = view.radial_velocity_ms
+        v_orbit, gamma = np.zeros(all_mjd.size), 0.0
+    else:
+        t_all = np.concatenate([b[2] for b in blocks])
+        psi = planet.omega * t_all + math.radians(p.phase_at_start)
+        tilt = np.full(all_mjd.size, planet.tilt)
+        azim = np.full(all_mjd.size, planet.azimuth)
+        fold = psi
+        v_orbit, gamma = _orbit_velocity(spec, cat, all_mjd)
+    one_plus_beta = (1 + v_bary / C_M_S) / ((1 + v_orbit / C_M_S) * (1 + gamma / C_M_S) * (1 + v_moon / C_M_S))
+    beta = one_plus_beta - 1.0
+    # --- blocks and their observed bands -------------------------------------------------
+    i = 0
+    lo_edges, hi_edges = [], []
+    for j, (t0, n, centers, mjd, start_mjd) in enumerate(blocks):
+        sl = slice(i, i + n)
+        i += n
+        bb = beta[sl]
+        lo = np.min((1 + bb) * rest.start + bb)
+        hi = np.max((1 + bb) * rest.end + bb)
+        k0 = math.floor((lo - rest.start) / rest.step)
+        lo_edges.append(rest.start + k0 * rest.step)
+        hi_edges.append(hi)
+        blk = Block(j, float(start_mjd), float(t0), n, centers, mjd, psi[sl], tilt[sl], azim[sl], fold[sl], bb,
+                    v_bary[sl], v_orbit[sl] + gamma, v_moon[sl], lo_edges[-1])
+        if kind == "moon":
+            blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
+        plan.blocks.append(blk)
+    plan.n_time = n_max
+    plan.n_chan = max(int(math.ceil((h - l) / rest.step - 1e-9)) for l, h in zip(lo_edges, hi_edges))
+    if plan.pixels > MAX_PIXELS:
+        raise PlanError(f"observation: campaign too large ({plan.pixels:.3g} pixels > {MAX_PIXELS:.0e}); the orbital "
+                        "drift widens every block's band: reduce nights or use coarser channels")
+    _assign_noise(plan, telescope)
+    return plan
+
+
+def _assign_noise(plan: CampaignPlan, telescope):
+    """Per-block noise σ in power units: target SNR (reference rotation) or link budget."""
+    n = plan.spec.noise
+    plan.noise_convention = n.kind
+    if telescope is not None:
+        plan.sefd_jy = telescope.sefd.to_value("Jy")
+    elif plan.spec.observer.sefd is not None:
+        plan.sefd_jy = plan.spec.observer.sefd
+    if n.kind == "none":
+        return
+    if n.kind == "snr":
+        peak = reference_peak(plan)
+        for b in plan.blocks:
+            b.noise_sigma = peak / n.snr
+        return
+    from workers.linkbudget import pixel_noise_sigma
+    from workers.transmitters import catalog_from_spec
+
+    total = catalog_from_spec(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population).total_power
+    unit_w = n.eirp_per_person if n.eirp_per_person is not None else n.eirp_total / total
+    plan.eirp_per_unit_w = unit_w
+    dnu = plan.rest.step * plan.f0_hz
+    for b in plan.blocks:
+        dist = plan.distance_m if plan.spec.observer.kind != "moon" else 3.844e8
+        b.noise_sigma = float(pixel_noise_sigma(plan.sefd_jy, dist, unit_w, dnu, plan.time_step, n.npol))
+
+
+def reference_peak(plan: CampaignPlan) -> float:
+    """Brightest pixel of a noise-free rotation at the first block's geometry (SNR convention)."""
+    from workers.grids import TimeGrid
+    from workers.spectrogram import synthesize_catalog
+    from workers.transmitters import catalog_from_spec
+
+    b = plan.blocks[0]
+    planet = Planet(plan.planet.radius, plan.planet.period, float(np.mean(b.tilt)), float(np.mean(b.azimuth)))
+    tx = catalog_from_spec(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population)
+    n = max(8, int(round(planet.period / plan.time_step)))
+    sig = synthesize_catalog(tx, plan.model, planet, TimeGrid.rotations(planet.period, n), plan.rest)
+    return float(sig.max())
+
+
+def describe(plan: CampaignPlan) -> list[str]:
+    """Human-readable plan: one line per block plus coverage."""
+    c = C_M_S
+    lines = [f"campaign {plan.spec.name!r} ({plan.spec.observer.kind}), spec hash {plan.spec_hash[:12]}",
+             f"target {plan.target_name}, {plan.n_blocks} blocks x {plan.n_time} samples of {plan.time_step:g} s, "
+             f"{plan.n_chan} observed channels ({plan.rest.n} rest), B/f0 = {plan.planet.doppler_span:.4g}"]
+    for b in plan.blocks:
+        ph = np.degrees(b.fold_phase % (2 * np.pi))
+        v = b.beta * c
+        line = (f"  block {b.index:3d}: MJD {b.start_mjd:.4f}  {b.n_time * plan.time_step / 3600:6.2f} h  "
+                f"phase {ph[0]:6.1f}..{ph[-1]:6.1f} deg  v_total {v.min() / 1e3:+.3f}..{v.max() / 1e3:+.3f} km/s  "
+                f"noise sigma {b.noise_sigma:.3g}")
+        if b.paper_tilt is not None:
+            line += (f"  theta {np.degrees(b.tilt.mean()):.2f} deg (paper {np.degrees(b.paper_tilt.mean()):.2f}), "
+                     f"phi {np.degrees(b.azimuth.mean()):.1f} deg (paper {np.degrees(b.paper_azimuth.mean()):.1f})")
+        lines.append(line)
+    cov = plan.coverage()
+    lines.append(f"rotational-phase coverage: {np.count_nonzero(cov) / cov.size:.0%} of 5-degree bins")
+    return lines

@@ -1,0 +1,349 @@
+"""Campaign specification: pydantic v2 models read from YAML or JSON.
+
+Every physical field is stored as a float in the unit named in its description (the
+canonical unit) and accepts either a bare number in that unit or a string with units that
+astropy parses (``"10 lyr"``, ``"23.93 h"``, ``"1.42 GHz"``). Bounds are checked after the
+conversion and reported with the field path (``observation.nights: ...``).
+
+The JSON Schema in ``schemas/campaign.schema.json`` is generated from these models
+(``python -m mission.schemas``); ``tests/test_schemas.py`` fails when they drift.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema,
+                      field_validator, model_validator)
+
+SCHEMA_VERSION = 1
+SIDEREAL_DAY_H = 23.9344696
+
+
+def _to_unit(unit: str):
+    def convert(value: Any) -> Any:
+        if isinstance(value, str):
+            import astropy.units as u
+
+            text = value.strip()
+            try:
+                return float(text)
+            except ValueError:
+                pass
+            try:
+                q = u.Quantity(text)
+            except (TypeError, ValueError):
+                raise ValueError(f"{value!r} is not a quantity (e.g. '1 {unit}')") from None
+            try:
+                return float(q.to_value(unit))
+            except u.UnitConversionError:
+                raise ValueError(f"{value!r} has units of {q.unit.physical_type}, expected "
+                                 f"{u.Unit(unit).physical_type} ({unit})") from None
+        if isinstance(value, bool):
+            raise ValueError("expected a number or a quantity string")
+        return value
+
+    return convert
+
+
+def Q(unit: str, description: str, **bounds):
+    """A float field in ``unit`` that also accepts astropy quantity strings."""
+    parts = []
+    for key, sym in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
+        if key in bounds:
+            parts.append(f"{sym} {bounds[key]:g}")
+    rng = f"; must be {' and '.join(parts)}" if parts else ""
+    desc = f"{description} [{unit}]: a number in {unit} or a string with units{rng}"
+    schema = {"anyOf": [{"type": "number", **{k: v for k, v in
+                                             {"exclusiveMinimum": bounds.get("gt"), "minimum": bounds.get("ge"),
+                                              "exclusiveMaximum": bounds.get("lt"), "maximum": bounds.get("le")}.items()
+                                             if v is not None}},
+                        {"type": "string"}], "description": desc, "x-unit": unit}
+    return Annotated[float, BeforeValidator(_to_unit(unit)), Field(description=desc, allow_inf_nan=False, **bounds),
+                     WithJsonSchema(schema)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_default=True)
+
+
+class PlanetSpec(_Model):
+    """The emitting planet (paper Section 2)."""
+
+    radius: Q("km", "planet radius", gt=0, le=1e6) = 6371.0
+    rotation_period: Q("h", "sidereal rotation period", gt=0, le=1e5) = SIDEREAL_DAY_H
+    tilt: Q("deg", "axis polar angle θ (0 = perpendicular to the line of sight)", ge=0, le=180) = 0.0
+    azimuth: Q("deg", "axis azimuth φ", ge=-360, le=360) = 0.0
+    phase_at_start: Q("deg", "rotation angle of the prime meridian from the sub-observer meridian at the campaign start",
+                      ge=-360, le=360) = 0.0
+
+
+class OrbitSpec(_Model):
+    """Keplerian orbit of the planet about its star (line-of-sight velocity of the transmitters)."""
+
+    period: Q("d", "orbital period", gt=0, le=1e7)
+    k_planet: Q("km/s", "planet line-of-sight velocity semi-amplitude", ge=0, le=1000)
+    eccentricity: float = Field(0.0, ge=0, lt=1, description="orbital eccentricity [1], 0 <= e < 1")
+    omega: Q("deg", "argument of periastron of the planet", ge=-360, le=360) = 90.0
+    t_periastron: float = Field(61000.0, description="time of periastron [MJD]", allow_inf_nan=False)
+    systemic_rv: Q("km/s", "systemic radial velocity of the star (positive = receding)", ge=-1000, le=1000) = 0.0
+
+
+class TargetSpec(_Model):
+    """A catalogue target by name, or explicit coordinates, plus the planet and its orbit."""
+
+    name: str | None = Field(None, description="catalogue target name (see `technomap targets`)")
+    ra: Q("deg", "ICRS right ascension", ge=0, lt=360) | None = None
+    dec: Q("deg", "ICRS declination", ge=-90, le=90) | None = None
+    distance: Q("pc", "distance", gt=0, le=1e6) | None = None
+    planet: PlanetSpec = PlanetSpec()
+    orbit: OrbitSpec | Literal["catalog", "none"] = Field(
+        "catalog", description="Keplerian orbit, 'catalog' (from the target catalogue) or 'none'")
+
+    @model_validator(mode="after")
+    def _name_or_coordinates(self):
+        if self.name is not None:
+            from mission.catalogs import get_target
+
+            try:
+                get_target(self.name)
+            except KeyError as exc:
+                raise ValueError(str(exc)) from None
+        return self
+
+
+class TransmitterSpec(_Model):
+    """Which transmitters the planet hosts (paper Fig. 1 by default)."""
+
+    catalog: Literal["cities", "ylm", "csv"] = "cities"
+    min_population: int = Field(100_000, ge=15_000, description="city threshold [people]; power = population")
+    ylm: str | None = Field(None, description="for catalog 'ylm': terms 'L,M[,re|im][,coeff]' joined by '+'")
+    csv_path: str | None = Field(None, description="for catalog 'csv': file with columns lat, lon, power (deg)")
+
+    @model_validator(mode="after")
+    def _needs(self):
+        if self.catalog == "ylm":
+            if not self.ylm:
+                raise ValueError("catalog 'ylm' needs the field 'ylm', e.g. '2,1,re'")
+            from workers.transmitters import parse_ylm_terms
+
+            parse_ylm_terms(self.ylm)
+        if self.catalog == "csv" and not self.csv_path:
+            raise ValueError("catalog 'csv' needs the field 'csv_path'")
+        return self
+
+    def catalog_spec(self) -> str:
+        return {"cities": "cities", "ylm": f"ylm:{self.ylm}", "csv": self.csv_path}[self.catalog]
+
+
+class EmissionSpec(_Model):
+    """Emission model (see workers.emission)."""
+
+    model: Literal["horizon", "gaussian", "delta"] = "horizon"
+    beam_width: Q("deg", "vertical beam width γ", gt=0, le=90) = 2.9
+    beam_profile: Literal["box", "gaussian"] = "box"
+    line_width: float = Field(0.0, ge=0, le=1e-4, description="Gaussian line σ as a fractional offset [1]")
+
+
+class TelescopeSpec(_Model):
+    """A user-defined telescope (same fields as the catalogue)."""
+
+    name: str
+    sefd: Q("Jy", "system equivalent flux density", gt=0)
+    sefd_freq: Q("GHz", "frequency the SEFD applies at", gt=0) = 1.4
+    lat: Q("deg", "site geodetic latitude", ge=-90, le=90)
+    lon: Q("deg", "site east longitude", ge=-180, le=360)
+    height: Q("m", "site height", ge=-500, le=9000) = 0.0
+    min_elevation: Q("deg", "minimum elevation", ge=0, lt=90) = 15.0
+    channel: Q("Hz", "narrowest SETI channel", gt=0) | None = None
+
+    def to_catalog_dict(self) -> dict:
+        return {"name": self.name, "sefd_jy": self.sefd, "sefd_freq_ghz": self.sefd_freq, "lat_deg": self.lat,
+                "lon_deg": self.lon, "height_m": self.height, "min_elevation_deg": self.min_elevation,
+                "channel_hz": self.channel}
+
+
+class ObserverSpec(_Model):
+    """Where the spectra are taken: a ground telescope, the Moon (looking at Earth), or far away."""
+
+    kind: Literal["ground", "moon", "distant"] = "distant"
+    telescope: Union[str, TelescopeSpec, None] = Field(
+        None, description="catalogue telescope name or a user-defined telescope; its SEFD sets the link budget")
+    sefd: Q("Jy", "SEFD for a moon/distant observer without a telescope", gt=0) | None = None
+    sun_max_altitude: Q("deg", "observe only while the Sun is below this altitude (ground)", ge=-90, le=90) | None = None
+
+    @model_validator(mode="after")
+    def _telescope(self):
+        if isinstance(self.telescope, str):
+            from mission.catalogs import get_telescope
+
+            try:
+                get_telescope(self.telescope)
+            except KeyError as exc:
+                raise ValueError(str(exc)) from None
+        if self.kind == "ground" and self.telescope is None:
+            raise ValueError("a ground observer needs 'telescope'")
+        return self
+
+
+class ObservationSpec(_Model):
+    """When and how finely the spectra are sampled."""
+
+    start: str = Field("2027-01-15T00:00:00", description="campaign start (UTC, ISO 8601)")
+    nights: int = Field(1, ge=1, le=3650, description="ground: nights; moon/distant: blocks")
+    block_duration: Q("h", "moon/distant: length of each block", gt=0, le=240) = SIDEREAL_DAY_H
+    time_step: Q("s", "time bin (default: rotation period / 1200)", gt=0, le=86400) | None = None
+    channels: int = Field(600, ge=2, le=65536, description="rest-frame channels [1]")
+    span: float = Field(2e-6, gt=0, le=1e-3, description="rest-frame band half-span as a fractional offset [1]")
+    channel_width: Q("Hz", "channel width (overrides span)", gt=0) | None = None
+    f0: Q("GHz", "rest frequency of the transmitters", gt=0, le=1000) = 1.0
+
+    @field_validator("start")
+    @classmethod
+    def _iso(cls, v):
+        from astropy.time import Time
+
+        try:
+            Time(v, scale="utc")
+        except ValueError:
+            raise ValueError(f"start: {v!r} is not an ISO 8601 UTC time, e.g. '2027-01-15T00:00:00'") from None
+        return v
+
+
+class NoiseSpec(_Model):
+    """Radiometer noise: none, a target brightest-pixel SNR (paper), or the link budget (Eq. 17)."""
+
+    kind: Literal["none", "snr", "link_budget"] = "none"
+    snr: float | None = Field(None, gt=0, description="brightest-pixel SNR per block (kind 'snr')")
+    eirp_per_person: Q("W", "EIRP per unit source power (kind 'link_budget')", gt=0) | None = None
+    eirp_total: Q("W", "total EIRP of all transmitters (kind 'link_budget')", gt=0) | None = None
+    npol: Literal[1, 2] = 1
+    statistics: Literal["gaussian", "chi2"] = "gaussian"
+
+    @model_validator(mode="after")
+    def _complete(self):
+        if self.kind == "snr" and self.snr is None:
+            raise ValueError("kind 'snr' needs 'snr'")
+        if self.kind == "link_budget" and (self.eirp_per_person is None) == (self.eirp_total is None):
+            raise ValueError("kind 'link_budget' needs exactly one of 'eirp_per_person' or 'eirp_total'")
+        return self
+
+
+class InversionSpec(_Model):
+    lmax: int = Field(20, ge=1, le=60, description="largest spherical-harmonic degree")
+    method: Literal["analytic", "regularized"] = "regularized"
+
+
+class CampaignSpec(_Model):
+    """A multi-night observing campaign of one planet's transmitters."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    name: str = Field("campaign", min_length=1, max_length=200)
+    target: TargetSpec = TargetSpec()
+    transmitters: TransmitterSpec = TransmitterSpec()
+    emission: EmissionSpec = EmissionSpec()
+    observer: ObserverSpec = ObserverSpec()
+    observation: ObservationSpec = ObservationSpec()
+    noise: NoiseSpec = NoiseSpec()
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    inversion: InversionSpec = InversionSpec()
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        kind = self.observer.kind
+        if kind == "ground" and self.target.name is None and (self.target.ra is None or self.target.dec is None):
+            raise ValueError("target: a ground observer needs a catalogue 'name' or explicit 'ra' and 'dec'")
+        if kind == "moon" and self.target.name is not None:
+            raise ValueError("target: a moon observer looks at Earth; leave 'target.name' empty")
+        if self.noise.kind == "link_budget":
+            if self.observer.telescope is None and self.observer.sefd is None:
+                raise ValueError("noise: a link budget needs observer.telescope or observer.sefd")
+            if kind != "moon" and self.target.name is None and self.target.distance is None:
+                raise ValueError("noise: a link budget needs target.distance (or a catalogue target)")
+        return self
+
+    def spec_hash(self) -> str:
+        """SHA-256 of the canonical JSON of the spec (identifies a campaign store)."""
+        canon = json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(canon.encode()).hexdigest()
+
+
+def format_errors(exc: ValidationError) -> list[str]:
+    """One line per error: ``field.path: message``."""
+    out = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        msg = err["msg"].removeprefix("Value error, ")
+        out.append(f"{loc or '<root>'}: {msg}")
+    return out
+
+
+class SpecError(ValueError):
+    """A spec that does not validate; ``lines`` holds one ``path: message`` per error."""
+
+    def __init__(self, lines: list[str], source: str = "spec"):
+        self.lines = lines
+        super().__init__(f"{source}: {len(lines)} error(s): " + "; ".join(lines))
+
+
+def parse_spec(data: Any, source: str = "spec", model=CampaignSpec):
+    """Validate a mapping (already parsed YAML/JSON) into ``model``; raise :class:`SpecError`."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(format_errors(exc), source) from None
+
+
+def load_spec(path, model=CampaignSpec):
+    """Read a campaign spec from a YAML or JSON file (by content; JSON is YAML)."""
+    import yaml
+
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise SpecError([f"<file>: cannot read {p}: {exc.strerror}"], str(p)) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise SpecError([f"<file>: not valid YAML/JSON: {str(exc).splitlines()[0]}"], str(p)) from None
+    if not isinstance(data, dict):
+        raise SpecError(["<root>: the spec must be a mapping"], str(p))
+    return parse_spec(data, str(p), model)
+
+
+def dump_spec(spec: BaseModel, fmt: str = "yaml") -> str:
+    data = spec.model_dump(mode="json", exclude_none=True)
+    if fmt == "json":
+        return json.dumps(data, indent=2)
+    import yaml
+
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def example_spec(observer: str = "distant") -> CampaignSpec:
+    """A small valid campaign of each observer kind (each runs in well under a minute)."""
+    if observer == "ground":
+        return CampaignSpec(
+            name="ska-proxima-b", target=TargetSpec(name="Proxima Cen b", orbit="catalog"),
+            observer=ObserverSpec(kind="ground", telescope="SKA1-Mid"),
+            observation=ObservationSpec(start="2027-03-01T00:00:00", nights=2, time_step=144.0, channels=400,
+                                        f0=1.42),
+            noise=NoiseSpec(kind="link_budget", eirp_per_person=1e5), inversion=InversionSpec(lmax=8))
+    if observer == "moon":
+        return CampaignSpec(
+            name="earth-from-the-moon", target=TargetSpec(orbit="none"),
+            observer=ObserverSpec(kind="moon", sefd=10.0),
+            observation=ObservationSpec(start="2027-01-15T00:00:00", nights=3, block_duration=24.84,
+                                        time_step=144.0, channels=300, f0=1.0),
+            noise=NoiseSpec(kind="snr", snr=20.0), inversion=InversionSpec(lmax=10))
+    if observer == "distant":
+        return CampaignSpec(
+            name="distant-earth-twin", target=TargetSpec(orbit="none", planet=PlanetSpec(tilt=20.0)),
+            observer=ObserverSpec(kind="distant", sefd=1.7),
+            observation=ObservationSpec(nights=6, time_step=SIDEREAL_DAY_H * 3600 / 600, channels=300),
+            noise=NoiseSpec(kind="snr", snr=10.0), inversion=InversionSpec(lmax=10))
+    raise ValueError(f"observer: must be one of ground, moon, distant, got {observer!r}")
