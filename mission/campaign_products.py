@@ -75,6 +75,7 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
                           coords={"time": hours * 3600.0, "frequency": ds.frequency.values},
                           attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
         path = f"{base}_{group}.png"
-XX
+        plot_spectrogram(view, path, title=f"{plan.spec.name}: {group.replace('_', ' ')} of {plan.n_blocks} blocks",
+                         log=plan.noise_convention == "none")
         out.append(f"wrote {path}")
     return out
