@@ -284,8 +284,10 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
         k0 = math.floor((lo - rest.start) / rest.step)
         lo_edges.append(rest.start + k0 * rest.step)
         hi_edges.append(hi)
+        # v_orbit: the single velocity equivalent to Keplerian ⊗ systemic, c((1+v_K/c)(1+γ/c) − 1)
+        v_src = C_M_S * ((1 + v_orbit[sl] / C_M_S) * (1 + gamma / C_M_S) - 1)
         blk = Block(j, float(start_mjd), float(t0), n, centers, mjd, psi[sl], tilt[sl], azim[sl], fold[sl], bb,
-                    v_bary[sl], v_orbit[sl] + gamma, v_moon[sl], lo_edges[-1])
+                    v_bary[sl], v_src, v_moon[sl], lo_edges[-1])
         if kind == "moon":
             blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
         plan.blocks.append(blk)

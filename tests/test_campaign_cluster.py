@@ -1,0 +1,97 @@
+"""Campaigns on a real multi-process cluster: completion, worker death, bitwise identity, resume."""
+import threading
+
+import numpy as np
+import pytest
+import zarr
+
+from mission.planner import plan_campaign
+from mission.runner import CampaignCancelled, StoreMismatch, run_blocks, stack_store, store_status
+from mission.spec import CampaignSpec
+
+from cluster import LocalProcessCluster
+
+pytestmark = pytest.mark.cluster
+
+SPEC = CampaignSpec.model_validate({
+    "name": "cluster-test", "seed": 11,
+    "target": {"orbit": "none", "planet": {"tilt": 15}},
+    "observer": {"kind": "distant", "sefd": 1.7},
+    "observation": {"nights": 6, "time_step": 23.9344696 * 3600 / 240, "channels": 100},
+    "noise": {"kind": "snr", "snr": 5},
+})
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    c = LocalProcessCluster(n_workers=2, nanny=False)
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_campaign(SPEC)
+
+
+def power(store):
+    return zarr.open_group(store, mode="r")["power"][:]
+
+
+def test_worker_killed_mid_run_still_completes_bitwise_identical(cluster, plan, tmp_path):
+    client = cluster.client()
+    try:
+        ref = str(tmp_path / "ref.zarr")
+        run_blocks(plan, ref, client)
+        assert store_status(ref) == (6, 6)
+        killed = {"done": False}
+
+        def progress(done, total):
+            if done >= 1 and not killed["done"]:
+                cluster.kill_worker(0)
+                killed["done"] = True
+
+        out = str(tmp_path / "killed.zarr")
+        res = run_blocks(plan, out, client, on_progress=progress)
+        assert killed["done"] and store_status(out) == (6, 6)
+        assert sorted(res.computed) == list(range(6))
+        np.testing.assert_array_equal(power(out), power(ref))  # bitwise, NaN padding included
+        assert np.isfinite(power(out)).all()
+        stack = stack_store(plan, out, client)["stack"]
+        assert np.all(stack.coverage.values == 6)
+    finally:
+        client.close()
+
+
+def test_resume_skips_done_blocks(plan, tmp_path):
+    from distributed import Client, LocalCluster
+
+    out = str(tmp_path / "resume.zarr")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, Client(lc) as client:
+        cancel = threading.Event()
+
+        def progress(done, total):
+            if done >= 2:
+                cancel.set()
+
+        with pytest.raises(CampaignCancelled):
+            run_blocks(plan, out, client, on_progress=progress, cancel=cancel)
+        done_before = set(np.flatnonzero(zarr.open_group(out, mode="r")["done"][:]))
+        assert 2 <= len(done_before) < 6
+        res = run_blocks(plan, out, client)
+        assert set(res.skipped) == done_before
+        assert set(res.computed).isdisjoint(done_before)  # no done block recomputed
+        assert set(res.computed) | done_before == set(range(6))
+        again = run_blocks(plan, out, client)
+        assert again.computed == [] and len(again.skipped) == 6
+
+
+def test_store_of_another_campaign_is_refused(plan, tmp_path):
+    from distributed import Client, LocalCluster
+
+    out = str(tmp_path / "a.zarr")
+    other = plan_campaign(SPEC.model_copy(update={"seed": 12}))
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as lc, Client(lc) as client:
+        run_blocks(other, out, client)
+        with pytest.raises(StoreMismatch, match="refusing to overwrite"):
+            run_blocks(plan, out, client)
