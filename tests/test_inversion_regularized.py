@@ -38,14 +38,17 @@ def test_kernel_matches_closed_form_eq12():
 
 @pytest.mark.parametrize("model", [DeltaModel(), HorizonBeam()], ids=["delta", "horizon"])
 def test_kernel_matches_forward_model_at_tilt(model):
-    """Independent truth: the simulator on a fine grid catalogue (grid discretisation ~1%)."""
+    """Independent truth: the simulator on a fine grid catalogue. Grid discretisation limits
+    the agreement: ~1% for the horizon beam, ~7% for the delta beam, which puts each ring
+    of cells into a single channel (lumpy in u)."""
     planet = Planet(tilt=TILT30, azimuth=0.3)
     freqs = FrequencyGrid.symmetric(2e-6, 40)
     times = TimeGrid.rotations(planet.period, 72)
     tx = ylm_map("0,0,0.6+2,1,re+3,2,im,0.5", LatLonGrid(720, 1440))
     d = synthesize_catalog(tx, model, planet, times, freqs)
     pred = response_kernel(4, planet, model, freqs).predict(alm_from_sources(tx.lat, tx.lon, tx.power, 4), times)
-    assert np.sqrt(np.mean((pred - d) ** 2)) < 0.02 * np.sqrt(np.mean(d ** 2))
+    tol = 0.1 if isinstance(model, DeltaModel) else 0.02
+    assert np.sqrt(np.mean((pred - d) ** 2)) < tol * np.sqrt(np.mean(d ** 2))
 
 
 @pytest.mark.parametrize("weights", ["scalar", "per_channel", "per_pixel"])

@@ -93,3 +93,59 @@ def synthesize_map(alm, lmax: int, lat, lon) -> np.ndarray:
         ring = (alm[sel, None] * lam[sel]).sum(axis=0)  # (n_lat,)
         out += ring[:, None] * np.exp(1j * mi * lon)[None, :]
     return out
+
+
+def legendre_table(lmax: int, x, negative_m: bool = True) -> np.ndarray:
+    """Λ_lm(x) = A_lm P_l^m(x) for every packed (l, m), by the stable normalised recurrence.
+
+    The same numbers as :func:`legendre_rings` at ``x = sin(lat)`` (Condon–Shortley phase
+    included, Λ_{l,−m} = (−1)^m Λ_lm), but O(lmax² N) vectorised work instead of one
+    ``sph_harm_y`` call per mode; stable to lmax ≳ 1000.
+
+    Parameters
+    ----------
+    lmax : int
+        Largest degree (>= 0).
+    x : array_like, shape (N,)
+        cos(polar angle) = sin(latitude), within [−1, 1].
+    negative_m : bool
+        Fill the m < 0 rows (default). False leaves them zero (half the work).
+
+    Returns
+    -------
+    ndarray, shape ((lmax+1)², N), float64
+        Row index(l, m) = l² + l + m holds Λ_lm(x) = Y_lm(lat, lon = 0).
+
+    Notes
+    -----
+    P̄_00 = 1/√(4π); P̄_mm = −√((2m+1)/(2m)) √(1−x²) P̄_{m−1,m−1};
+    P̄_{m+1,m} = √(2m+3) x P̄_mm; P̄_lm = a_lm (x P̄_{l−1,m} − P̄_{l−2,m}/a_{l−1,m}),
+    a_lm = √((4l²−1)/(l²−m²)).
+    """
+    if not (isinstance(lmax, (int, np.integer)) and lmax >= 0):
+        raise ValueError(f"lmax: must be an integer >= 0, got {lmax!r}")
+    x = np.asarray(x, float).ravel()
+    if np.any(np.abs(x) > 1 + 1e-12):
+        raise ValueError("x: must be within [-1, 1] (sin of latitude)")
+    x = np.clip(x, -1.0, 1.0)
+    sx = np.sqrt(1.0 - x * x)
+    out = (np.empty if negative_m else np.zeros)((n_coeffs(lmax), x.size))
+    pmm = np.full(x.size, 1.0 / np.sqrt(4 * np.pi))
+    for m in range(lmax + 1):
+        if m > 0:
+            pmm = -np.sqrt((2 * m + 1) / (2 * m)) * sx * pmm
+        out[m * m + 2 * m] = pmm
+        if m < lmax:
+            p1 = np.sqrt(2 * m + 3) * x * pmm
+            out[(m + 1) ** 2 + (m + 1) + m] = p1
+            p2, a_prev = pmm, np.sqrt(2 * m + 3)
+            for l in range(m + 2, lmax + 1):
+                a = np.sqrt((4 * l * l - 1) / (l * l - m * m))
+                p = a * (x * p1 - p2 / a_prev)
+                out[l * l + l + m] = p
+                p2, p1, a_prev = p1, p, a
+    for m in range(1, lmax + 1 if negative_m else 1):
+        sign = -1.0 if m % 2 else 1.0
+        for l in range(m, lmax + 1):
+            out[l * l + l - m] = sign * out[l * l + l + m]
+    return out
