@@ -1,0 +1,36 @@
+"""``technomap invert``: spherical-harmonic map from a spectrogram product (paper Section 3)."""
+from __future__ import annotations
+
+import click
+
+from .params import friendly_errors
+
+
+@click.command()
+@click.argument("spectrogram", type=click.Path())
+@click.option("--lmax", default=20, show_default=True, type=click.IntRange(0, 200), help="Largest degree l.")
+@click.option("--method", type=click.Choice(["analytic", "regularized"]), default="regularized", show_default=True,
+              help="analytic: the paper's Eqs. 13-16 (tilt 0, whole rotations); regularized: evidence-regularized "
+                   "least squares for any beam, tilt and coverage.")
+@click.option("--out", default="map.zarr", show_default=True, type=click.Path(), help="Map product (zarr v3).")
+@click.option("--plot", "plot_path", type=click.Path(), help="Map PNG with coastlines (paper Fig. 7).")
+@click.option("--spectrum-plot", type=click.Path(), help="Power-spectrum PNG |P~(mΩ, Δf)|² (paper Fig. 5).")
+@click.option("--grid", default="181x360", show_default=True, help="Map grid n_lat x n_lon.")
+@friendly_errors
+def invert(spectrogram, lmax, method, out, plot_path, spectrum_plot, grid):
+    """Recover the transmitter map a_lm from SPECTROGRAM (a `technomap simulate` product).
+
+    Writes alm(l, m), alm_sigma, constrained, map(lat, lon), map_sigma and
+    power_spectrum(harmonic, frequency), with the method, regularization and null space in
+    the attributes. If the product has a truth group, the correlations with the catalogue
+    truth (on the constrained modes) are printed and stored.
+    """
+    from mission.mapping import invert_spectrogram_product
+
+    try:
+        n_lat, n_lon = (int(x) for x in grid.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter("must look like 181x360", param_hint="--grid") from None
+    for line in invert_spectrogram_product(spectrogram, lmax=lmax, method=method, out=out, plot=plot_path,
+                                           spectrum_plot=spectrum_plot, n_lat=n_lat, n_lon=n_lon):
+        click.echo(line)

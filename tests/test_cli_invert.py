@@ -1,0 +1,65 @@
+"""`technomap invert` and the map product: round trip, truth metrics, bad input."""
+import numpy as np
+import pytest
+import xarray as xr
+from click.testing import CliRunner
+
+from mission.cli import main
+from workers.harmonics import lm_index
+from workers.map_product import alm_from_dataset
+
+SMALL = ["--times", "240", "--channels", "200"]
+
+
+def run(*args, ok=True):
+    r = CliRunner().invoke(main, list(args))
+    if ok:
+        assert r.exit_code == 0, r.output
+    return r
+
+
+@pytest.fixture(scope="module")
+def ylm_product(tmp_path_factory):
+    d = tmp_path_factory.mktemp("inv")
+    path = d / "y.zarr"
+    run("simulate", "--out", str(path), "--sources", "ylm:0,0,re,1+2,2,re,0.5", "--model", "delta", *SMALL)
+    return d, path
+
+
+@pytest.mark.parametrize("method", ["analytic", "regularized"])
+def test_invert_recovers_a_known_map(ylm_product, method):
+    d, path = ylm_product
+    out = d / f"map-{method}.zarr"
+    r = run("invert", str(path), "--lmax", "6", "--method", method, "--out", str(out), "--grid", "37x72",
+            "--plot", str(d / f"{method}.png"))
+    assert "truth: mode correlation" in r.output
+    ds = xr.open_zarr(out, consolidated=False)
+    alm = alm_from_dataset(ds)
+    # Re Y_22 with coefficient 0.5 ⇒ a_22 = a_2,-2 = 0.25 (Y_{l,-m} = (-1)^m conj Y_lm); a_00 = 1
+    assert alm[lm_index(0, 0)].real == pytest.approx(1.0, rel=2e-2)
+    assert alm[lm_index(2, 2)].real == pytest.approx(0.25, rel=2e-2)
+    for name in ("alm", "alm_sigma", "constrained", "map", "map_sigma", "power_spectrum"):
+        assert name in ds and "units" in ds[name].attrs
+    assert ds.attrs["method"] == method and ds.attrs["lmax"] == 6
+    assert "odd l+m" in ds.attrs["null_space"]
+    assert ds.attrs["truth_mode_correlation"] > 0.99
+    assert int(ds["constrained"].sel(l=2, m=1).values) == 0  # odd l+m invisible at tilt 0
+
+
+def test_analytic_refuses_tilt_and_points_to_regularized(tmp_path):
+    path = tmp_path / "t.zarr"
+    run("simulate", "--out", str(path), "--tilt", "30", *SMALL)
+    r = run("invert", str(path), "--method", "analytic", "--out", str(tmp_path / "m.zarr"), ok=False)
+    assert r.exit_code != 0 and "regularized" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "m.zarr").exists()
+
+
+def test_lmax_beyond_resolution_and_non_products(ylm_product, tmp_path):
+    _, path = ylm_product
+    r = run("invert", str(path), "--lmax", "150", "--out", str(tmp_path / "m.zarr"), ok=False)
+    assert r.exit_code != 0 and "lmax" in r.output
+    xr.Dataset({"a": ("x", [1.0])}).to_zarr(tmp_path / "other.zarr", zarr_format=3, consolidated=False)
+    r = run("invert", str(tmp_path / "other.zarr"), ok=False)
+    assert r.exit_code != 0 and "not a technomap spectrogram" in r.output
+    r = run("invert", str(tmp_path / "missing.zarr"), ok=False)
+    assert r.exit_code != 0 and "does not exist" in r.output

@@ -1,0 +1,89 @@
+"""Map products: an :class:`~workers.inversion.InversionResult` as an xarray Dataset (pure coder).
+
+Layout (``technomap_product = "map"``)
+    ``alm(l, m)``            complex a_lm (NaN where |m| > l, and for unconstrained analytic modes)
+    ``alm_sigma(l, m)``      posterior (regularized) or propagated (analytic) σ of a_lm
+    ``constrained(l, m)``    1 where the data constrain the mode, 0 in the null space
+    ``map(lat, lon)``        Σ a_lm Y_lm [power sr⁻¹]
+    ``map_sigma(lat, lon)``  pixel σ of the map (from the posterior covariance when available)
+    ``power_spectrum(harmonic, frequency)``  |P̃(mΩ, Δf)|² (paper Fig. 5)
+    attrs                    method, regularization value and name, lmax, conventions, the null
+                             space of this configuration, truth metrics when a truth was given.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import xarray as xr
+
+from .harmonics import lm_arrays
+
+CONVENTIONS = ("Y_lm as paper Eq. 11 with the Condon-Shortley phase (= scipy.special.sph_harm_y(l, m, "
+               "pi/2 - lat, lon)); map = sum a_lm Y_lm in power units per steradian; a_{l,-m} = "
+               "(-1)^m conj(a_lm); frequency = fractional offset, positive = blueshift")
+
+
+def _lm_grid(values, lmax, fill=np.nan, dtype=float):
+    l, m = lm_arrays(lmax)
+    out = np.full((lmax + 1, 2 * lmax + 1), fill, dtype=dtype)
+    out[l, m + lmax] = values
+    return out
+
+
+def null_space_description(tilt_rad: float, method: str) -> str:
+    """The modes this configuration cannot constrain (paper Sec. 3; facts.md null space)."""
+    if method == "analytic" or abs(math.sin(tilt_rad)) < 1e-9:
+        return "all odd l+m (axis perpendicular to the line of sight: north-south degeneracy)"
+    return "m = 0 with odd l (the equal-Doppler limb points are related by a half-turn)"
+
+
+def map_dataset(result, *, n_lat: int = 181, n_lon: int = 360, freqs=None, tilt: float = 0.0,
+                power_unit: str = "1", attrs: dict | None = None) -> xr.Dataset:
+    """Encode an inversion result with its map on an n_lat × n_lon grid (cell centres)."""
+    lmax = result.lmax
+    lat = np.linspace(-90, 90, n_lat)
+    lon = -180 + 360 * (np.arange(n_lon) + 0.5) / n_lon
+    lat_r, lon_r = np.radians(lat), np.radians(lon)
+    the_map = result.map(lat_r, lon_r)
+    if result.covariance is not None:
+        from .inversion.kernels import real_basis_maps
+
+        B = real_basis_maps(lmax, lat_r, lon_r).reshape(result.covariance.shape[0], -1)
+        var = np.sum(B * (result.covariance @ B), axis=0)  # b_pᵀ C b_p per pixel, one BLAS product
+        sigma = np.sqrt(np.maximum(var, 0.0)).reshape(n_lat, n_lon)
+    else:
+        from .harmonics import legendre_rings
+
+        s2 = np.where(np.isfinite(result.alm_sigma), result.alm_sigma, 0.0) ** 2
+        lam = legendre_rings(lmax, lat_r)  # |Y_lm| depends on latitude only
+        sigma = np.broadcast_to(np.sqrt((s2[:, None] * lam ** 2).sum(0))[:, None], (n_lat, n_lon)).copy()
+    alm_units = f"{power_unit} sr-1"
+    harm = np.asarray(result.harmonics)
+    ps_freq = freqs.centers if freqs is not None else np.arange(result.power_spectrum.shape[1], dtype=float)
+    ds = xr.Dataset(
+        {"alm": (("l", "m"), _lm_grid(result.alm, lmax, np.nan + 0j, complex), {"units": alm_units}),
+         "alm_sigma": (("l", "m"), _lm_grid(result.alm_sigma, lmax), {"units": alm_units}),
+         "constrained": (("l", "m"), _lm_grid(result.constrained.astype(np.int8), lmax, -1, np.int8),
+                         {"units": "1", "long_name": "1 constrained, 0 null space, -1 |m| > l"}),
+         "map": (("lat", "lon"), the_map, {"units": alm_units}),
+         "map_sigma": (("lat", "lon"), sigma, {"units": alm_units}),
+         "power_spectrum": (("harmonic", "frequency"), np.asarray(result.power_spectrum, float),
+                            {"units": f"({power_unit})2", "long_name": "|P~(m Omega, df)|^2"})},
+        coords={"l": ("l", np.arange(lmax + 1), {"units": "1"}),
+                "m": ("m", np.arange(-lmax, lmax + 1), {"units": "1"}),
+                "lat": ("lat", lat, {"units": "deg"}), "lon": ("lon", lon, {"units": "deg"}),
+                "harmonic": ("harmonic", harm, {"units": "1", "long_name": "m (multiple of the rotation rate)"}),
+                "frequency": ("frequency", ps_freq, {"units": "1"})},
+        attrs={"technomap_product": "map", "product_version": 1, "method": result.method, "lmax": lmax,
+               "regularization": float(result.regularization), "regularization_name": result.regularization_name,
+               "conventions": CONVENTIONS, "null_space": null_space_description(tilt, result.method),
+               "n_constrained": int(np.count_nonzero(result.constrained)), **(attrs or {})})
+    return ds
+
+
+def alm_from_dataset(ds: xr.Dataset) -> np.ndarray:
+    """Packed complex a_lm back from a map product (inverse of the ``alm`` encoding)."""
+    lmax = int(ds.attrs["lmax"])
+    l, m = lm_arrays(lmax)
+    return np.asarray(ds["alm"].values)[l, m + lmax]
