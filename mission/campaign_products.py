@@ -45,15 +45,15 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
     return stack, times, plan.rest, planet, sigma, phase0
 
 
-def finish_products(plan: CampaignPlan, store: str, plots: bool = True) -> list[str]:
-    """Invert the stack (if the inversion is available) and write plots; return report lines."""
+def finish_products(plan: CampaignPlan, store: str, plots: bool = True, client=None) -> list[str]:
+    """Invert (stack, or per-block normal equations on ``client``) and write plots; report lines."""
     lines = []
     try:
         from .mapping import invert_to_store
     except ImportError:  # inversion not built in this checkout
         invert_to_store = None
     if invert_to_store is not None:
-        lines += invert_to_store(plan, store)
+        lines += invert_to_store(plan, store, client)
     if plots:
         lines += write_plots(plan, store)
     lines.append(f"products: {os.path.abspath(store)} (groups: stack, stack_uncorrected"

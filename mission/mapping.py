@@ -68,9 +68,22 @@ def invert_spectrogram_product(path, *, lmax=20, method="regularized", out="map.
     return lines
 
 
-def invert_to_store(plan, store) -> list[str]:
-    """Invert a campaign's Doppler-corrected stack into the store's ``map`` group (+ PNG)."""
+def varying_geometry(plan) -> bool:
+    """True when the axis orientation changes through the campaign (e.g. Earth from the Moon)."""
+    tilt = np.concatenate([b.tilt for b in plan.blocks])
+    az = np.concatenate([b.azimuth for b in plan.blocks])
+    return bool(np.ptp(tilt) > 1e-6 or np.ptp(az) > 1e-6)
+
+
+def invert_to_store(plan, store, client=None) -> list[str]:
+    """Invert a campaign into the store's ``map`` group (+ PNG).
+
+    Fixed geometry: the Doppler-corrected stack is inverted. Varying geometry (Moon): the
+    per-block normal equations, each with its own axis and phase, are reduced on Dask
+    (``client``) and solved, so no averaging of the geometry is needed.
+    """
     from workers.inversion import invert
+    from workers.inversion.regularized import result_from_posterior
     from workers.map_product import map_dataset
 
     from .campaign_products import stack_inputs
@@ -79,19 +92,31 @@ def invert_to_store(plan, store) -> list[str]:
     lmax = plan.spec.inversion.lmax
     method = plan.spec.inversion.method
     good = np.all(np.isfinite(power), axis=1)
-    if method == "analytic" and not good.all():
+    if method == "analytic" and (not good.all() or abs(planet.tilt) > 1e-9):
         method = "regularized"
-    noise = None if plan.noise_convention == "none" else np.where(good[:, None], sigma[:, None], np.inf) * np.ones_like(power)
-    data = np.where(good[:, None], power, np.nan)
-    kw = {"noise_sigma": noise} if noise is not None else {}
-    if method == "regularized":
-        kw["mask"] = good
-    result = invert(data if method == "regularized" else power, times, freqs, planet, plan.model, lmax,
-                    method=method, phase0=phase0, **kw)
+    if varying_geometry(plan) and client is not None:
+        from workers.inversion import response_kernel
+
+        from .runner import reduce_normal_equations
+
+        ne = reduce_normal_equations(plan, store, client)
+        post = ne.solve()
+        kernel = response_kernel(lmax, planet, plan.model, freqs, phase0=phase0)
+        result = result_from_posterior(post, kernel)
+        method = "regularized (per-block geometry)"
+    else:
+        noise = None if plan.noise_convention == "none" else np.where(good[:, None], sigma[:, None], np.inf) * np.ones_like(power)
+        data = np.where(good[:, None], power, np.nan)
+        kw = {"noise_sigma": noise} if noise is not None else {}
+        if method == "regularized":
+            kw["mask"] = good
+        result = invert(data if method == "regularized" else power, times, freqs, planet, plan.model, lmax,
+                        method=method, phase0=phase0, **kw)
     mds = map_dataset(result, freqs=freqs, tilt=planet.tilt,
                       power_unit="population" if plan.spec.transmitters.catalog == "cities" else "1",
                       attrs={"tilt_deg": math.degrees(planet.tilt), "n_blocks": plan.n_blocks})
-    lines = [f"map: {method} inversion of the stack, lmax {lmax}, {mds.attrs['n_constrained']} constrained modes, "
+    source = "per-block normal equations" if method.endswith("geometry)") else "the stack"
+    lines = [f"map: {method} inversion of {source}, lmax {lmax}, {mds.attrs['n_constrained']} constrained modes, "
              f"null space: {mds.attrs['null_space']}"]
     try:
         from workers.blocks import cached_catalog

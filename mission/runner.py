@@ -236,3 +236,60 @@ def store_status(store: str) -> tuple[int, int]:
         raise ValueError(f"store: {store} is not a campaign store")
     done = cs.read_done(store)
     return int(done.sum()), int(done.size)
+
+
+def normal_equations_partial(store: str, block: int, lmax: int, rest_args: tuple, model_spec: tuple,
+                             planet_args: tuple, segment_s: float, noise_known: bool):
+    """Dask task: the normal equations AᵀWA, AᵀWd of one Doppler-corrected block.
+
+    The block is cut into segments of at most ``segment_s`` with their own axis (θ, φ) and
+    rotation phase, so a geometry that changes through the campaign (Earth seen from the
+    Moon) is modelled sample by sample rather than averaged into a stack.
+    """
+    from workers.emission import make_model
+    from workers.geometry import Planet
+    from workers.grids import FrequencyGrid, TimeGrid
+    from workers.inversion import NormalEquations, response_kernel
+    from workers.stacking import correct_rows
+
+    rest = FrequencyGrid(*rest_args)
+    model = make_model(model_spec[0], **model_spec[1])
+    radius, period = planet_args
+    omega = 2 * math.pi / period
+    blk = cs.read_block(store, block)
+    rows = correct_rows(blk["power"], blk["freq_start"], rest.step, blk["beta"], rest)
+    t = blk["time"]
+    step = float(t[1] - t[0]) if t.size > 1 else period / 1200
+    n_seg = max(1, int(segment_s // step))
+    ne = NormalEquations(lmax)
+    for i in range(0, t.size, n_seg):
+        sl = slice(i, min(t.size, i + n_seg))
+        mid = (sl.start + sl.stop - 1) // 2
+        planet = Planet(radius, period, float(blk["tilt"][mid]), float(blk["azimuth"][mid]))
+        phase0 = float(blk["psi"][mid] - omega * t[mid])
+        kernel = response_kernel(lmax, planet, model, rest, phase0=phase0)
+        times = TimeGrid(float(t[sl.start] - step / 2), step, sl.stop - sl.start)
+        sigma = blk["noise_sigma"] if noise_known else None
+        ne.add_block(rows[sl], times, kernel, noise_sigma=sigma)
+    return ne
+
+
+def reduce_normal_equations(plan: CampaignPlan, store: str, client, segment_s: float = 3 * 3600.0):
+    """Sum the per-block normal equations on Dask (tree-free: accumulated as they finish)."""
+    from distributed import as_completed
+
+    spec = plan.spec
+    em = spec.emission
+    kw = {"beam_width": math.radians(em.beam_width), "line_sigma": em.line_width}
+    if em.model == "horizon":
+        kw["profile"] = em.beam_profile
+    rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)
+    known = plan.noise_convention != "none"
+    futs = [client.submit(normal_equations_partial, store, b.index, spec.inversion.lmax, rest_args, (em.model, kw),
+                          (plan.planet.radius, plan.planet.period), segment_s, known, pure=False)
+            for b in plan.blocks]
+    total = None
+    for fut in as_completed(futs):
+        ne = fut.result()
+        total = ne if total is None else total + ne
+    return total

@@ -95,10 +95,10 @@ def run(spec, out, scheduler, n_workers, plots):
             res = run_blocks(p, out, client, on_progress=progress)
         click.echo(f"blocks: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s)")
         stack_store(p, out, client)
-    from mission.campaign_products import finish_products
+        from mission.campaign_products import finish_products
 
-    for line in finish_products(p, out, plots=plots):
-        click.echo(line)
+        for line in finish_products(p, out, plots=plots, client=client):
+            click.echo(line)
 
 
 @campaign.command()
@@ -115,10 +115,13 @@ def status(store):
 @campaign.command("invert")
 @click.argument("store", type=click.Path(exists=True, file_okay=False))
 @click.option("--plots/--no-plots", default=True, show_default=True)
+@click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", help="tcp://HOST:8786 (default: embedded LocalCluster).")
 @friendly_errors
-def invert_cmd(store, plots):
+def invert_cmd(store, plots, scheduler):
     """Invert the stacked products of STORE into its ``map`` group."""
     from mission.campaign_products import finish_products, plan_from_store
+    from mission.cluster import dask_client
 
-    for line in finish_products(plan_from_store(store), store, plots=plots):
-        click.echo(line)
+    with dask_client(scheduler) as client:
+        for line in finish_products(plan_from_store(store), store, plots=plots, client=client):
+            click.echo(line)
