@@ -47,6 +47,9 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
 
 def finish_products(plan: CampaignPlan, store: str, plots: bool = True, client=None) -> list[str]:
     """Invert (stack, or per-block normal equations on ``client``) and write plots; report lines."""
+    from workers.campaign_store import normalize_store
+
+    store = normalize_store(store)
     lines = []
     try:
         from .mapping import invert_to_store
@@ -56,9 +59,17 @@ def finish_products(plan: CampaignPlan, store: str, plots: bool = True, client=N
         lines += invert_to_store(plan, store, client)
     if plots:
         lines += write_plots(plan, store)
-    lines.append(f"products: {os.path.abspath(store)} (groups: stack, stack_uncorrected"
+    lines.append(f"products: {store if '://' in store else os.path.abspath(store)} (groups: stack, stack_uncorrected"
                  f"{', map' if invert_to_store else ''})")
     return lines
+
+
+def plot_base(store: str) -> str:
+    """PNGs go beside a local store, or into the working directory for a remote URL."""
+    store = store.rstrip("/")
+    if "://" in store:
+        return os.path.abspath(os.path.splitext(store.rsplit("/", 1)[-1])[0])
+    return os.path.splitext(os.path.abspath(store))[0]
 
 
 def write_plots(plan: CampaignPlan, store: str) -> list[str]:
@@ -66,7 +77,7 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
 
     from workers.plots.spectrogram import plot_spectrogram
 
-    base = os.path.splitext(os.path.abspath(store.rstrip("/")))[0]
+    base = plot_base(store)
     out = []
     for group in ("stack", "stack_uncorrected"):
         ds = xr.open_zarr(store, group=group, consolidated=False).load()

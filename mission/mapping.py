@@ -131,6 +131,8 @@ def invert_to_store(plan, store, client=None) -> list[str]:
     except ValueError:
         pass
     mds.to_zarr(store, group="map", mode="w", zarr_format=3, consolidated=False)
-    base = os.path.splitext(os.path.abspath(store.rstrip("/")))[0]
+    from .campaign_products import plot_base
+
+    base = plot_base(store)
     _plots(mds, f"{base}_map.png", None, lines, f"{plan.spec.name}: {method} map, l <= {lmax}")
     return lines

@@ -115,7 +115,7 @@ def template_dataset(plan: CampaignPlan):
 
 def prepare_store(plan: CampaignPlan, store: str) -> np.ndarray:
     """Create the template or check an existing store; return the ``done`` flags."""
-    store = os.fspath(store)
+    store = cs.normalize_store(os.fspath(store))
     if os.path.exists(store) or ("://" in store and _remote_exists(store)):
         try:
             attrs = cs.store_attrs(store)
@@ -153,6 +153,7 @@ def run_blocks(plan: CampaignPlan, store: str, client, *, on_progress=None, canc
     from distributed import as_completed
 
     t_start = time.perf_counter()
+    store = cs.normalize_store(store)
     done = prepare_store(plan, store)
     todo = [b for b in plan.blocks if not done[b.index]]
     skipped = [b.index for b in plan.blocks if done[b.index]]
@@ -203,6 +204,7 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
 
     from workers.stacking import add_partials, finish
 
+    store = cs.normalize_store(store)
     if n_phase is None:
         n_phase = max(8, int(round(plan.fold_period_s / plan.time_step)))
     rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)

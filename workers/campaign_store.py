@@ -27,6 +27,12 @@ import numpy as np
 PRODUCT = "campaign"
 
 
+def normalize_store(store) -> str:
+    """``file://`` URLs become plain paths (atomic template, local plots); other URLs stay."""
+    store = str(store)
+    return store[len("file://"):] if store.startswith("file://") else store
+
+
 def _open(store, path, mode="r"):
     import zarr
 
