@@ -1,0 +1,41 @@
+"""``technomap serve``: the campaign service (FastAPI under uvicorn) with its job queue."""
+from __future__ import annotations
+
+import click
+
+
+@click.command()
+@click.option("--host", default=None, help="Address to bind [default: 127.0.0.1]; anything else needs a token.")
+@click.option("--port", default=None, type=click.IntRange(0, 65535), help="TCP port [default: 8000].")
+@click.option("--data", default=None, type=click.Path(file_okay=False), help="Data root: jobs.sqlite and jobs/<id>/ "
+              "[default: ./technomap-data].")
+@click.option("--scheduler", default=None, help="Dask scheduler tcp://HOST:8786 [default: an embedded LocalCluster].")
+@click.option("--workers", "n_workers", default=None, type=click.IntRange(1, 64), help="Embedded LocalCluster workers.")
+@click.option("--max-jobs", default=None, type=click.IntRange(1, 64), help="Jobs running at once [default: 2].")
+def serve(host, port, data, scheduler, n_workers, max_jobs):
+    """Serve the HTTP API, the job queue and the dashboard at http://HOST:PORT/ (API docs at /docs).
+
+    Every option also reads TECHNOMAP_<OPTION> from the environment (e.g. TECHNOMAP_DATA);
+    the bearer token comes from TECHNOMAP_TOKEN or the file named by TECHNOMAP_TOKEN_FILE.
+    Jobs left running by a killed service resume on the next start.
+    """
+    import uvicorn
+    from pydantic import ValidationError
+
+    from mission.service.app import create_app
+    from mission.service.settings import Settings
+    from mission.spec import format_errors
+
+    given = {"host": host, "port": port, "data": data, "scheduler": scheduler, "n_workers": n_workers,
+             "max_jobs": max_jobs}
+    try:
+        settings = Settings(**{k: v for k, v in given.items() if v is not None})
+    except ValidationError as exc:
+        for line in format_errors(exc):
+            click.echo(f"technomap serve: {line.removeprefix('<root>: ')}", err=True)
+        raise click.exceptions.Exit(2)
+    click.echo(f"technomap service on http://{settings.host}:{settings.port}/ (data {settings.data_root}, "
+               f"dask {settings.scheduler or 'embedded LocalCluster'}, token {'required' if settings.token else 'off'})",
+               err=True)
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info",
+                timeout_graceful_shutdown=30)

@@ -1,0 +1,350 @@
+"""``create_app(settings)``: the FastAPI application of the campaign service.
+
+The app holds no global state: the settings, the job store, the Dask client and the queue
+are built in the lifespan, kept on ``app.state`` and handed to the routes through
+dependencies (``get_settings``, ``get_store``, ``get_queue``, ``get_client``), which tests
+may swap with ``app.dependency_overrides``. Routes that touch SQLite, zarr, Dask or the
+planner are plain ``def`` functions, so Starlette runs them in its worker threads, never on
+the event loop.
+"""
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import contextvars
+import importlib.util
+import json
+import logging
+import os
+import uuid
+from pathlib import Path
+from typing import Any, Literal
+
+from fastapi import APIRouter, Body, Depends, FastAPI, HTTPException, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, Field
+
+from .jobs import Job, JobStore, State
+from .queue import STORE_NAME, JobQueue, job_store_path
+from .security import BodySizeLimit, Rejected, check_job_id, job_dir, require_token, under_root
+from .settings import Settings
+
+log = logging.getLogger("technomap.service")
+STATIC = Path(__file__).parent / "static"
+#: store groups offered as netCDF downloads (when present)
+PRODUCT_GROUPS = ("stack", "stack_uncorrected", "map")
+
+
+# -- dependencies ---------------------------------------------------------------------------------
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_store(request: Request) -> JobStore:
+    return request.app.state.store
+
+
+def get_queue(request: Request) -> JobQueue:
+    return request.app.state.queue
+
+
+def get_client(request: Request):
+    return request.app.state.client
+
+
+def _job_or_404(store: JobStore, job_id: str) -> Job:
+    job = store.get(check_job_id(job_id))
+    if job is None:
+        raise HTTPException(404, "no such job")
+    return job
+
+
+# -- models ---------------------------------------------------------------------------------------
+class Product(BaseModel):
+    name: str = Field(description="file name to download")
+    kind: Literal["netcdf", "png"]
+    group: str | None = Field(None, description="store group a netCDF product is converted from")
+    url: str = Field(description="download URL (relative to the service)")
+    media_type: str
+
+
+class Health(BaseModel):
+    status: Literal["ok", "degraded"]
+    version: str
+    dask: dict[str, Any]
+    jobs: dict[str, int]
+    running: list[str]
+
+
+# -- products ---------------------------------------------------------------------------------------
+def netcdf_engine() -> str:
+    """The best installed netCDF writer: netCDF4, h5netcdf, else scipy (netCDF3)."""
+    for module, engine in (("netCDF4", "netcdf4"), ("h5netcdf", "h5netcdf")):
+        if importlib.util.find_spec(module) is not None:
+            return engine
+    return "scipy"
+
+
+def _netcdf_safe(ds):
+    """A copy every netCDF engine can write: complex split into ``_real``/``_imag``, plain attrs."""
+    import numpy as np
+
+    def attrs(a: dict) -> dict:
+        out = {}
+        for k, v in a.items():
+            if v is None:
+                continue
+            if isinstance(v, (bool, np.bool_)):
+                v = int(v)
+            elif isinstance(v, (dict, list, tuple)) and not (isinstance(v, (list, tuple)) and v and
+                                                              all(isinstance(x, (int, float)) for x in v)):
+                v = json.dumps(v)
+            out[k] = v
+        return out
+
+    ds = ds.copy()
+    for name in list(ds.variables):
+        var = ds[name]
+        if np.iscomplexobj(var.values):
+            if name in ds.coords:
+                ds = ds.drop_vars(name)
+                continue
+            ds[f"{name}_real"] = var.real.assign_attrs(attrs(var.attrs))
+            ds[f"{name}_imag"] = var.imag.assign_attrs(attrs(var.attrs))
+            ds = ds.drop_vars(name)
+    for name in ds.variables:
+        ds[name].attrs = attrs(ds[name].attrs)
+        ds[name].encoding = {}
+    ds.attrs = attrs(ds.attrs)
+    return ds
+
+
+def group_netcdf(store: Path, group: str, dest: Path) -> Path:
+    """Convert one store group to netCDF at ``dest`` (cached until the group is rewritten)."""
+    import xarray as xr
+
+    meta = store / group / "zarr.json"
+    if dest.exists() and dest.stat().st_mtime_ns >= meta.stat().st_mtime_ns:
+        return dest
+    dest.parent.mkdir(exist_ok=True)
+    with xr.open_zarr(store, group=group, consolidated=False) as src:
+        ds = _netcdf_safe(src.load())
+    tmp = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.tmp")
+    engine = netcdf_engine()
+    try:
+        ds.to_netcdf(tmp, engine=engine, format="NETCDF3_64BIT" if engine == "scipy" else None)
+        os.replace(tmp, dest)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return dest
+
+
+def list_products(root: Path, job_id: str) -> list[Product]:
+    folder = job_dir(root, job_id)
+    store = folder / STORE_NAME
+    out = []
+    for group in PRODUCT_GROUPS:
+        if (store / group / "zarr.json").is_file():
+            out.append(Product(name=f"{group}.nc", kind="netcdf", group=group, media_type="application/x-netcdf",
+                               url=f"/jobs/{job_id}/products/{group}.nc"))
+    for png in sorted(folder.glob("campaign_*.png")):
+        out.append(Product(name=png.name, kind="png", media_type="image/png", url=f"/jobs/{job_id}/products/{png.name}"))
+    return out
+
+
+# -- routes -----------------------------------------------------------------------------------------
+public = APIRouter()
+api = APIRouter(dependencies=[Depends(require_token)])
+
+
+@public.get("/health", response_model=Health, tags=["service"])
+def health(request: Request, store: JobStore = Depends(get_store), queue: JobQueue = Depends(get_queue)):
+    """Liveness and a summary: Dask scheduler and workers, jobs per state."""
+    from importlib.metadata import version
+
+    client = request.app.state.client
+    try:
+        info = client.scheduler_info(n_workers=-1)
+        dask = {"scheduler": info.get("address"), "workers": len(info.get("workers", {})), "status": client.status}
+        status = "ok" if dask["workers"] else "degraded"
+    except Exception as exc:  # noqa: BLE001
+        dask, status = {"status": "unreachable", "error": f"{type(exc).__name__}: {exc}"}, "degraded"
+    return Health(status=status, version=version("technomap"), dask=dask, jobs=store.counts(), running=queue.running())
+
+
+@public.get("/", include_in_schema=False)
+def dashboard():
+    return FileResponse(STATIC / "index.html", media_type="text/html")
+
+
+@api.post("/campaigns", response_model=Job, status_code=201, tags=["jobs"],
+          responses={413: {"description": "campaign or request too large"},
+                     422: {"description": "invalid spec: one 'field.path: message' per error"},
+                     429: {"description": "queue full"}})
+def submit_campaign(spec: dict[str, Any] = Body(..., description="a campaign spec (see the CampaignSpec schema)"),
+                    priority: int = Query(0, ge=-100, le=100, description="higher runs first; FIFO within a priority"),
+                    queue: JobQueue = Depends(get_queue)):
+    """Validate, plan and queue a campaign; return the job (poll ``/jobs/{id}``)."""
+    return queue.submit(spec, priority)
+
+
+@api.get("/campaigns/example", tags=["jobs"])
+def example_campaign(observer: Literal["ground", "moon", "distant"] = "distant") -> dict[str, Any]:
+    """A small valid spec (the same as ``technomap campaign example --format json``)."""
+    from mission.spec import dump_spec, example_spec
+
+    return json.loads(dump_spec(example_spec(observer), "json"))
+
+
+@api.get("/jobs", response_model=list[Job], tags=["jobs"])
+def list_jobs(state: State | None = None, limit: int = Query(100, ge=1, le=1000), offset: int = Query(0, ge=0, le=10**9),
+              store: JobStore = Depends(get_store)):
+    """Jobs, newest first."""
+    return store.list(state, limit, offset)
+
+
+@api.get("/jobs/{job_id}", response_model=Job, tags=["jobs"], responses={404: {"description": "no such job"}})
+def get_job(job_id: str, store: JobStore = Depends(get_store)):
+    """State, progress (blocks done/total), timings and error text of one job."""
+    return _job_or_404(store, job_id)
+
+
+@api.post("/jobs/{job_id}/cancel", response_model=Job, tags=["jobs"],
+          responses={404: {"description": "no such job"}, 409: {"description": "the job already finished"}})
+def cancel_job(job_id: str, store: JobStore = Depends(get_store), queue: JobQueue = Depends(get_queue)):
+    """Cancel a queued or running job: its pending Dask tasks are dropped and it ends ``cancelled``."""
+    job = _job_or_404(store, job_id)
+    if job.state in ("done", "failed"):
+        raise HTTPException(409, f"job already {job.state}")
+    return queue.cancel(job_id)
+
+
+@api.get("/jobs/{job_id}/products", response_model=list[Product], tags=["products"],
+         responses={404: {"description": "no such job"}})
+def get_products(job_id: str, settings: Settings = Depends(get_settings), store: JobStore = Depends(get_store)):
+    """Products written so far: store groups as netCDF (converted on demand) and the plots as PNG."""
+    _job_or_404(store, job_id)
+    return list_products(settings.data_root, job_id)
+
+
+@api.get("/jobs/{job_id}/products/{name}", tags=["products"],
+         responses={200: {"content": {"application/x-netcdf": {}, "image/png": {}}},
+                    404: {"description": "no such job or product"}, 409: {"description": "product being written"}})
+def download_product(job_id: str, name: str, settings: Settings = Depends(get_settings),
+                     store: JobStore = Depends(get_store)):
+    """Download one product listed by ``/jobs/{id}/products`` (any other name is 404)."""
+    _job_or_404(store, job_id)
+    root = settings.data_root
+    offered = {p.name: p for p in list_products(root, job_id)}
+    product = offered.get(name)
+    if product is None:
+        raise HTTPException(404, "no such product")
+    if product.kind == "png":
+        return FileResponse(under_root(root, "jobs", job_id, name), media_type=product.media_type)
+    dest = under_root(root, "jobs", job_id, "products", name)
+    try:
+        group_netcdf(under_root(root, "jobs", job_id, STORE_NAME), product.group, dest)
+    except (OSError, ValueError, KeyError) as exc:
+        raise HTTPException(409, f"product {name} is being written; retry ({type(exc).__name__})") from None
+    return FileResponse(dest, media_type=product.media_type, filename=f"{job_id}_{name}")
+
+
+@api.get("/telescopes", tags=["catalogs"])
+def list_telescopes() -> list[dict[str, Any]]:
+    """The telescope catalogue (every value with its source)."""
+    from mission.catalogs import telescopes
+
+    return [t.to_dict() for t in telescopes()]
+
+
+@api.get("/targets", tags=["catalogs"])
+def list_targets() -> list[dict[str, Any]]:
+    """The target catalogue (every value with its source)."""
+    from mission.catalogs import targets
+
+    return [t.to_dict() for t in targets()]
+
+
+# -- the app ------------------------------------------------------------------------------------------
+@contextlib.asynccontextmanager
+async def lifespan(app: FastAPI):
+    """Open the job store, connect to Dask (off the event loop), start the queue; undo on exit."""
+    from mission.cluster import dask_client
+
+    settings: Settings = app.state.settings
+    root = settings.data_root
+    (root / "jobs").mkdir(parents=True, exist_ok=True)
+    store = JobStore(root / "jobs.sqlite")
+    stack = contextlib.ExitStack()
+    # the client's context manager sets a context variable: enter and exit it in one Context
+    ctx = contextvars.copy_context()
+
+    def in_ctx(fn, *args):
+        return asyncio.get_running_loop().run_in_executor(None, ctx.run, fn, *args)
+
+    try:
+        client = await in_ctx(stack.enter_context, dask_client(settings.scheduler, settings.n_workers))
+        queue = JobQueue(store, root, client, settings)
+        app.state.store, app.state.client, app.state.queue = store, client, queue
+        await asyncio.to_thread(queue.start)
+        log.info("technomap service: data %s, dask %s", root, client.scheduler.address)
+        yield
+        await asyncio.to_thread(queue.stop)
+    finally:
+        await in_ctx(stack.close)
+        store.close()
+
+
+def _rejected(request: Request, exc: Rejected):
+    return JSONResponse({"detail": exc.lines}, status_code=exc.status)
+
+
+def _invalid_request(request: Request, exc: RequestValidationError):
+    """FastAPI's own 422s in the spec's format: one ``where.field: message`` line per error."""
+    lines = []
+    for err in exc.errors():
+        loc = [str(p) for p in err.get("loc", ())]
+        if loc[:1] == ["body"]:
+            loc = loc[1:]
+        lines.append(f"{'.'.join(loc) or '<root>'}: {err.get('msg', 'invalid')}")
+    return JSONResponse({"detail": lines}, status_code=422)
+
+
+def _openapi(app: FastAPI):
+    """The OpenAPI document, with the CampaignSpec JSON Schema as the body of ``POST /campaigns``."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    from mission.spec import CampaignSpec
+
+    doc = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    spec_schema = CampaignSpec.model_json_schema(ref_template="#/components/schemas/{model}")
+    schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+    for name, sub in spec_schema.pop("$defs", {}).items():
+        schemas.setdefault(name, sub)
+    schemas["CampaignSpec"] = spec_schema
+    body = doc["paths"]["/campaigns"]["post"]["requestBody"]
+    body["content"]["application/json"]["schema"] = {"$ref": "#/components/schemas/CampaignSpec"}
+    app.openapi_schema = doc
+    return doc
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the service for ``settings`` (default: from the environment)."""
+    from importlib.metadata import version
+
+    settings = settings or Settings()
+    app = FastAPI(title="technomap campaign service", version=version("technomap"), lifespan=lifespan,
+                  description="Submit rotational-Doppler-cartography campaigns, follow their jobs, download "
+                              "products. Send `Authorization: Bearer <token>` when the service has a token.")
+    app.state.settings = settings
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_request_bytes)
+    app.add_exception_handler(Rejected, _rejected)
+    app.add_exception_handler(RequestValidationError, _invalid_request)
+    app.include_router(public)
+    app.include_router(api)
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    app.openapi = lambda: _openapi(app)
+    return app

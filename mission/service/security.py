@@ -1,0 +1,174 @@
+"""What the service accepts: bearer token, opaque ids, safe paths, size limits, spec policy.
+
+* **Token.** When the settings hold a token (always, if the service binds anything but
+  loopback; see :mod:`.settings`), every API route except ``/health``, ``/docs`` and the
+  dashboard's static files needs ``Authorization: Bearer <token>``; otherwise 401.
+* **Ids.** Job ids are ``uuid4().hex``; anything else is 404 before any lookup.
+* **Paths.** A product name must be one the listing offers (a fixed set of names built by the
+  service) and its file must resolve under the data root; anything else is 404. No path
+  from a request is ever joined to the filesystem unchecked.
+* **Sizes.** Request bodies above ``max_request_bytes`` get 413 (checked on the declared
+  ``Content-Length`` and while streaming). Campaigns above ``max_blocks`` blocks or
+  ``max_pixels`` pixels get 413, first from an estimate before planning (so huge specs do not
+  tie up a thread), then from the plan itself.
+* **No code.** Specs are JSON validated by :func:`mission.spec.parse_spec`; nothing is
+  unpickled or evaluated. ``transmitters.catalog: csv`` names a file on the *server*, so the
+  service refuses it (422).
+"""
+from __future__ import annotations
+
+import hmac
+import math
+import re
+import uuid
+from pathlib import Path
+
+from fastapi import Depends, HTTPException, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from starlette.responses import JSONResponse
+
+_JOB_ID = re.compile(r"^[0-9a-f]{32}$")
+_bearer = HTTPBearer(auto_error=False, description="the service token (TECHNOMAP_TOKEN)")
+
+
+class Rejected(Exception):
+    """A submission the service will not run: HTTP ``status`` and ``path: message`` lines."""
+
+    def __init__(self, status: int, lines: list[str]):
+        self.status, self.lines = status, lines
+        super().__init__("; ".join(lines))
+
+
+# -- token ----------------------------------------------------------------------------------
+def require_token(request: Request, credentials: HTTPAuthorizationCredentials | None = Depends(_bearer)) -> None:
+    """FastAPI dependency: 401 unless the request carries the configured bearer token."""
+    expected = request.app.state.settings.token_value
+    if expected is None:
+        return
+    if credentials is None or credentials.scheme.lower() != "bearer":
+        raise HTTPException(401, "missing bearer token (Authorization: Bearer <token>)",
+                            headers={"WWW-Authenticate": "Bearer"})
+    if not hmac.compare_digest(credentials.credentials.encode(), expected.encode()):
+        raise HTTPException(401, "wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
+
+
+# -- ids and paths ----------------------------------------------------------------------------
+def new_job_id() -> str:
+    """An opaque, unguessable job id (uuid4, 32 hex digits)."""
+    return uuid.uuid4().hex
+
+
+def check_job_id(job_id: str) -> str:
+    if not _JOB_ID.fullmatch(job_id):
+        raise HTTPException(404, "no such job")
+    return job_id
+
+
+def job_dir(root: Path, job_id: str) -> Path:
+    """``<data>/jobs/<id>`` for a well-formed id (checked again after resolving)."""
+    return under_root(root, "jobs", check_job_id(job_id))
+
+
+def under_root(root: Path, *parts: str) -> Path:
+    """``root/parts...`` resolved, or 404 if the result leaves ``root`` (``..``, symlinks, absolute)."""
+    root = Path(root).resolve()
+    path = root.joinpath(*parts).resolve()
+    if not path.is_relative_to(root) or path == root:
+        raise HTTPException(404, "no such product")
+    return path
+
+
+# -- request size -----------------------------------------------------------------------------
+class BodySizeLimit:
+    """ASGI middleware: 413 for bodies larger than ``max_bytes`` (declared or streamed)."""
+
+    def __init__(self, app, max_bytes: int):
+        self.app, self.max_bytes = app, max_bytes
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        for key, value in scope.get("headers", ()):
+            if key == b"content-length":
+                try:
+                    declared = int(value)
+                except ValueError:
+                    return await self._reject(scope, receive, send, 400, "bad Content-Length")
+                if declared > self.max_bytes:
+                    return await self._reject(scope, receive, send, 413, self._message())
+        seen = 0
+        started = False
+
+        async def counting_receive():
+            nonlocal seen
+            msg = await receive()
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > self.max_bytes:
+                    raise _TooLarge()
+            return msg
+
+        async def tracking_send(msg):
+            nonlocal started
+            if msg["type"] == "http.response.start":
+                started = True
+            await send(msg)
+
+        try:
+            await self.app(scope, counting_receive, tracking_send)
+        except _TooLarge:
+            if not started:
+                await JSONResponse({"detail": self._message()}, 413)(scope, receive, send)
+
+    def _message(self) -> str:
+        return f"request body larger than {self.max_bytes} bytes"
+
+    async def _reject(self, scope, receive, send, status, detail):
+        await JSONResponse({"detail": detail}, status)(scope, receive, send)
+
+
+class _TooLarge(Exception):
+    pass
+
+
+# -- spec policy and campaign size ----------------------------------------------------------------
+def check_spec_policy(spec) -> None:
+    """422 for specs that would make the server read its own files."""
+    tx = spec.transmitters
+    lines = []
+    if tx.catalog == "csv":
+        lines.append("transmitters.catalog: 'csv' reads a file on the server and is not accepted by the service; "
+                     "use 'cities' or 'ylm'")
+    if tx.csv_path is not None:
+        lines.append("transmitters.csv_path: server-side paths are not accepted by the service; remove the field")
+    if lines:
+        raise Rejected(422, lines)
+
+
+def estimate_size(spec) -> tuple[int, int | None]:
+    """Lower bounds on (blocks, pixels) from the spec alone, before the (slower) planning.
+
+    Moon and distant observers have fixed-length blocks, so the bound is tight (the planner
+    only widens the band); a ground campaign's windows depend on the sky, so its pixels are
+    left to the plan (``None``), and its blocks are bounded by the nights requested.
+    """
+    obs = spec.observation
+    if spec.observer.kind == "ground":
+        return obs.nights, None
+    period_s = (spec.target.planet.rotation_period * 3600.0 if spec.observer.kind == "distant"
+                else 86164.0905)  # the Moon watches Earth
+    step = obs.time_step if obs.time_step is not None else period_s / 1200.0
+    n_time = math.floor(obs.block_duration * 3600.0 / step + 1e-9)
+    return obs.nights, obs.nights * n_time * obs.channels
+
+
+def check_size(blocks: int, pixels: int | None, settings, estimated: bool) -> None:
+    """413 when a campaign exceeds the service's limits."""
+    how = "at least " if estimated else ""
+    if blocks > settings.max_blocks:
+        raise Rejected(413, [f"observation.nights: campaign has {how}{blocks} blocks, more than this service's limit "
+                             f"of {settings.max_blocks}; split it into smaller campaigns"])
+    if pixels is not None and pixels > settings.max_pixels:
+        raise Rejected(413, [f"observation: campaign has {how}{pixels:,} pixels (blocks x samples x channels), more "
+                             f"than this service's limit of {settings.max_pixels:,}; reduce nights, channels or "
+                             "time resolution"])

@@ -1,0 +1,73 @@
+"""Service settings: environment variables ``TECHNOMAP_*``, overridden by ``technomap serve`` options.
+
+The bearer token comes from ``TECHNOMAP_TOKEN`` or from the file named by
+``TECHNOMAP_TOKEN_FILE`` (e.g. a Docker or Kubernetes secret). Binding anything but a loopback
+address without a token is refused: constructing :class:`Settings` raises.
+"""
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+
+from pydantic import Field, SecretStr, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+#: tokens shorter than this are refused (a guessable token is no protection)
+MIN_TOKEN_CHARS = 16
+
+
+def is_loopback(host: str) -> bool:
+    """True for ``localhost`` and loopback IP addresses (127.0.0.0/8, ::1)."""
+    if host.strip().lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+class Settings(BaseSettings):
+    """Configuration of one service process (immutable once the app is built)."""
+
+    model_config = SettingsConfigDict(env_prefix="TECHNOMAP_", extra="ignore", frozen=True)
+
+    host: str = Field("127.0.0.1", description="address to bind; anything but loopback needs a token")
+    port: int = Field(8000, ge=0, le=65535, description="TCP port")
+    data: Path = Field(Path("technomap-data"), description="data root: jobs.sqlite and jobs/<id>/campaign.zarr")
+    scheduler: str | None = Field(None, description="Dask scheduler address (default: an embedded LocalCluster)")
+    n_workers: int = Field(2, ge=1, le=64, description="workers of the embedded LocalCluster")
+    token: SecretStr | None = Field(None, description="bearer token (env TECHNOMAP_TOKEN)")
+    token_file: Path | None = Field(None, description="file holding the bearer token (env TECHNOMAP_TOKEN_FILE)")
+    max_jobs: int = Field(2, ge=1, le=64, description="jobs running at once (more wait in the queue)")
+    max_queued: int = Field(1000, ge=1, description="jobs waiting at once; more get 429")
+    batch: int = Field(64, ge=1, le=4096, description="blocks in flight per job on the scheduler")
+    max_request_bytes: int = Field(1_000_000, ge=1024, description="largest request body [bytes]; more get 413")
+    max_pixels: int = Field(500_000_000, ge=1, description="largest campaign, blocks x samples x channels; more get 413")
+    max_blocks: int = Field(2000, ge=1, description="most blocks (nights) per campaign; more get 413")
+
+    @model_validator(mode="after")
+    def _token(self):
+        if self.token is None and self.token_file is not None:
+            try:
+                text = Path(self.token_file).read_text().strip()
+            except OSError as exc:
+                raise ValueError(f"token_file: cannot read {self.token_file}: {exc.strerror}") from None
+            if not text:
+                raise ValueError(f"token_file: {self.token_file} is empty")
+            object.__setattr__(self, "token", SecretStr(text))
+        if self.token is not None and len(self.token.get_secret_value()) < MIN_TOKEN_CHARS:
+            raise ValueError(f"token: shorter than {MIN_TOKEN_CHARS} characters; use e.g. "
+                             "`python -c 'import secrets; print(secrets.token_urlsafe(32))'`")
+        if self.token is None and not is_loopback(self.host):
+            raise ValueError(f"host: binding {self.host} exposes the service beyond this machine; set a bearer "
+                             "token in TECHNOMAP_TOKEN or TECHNOMAP_TOKEN_FILE, or bind 127.0.0.1")
+        return self
+
+    @property
+    def token_value(self) -> str | None:
+        return self.token.get_secret_value() if self.token is not None else None
+
+    @property
+    def data_root(self) -> Path:
+        """The data root as an absolute, resolved path (every download must stay under it)."""
+        return Path(self.data).expanduser().resolve()
