@@ -1,0 +1,30 @@
+"""``technomap paper``: regenerate every figure of the paper and a report of its numbers."""
+from __future__ import annotations
+
+import time
+
+import click
+
+from .params import friendly_errors
+
+
+@click.command()
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Output directory for the figures, report.md and report.json (created if missing).")
+@click.option("--quick", is_flag=True,
+              help="Reduced run for tests: 240 x 120 pixels, lmax 8 (the quoted numbers are unchanged).")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Noise seed (>= 0).")
+@friendly_errors
+def paper(out_dir, quick, seed):
+    """Reproduce the paper end to end: Figs. 1-7, two figures beyond it (8a, 8b) and a report.
+
+    The report (DIR/report.md, with the same numbers in DIR/report.json) sets every number
+    the paper quotes beside technomap's value, flags and explains the disagreements, and
+    gives the reconstructions' correlations with the catalogue truth.
+    """
+    from mission.paper import PaperConfig, run_paper
+
+    config = PaperConfig.quick_run(seed=seed) if quick else PaperConfig(seed=seed)
+    t = time.perf_counter()
+    run_paper(out_dir, config, log=click.echo)
+    click.echo(f"done in {time.perf_counter() - t:.1f} s")
