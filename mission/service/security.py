@@ -145,30 +145,31 @@ def check_spec_policy(spec) -> None:
         raise Rejected(422, lines)
 
 
-def estimate_size(spec) -> tuple[int, int | None]:
-    """Lower bounds on (blocks, pixels) from the spec alone, before the (slower) planning.
+def estimate_size(spec) -> tuple[int, float]:
+    """Bounds on (blocks, pixels) from the spec alone, before the (slower) planning.
 
-    Moon and distant observers have fixed-length blocks, so the bound is tight (the planner
-    only widens the band); a ground campaign's windows depend on the sky, so its pixels are
-    left to the plan (``None``), and its blocks are bounded by the nights requested.
+    Moon and distant observers have fixed-length blocks, so ``nights x samples x channels``
+    is a lower bound (the planner only widens the band). A ground campaign's windows depend
+    on the sky; its bound is one 24-hour night at the requested resolution (the planner
+    allocates the samples of every window before it can check the total, so a time step too
+    fine for even one night is refused here). Floats: a tiny ``time_step`` gives ``inf``.
     """
     obs = spec.observation
-    if spec.observer.kind == "ground":
-        return obs.nights, None
-    period_s = (spec.target.planet.rotation_period * 3600.0 if spec.observer.kind == "distant"
-                else 86164.0905)  # the Moon watches Earth
+    kind = spec.observer.kind
+    period_s = spec.target.planet.rotation_period * 3600.0 if kind == "distant" else 86164.0905
     step = obs.time_step if obs.time_step is not None else period_s / 1200.0
-    n_time = math.floor(obs.block_duration * 3600.0 / step + 1e-9)
-    return obs.nights, obs.nights * n_time * obs.channels
+    if kind == "ground":
+        return obs.nights, 86400.0 / step * obs.channels
+    return obs.nights, obs.nights * math.floor(min(obs.block_duration * 3600.0 / step, 1e300) + 1e-9) * obs.channels
 
 
-def check_size(blocks: int, pixels: int | None, settings, estimated: bool) -> None:
+def check_size(blocks: int, pixels: float, settings, estimated: bool) -> None:
     """413 when a campaign exceeds the service's limits."""
-    how = "at least " if estimated else ""
+    how = "an estimated " if estimated else ""
     if blocks > settings.max_blocks:
         raise Rejected(413, [f"observation.nights: campaign has {how}{blocks} blocks, more than this service's limit "
                              f"of {settings.max_blocks}; split it into smaller campaigns"])
-    if pixels is not None and pixels > settings.max_pixels:
-        raise Rejected(413, [f"observation: campaign has {how}{pixels:,} pixels (blocks x samples x channels), more "
+    if not pixels <= settings.max_pixels:  # also catches inf and nan
+        raise Rejected(413, [f"observation: campaign has {how}{pixels:.3g} pixels (blocks x samples x channels), more "
                              f"than this service's limit of {settings.max_pixels:,}; reduce nights, channels or "
                              "time resolution"])

@@ -1,0 +1,16 @@
+# One image for the api, the Dask scheduler and the Dask workers (they must share the code:
+# workers unpickle mission.runner tasks and import workers.*). Build from the repo root:
+#   docker build -f deploy/Dockerfile -t technomap:latest .
+FROM python:3.11-slim
+ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 MPLBACKEND=Agg
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY mission ./mission
+COPY workers ./workers
+RUN pip install --no-cache-dir -e .
+RUN useradd --create-home --uid 1000 technomap && mkdir -p /data && chown technomap /data
+USER technomap
+VOLUME /data
+EXPOSE 8000 8786
+# the api; compose/Kubernetes override the command for the scheduler and the workers
+CMD ["technomap", "serve", "--host", "0.0.0.0", "--port", "8000", "--data", "/data", "--scheduler", "tcp://scheduler:8786"]

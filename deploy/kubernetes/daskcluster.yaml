@@ -1,0 +1,45 @@
+# A Dask cluster run by the Dask Kubernetes operator (https://kubernetes.dask.org):
+#   helm install --repo https://helm.dask.org --create-namespace -n dask-operator dask-operator dask-kubernetes-operator
+#   kubectl apply -f deploy/kubernetes/
+# The operator creates the Service "technomap-scheduler" (port 8786) the workers and the api use.
+apiVersion: kubernetes.dask.org/v1
+kind: DaskCluster
+metadata:
+  name: technomap
+spec:
+  worker:
+    replicas: 2
+    spec:
+      containers:
+        - name: worker
+          image: technomap:latest
+          imagePullPolicy: IfNotPresent
+          args: ["dask", "worker", "tcp://technomap-scheduler:8786", "--nthreads", "1", "--name", "$(DASK_WORKER_NAME)"]
+          resources:
+            requests: {cpu: "1", memory: 2Gi}
+            limits: {memory: 4Gi}
+          volumeMounts:
+            - {name: data, mountPath: /data}
+      volumes:
+        - name: data
+          persistentVolumeClaim: {claimName: technomap-data}
+  scheduler:
+    spec:
+      containers:
+        - name: scheduler
+          image: technomap:latest
+          imagePullPolicy: IfNotPresent
+          args: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786"]
+          ports:
+            - {name: tcp-comm, containerPort: 8786, protocol: TCP}
+          readinessProbe:
+            tcpSocket: {port: tcp-comm}
+            initialDelaySeconds: 5
+            periodSeconds: 10
+    service:
+      type: ClusterIP
+      selector:
+        dask.org/cluster-name: technomap
+        dask.org/component: scheduler
+      ports:
+        - {name: tcp-comm, protocol: TCP, port: 8786, targetPort: tcp-comm}

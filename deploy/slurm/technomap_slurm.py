@@ -1,0 +1,58 @@
+"""Run the technomap service against Dask workers submitted as SLURM jobs (dask-jobqueue).
+
+Run it on a login node (or in a long-running allocation) with the data root on a shared
+filesystem that the compute nodes mount at the same path:
+
+    pip install dask-jobqueue
+    export TECHNOMAP_TOKEN_FILE=$HOME/.technomap-token      # the api binds 0.0.0.0 below
+    python deploy/slurm/technomap_slurm.py --data /shared/technomap --jobs 2 --queue normal
+
+The scheduler runs in this process (``dask scheduler --host 0.0.0.0 --port 8786``, as in the
+other deployments); each SLURM job runs one single-threaded worker (``--nthreads 1``,
+dask-jobqueue writes that command line into the job script: print it with ``--dry-run``).
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+
+#: the same command line as deploy/docker-compose.yml and the tests (tests/test_service_support.py)
+API_CMD = "technomap serve --host {host} --port {port} --data {data} --scheduler {scheduler}"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", required=True, help="data root on a filesystem shared with the compute nodes")
+    p.add_argument("--jobs", type=int, default=2, help="SLURM jobs, one worker each")
+    p.add_argument("--queue", default=None, help="SLURM partition")
+    p.add_argument("--account", default=None)
+    p.add_argument("--walltime", default="08:00:00")
+    p.add_argument("--memory", default="4GB")
+    p.add_argument("--port", type=int, default=8000, help="api port")
+    p.add_argument("--dry-run", action="store_true", help="print the worker job script and the api command")
+    args = p.parse_args(argv)
+
+    from dask_jobqueue import SLURMCluster
+
+    cluster = SLURMCluster(
+        cores=1, processes=1,  # one process with one thread per job: dask worker ... --nthreads 1
+        memory=args.memory, walltime=args.walltime, queue=args.queue, account=args.account,
+        scheduler_options={"host": "0.0.0.0", "port": 8786},  # dask scheduler --host 0.0.0.0 --port 8786
+        job_extra_directives=["--output=technomap-worker-%j.log"],
+        job_script_prologue=["export MPLBACKEND=Agg"],
+    )
+    api = API_CMD.format(host="0.0.0.0", port=args.port, data=args.data, scheduler=cluster.scheduler_address)
+    if args.dry_run:
+        print(cluster.job_script())
+        print(api)
+        cluster.close()
+        return 0
+    cluster.scale(jobs=args.jobs)
+    try:
+        return subprocess.call(api.split())
+    finally:
+        cluster.close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
