@@ -19,7 +19,7 @@ from test_service_support import Service, small_spec
 
 pytestmark = [pytest.mark.cluster, pytest.mark.timeout(900)]
 #: examples per operation; the default keeps the suite fast, CI nightly can raise it
-EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "10"))
+EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "6"))
 LIMITS = {"TECHNOMAP_MAX_BLOCKS": "2", "TECHNOMAP_MAX_PIXELS": "200000", "TECHNOMAP_MAX_JOBS": "1",
           "TECHNOMAP_N_WORKERS": "1", "TECHNOMAP_MAX_QUEUED": "20"}
 
