@@ -79,6 +79,17 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
 
     base = plot_base(store)
     out = []
+    from workers.campaign_store import read_block
+
+    blk = read_block(store, 0)  # one observed block, with its orbital drift, as recorded
+    freq = blk["freq_start"] + plan.rest.step * (np.arange(blk["power"].shape[1]) + 0.5)
+    view = xr.Dataset({"power": (("time", "frequency"), blk["power"])},
+                      coords={"time": blk["time"] - blk["time"][0] + plan.time_step / 2, "frequency": freq},
+                      attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
+    path = f"{base}_spectrogram.png"
+    plot_spectrogram(view, path, title=f"{plan.spec.name}: block 0 as observed (carries the orbital drift)",
+                     log=plan.noise_convention == "none")
+    out.append(f"wrote {path}")
     for group in ("stack", "stack_uncorrected"):
         ds = xr.open_zarr(store, group=group, consolidated=False).load()
         hours = ds.phase.values / plan.planet.omega / 3600.0

@@ -225,9 +225,12 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
                         ra_deg=ra, dec_deg=dec, distance_m=dist,
                         telescope=telescope.name if telescope else None, f0_hz=obs.f0 * 1e9,
                         fold_period_s=planet.period if kind != "moon" else 24.8412 * 3600.0)
+    sizes = [int(math.floor((b - a).sec / step + 1e-9)) for a, b in windows]
+    if sum(max(n, 0) for n in sizes) * (rest.n + 64) > MAX_PIXELS:  # before any array is allocated
+        raise PlanError(f"observation: campaign too large ({sum(sizes)} samples x {rest.n} channels > "
+                        f"{MAX_PIXELS:.0e} pixels); reduce nights, channels or resolution (time_step)")
     blocks = []
-    for a, b in windows:
-        n = int(math.floor((b - a).sec / step + 1e-9))
+    for (a, b), n in zip(windows, sizes):
         if n < 1:
             continue
         t0 = (a - start).sec
@@ -238,9 +241,6 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
         raise PlanError("observation: the campaign has no observable time (every window is shorter than one "
                         f"time step of {step:g} s); lower observation.time_step or add nights")
     n_max = max(b[1] for b in blocks)
-    if len(blocks) * n_max * (rest.n + 64) > MAX_PIXELS:
-        raise PlanError(f"observation: campaign too large ({len(blocks)} blocks x {n_max} samples x "
-                        f"{rest.n} channels > {MAX_PIXELS:.0e} pixels); reduce nights, channels or resolution")
     all_mjd = np.concatenate([b[3] for b in blocks])
     times_all = Time(all_mjd, format="mjd", scale="utc")
     # --- Doppler terms and geometry per sample ----------------------------------------

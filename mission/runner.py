@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 import os
 import threading
 import time
@@ -184,48 +185,76 @@ class CampaignCancelled(RuntimeError):
     pass
 
 
-def stack_partial(store: str, block: int, n_phase: int, rest_args: tuple, correct: bool = True):
-    """Dask task: the Doppler-corrected (or not), phase-folded partial sums of one block."""
+def stack_partial(store: str, block: int, n_phase: int, rest_args: tuple):
+    """Dask task: phase-folded partial sums of one block, Doppler-corrected and uncorrected.
+
+    Both come from a single read of the block. Returns {"stack": (Σwx, Σw, n),
+    "stack_uncorrected": (...)}.
+    """
     from workers.grids import FrequencyGrid
     from workers.stacking import correct_rows, fold
 
     rest = FrequencyGrid(*rest_args)
     blk = cs.read_block(store, block)
-    beta = blk["beta"] if correct else np.zeros_like(blk["beta"])
-    rows = correct_rows(blk["power"], blk["freq_start"], rest.step, beta, rest)
     w = 1.0 / blk["noise_sigma"] ** 2 if blk["noise_sigma"] > 0 else 1.0
-    return fold(rows, blk["fold_phase"], w, n_phase)
+    out = {}
+    for group, beta in (("stack", blk["beta"]), ("stack_uncorrected", np.zeros_like(blk["beta"]))):
+        rows = correct_rows(blk["power"], blk["freq_start"], rest.step, beta, rest)
+        out[group] = fold(rows, blk["fold_phase"], w, n_phase)
+    return out
+
+
+def add_stack_partials(a: dict, b: dict) -> dict:
+    """Sum two per-block partial-sum dicts (associative, so a tree reduction is valid)."""
+    from workers.stacking import add_partials
+
+    return {k: add_partials(a[k], b[k]) for k in a}
+
+
+def tree_reduce(client, futures, combine):
+    """Reduce ``futures`` pairwise on the cluster in a fixed (block-order) tree.
+
+    The pairing never depends on completion order, so floating-point sums — and every
+    product built from them — are bitwise reproducible. Intermediates are released as soon
+    as their parent has been computed; only the total reaches the client.
+    """
+    level = list(futures)
+    del futures
+    if not level:
+        return None
+    while len(level) > 1:
+        nxt = [client.submit(combine, level[i], level[i + 1], pure=False) for i in range(0, len(level) - 1, 2)]
+        if len(level) % 2:
+            nxt.append(level[-1])
+        level = nxt
+    return level[0].result()
 
 
 def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = None) -> dict:
     """Reduce the corrected and uncorrected stacks across blocks on Dask; write the groups."""
     import xarray as xr
-    from distributed import as_completed
 
-    from workers.stacking import add_partials, finish
+    from workers.stacking import finish
 
     store = cs.normalize_store(store)
     if n_phase is None:
         n_phase = max(8, int(round(plan.fold_period_s / plan.time_step)))
     rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)
+    futs = [client.submit(stack_partial, store, b.index, n_phase, rest_args, pure=False) for b in plan.blocks]
+    total = tree_reduce(client, futs, add_stack_partials)
     out = {}
-    for correct, group in ((True, "stack"), (False, "stack_uncorrected")):
-        futs = [client.submit(stack_partial, store, b.index, n_phase, rest_args, correct, pure=False)
-                for b in plan.blocks]
-        acc = None
-        for fut in as_completed(futs):
-            part = fut.result()
-            acc = part if acc is None else add_partials(acc, part)
-        stack, weight, coverage = finish(acc)
-        phase = (np.arange(n_phase) + 0.5) * 2 * np.pi / n_phase
-        unit = "population" if plan.spec.transmitters.catalog == "cities" else "1"
+    unit = "population" if plan.spec.transmitters.catalog == "cities" else "1"
+    phase = (np.arange(n_phase) + 0.5) * 2 * np.pi / n_phase
+    for group in ("stack", "stack_uncorrected"):
+        stack, weight, coverage = finish(total[group])
         ds = xr.Dataset(
             {"stack": (("phase", "frequency"), stack, {"units": unit, "long_name": "phase-folded stack"}),
              "weight": (("phase",), weight, {"units": f"({unit})^-2", "long_name": "sum of inverse noise variances"}),
              "coverage": (("phase",), coverage, {"units": "1", "long_name": "rows stacked per phase bin"})},
             coords={"phase": ("phase", phase, {"units": "rad"}),
                     "frequency": ("frequency", plan.rest.centers, {"units": "1", "long_name": "rest-frame fractional offset"})},
-            attrs={"doppler_corrected": int(correct), "n_blocks": plan.n_blocks, "fold_period_s": plan.fold_period_s})
+            attrs={"doppler_corrected": int(group == "stack"), "n_blocks": plan.n_blocks,
+                   "fold_period_s": plan.fold_period_s})
         ds.to_zarr(store, group=group, mode="w", zarr_format=3, consolidated=False)
         out[group] = ds
     return out
@@ -277,9 +306,7 @@ def normal_equations_partial(store: str, block: int, lmax: int, rest_args: tuple
 
 
 def reduce_normal_equations(plan: CampaignPlan, store: str, client, segment_s: float = 3 * 3600.0):
-    """Sum the per-block normal equations on Dask (tree-free: accumulated as they finish)."""
-    from distributed import as_completed
-
+    """Sum the per-block normal equations on Dask (pairwise on the workers)."""
     spec = plan.spec
     em = spec.emission
     kw = {"beam_width": math.radians(em.beam_width), "line_sigma": em.line_width}
@@ -290,8 +317,4 @@ def reduce_normal_equations(plan: CampaignPlan, store: str, client, segment_s: f
     futs = [client.submit(normal_equations_partial, store, b.index, spec.inversion.lmax, rest_args, (em.model, kw),
                           (plan.planet.radius, plan.planet.period), segment_s, known, pure=False)
             for b in plan.blocks]
-    total = None
-    for fut in as_completed(futs):
-        ne = fut.result()
-        total = ne if total is None else total + ne
-    return total
+    return tree_reduce(client, futs, operator.add)

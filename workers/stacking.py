@@ -28,19 +28,25 @@ def correct_rows(power: np.ndarray, freq_start: float, channel_width: float, bet
 
     Returns (n, rest.n). Rows with NaN stay NaN. Power falling outside the rest band is
     dropped (the band must be wide enough; the planner makes it so).
+
+    Notes
+    -----
+    A rest edge r maps to the observed position (1 + β) r + β, i.e. to the fractional
+    index q = ((1 + β) r + β − e₀)/Δ on the observed channel lattice; the cumulative power
+    there is C[⌊q⌋] + (q − ⌊q⌋)·row[⌊q⌋] (constant density inside a channel). All rows are
+    handled at once with one cumulative sum and one gather.
     """
     power = np.asarray(power, float)
     n, n_obs = power.shape
-    edges = freq_start + channel_width * np.arange(n_obs + 1)
-    out = np.full((n, rest.n), np.nan)
-    r_edges = rest.edges
-    for i in range(n):
-        row = power[i]
-        if not np.all(np.isfinite(row)):
-            continue
-        x = (edges - beta[i]) / (1.0 + beta[i])
-        cum = np.concatenate([[0.0], np.cumsum(row)])
-        out[i] = np.diff(np.interp(r_edges, x, cum))
+    beta = np.asarray(beta, float)[:, None]
+    q = ((1.0 + beta) * rest.edges[None, :] + beta - freq_start) / channel_width  # (n, n_rest+1)
+    j0 = np.clip(np.floor(q).astype(np.int64), 0, n_obs - 1)
+    frac = np.clip(q - j0, 0.0, 1.0)
+    cum = np.concatenate([np.zeros((n, 1)), np.cumsum(power, axis=1)], axis=1)
+    rows = np.arange(n)[:, None]
+    at_edges = cum[rows, j0] + frac * power[rows, j0]
+    out = np.diff(at_edges, axis=1)
+    out[~np.all(np.isfinite(power), axis=1)] = np.nan
     return out
 
 
