@@ -1,0 +1,285 @@
+"""Trade-study specification: a base campaign plus the axes to sweep (pydantic v2, JSON Schema).
+
+A study answers "which telescope, how many nights and which EIRP recover a map of a given
+quality for a given target?". It is a :class:`~mission.spec.CampaignSpec` (``base``) and a
+set of axes (:class:`StudyAxes`); every point of their Cartesian product is one campaign
+(:meth:`StudySpec.point_spec`). Axis values use the same units and quantity strings as the
+campaign fields they set:
+
+=================== ============================================ =========================
+axis                sets                                          values
+=================== ============================================ =========================
+``telescope``       ``observer.telescope``                        catalogue names or telescopes
+``target``          ``target.name``                               catalogue target names
+``distance``        ``target.distance``                           [pc] (``"10 lyr"`` accepted)
+``nights``          ``observation.nights``                        ground: nights; else blocks
+``eirp_per_person`` ``noise.eirp_per_person`` (clears eirp_total) [W per unit source power]
+``eirp_total``      ``noise.eirp_total`` (clears eirp_per_person) [W]
+``tilt``            ``target.planet.tilt``                        [deg]
+``emission``        ``emission.model``                            horizon | gaussian | delta
+``seed``            ``seed`` (noise replicates)                   integers
+=================== ============================================ =========================
+
+``replicates: N`` is shorthand for ``axes.seed = [base.seed, …, base.seed + N − 1]``. The
+grid's dimensions are the swept axes in the order above, then ``replicate`` (always present,
+length 1 when no seed is swept): the study store has one dimension per swept axis.
+
+Validation happens before anything runs: every single axis value is applied to ``base`` and
+validated as a campaign, so an error names its field path (``axes.telescope.1: unknown
+telescope 'Foo' ...``). The JSON Schema is ``schemas/study.schema.json``
+(``python -m mission.schemas``).
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from typing import Annotated, Any, Iterator, Literal, Union
+
+from pydantic import Field, ValidationError, model_validator
+from pydantic_core import InitErrorDetails, PydanticCustomError
+
+from .spec import (Q, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSpec, EmissionSpec, InversionSpec, NoiseSpec, ObservationSpec,
+                   ObserverSpec, PlanetSpec, TargetSpec, TelescopeSpec, _Model)
+
+#: axis names in grid order (``replicate``, from ``seed``, is always the last dimension)
+AXES = ("telescope", "target", "distance", "nights", "eirp_per_person", "eirp_total", "tilt", "emission", "seed")
+#: units of the numeric axes (stored as the ``units`` attribute of the study store's coordinates)
+AXIS_UNITS = {"telescope": "1", "target": "1", "distance": "pc", "nights": "1", "eirp_per_person": "W",
+              "eirp_total": "W", "tilt": "deg", "emission": "1", "seed": "1"}
+#: largest grid a study may have (plannable in memory; see mission.study_runner for execution)
+MAX_POINTS = 100_000
+
+_Nights = Annotated[int, Field(ge=1, le=3650)]
+_Seed = Annotated[int, Field(ge=0, le=2**63 - 1)]
+
+
+def _axis(description: str):
+    return Field(None, min_length=1, max_length=10_000, description=description)
+
+
+def axis_label(name: str, value) -> Any:
+    """A printable, hashable label of one axis value (a telescope's name, a number, ...)."""
+    if isinstance(value, TelescopeSpec):
+        return value.name
+    if isinstance(value, dict) and "name" in value:
+        return value["name"]
+    return value
+
+
+def _apply(data: dict, axis: str, value) -> dict:
+    """Set one axis value in a campaign dict (``CampaignSpec.model_dump(mode='json')``)."""
+    if isinstance(value, TelescopeSpec):
+        value = value.model_dump(mode="json")
+    if axis == "telescope":
+        data["observer"]["telescope"] = value
+    elif axis == "target":
+        data["target"]["name"] = value
+    elif axis == "distance":
+        data["target"]["distance"] = value
+    elif axis == "nights":
+        data["observation"]["nights"] = value
+    elif axis in ("eirp_per_person", "eirp_total"):
+        other = "eirp_total" if axis == "eirp_per_person" else "eirp_per_person"
+        data["noise"][axis], data["noise"][other] = value, None
+    elif axis == "tilt":
+        data["target"]["planet"]["tilt"] = value
+    elif axis == "emission":
+        data["emission"]["model"] = value
+    elif axis in ("seed", "replicate"):
+        data["seed"] = value
+    else:
+        raise ValueError(f"axis: unknown axis {axis!r}; one of {AXES}")
+    return data
+
+
+def _raise(errors: list, title: str) -> None:
+    if errors:
+        raise ValidationError.from_exception_data(title, [
+            InitErrorDetails(type=PydanticCustomError("study", msg), loc=loc, input=None) for loc, msg in errors])
+
+
+class StudyAxes(_Model):
+    """Values to sweep; an axis left out (null) keeps the base campaign's value."""
+
+    telescope: list[Union[str, TelescopeSpec]] | None = _axis(
+        "catalogue telescope names (see `technomap telescopes`) or user-defined telescopes; the SEFD enters the "
+        "link budget (ground observers also take their site and elevation limit)")
+    target: list[str] | None = _axis("catalogue target names (see `technomap targets`); exclusive with distance")
+    distance: list[Q("pc", "target distance", gt=0, le=1e6)] | None = _axis("target distances; exclusive with target")
+    nights: list[_Nights] | None = _axis("observation.nights values (ground: nights; moon/distant: blocks)")
+    eirp_per_person: list[Q("W", "EIRP per unit source power", gt=0)] | None = _axis(
+        "noise.eirp_per_person values (needs base.noise.kind 'link_budget')")
+    eirp_total: list[Q("W", "total EIRP of all transmitters", gt=0)] | None = _axis(
+        "noise.eirp_total values (needs base.noise.kind 'link_budget'); exclusive with eirp_per_person")
+    tilt: list[Q("deg", "axis polar angle θ", ge=0, le=180)] | None = _axis("target.planet.tilt values")
+    emission: list[Literal["horizon", "gaussian", "delta"]] | None = _axis("emission.model values")
+    seed: list[_Seed] | None = _axis("noise seeds (replicates); or use the study's 'replicates'")
+
+    @model_validator(mode="after")
+    def _exclusive_and_unique(self):
+        errors = []
+        for a, b in (("target", "distance"), ("eirp_per_person", "eirp_total")):
+            if getattr(self, a) is not None and getattr(self, b) is not None:
+                errors.append(((b,), f"sweep either '{a}' or '{b}', not both"))
+        for name in AXES:
+            vals = getattr(self, name)
+            if vals is None:
+                continue
+            labels = [axis_label(name, v) for v in vals]
+            dup = sorted({x for x in labels if labels.count(x) > 1}, key=str)
+            if dup:
+                errors.append(((name,), f"duplicate values {dup!r}; list each value once"))
+        _raise(errors, "StudyAxes")
+        return self
+
+
+class MetricsSpec(_Model):
+    """How the map quality of each grid point is measured (workers.study_metrics)."""
+
+    top_n: int = Field(10, ge=1, le=100, description="number of brightest true population centres to look for [1]")
+    match_radius: Q("deg", "radius within which a centre counts as recovered (default 180/lmax)", gt=0, le=180) | None = None
+    peak_significance: float = Field(2.0, ge=0, le=100, description="a recovered maximum must exceed the map mean by "
+                                                                    "this many posterior σ [1]")
+    grid_lat: int | None = Field(None, ge=8, le=720, description="latitude cells of the metric grid (default "
+                                                                 "max(36, 6 lmax)); longitude has twice as many [1]")
+
+
+class OutputSpec(_Model):
+    """What the study store keeps besides the metrics."""
+
+    maps: bool = Field(False, description="also store every recovered map and its σ map (one chunk per point)")
+    map_lat: int = Field(45, ge=8, le=361, description="latitude cells of the stored maps; longitude has twice as many")
+
+
+class StudySpec(_Model):
+    """A trade study: ``base`` campaign × ``axes``; every grid point is a campaign."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    name: str = Field("study", min_length=1, max_length=200)
+    base: CampaignSpec = Field(description="the campaign every grid point starts from")
+    axes: StudyAxes = StudyAxes()
+    replicates: int | None = Field(None, ge=1, le=10_000, description="noise replicates: seeds base.seed + 0..N-1 "
+                                                                      "(alternative to axes.seed)")
+    noise_scale: Literal["estimated", "known"] = Field(
+        "estimated", description="'estimated': the radiometer sigma sets the weights and the evidence fits the noise "
+                                 "scale, so the band-limited model's truncation error at high SNR does not make the fit "
+                                 "overfit; 'known': sigma is taken as exact, as `technomap campaign` inverts")
+    metrics: MetricsSpec = MetricsSpec()
+    outputs: OutputSpec = OutputSpec()
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        errors = []
+        base, axes = self.base, self.axes
+        if self.replicates is not None and axes.seed is not None:
+            errors.append((("replicates",), "give either 'replicates' or 'axes.seed', not both"))
+        if base.noise.kind not in ("link_budget", "snr"):
+            errors.append((("base", "noise", "kind"), f"a study measures map quality against noise: use 'link_budget' "
+                                                      f"or 'snr', got {base.noise.kind!r}"))
+        if base.inversion.method != "regularized":
+            errors.append((("base", "inversion", "method"), "a study inverts with the cached normal equations of the "
+                                                            f"regularized solver: set 'regularized', got {base.inversion.method!r}"))
+        for name in ("telescope", "eirp_per_person", "eirp_total"):
+            if getattr(axes, name) is not None and base.noise.kind != "link_budget":
+                errors.append((("axes", name), f"sweeping {name} needs base.noise.kind 'link_budget' (the SEFD and EIRP "
+                                               f"enter only through the link budget), got {base.noise.kind!r}"))
+        if errors:
+            _raise(errors, "StudySpec")
+        base_data = base.model_dump(mode="json")
+        for name in AXES:
+            for i, v in enumerate(getattr(axes, name) or ()):
+                try:
+                    CampaignSpec.model_validate(_apply(json.loads(json.dumps(base_data)), name, v))
+                except ValidationError as exc:
+                    for err in exc.errors():
+                        where = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
+                        msg = err["msg"].removeprefix("Value error, ")
+                        errors.append((("axes", name, i), f"{axis_label(name, v)!r} gives an invalid campaign: "
+                                                          f"{where or '<root>'}: {msg}"))
+        if self.n_points > MAX_POINTS:
+            errors.append((("axes",), f"the grid has {self.n_points} points > {MAX_POINTS}; sweep fewer values or "
+                                      "split the study"))
+        _raise(errors, "StudySpec")
+        return self
+
+    # --- the grid -------------------------------------------------------------------------
+    def seeds(self) -> list[int]:
+        if self.axes.seed is not None:
+            return list(self.axes.seed)
+        return [self.base.seed + i for i in range(self.replicates or 1)]
+
+    def swept(self) -> list[str]:
+        """Swept axis names in grid order (``seed`` excluded: it is the replicate dimension)."""
+        return [a for a in AXES if a != "seed" and getattr(self.axes, a) is not None]
+
+    def dims(self) -> list[tuple[str, list]]:
+        """(dimension name, axis values) of the grid; the last is ``("replicate", seeds)``."""
+        return [(a, list(getattr(self.axes, a))) for a in self.swept()] + [("replicate", self.seeds())]
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(v) for _, v in self.dims())
+
+    @property
+    def n_points(self) -> int:
+        return math.prod(self.shape)
+
+    def point_spec(self, index: tuple[int, ...]) -> CampaignSpec:
+        """The campaign at grid ``index`` (one integer per dimension of :meth:`dims`)."""
+        dims = self.dims()
+        if len(index) != len(dims) or any(not 0 <= i < len(v) for i, (_, v) in zip(index, dims)):
+            raise IndexError(f"index: {index!r} is outside the grid of shape {self.shape}")
+        data = self.base.model_dump(mode="json")
+        for (name, values), i in zip(dims, index):
+            data = _apply(data, "seed" if name == "replicate" else name, values[i])
+        flat = 0
+        for n, i in zip(self.shape, index):
+            flat = flat * n + i
+        data["name"] = f"{self.name}-{flat:06d}"[:200]
+        return CampaignSpec.model_validate(data)
+
+    def iter_points(self) -> Iterator[tuple[int, tuple[int, ...]]]:
+        """(flat index, grid index) of every point, C order."""
+        for flat, idx in enumerate(itertools.product(*(range(n) for n in self.shape))):
+            yield flat, idx
+
+    def labels(self, index: tuple[int, ...]) -> dict[str, Any]:
+        """Axis name → printable value at ``index`` (``seed`` for the replicate)."""
+        out = {}
+        for (name, values), i in zip(self.dims(), index):
+            out["seed" if name == "replicate" else name] = axis_label(name, values[i])
+        return out
+
+    def spec_hash(self) -> str:
+        """SHA-256 of the canonical JSON of the study (identifies a study store)."""
+        canon = json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(canon.encode()).hexdigest()
+
+
+def example_study() -> StudySpec:
+    """A small study that runs in a few minutes on a laptop (two workers).
+
+    Three telescopes of increasing SEFD × two distances × three night counts × three EIRPs ×
+    two noise replicates (108 campaigns) of the paper's cities seen by a distant observer
+    (tilt 20°, so the north–south ambiguity is lifted), l ≤ 8. Points differing only in
+    telescope, EIRP or seed share one noise-free forward product: 3 forward products.
+    """
+    base = CampaignSpec(
+        name="earth-twin", target=TargetSpec(orbit="none", distance=5.0, planet=PlanetSpec(tilt=20.0)),
+        emission=EmissionSpec(model="horizon"),
+        observer=ObserverSpec(kind="distant", telescope="SKA1-Mid"),
+        observation=ObservationSpec(nights=1, time_step=SIDEREAL_DAY_H * 3600 / 240, channels=96, span=1.8e-6, f0=1.42),
+        noise=NoiseSpec(kind="link_budget", eirp_per_person=1e4), seed=1, inversion=InversionSpec(lmax=8))
+    return StudySpec(name="telescope-trade", base=base,
+                     axes=StudyAxes(telescope=["SKA1-Mid", "MeerKAT", "GBT"], distance=[5.0, 10.0], nights=[1, 3, 9],
+                                    eirp_per_person=[1e2, 1e3, 1e4]),
+                     replicates=2)
+
+
+def load_study(path) -> StudySpec:
+    """Read a study spec from a YAML or JSON file; raise :class:`~mission.spec.SpecError`."""
+    from .spec import load_spec
+
+    return load_spec(path, model=StudySpec)
