@@ -94,24 +94,28 @@ def invert_to_store(plan, store, client=None) -> list[str]:
     good = np.all(np.isfinite(power), axis=1)
     if method == "analytic" and (not good.all() or abs(planet.tilt) > 1e-9):
         method = "regularized"
+    known = plan.spec.inversion.noise_scale == "known" and plan.noise_convention != "none"
     if varying_geometry(plan) and client is not None:
         from workers.inversion import response_kernel
 
         from .runner import reduce_normal_equations
 
         ne = reduce_normal_equations(plan, store, client)
-        post = ne.solve()
+        ne.noise_known = known  # block σ set the relative weights; 'estimated' fits their scale
         kernel = response_kernel(lmax, planet, plan.model, freqs, phase0=phase0)
-        result = result_from_posterior(post, kernel)
+        result = result_from_posterior(ne.solve(), kernel)
         method = "regularized (per-block geometry)"
-    else:
-        noise = None if plan.noise_convention == "none" else np.where(good[:, None], sigma[:, None], np.inf) * np.ones_like(power)
+    elif method == "regularized":
+        from workers.inversion import NormalEquations, response_kernel
+
+        kernel = response_kernel(lmax, planet, plan.model, freqs, phase0=phase0)
         data = np.where(good[:, None], power, np.nan)
-        kw = {"noise_sigma": noise} if noise is not None else {}
-        if method == "regularized":
-            kw["mask"] = good
-        result = invert(data if method == "regularized" else power, times, freqs, planet, plan.model, lmax,
-                        method=method, phase0=phase0, **kw)
+        rows_sigma = np.where(good, sigma, 1.0) if plan.noise_convention != "none" else None  # masked rows: any σ
+        ne = NormalEquations(lmax).add_block(data, times, kernel, noise_sigma=rows_sigma, mask=good)
+        ne.noise_known = known
+        result = result_from_posterior(ne.solve(), kernel, data, times, planet, plan.model, mask=good)
+    else:
+        result = invert(power, times, freqs, planet, plan.model, lmax, method=method, phase0=phase0)
     mds = map_dataset(result, freqs=freqs, tilt=planet.tilt,
                       power_unit="population" if plan.spec.transmitters.catalog == "cities" else "1",
                       attrs={"tilt_deg": math.degrees(planet.tilt), "n_blocks": plan.n_blocks})

@@ -315,10 +315,10 @@ def _assign_noise(plan: CampaignPlan, telescope):
         for b in plan.blocks:
             b.noise_sigma = peak / n.snr
         return
+    from workers.blocks import cached_catalog
     from workers.linkbudget import pixel_noise_sigma
-    from workers.transmitters import catalog_from_spec
 
-    total = catalog_from_spec(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population).total_power
+    total = cached_catalog(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population).total_power
     unit_w = n.eirp_per_person if n.eirp_per_person is not None else n.eirp_total / total
     plan.eirp_per_unit_w = unit_w
     dnu = plan.rest.step * plan.f0_hz
@@ -329,13 +329,13 @@ def _assign_noise(plan: CampaignPlan, telescope):
 
 def reference_peak(plan: CampaignPlan) -> float:
     """Brightest pixel of a noise-free rotation at the first block's geometry (SNR convention)."""
+    from workers.blocks import cached_catalog
     from workers.grids import TimeGrid
     from workers.spectrogram import synthesize_catalog
-    from workers.transmitters import catalog_from_spec
 
     b = plan.blocks[0]
     planet = Planet(plan.planet.radius, plan.planet.period, float(np.mean(b.tilt)), float(np.mean(b.azimuth)))
-    tx = catalog_from_spec(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population)
+    tx = cached_catalog(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population)
     n = max(8, int(round(planet.period / plan.time_step)))
     sig = synthesize_catalog(tx, plan.model, planet, TimeGrid.rotations(planet.period, n), plan.rest)
     return float(sig.max())

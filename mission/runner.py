@@ -222,8 +222,13 @@ def tree_reduce(client, futures, combine):
     del futures
     if not level:
         return None
+    depth = 0
     while len(level) > 1:
-        nxt = [client.submit(combine, level[i], level[i + 1], pure=False) for i in range(0, len(level) - 1, 2)]
+        depth += 1
+        # deeper merges outrank the leaves, so pairs merge as soon as both halves exist and
+        # worker memory holds O(workers) partials instead of every finished leaf
+        nxt = [client.submit(combine, level[i], level[i + 1], pure=False, priority=depth)
+               for i in range(0, len(level) - 1, 2)]
         if len(level) % 2:
             nxt.append(level[-1])
         level = nxt

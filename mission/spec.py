@@ -235,6 +235,10 @@ class NoiseSpec(_Model):
 class InversionSpec(_Model):
     lmax: int = Field(20, ge=1, le=60, description="largest spherical-harmonic degree")
     method: Literal["analytic", "regularized"] = "regularized"
+    noise_scale: Literal["estimated", "known"] = Field(
+        "estimated", description="regularized: 'estimated' fits the noise scale by evidence (the per-pixel σ only "
+        "sets relative weights), so structure beyond lmax is absorbed instead of over-fitted at high SNR; "
+        "'known' trusts σ exactly")
 
 
 class CampaignSpec(_Model):
