@@ -83,17 +83,20 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
 
     blk = read_block(store, 0)  # one observed block, with its orbital drift, as recorded
     freq = blk["freq_start"] + plan.rest.step * (np.arange(blk["power"].shape[1]) + 0.5)
-    view = xr.Dataset({"power": (("time", "frequency"), blk["power"])},
+    unit = "population" if plan.spec.transmitters.catalog == "cities" else "1"
+    view = xr.Dataset({"power": (("time", "frequency"), blk["power"], {"units": unit})},
                       coords={"time": blk["time"] - blk["time"][0] + plan.time_step / 2, "frequency": freq},
                       attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
     path = f"{base}_spectrogram.png"
-    plot_spectrogram(view, path, title=f"{plan.spec.name}: block 0 as observed (carries the orbital drift)",
+    drift = "with its Doppler drift" if np.any(blk["beta"]) else "no orbital drift for this observer"
+    plot_spectrogram(view, path, title=f"{plan.spec.name}: block 0 as observed ({drift})",
                      log=plan.noise_convention == "none")
     out.append(f"wrote {path}")
     for group in ("stack", "stack_uncorrected"):
         ds = xr.open_zarr(store, group=group, consolidated=False).load()
         hours = ds.phase.values / plan.planet.omega / 3600.0
-        view = xr.Dataset({"power": (("time", "frequency"), np.nan_to_num(ds["stack"].values))},
+        view = xr.Dataset({"power": (("time", "frequency"), np.nan_to_num(ds["stack"].values),
+                                     {"units": ds["stack"].attrs.get("units", "")})},
                           coords={"time": hours * 3600.0, "frequency": ds.frequency.values},
                           attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
         path = f"{base}_{group}.png"

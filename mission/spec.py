@@ -319,8 +319,29 @@ def load_spec(path, model=CampaignSpec):
     return parse_spec(data, str(p), model)
 
 
+def _units_of(schema: dict, node: dict, data, defs: dict):
+    """Attach units to the numbers of ``data`` whose schema carries ``x-unit`` (in place)."""
+    if "$ref" in node:
+        node = defs[node["$ref"].rsplit("/", 1)[-1]]
+    if isinstance(data, dict):
+        for key, sub in node.get("properties", {}).items():
+            if key not in data:
+                continue
+            options = [sub] + sub.get("anyOf", [])
+            unit = next((o.get("x-unit") for o in options if "x-unit" in o), None)
+            if unit is not None and isinstance(data[key], (int, float)) and not isinstance(data[key], bool):
+                data[key] = f"{data[key]!r} {unit}"
+                continue
+            for o in options:
+                if "$ref" in o or "properties" in o:
+                    _units_of(schema, o, data[key], defs)
+
+
 def dump_spec(spec: BaseModel, fmt: str = "yaml") -> str:
+    """The spec as YAML or JSON, physical values written with their units (``"6371.0 km"``)."""
     data = spec.model_dump(mode="json", exclude_none=True)
+    schema = type(spec).model_json_schema()
+    _units_of(schema, schema, data, schema.get("$defs", {}))
     if fmt == "json":
         return json.dumps(data, indent=2)
     import yaml

@@ -93,7 +93,7 @@ def _convention_text(convention: str, n_pol: int) -> str:
     return f"convention enriquez2017 (n_pol = {n_pol})"
 
 
-@click.command()
+@click.command(short_help="Link budgets: d_max, minimum EIRP or SNR from paper Eq. 17.")
 @click.option("--eirp", type=POWER, help="Transmitter EIRP within the channel, with power units (e.g. 1e10W). "
               "Alone: print d_max. With --distance: print the SNR.")
 @click.option("--distance", type=LENGTH, help="Distance with length units (e.g. 10lyr, 3.2pc). "

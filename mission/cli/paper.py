@@ -8,7 +8,7 @@ import click
 from .params import friendly_errors
 
 
-@click.command()
+@click.command(short_help="Regenerate the paper's figures and a report of its numbers.")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
               help="Output directory for the figures, report.md and report.json (created if missing).")
 @click.option("--quick", is_flag=True,
