@@ -219,7 +219,7 @@ def tree_reduce(client, futures, combine):
     as their parent has been computed; only the total reaches the client.
     """
     level = list(futures)
-    del futures
+    del futures  # the caller must not hold the leaves either (pass the list inline)
     if not level:
         return None
     depth = 0
@@ -245,8 +245,10 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
     if n_phase is None:
         n_phase = max(8, int(round(plan.fold_period_s / plan.time_step)))
     rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)
-    futs = [client.submit(stack_partial, store, b.index, n_phase, rest_args, pure=False) for b in plan.blocks]
-    total = tree_reduce(client, futs, add_stack_partials)
+    # no reference to the leaves is kept here: each is released once merged (worker memory
+    # stays flat in the number of blocks)
+    total = tree_reduce(client, [client.submit(stack_partial, store, b.index, n_phase, rest_args, pure=False)
+                                 for b in plan.blocks], add_stack_partials)
     out = {}
     unit = "population" if plan.spec.transmitters.catalog == "cities" else "1"
     phase = (np.arange(n_phase) + 0.5) * 2 * np.pi / n_phase
