@@ -252,7 +252,10 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
 
         from .ephemeris import barycentric_velocity
 
-        coord = SkyCoord(ra=ra * u.deg, dec=dec * u.deg, frame="icrs")
+        if cat is not None and spec.target.ra is None and spec.target.dec is None:
+            coord = cat.skycoord  # with proper motion and epoch: Proxima's shifts v_bc by ~10 m/s
+        else:
+            coord = SkyCoord(ra=ra * u.deg, dec=dec * u.deg, frame="icrs")
         v_bary = np.asarray(barycentric_velocity(telescope.location, coord, times_all), float)
     if kind == "moon":
         from .ephemeris import moon_view_interpolated, paper_moon_approximation

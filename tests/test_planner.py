@@ -17,15 +17,21 @@ def test_ground_barycentric_and_orbit_terms_match_astropy():
     b = plan.blocks[0]
     t = Time(b.mjd[::50], format="mjd", scale="utc")
     site = EarthLocation.from_geodetic(21.4111 * u.deg, -30.7211 * u.deg, 1050 * u.m)
-    coord = SkyCoord(217.42894 * u.deg, -62.67949 * u.deg, frame="icrs")
-    expect = coord.radial_velocity_correction("barycentric", obstime=t, location=site).to_value("m/s")
-    np.testing.assert_allclose(b.v_bary[::50], expect, atol=2.0)  # proper motion ignored in the test
-    # Doppler factor composition: f_obs = f_emit (1 + v_bc/c) / (1 + v_r/c)
+    # Proxima Cen at J2000 with its proper motion, propagated to each sample by astropy
+    star = SkyCoord(217.42894 * u.deg, -62.67949 * u.deg, distance=1.3012 * u.pc,
+                    pm_ra_cosdec=-3781.3 * u.mas / u.yr, pm_dec=769.5 * u.mas / u.yr,
+                    radial_velocity=-22.2 * u.km / u.s, obstime=Time("J2000.0"))
+    expect = np.array([star.apply_space_motion(new_obstime=ti).radial_velocity_correction(
+        "barycentric", obstime=ti, location=site).to_value("m/s") for ti in t])
+    np.testing.assert_allclose(b.v_bary[::50], expect, atol=0.1)
+    # Keplerian planet velocity, rebuilt here: circular orbit, K_p = K* M*/m_p, phase 0 at MJD 61000
     c = 299792458.0
-    np.testing.assert_allclose(1 + b.beta, (1 + b.v_bary / c) / (1 + b.v_orbit / c), rtol=1e-12)
-    # Proxima b's orbit: planet radial velocity semi-amplitude ~47 km/s
-    v = np.concatenate([blk.v_orbit for blk in plan.blocks]) + 22.2e3
-    assert np.all(np.abs(v) < 48e3)
+    k_p = 1.38 * 0.120 / (1.17 * 5.9722e24 / 1.98841e30)  # m/s: K* M*/m_p (IAU 2015 Earth and Sun masses)
+    v_k = k_p * np.cos(2 * np.pi * (b.mjd - 61000.0) / 11.18427 + np.pi / 2)  # ν + ω with ω = 90°
+    gamma = -22.2e3
+    beta = (1 + b.v_bary / c) / ((1 + v_k / c) * (1 + gamma / c)) - 1
+    np.testing.assert_allclose(b.beta, beta, rtol=0, atol=1e-9)  # 0.3 m/s (mass constants); a missing term is ~1e-4
+    assert 46e3 < k_p < 48e3  # Proxima b's orbital speed, ~47 km/s (facts.md)
 
 
 def test_moon_geometry_matches_astropy_directly():

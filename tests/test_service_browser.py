@@ -8,6 +8,7 @@ screenshot. Skipped when ``/usr/bin/chromium`` is absent (``apt-get install -y c
 from __future__ import annotations
 
 import re
+import os
 import shutil
 import subprocess
 
@@ -18,7 +19,8 @@ from test_service_support import Service, wait_job
 
 CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if shutil.os.path.exists("/usr/bin/chromium") else None)
 pytestmark = [pytest.mark.cluster, pytest.mark.timeout(600),
-              pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install -y chromium)")]
+              pytest.mark.skipif(CHROMIUM is None and not os.environ.get("TECHNOMAP_REQUIRE_CHROMIUM"),
+                                 reason="chromium not installed (apt-get install -y chromium)")]
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
          "--disable-component-update", "--disable-sync", "--no-first-run"]
 
@@ -29,6 +31,7 @@ def chromium(profile, url, *extra, budget_ms=8000):
 
 
 def test_dashboard_submit_wait_and_show_images(tmp_path):
+    assert CHROMIUM, "chromium is required here (TECHNOMAP_REQUIRE_CHROMIUM is set): apt-get install -y chromium"
     svc = Service(tmp_path / "data", env={"TECHNOMAP_N_WORKERS": "1"}).start()
     try:
         dom = chromium(tmp_path / "profile", svc.url + "/?autosubmit=1", "--dump-dom").stdout

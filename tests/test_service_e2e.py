@@ -194,7 +194,6 @@ def _chunk_mtimes(store, blocks):
     return {b: (store / "power" / "c" / str(b) / "0" / "0").stat().st_mtime_ns for b in blocks}
 
 
-@pytest.mark.slow
 def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_path):
     """SIGKILL the service mid-job (workers frozen so the kill lands mid-job), restart it: the job
     finishes, no block done before the restart is recomputed (chunk files untouched, the runner
@@ -245,7 +244,6 @@ def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_p
         svc.stop()
 
 
-@pytest.mark.slow
 def test_twenty_concurrent_submissions_all_finish(service):
     def submit(i):
         with service.http() as h:

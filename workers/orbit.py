@@ -224,8 +224,9 @@ def k_planet_from_star(k_star_ms, m_star_kg, m_planet_kg) -> np.ndarray:
     numpy.ndarray
         K_planet = K★ · M★ / M_p in m/s (facts.md: momentum balance about the barycentre,
         M★ v★ = M_p v_p). The planet moves in antiphase: use ω_planet = ω★ + π in
-        :func:`kepler_radial_velocity`. If only m sin i is known, pass it as ``m_planet_kg``
-        (K★ ∝ m sin i, so the ratio gives K_p for the same sin i).
+        :func:`kepler_radial_velocity`. If only m sin i is known and is passed as
+        ``m_planet_kg``, the result is K★ M★/(m sin i) = K_p / sin i: the planet's full orbital
+        speed, i.e. the edge-on (sin i = 1) line-of-sight amplitude.
     """
     k_star_ms = np.asarray(k_star_ms, dtype=float)
     if not np.all(np.isfinite(k_star_ms)) or np.any(k_star_ms < 0.0):
