@@ -1,4 +1,5 @@
 """Campaigns on a real multi-process cluster: completion, worker death, bitwise identity, resume."""
+import os
 import threading
 
 import numpy as np
@@ -78,7 +79,10 @@ def test_resume_skips_done_blocks(plan, tmp_path):
             run_blocks(plan, out, client, on_progress=progress, cancel=cancel)
         done_before = set(np.flatnonzero(zarr.open_group(out, mode="r")["done"][:]))
         assert 2 <= len(done_before) < 6
+        chunk = lambda b: os.path.join(out, "power", "c", str(b), "0", "0")
+        stamp = {b: os.stat(chunk(b)).st_mtime_ns for b in done_before}  # evidence from the store itself
         res = run_blocks(plan, out, client)
+        assert {b: os.stat(chunk(b)).st_mtime_ns for b in done_before} == stamp  # never rewritten
         assert set(res.skipped) == done_before
         assert set(res.computed).isdisjoint(done_before)  # no done block recomputed
         assert set(res.computed) | done_before == set(range(6))
@@ -95,3 +99,19 @@ def test_store_of_another_campaign_is_refused(plan, tmp_path):
         run_blocks(other, out, client)
         with pytest.raises(StoreMismatch, match="refusing to overwrite"):
             run_blocks(plan, out, client)
+
+
+def test_cli_uses_dask_scheduler_address_and_fsspec_urls(cluster, tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from mission.cli import main
+
+    spec = tmp_path / "spec.json"
+    spec.write_text(SPEC.model_dump_json())
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.address)
+    url = f"file://{tmp_path}/url.zarr"
+    r = CliRunner().invoke(main, ["campaign", "run", str(spec), "--out", url, "--no-plots"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    assert store_status(str(tmp_path / "url.zarr")) == (6, 6)
+    assert "map" in zarr.open_group(str(tmp_path / "url.zarr"), mode="r")

@@ -63,3 +63,16 @@ def test_lmax_beyond_resolution_and_non_products(ylm_product, tmp_path):
     assert r.exit_code != 0 and "not a technomap spectrogram" in r.output
     r = run("invert", str(tmp_path / "missing.zarr"), ok=False)
     assert r.exit_code != 0 and "does not exist" in r.output
+
+
+def test_tilted_product_reports_the_zonal_null_space(tmp_path):
+    path = tmp_path / "t.zarr"
+    run("simulate", "--out", str(path), "--tilt", "30", "--sources", "ylm:0,0,re,1+2,1,re,0.3", "--model", "delta",
+        *SMALL)
+    run("invert", str(path), "--lmax", "4", "--out", str(tmp_path / "m.zarr"), "--grid", "19x36")
+    ds = xr.open_zarr(tmp_path / "m.zarr", consolidated=False)
+    assert "m = 0 with odd l" in ds.attrs["null_space"]
+    c = ds["constrained"]
+    assert int(c.sel(l=2, m=1).values) == 1  # odd l+m with m != 0: visible at a tilt
+    assert int(c.sel(l=1, m=0).values) == 0 and int(c.sel(l=3, m=0).values) == 0  # zonal odd: never
+    assert ds.attrs["regularization"] > 0 and "evidence" in ds.attrs["regularization_name"]

@@ -77,3 +77,33 @@ def test_help_states_units():
     r = run("simulate", "--help")
     for unit in ("[deg]", "fractional", "Hz"):
         assert unit in r.output
+
+
+def test_link_budget_noise_matches_the_radiometer_equation(tmp_path):
+    """σ per pixel = SEFD √(Δν/Δt) 4π d² / (EIRP per person), written out here (paper Eq. 17)."""
+    out = tmp_path / "lb.zarr"
+    r = run("simulate", "--out", str(out), "--telescope", "SKA1-Mid", "--distance", "10lyr",
+            "--eirp-per-person", "1W", "--f0", "1GHz", "--seed", "3", *SMALL)
+    assert r.exit_code == 0, r.output
+    ds = open_product(out)
+    dnu = 1e9 * 4e-6 / 60  # f0 × channel width (±2e-6 over 60 channels)
+    dt = 86164.0905 / 120
+    d = 10 * 9.4607304725808e15
+    sigma = 1.7e-26 * np.sqrt(dnu / dt) * 4 * np.pi * d**2 / 1.0
+    assert ds.attrs["noise_convention"] == "link_budget"
+    assert ds.attrs["noise_sigma"] == pytest.approx(sigma, rel=1e-9)
+    assert ds.attrs["noise_eirp_per_unit_w"] == 1.0 and ds.attrs["noise_telescope"] == "SKA1-Mid"
+    resid = (ds.power - ds.signal).values
+    assert resid.std() == pytest.approx(sigma, rel=0.02)  # 7,200 pixels: 1.7% standard error ×1.2
+
+
+def test_chi2_noise_has_the_requested_sigma(tmp_path):
+    out = tmp_path / "chi.zarr"
+    r = run("simulate", "--out", str(out), "--sefd", "1.7Jy", "--distance", "10lyr", "--eirp-total", "1e12W",
+            "--f0", "1GHz", "--noise", "chi2", *SMALL)
+    assert r.exit_code == 0, r.output
+    ds = open_product(out)
+    resid = (ds.power - ds.signal).values
+    assert ds.attrs["noise_kind"] == "chi2"
+    assert resid.std() == pytest.approx(ds.attrs["noise_sigma"], rel=0.03)
+    assert abs(resid.mean()) < 4 * ds.attrs["noise_sigma"] / np.sqrt(resid.size)
