@@ -80,11 +80,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.fft import next_fast_len, rfft
+from scipy.special import ndtr, roots_legendre
 
-from .geometry import C_LIGHT, Planet
+from .geometry import C_LIGHT
 from .grids import FrequencyGrid
-from .harmonics import lm_arrays
-from .inversion import NormalEquations, response_kernel
+from .harmonics import legendre_table, lm_arrays
+from .inversion import NormalEquations
 
 __all__ = ["RestFrameRows", "Periodogram", "PeriodNotFound", "Estimate", "Curve", "PlanetInference",
            "EvidenceModel", "harmonic_periodogram", "edge_estimate", "infer_planet",
@@ -443,7 +444,7 @@ def harmonic_periodogram(rows: RestFrameRows, n_harmonics: int = 10, *, oversamp
         err = math.sqrt(1.0 / (nchan * max(min(na, nb), 1.0)) + rep ** 2 / (nchan * max(n1, 1.0))) / r1
     else:
         err = np.inf
-    if not (np.isfinite(rep) and rep + err >= 0.5):
+    if np.isfinite(rep) and rep + err < 0.5:  # (no lag-1 signal correlation: nothing to test)
         raise PeriodNotFound(
             f"period: the data span {span_h:.3g} h and the spectrum does not repeat on any period up to half of that "
             f"(best {P / 3600:.3g} h: {rep:.2f} +- {err:.2f} of the signal variance repeats, needs 0.5); {short}")
@@ -482,6 +483,131 @@ def edge_estimate(rows: RestFrameRows, line_sigma: float = 0.0, nsigma: float = 
 
 
 # ----------------------------------------------------------------------------- evidence
+
+def _tone_matrix(edges, freqs: FrequencyGrid, line_sigma: float) -> np.ndarray:
+    """Cell-averaged Gaussian line profile from tone cells ``edges`` to ``freqs`` channels.
+
+    Row c, column j: the mean over tone cell c of Φ((e_{j+1} − u)/σ) − Φ((e_j − u)/σ), the
+    formula of :func:`workers.inversion.kernels._tone_grid` on a fixed tone grid.
+    """
+    a = edges[:-1]
+    h = float(edges[1] - edges[0])
+    e = freqs.edges
+    s = line_sigma
+
+    def G(z):  # ∫ Φ dz
+        return z * ndtr(z) + np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+
+    cdf = (s / h) * (G((e[None, :] - a[:, None]) / s) - G((e[None, :] - a[:, None] - h) / s))
+    M = np.diff(cdf, axis=1)
+    M[np.abs(M) < 1e-16] = 0.0
+    return M
+
+
+_GL4 = roots_legendre(4)
+
+
+class KernelFamily:
+    """K̃_lm,j(b) for any Doppler span b at one sub-observer latitude, without rebuilding.
+
+    The response of :func:`workers.inversion.response_kernel` sums, over thin beams ξ₀ and both
+    limbs, integrals of f_lm(η) = Λ_lm(sin α(η)) e^{imχ_c(η)} over the generalised-latitude
+    intervals that fall in each channel; f does not depend on b — only the map from η to
+    |u| = b ρ cos η does. So the antiderivative A(η) = ∫_{−π/2}^{η} f is tabulated once per
+    latitude (4-point Gauss–Legendre panels no wider than 0.1/l_max, cubic Hermite between
+    panel ends with A' = f: relative error ≲ 1e-7), and for any b the channel integral is
+    G(v_{j+1}) − G(v_j) with G(v) = A(π/2) − A(η(v)) + A(−η(v)) − A(−π/2), η(v) = arccos(v/bρ).
+    A Gaussian line is applied by one fixed matrix from a tone grid spanning the band.
+    The axis phase β is not included (K̃ in the kernel's notation, e^{imβ} undone).
+
+    Parameters
+    ----------
+    lmax : int
+    lat : float
+        Sub-observer latitude [rad] (s = sin lat; negative allowed).
+    model : emission model
+    freqs : FrequencyGrid
+    n_beam : int, optional
+        Beam nodes (as :func:`~workers.inversion.response_kernel`).
+    tone_oversample : int
+        Tone cells per min(channel, line σ) when a line width is applied.
+
+    Notes
+    -----
+    Cost: tabulation O(n_beam l_max² · 60 l_max); each b O(n_beam l_max² n_edges).
+    """
+
+    def __init__(self, lmax: int, lat: float, model, freqs: FrequencyGrid, n_beam: int | None = None,
+                 tone_oversample: int = 4):
+        from .inversion.kernels import _beam_nodes
+
+        self.lmax, self.lat, self.freqs = int(lmax), float(lat), freqs
+        s = math.sin(lat)
+        kappa = math.sqrt(max(0.0, 1.0 - s * s))
+        l, m = lm_arrays(self.lmax)
+        self._rows = np.flatnonzero(m >= 0)
+        self._mr = m[self._rows]
+        self._pos = l * l + l + np.abs(m)  # slot → packed (l, |m|)
+        self._rowpos = np.searchsorted(self._rows, self._pos)  # slot → row of the m ≥ 0 table
+        if model.line_sigma > 0:
+            h = min(freqs.step, model.line_sigma) / float(tone_oversample)
+            pad = 6.0 * model.line_sigma + freqs.step
+            n = int(math.ceil((freqs.end - freqs.start + 2 * pad) / h))
+            self.edges = freqs.start - pad + h * np.arange(n + 1)
+            self.M = _tone_matrix(self.edges, freqs, model.line_sigma)
+        else:
+            self.edges, self.M = freqs.edges, None
+        xi0, gw = _beam_nodes(model, n_beam)
+        npan = int(math.ceil(math.pi / (0.1 / max(self.lmax, 4))))
+        hp = math.pi / npan
+        self._hp = hp
+        bnd = -math.pi / 2 + hp * np.arange(npan + 1)
+        gx, gwt = _GL4
+        inner = (bnd[:-1, None] + 0.5 * hp * (gx[None, :] + 1)).ravel()
+        self._nodes = []
+        for x0, g in zip(xi0, gw):
+            rho = kappa * math.sqrt(max(0.0, 1.0 - x0 * x0))
+            if rho <= 0 or g == 0:
+                continue
+            for sign in (1.0, -1.0):
+                fb = self._f(bnd, s, x0, rho, sign)
+                fi = self._f(inner, s, x0, rho, sign).reshape(fb.shape[0], npan, gx.size)
+                panel = 0.5 * hp * (fi * gwt[None, None, :]).sum(2)
+                A = np.concatenate([np.zeros((fb.shape[0], 1), complex), np.cumsum(panel, axis=1)], axis=1)
+                self._nodes.append((rho, sign, g, A, fb))
+
+    def _f(self, eta, s, x0, rho, sign):
+        sa = np.clip(s * x0 + rho * np.sin(eta), -1.0, 1.0)
+        z = (x0 - s * sa) - 1j * sign * rho * np.cos(eta)
+        z = z / np.where(np.abs(z) > 0, np.abs(z), 1.0)  # e^{iχ_c}
+        lam = legendre_table(self.lmax, sa, negative_m=False)[self._rows]
+        return lam * z[None, :] ** self._mr[:, None]
+
+    def _A(self, A, fb, eta):
+        """Cubic Hermite interpolation of the tabulated antiderivative at ``eta``."""
+        hp = self._hp
+        x = (eta + math.pi / 2) / hp
+        i = np.clip(np.floor(x).astype(int), 0, A.shape[1] - 2)
+        t = x - i
+        h00, h10 = 2 * t ** 3 - 3 * t ** 2 + 1, t ** 3 - 2 * t ** 2 + t
+        h01, h11 = -2 * t ** 3 + 3 * t ** 2, t ** 3 - t ** 2
+        return A[:, i] * h00 + fb[:, i] * (hp * h10) + A[:, i + 1] * h01 + fb[:, i + 1] * (hp * h11)
+
+    def __call__(self, b: float):
+        """(K_R, K_I), each (n_chan, (l_max+1)²), in the packed real-slot layout."""
+        ncell = self.edges.size - 1
+        K = np.zeros((self._rows.size, ncell), complex)
+        for rho, sign, g, A, fb in self._nodes:
+            v = np.clip(sign * self.edges / (b * rho), 0.0, 1.0)
+            eta = np.arccos(v)
+            top, bot = A[:, -1:], A[:, :1]
+            G = (top - self._A(A, fb, eta)) + (self._A(A, fb, -eta) - bot)
+            K += g * sign * np.diff(G, axis=1)
+        if self.M is not None:
+            K = K @ self.M
+        vals = K[self._rowpos]
+        return np.ascontiguousarray(vals.real.T), np.ascontiguousarray(vals.imag.T)
+
 
 def _slot_maps(lmax):
     """(aR, aI, sI) of every packed real slot: c_R = φ[aR], c_I = sI·φ[aI] (module notes)."""
@@ -528,6 +654,7 @@ class EvidenceModel:
         self._ndata = int(self._d.size)
         self._kcache: dict = {}
         self._gcache: dict = {}
+        self._fcache: dict = {}
         self._scache: dict = {}
         self.n_evaluations = 0
         self._chi = np.zeros(rows.n) if rows.known_phase is None else np.asarray(rows.known_phase, float)
@@ -553,14 +680,13 @@ class EvidenceModel:
         key = (round(b / self.rows.freqs.step, 9), round(lat_node, 9))
         K = self._kcache.get(key)
         if K is None:
-            P_ref = 86400.0
-            tilt, az = abs(lat_node), (0.0 if lat_node >= 0 else math.pi)
-            planet = Planet(b * C_LIGHT * P_ref / (2 * math.pi), P_ref, tilt, az)
-            rk = response_kernel(self.lmax, planet, self.model, self.rows.freqs, n_beam=self.n_beam)
-            beta = math.atan2(math.sin(az), math.cos(tilt) * math.cos(az))
-            l, m = lm_arrays(self.lmax)
-            vals = rk.values[self._pos] * np.exp(1j * np.abs(m) * beta)[:, None]  # undo e^{-imβ}
-            K = (np.ascontiguousarray(vals.real.T), np.ascontiguousarray(vals.imag.T))
+            fam = self._fcache.get(round(lat_node, 9))
+            if fam is None:
+                fam = KernelFamily(self.lmax, lat_node, self.model, self.rows.freqs, n_beam=self.n_beam)
+                if len(self._fcache) > 128:
+                    self._fcache.clear()
+                self._fcache[round(lat_node, 9)] = fam
+            K = fam(b)
             if len(self._kcache) > 256:
                 self._kcache.clear()
                 self._gcache.clear()
@@ -706,39 +832,73 @@ def _parabola(xs, ys):
     return -b / (2 * a), 1.0 / math.sqrt(-2 * a)
 
 
-def _maximize(f, x0, h, lo=-math.inf, hi=math.inf, mirror=False, max_iter=40):
-    """Maximise a smooth 1-D function by stepping and parabolic refinement.
+def _maximize(f, x0, h, lo=-math.inf, hi=math.inf, mirror=False, max_iter=60, width=True, xatol=None):
+    """Maximise a 1-D function that may have cusps (sharp edges crossing channel edges).
 
-    Returns (x̂, σ̂) with σ̂ = 1/√(−f''(x̂)) (the Laplace width of exp f). ``mirror``: f is even
-    about ``lo`` (= 0), so points below it are evaluated by reflection.
+    Walks uphill from ``x0`` in steps ``h`` until the maximum is bracketed, refines it with
+    bounded Brent inside the bracket, and measures the width where f has dropped by ½ on
+    each side (the profile-likelihood 1σ, robust to non-quadratic curves). Returns
+    (x̂, σ̂) — or (x̂, f(x̂)) with ``width=False``; x̂ is always an evaluated point no worse than
+    any other evaluated one.
+    ``mirror``: f is even about ``lo`` (= 0), so points below it are evaluated by reflection.
     """
-    g = (lambda x: f(abs(x - lo) + lo)) if mirror else (lambda x: f(min(max(x, lo), hi)))
-    x, it = float(np.clip(x0, lo, hi)), 0
-    while it < max_iter:
-        it += 1
-        xm, xp = x - h, x + h
-        if not mirror:
-            xm, xp = max(xm, lo), min(xp, hi)
-        fm, f0, fp = g(xm), g(x), g(xp)
-        if fp > f0 and fp >= fm and xp < hi:
-            x = xp
-            continue
-        if fm > f0 and (mirror or xm > lo):
-            x = abs(xm - lo) + lo if mirror else xm
-            continue
-        if xp - x < 1e-15 or x - xm < 1e-15:  # at a bound (not mirrored)
-            return x, h
-        v, s = _parabola([xm, x, xp], [fm, f0, fp])
-        if v is None:
-            return x, h
-        v = float(np.clip(v, x - h, x + h))
-        if mirror:
-            v = abs(v - lo) + lo
-        if s < 0.5 * h:  # the step does not resolve the peak yet
-            x, h = v, max(s, 0.25 * h)
-            continue
-        return float(np.clip(v, lo, hi)), s
-    return x, h
+    from scipy.optimize import minimize_scalar
+
+    def clip(x):
+        return min(abs(x - lo) + lo, hi) if mirror else min(max(x, lo), hi)
+
+    seen = {}
+
+    def g(x):
+        x = clip(float(x))
+        if x not in seen:
+            seen[x] = f(x)
+        return seen[x]
+
+    x = clip(float(x0))
+    f0 = g(x)
+    for _ in range(max_iter):  # bracket
+        fp, fm = g(x + h), g(x - h)
+        if fp > f0 and fp >= fm and clip(x + h) != x:
+            x, f0 = clip(x + h), fp
+        elif fm > f0 and clip(x - h) != x:
+            x, f0 = clip(x - h), fm
+        else:
+            break
+    a, b = (x - h, x + h) if mirror else (max(x - h, lo), min(x + h, hi))
+    if b > a:
+        tol = xatol if xatol is not None else 0.02 * h
+        res = minimize_scalar(lambda z: -g(z), bounds=(a, b), method="bounded",
+                              options={"xatol": max(tol, 1e-12 * max(abs(x), 1.0)), "maxiter": 40})
+        if -res.fun > f0:
+            x, f0 = clip(float(res.x)), -float(res.fun)
+    best = max(seen, key=seen.get)
+    x, f0 = best, seen[best]
+
+    def half_width(sign):
+        d = h
+        for _ in range(30):  # expand until f has dropped by 1/2 (or a bound is hit)
+            z = x + sign * d
+            if (not mirror and (z < lo or z > hi)) or z > hi:
+                return d
+            if g(z) < f0 - 0.5:
+                break
+            d *= 2.0
+        else:
+            return d
+        lo_d, hi_d = 0.5 * d if d > h else 0.0, d
+        for _ in range(5):  # bisection on the ½ drop (to ~3 %)
+            mid = 0.5 * (lo_d + hi_d)
+            if g(x + sign * mid) < f0 - 0.5:
+                hi_d = mid
+            else:
+                lo_d = mid
+        return 0.5 * (lo_d + hi_d)
+
+    if not width:
+        return float(x), float(f0)
+    s = 0.5 * (half_width(+1) + half_width(-1))
+    return float(x), float(max(s, 1e-300))
 
 
 def _curve(f, x, s, lo=-math.inf, hi=math.inf, n=15, depth=6.0):
@@ -758,25 +918,27 @@ def _curve(f, x, s, lo=-math.inf, hi=math.inf, n=15, depth=6.0):
     return grid, vals
 
 
-def _ridge(f, x0, h, max_iter=4):
+def _ridge(f, x0, h, lo=-math.inf, hi=math.inf, max_iter=4):
     """Maximum of a near-quadratic f by 3-point parabolas of half-width h: (x̂, σ̂, f(x̂)).
 
     The vertex value of the bracketing parabola stands in for f(x̂) (exact for a quadratic),
-    so one maximisation costs 3 evaluations when x0 is within h of the maximum.
+    so one maximisation costs 3 evaluations when x0 is within h of the maximum. Points are
+    kept inside [lo + h, hi − h].
     """
-    x = float(x0)
+    a, b = lo + h, hi - h
+    x = float(np.clip(x0, a, b))
     for _ in range(max_iter):
         ys = [f(x - h), f(x), f(x + h)]
         v, s = _parabola([x - h, x, x + h], ys)
         if v is None:
             i = int(np.argmax(ys))
-            if i == 1:
+            if i == 1 or not np.isfinite(ys[i]):
                 return x, h, ys[1]
-            x = x + (i - 1) * h
+            x = float(np.clip(x + (i - 1) * h, a, b))
             continue
         if abs(v - x) <= h:
             return float(v), s, _vertex_value([x - h, x, x + h], ys, v)
-        x = float(np.clip(v, x - 3 * h, x + 3 * h))
+        x = float(np.clip(np.clip(v, x - 3 * h, x + 3 * h), a, b))
     ys = [f(x - h), f(x), f(x + h)]
     return x, h, max(ys)
 
@@ -981,20 +1143,22 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
         P1, sP = _maximize(_Cached(lambda p: ev.log_evidence(p, e1, lat_c)), P0, hP, lo=P_lo, hi=P_hi)
     else:
         P1, sP = P0, 0.0
-    # 2. inclination profile: the edge re-maximised at every trial latitude (3 evaluations each)
+    # 2. inclination profile: the edge re-maximised at every trial latitude
     e_at: dict = {}
-    h_e = max(2.0 * se, 0.02 * du) if math.isfinite(se) else du
+    h_e = max(se, 0.01 * du) if math.isfinite(se) else du
 
     def profile(lat):
         key = round(lat, 12)
         if key not in e_at:
             near = sorted(e_at, key=lambda k: abs(k - key))[:2]
+            starts = [e_at[near[0]][0] if near else e1]
             if len(near) == 2:  # linear extrapolation of the ridge ê(β)
                 k0, k1 = near
-                start = e_at[k0][0] + (e_at[k1][0] - e_at[k0][0]) * (key - k0) / (k1 - k0)
-            else:
-                start = e_at[near[0]][0] if near else e1
-            e_at[key] = _ridge(lambda e: ev.log_evidence(P1, e, lat), start, h_e)
+                starts.append(e_at[k0][0] + (e_at[k1][0] - e_at[k0][0]) * (key - k0) / (k1 - k0))
+            fe = _Cached(lambda e: ev.log_evidence(P1, e, lat))
+            start = max((float(np.clip(x, e_lo, e_hi)) for x in starts), key=fe)
+            eh, val = _maximize(fe, start, h_e, lo=e_lo, hi=e_hi, width=False, xatol=0.1 * h_e)
+            e_at[key] = (eh, h_e, val)
         return e_at[key][2]
 
     curves = {}
