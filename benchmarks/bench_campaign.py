@@ -47,10 +47,11 @@ import numpy as np  # noqa: E402
 import psutil  # noqa: E402
 
 from mission.planner import plan_campaign  # noqa: E402
-from mission.runner import block_payload, block_task, prepare_store, run_blocks, stack_partial, stack_store  # noqa: E402
+from mission.runner import (add_stack_partials, block_payload, block_task, prepare_store, run_blocks,  # noqa: E402
+                            stack_partial, stack_store)
 from mission.spec import SIDEREAL_DAY_H, CampaignSpec, example_spec  # noqa: E402
 from workers.blocks import compute_block  # noqa: E402
-from workers.stacking import add_partials, finish  # noqa: E402
+from workers.stacking import finish  # noqa: E402
 
 N_CORES = os.cpu_count() or 1
 #: other processes using more than this fraction of all cores during a section → warning
@@ -231,12 +232,12 @@ def serial_baseline(plan, tmp: str) -> tuple[Section, Section]:
             prepare_store(plan, store)
             for b in plan.blocks:
                 block_task(store, block_payload(plan, b))
-            for correct in (True, False):
-                acc = None
-                for b in plan.blocks:
-                    part = stack_partial(store, b.index, n_phase, rest_args, correct)
-                    acc = part if acc is None else add_partials(acc, part)
-                finish(acc)
+            acc = None
+            for b in plan.blocks:  # one read per block gives both the corrected and uncorrected partials
+                part = stack_partial(store, b.index, n_phase, rest_args)
+                acc = part if acc is None else add_stack_partials(acc, part)
+            for group in acc:
+                finish(acc[group])
             full.stop()
     finally:
         shutil.rmtree(store, ignore_errors=True)
