@@ -289,7 +289,11 @@ def test_cache_is_hit_and_every_point_is_done(study_run):
 
 
 @pytest.mark.cluster
-def test_snr_follows_the_radiometer_equation(study_run):
+def test_reported_snr_scales_with_sefd_and_sqrt_nights(study_run):
+    """Bookkeeping across the grid: each point got its telescope's σ and its night count.
+
+    (The measured growth of the stack's SNR as √N is tested on real noise in test_stacking.)
+    """
     _, store, _ = study_run
     snr = open_study(store)["snr_peak_mean"]
     ska, gbt = snr.sel(telescope="SKA1-Mid"), snr.sel(telescope="GBT")
