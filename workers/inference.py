@@ -514,8 +514,8 @@ class KernelFamily:
     limbs, integrals of f_lm(η) = Λ_lm(sin α(η)) e^{imχ_c(η)} over the generalised-latitude
     intervals that fall in each channel; f does not depend on b — only the map from η to
     |u| = b ρ cos η does. So the antiderivative A(η) = ∫_{−π/2}^{η} f is tabulated once per
-    latitude (4-point Gauss–Legendre panels no wider than 0.1/l_max, cubic Hermite between
-    panel ends with A' = f: relative error ≲ 1e-7), and for any b the channel integral is
+    latitude (4-point Gauss–Legendre panels no wider than 0.2/l_max, cubic Hermite between
+    panel ends with A' = f: relative error ≲ 1e-6), and for any b the channel integral is
     G(v_{j+1}) − G(v_j) with G(v) = A(π/2) − A(η(v)) + A(−η(v)) − A(−π/2), η(v) = arccos(v/bρ).
     A Gaussian line is applied by one fixed matrix from a tone grid spanning the band.
     The axis phase β is not included (K̃ in the kernel's notation, e^{imβ} undone).
@@ -558,7 +558,7 @@ class KernelFamily:
         else:
             self.edges, self.M = freqs.edges, None
         xi0, gw = _beam_nodes(model, n_beam)
-        npan = int(math.ceil(math.pi / (0.1 / max(self.lmax, 4))))
+        npan = int(math.ceil(math.pi / (0.2 / max(self.lmax, 4))))
         hp = math.pi / npan
         self._hp = hp
         bnd = -math.pi / 2 + hp * np.arange(npan + 1)
@@ -581,7 +581,11 @@ class KernelFamily:
         z = (x0 - s * sa) - 1j * sign * rho * np.cos(eta)
         z = z / np.where(np.abs(z) > 0, np.abs(z), 1.0)  # e^{iχ_c}
         lam = legendre_table(self.lmax, sa, negative_m=False)[self._rows]
-        return lam * z[None, :] ** self._mr[:, None]
+        zp = np.empty((self.lmax + 1, z.size), complex)
+        zp[0] = 1.0
+        for k in range(1, self.lmax + 1):
+            zp[k] = zp[k - 1] * z
+        return lam * zp[self._mr]
 
     def _A(self, A, fb, eta):
         """Cubic Hermite interpolation of the tabulated antiderivative at ``eta``."""
@@ -897,6 +901,13 @@ def _maximize(f, x0, h, lo=-math.inf, hi=math.inf, mirror=False, max_iter=60, wi
 
     if not width:
         return float(x), float(f0)
+    if width == "parabola":  # through the best point and its nearest evaluated neighbours
+        xs = np.array(sorted(seen))
+        i = int(np.searchsorted(xs, x))
+        if 0 < i < xs.size - 1:
+            _, s = _parabola(xs[i - 1:i + 2], [seen[v] for v in xs[i - 1:i + 2]])
+            if math.isfinite(s):
+                return float(x), float(s)
     s = 0.5 * (half_width(+1) + half_width(-1))
     return float(x), float(max(s, 1e-300))
 
@@ -1157,7 +1168,7 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
                 starts.append(e_at[k0][0] + (e_at[k1][0] - e_at[k0][0]) * (key - k0) / (k1 - k0))
             fe = _Cached(lambda e: ev.log_evidence(P1, e, lat))
             start = max((float(np.clip(x, e_lo, e_hi)) for x in starts), key=fe)
-            eh, val = _maximize(fe, start, h_e, lo=e_lo, hi=e_hi, width=False, xatol=0.1 * h_e)
+            eh, val = _maximize(fe, start, h_e, lo=e_lo, hi=e_hi, width=False, xatol=0.2 * h_e)
             e_at[key] = (eh, h_e, val)
         return e_at[key][2]
 
@@ -1169,8 +1180,9 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
         fl = _Cached(profile)
         best = coarse[int(np.argmax([ev.log_evidence(P1, e1, x) for x in coarse]))]
         spacing = float(np.min(np.diff(coarse))) if len(coarse) > 1 else math.radians(10.0)
-        lat1, slat = _maximize(fl, best, 0.5 * spacing, lo=0.0, hi=MAX_LATITUDE, mirror=True)
-        lat_grid, lat_vals = _curve(fl, lat1, max(slat, math.radians(0.1)), lo=0.0, hi=MAX_LATITUDE, n=11)
+        lat1, slat = _maximize(fl, best, 0.5 * spacing, lo=0.0, hi=MAX_LATITUDE, mirror=True, width="parabola",
+                               xatol=0.05 * spacing)
+        lat_grid, lat_vals = _curve(fl, lat1, max(slat, math.radians(0.1)), lo=0.0, hi=MAX_LATITUDE, n=9)
         i = int(np.argmax(lat_vals))
         if lat_vals[i] > fl(lat1):
             lat1 = float(lat_grid[i])

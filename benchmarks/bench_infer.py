@@ -1,0 +1,103 @@
+"""Host-planet inference benchmark (issue 8): ``python benchmarks/bench_infer.py [--rotations 30]``.
+
+Builds a distant-observer campaign of N one-rotation blocks (cities, tilt 20°, SNR 10 per
+block, 300 bins × 200 channels per block) in-process, then times ``technomap infer``'s path
+on it. Figures printed:
+
+* store → rest-frame rows (Doppler correction of every block);
+* the harmonic periodogram;
+* one log-evidence evaluation at a new (edge, tilt): the sufficient-statistics assembly with
+  the scaled kernel family, against the in-run baseline of building ``response_kernel`` and
+  ``NormalEquations.add_block`` on all rows, which is what a straightforward implementation
+  would do per trial point;
+* the whole inference (default l_max 20 and l_max 10), evaluations used, and the recovered
+  values against the injected truth.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tempfile
+import time
+
+
+def build_store(path, rotations):
+    from mission.planner import plan_campaign
+    from mission.runner import block_payload, block_task, prepare_store
+    from mission.spec import SIDEREAL_DAY_H, CampaignSpec
+
+    spec = CampaignSpec.model_validate({
+        "name": f"bench-infer-{rotations}", "target": {"orbit": "none", "planet": {"tilt": 20.0}},
+        "observer": {"kind": "distant", "sefd": 1.7},
+        "observation": {"nights": rotations, "time_step": SIDEREAL_DAY_H * 3600 / 300, "channels": 200},
+        "noise": {"kind": "snr", "snr": 10.0}, "inversion": {"lmax": 10}})
+    plan = plan_campaign(spec)
+    prepare_store(plan, path)
+    for b in plan.blocks:
+        block_task(path, block_payload(plan, b))
+    return plan
+
+
+def main(argv=None):
+    import numpy as np
+
+    from mission.infer import infer_product, load_inputs
+    from workers.grids import TimeGrid
+    from workers.inference import EvidenceModel, blas_threads, harmonic_periodogram
+    from workers.inversion import NormalEquations, response_kernel
+    from workers.geometry import Planet
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rotations", type=int, default=30)
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        store = os.path.join(tmp, "bench.zarr")
+        t0 = time.perf_counter()
+        plan = build_store(store, args.rotations)
+        print(f"campaign: {plan.n_blocks} rotations x {plan.n_time} bins x {plan.rest.n} channels, "
+              f"built in {time.perf_counter() - t0:.1f} s (not part of the inference)")
+        t0 = time.perf_counter()
+        inp = load_inputs(store)
+        print(f"store -> rest-frame rows: {time.perf_counter() - t0:.2f} s ({inp.rows.n} rows)")
+        rows, model = inp.rows, inp.model
+        with blas_threads(1):
+            t0 = time.perf_counter()
+            pg = harmonic_periodogram(rows, 20)
+            print(f"periodogram (20 harmonics): {time.perf_counter() - t0:.2f} s -> {pg.period / 3600:.5f} h "
+                  f"at {pg.significance:.0f} sigma")
+            truth = inp.truth
+            P, lat = truth["rotation_period"] * 3600, math.radians(truth["tilt"])
+            for lmax in (10, 20):
+                ev = EvidenceModel(rows, model, lmax, prior_slope=1.0)
+                ev.log_evidence(P, truth["edge_offset"], lat)  # period statistics cached
+                t0 = time.perf_counter()
+                ev.log_evidence(P, truth["edge_offset"] * (1 + 1e-4), lat + 0.01)
+                t_new = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                planet = Planet(truth["radius"] * 1e3, P, lat + 0.01, 0.0)
+                kernel = response_kernel(lmax, planet, model, rows.freqs)
+                times = TimeGrid(float(rows.time.min()) - rows.step / 2, rows.step, rows.n)
+                NormalEquations(lmax).add_block(rows.power, times, kernel,
+                                                noise_sigma=rows.noise_sigma[0]).solve(1.0)
+                t_base = time.perf_counter() - t0
+                print(f"one evidence evaluation, lmax {lmax}: {t_new * 1e3:.0f} ms; baseline response_kernel + "
+                      f"add_block + solve {t_base * 1e3:.0f} ms (x{t_base / t_new:.0f})")
+        for lmax in (10, None):
+            t0 = time.perf_counter()
+            res, inp2 = infer_product(store, lmax=lmax)
+            dt = time.perf_counter() - t0
+            est = res.estimates
+            print(f"inference lmax {res.info['lmax']}: {dt:.1f} s, {res.info['n_evaluations']} evidence evaluations")
+            for name, fac, unit in (("rotation_period", 1 / 3600, "h"), ("radius", 1e-3, "km"),
+                                    ("tilt", 180 / math.pi, "deg"), ("doppler_span", 1.0, "")):
+                e = est[name]
+                t = inp2.truth[name]
+                inside = e.interval95[0] * fac <= t <= e.interval95[1] * fac
+                print(f"  {name:16s} {e.value * fac:.6g} +- {e.sigma * fac:.3g} {unit}  truth {t:.6g} "
+                      f"(pull {(e.value * fac - t) / (e.sigma * fac):+.2f}, {'in' if inside else 'OUTSIDE'} 95%)")
+        del np
+
+
+if __name__ == "__main__":
+    main()

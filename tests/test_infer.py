@@ -1,0 +1,311 @@
+"""Host-planet inference (issue 8): injection–recovery of period, Doppler span, inclination, radius.
+
+Truth always comes from the injection (the planet handed to the forward simulator), never
+from numbers produced by the inference code. Injected maps are random band-limited maps
+(E|a_lm|² ∝ (l+1)⁻², l ≤ 4, positive) on a fine latitude grid with one cell per time bin in
+longitude, so the simulator's point-cell representation is exact to ≲ 1e-3 of the peak.
+"""
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from scipy.stats import binom
+
+from mission.cli import main
+from workers.emission import DeltaModel, HorizonBeam
+from workers.geometry import Planet
+from workers.grids import FrequencyGrid, TimeGrid
+from workers.harmonics import lm_arrays, n_coeffs, synthesize_map
+from workers.inference import (EvidenceModel, KernelFamily, PeriodNotFound, RestFrameRows, harmonic_periodogram,
+                               hpd_interval, infer_planet, shortest_interval)
+from workers.inversion import NormalEquations, response_kernel
+from workers.spectrogram import synthesize_catalog
+from workers.transmitters import LatLonGrid, grid_map
+
+QUANTITIES = ("rotation_period", "doppler_span", "tilt", "radius")
+
+
+def smooth_map(rng, L=4, n_lat=1440, n_lon=64):
+    l, m = lm_arrays(L)
+    a = np.zeros(n_coeffs(L), complex)
+    for i, (li, mi) in enumerate(zip(l, m)):
+        if mi >= 0:
+            a[i] = 0.35 * (rng.normal() + (1j * rng.normal() if mi > 0 else 0.0)) / (li + 1)
+    for i, (li, mi) in enumerate(zip(l, m)):
+        if mi < 0:
+            a[i] = (-1) ** abs(mi) * np.conj(a[li * li + li - mi])
+    a[0] = math.sqrt(4 * math.pi)  # mean intensity 1
+    grid = LatLonGrid(n_lat, n_lon)
+    return grid_map(np.maximum(synthesize_map(a, L, grid.lat, grid.lon).real, 0.0), grid)
+
+
+def inject(period_h, tilt_deg, snr, seed, n_rot=4, n_per=64, n_chan=48, radius_m=6.371e6, model=HorizonBeam()):
+    """Noisy rest-frame rows of a random map and the injected truth (SI, radians)."""
+    rng = np.random.default_rng(seed)
+    tx = smooth_map(rng, n_lon=n_per)
+    planet = Planet(radius_m, period_h * 3600.0, math.radians(tilt_deg), 0.0)
+    times = TimeGrid(0.0, planet.period / n_per, n_rot * n_per)
+    b = planet.doppler_span
+    freqs = FrequencyGrid.symmetric(1.25 * b, n_chan)
+    signal = synthesize_catalog(tx, model, planet, times, freqs)
+    sigma = signal.max() / snr
+    rows = RestFrameRows(signal + rng.normal(0.0, sigma, signal.shape), times.centers, times.step, freqs,
+                         np.full(times.n, sigma))
+    truth = {"rotation_period": planet.period, "doppler_span": b, "tilt": planet.tilt, "radius": radius_m,
+             "edge_offset": b * math.cos(planet.tilt)}
+    return rows, truth
+
+
+def run_trials(cases, lmax=5, **kw):
+    """Inference on each (period_h, tilt_deg, snr, seed): hits in 68/95 % intervals, pulls, failures."""
+    hits68 = {q: 0 for q in QUANTITIES}
+    hits95 = {q: 0 for q in QUANTITIES}
+    pulls = {q: [] for q in QUANTITIES}
+    rel = {q: [] for q in QUANTITIES}
+    failed = 0
+    for period_h, tilt_deg, snr, seed in cases:
+        rows, truth = inject(period_h, tilt_deg, snr, seed, **kw)
+        try:
+            res = infer_planet(rows, HorizonBeam(), lmax)
+        except PeriodNotFound:
+            failed += 1
+            continue
+        for q in QUANTITIES:
+            e, t = res.estimates[q], truth[q]
+            hits68[q] += e.interval68[0] <= t <= e.interval68[1]
+            hits95[q] += e.interval95[0] <= t <= e.interval95[1]
+            pulls[q].append((e.value - t) / e.sigma)
+            rel[q].append(e.value - t if q == "tilt" else (e.value - t) / t)
+    return hits68, hits95, pulls, rel, failed
+
+
+# ------------------------------------------------------------------ implementations agree
+
+def test_evidence_normal_equations_match_the_inversion():
+    """The sufficient-statistics assembly equals NormalEquations.add_block on the same kernel."""
+    rows, truth = inject(24, 25, 5, 0, n_rot=3)
+    P, lat = truth["rotation_period"], truth["tilt"]
+    lmax = 5
+    times = TimeGrid(rows.time[0] - rows.step / 2, rows.step, rows.n)
+    kernel = response_kernel(lmax, Planet(6.371e6, P, lat, 0.0), HorizonBeam(), rows.freqs)
+    ref = NormalEquations(lmax).add_block(rows.power, times, kernel, noise_sigma=rows.noise_sigma[0])
+    ne = EvidenceModel(rows, HorizonBeam(), lmax).normal_equations(P, truth["edge_offset"], lat)
+    scale = np.abs(ref.H).max()
+    np.testing.assert_allclose(ne.H, ref.H, atol=1e-5 * scale)  # the kernel family is exact to ~1e-6
+    np.testing.assert_allclose(ne.rhs, ref.rhs, atol=1e-5 * np.abs(ref.rhs).max())
+    assert ne.dWd == pytest.approx(ref.dWd) and ne.n_data == ref.n_data
+
+
+def test_known_axis_rows_match_the_inversion_with_that_axis():
+    """Per-row planner geometry (φ, θ, extra phase) reproduces response_kernel(θ, φ, ψ₀)."""
+    rows, truth = inject(24, 0, 5, 1, n_rot=3)
+    th, phi, chi = 0.6, 0.7, 0.3
+    P, lmax = truth["rotation_period"], 4
+    known = RestFrameRows(rows.power, rows.time, rows.step, rows.freqs, rows.noise_sigma,
+                          known_phase=np.full(rows.n, chi), azimuth=np.full(rows.n, phi), tilt=np.full(rows.n, th))
+    s = math.sin(th) * math.cos(phi)
+    ev = EvidenceModel(known, HorizonBeam(), lmax)
+    ne = ev.normal_equations(P, truth["doppler_span"] * math.sqrt(1 - s * s), 0.0)
+    times = TimeGrid(rows.time[0] - rows.step / 2, rows.step, rows.n)
+    kernel = response_kernel(lmax, Planet(6.371e6, P, th, phi), HorizonBeam(), rows.freqs, phase0=chi)
+    ref = NormalEquations(lmax).add_block(rows.power, times, kernel, noise_sigma=rows.noise_sigma[0])
+    np.testing.assert_allclose(ne.H, ref.H, atol=1e-5 * np.abs(ref.H).max())
+    np.testing.assert_allclose(ne.rhs, ref.rhs, atol=1e-5 * np.abs(ref.rhs).max())
+
+
+@pytest.mark.parametrize("model", [HorizonBeam(), DeltaModel(), HorizonBeam(profile="gaussian")],
+                         ids=["horizon", "delta", "horizon-gaussian"])
+@pytest.mark.parametrize("lat", [0.0, 0.4, -0.6])
+def test_kernel_family_matches_response_kernel(model, lat):
+    """One tabulated antiderivative per latitude gives the exact kernel at any Doppler span."""
+    freqs = FrequencyGrid.symmetric(2e-6, 90)
+    lmax = 6
+    fam = KernelFamily(lmax, lat, model, freqs)
+    l, m = lm_arrays(lmax)
+    pos = l * l + l + np.abs(m)
+    tilt, az = abs(lat), (0.0 if lat >= 0 else math.pi)
+    beta = math.atan2(math.sin(az), math.cos(tilt) * math.cos(az))
+    for b in (1.1e-6, 1.55e-6):
+        planet = Planet(b * 299_792_458.0 * 86400 / (2 * math.pi), 86400.0, tilt, az)
+        ref = response_kernel(lmax, planet, model, freqs).values[pos] * np.exp(1j * np.abs(m) * beta)[:, None]
+        KR, KI = fam(b)
+        np.testing.assert_allclose(KR + 1j * KI, ref.T, atol=1e-5 * np.abs(ref).max())
+
+
+def test_interval_helpers():
+    rng = np.random.default_rng(0)
+    lo, hi = shortest_interval(rng.normal(size=200_000), 0.6827)
+    assert lo == pytest.approx(-1.0, abs=0.02) and hi == pytest.approx(1.0, abs=0.02)
+    x = np.linspace(0, 5, 5001)
+    lo, hi = hpd_interval(x, np.exp(-0.5 * x * x), 0.6827)  # half-normal: one-sided from 0
+    assert lo == 0.0 and hi == pytest.approx(1.0, abs=0.01)
+
+
+# ------------------------------------------------------------------ period search
+
+@pytest.mark.parametrize("period_h,tilt_deg", [(10, 60), (30, 0), (100, 20)])
+def test_periodogram_recovers_the_injected_period(period_h, tilt_deg):
+    rows, truth = inject(period_h, tilt_deg, 8, 7)
+    pg = harmonic_periodogram(rows, 5)
+    assert pg.period == pytest.approx(truth["rotation_period"], rel=5e-3)
+    assert pg.significance > 6 and pg.repetition > 0.5
+
+
+@pytest.mark.parametrize("n_rot", [1.0, 1.5])
+def test_periodogram_refuses_less_than_two_rotations(n_rot):
+    rows, _ = inject(24, 20, 20, 3, n_rot=1)
+    if n_rot != 1.0:
+        rows, _ = inject(24, 20, 20, 3, n_rot=2)
+        keep = rows.time < n_rot * 24 * 3600
+        rows = RestFrameRows(rows.power[keep], rows.time[keep], rows.step, rows.freqs, rows.noise_sigma[keep])
+    with pytest.raises(PeriodNotFound, match="less than two rotations"):
+        harmonic_periodogram(rows, 5)
+
+
+# ------------------------------------------------------------------ coverage
+
+def binomial_bounds(n, q, tail=0.005):
+    return int(binom.ppf(tail, n, q)), int(binom.isf(tail, n, q)) + 1
+
+
+def test_coverage_within_sampling_error_at_moderate_snr():
+    """20 injections (P 10–100 h, inclination 0–60°, SNR 8): interval coverage and bias."""
+    grid = list(itertools.product([10, 30, 100], [0, 20, 40, 60]))
+    cases = [(*grid[i % len(grid)], 8, 1000 + i) for i in range(20)]
+    hits68, hits95, pulls, _, failed = run_trials(cases)
+    n = len(cases) - failed
+    assert failed <= 1, f"{failed} period searches failed at SNR 8"
+    lo68, hi68 = binomial_bounds(n, 0.6827)
+    lo95, _ = binomial_bounds(n, 0.9545)
+    for q in QUANTITIES:
+        assert lo68 <= hits68[q] <= hi68, (q, hits68[q], n)
+        assert hits95[q] >= lo95, (q, hits95[q], n)
+        assert abs(np.mean(pulls[q])) < 3 / math.sqrt(n), (q, np.mean(pulls[q]))
+
+
+@pytest.mark.slow
+def test_injection_recovery_grid():
+    """Periods 10–100 h × inclinations 0–60° × SNR 3–30: coverage and bias table (pytest -s)."""
+    grid = list(itertools.product([10, 30, 100], [0, 20, 40, 60]))
+    print()
+    for snr in (3, 8, 30):
+        cases = [(p, t, snr, 5000 + 100 * snr + 12 * r + i) for r in range(3) for i, (p, t) in enumerate(grid)]
+        hits68, hits95, pulls, rel, failed = run_trials(cases)
+        n = len(cases) - failed
+        print(f"SNR {snr}: {n}/{len(cases)} periods found")
+        for q in QUANTITIES:
+            bias = np.mean(rel[q])
+            unit = "rad" if q == "tilt" else "relative"
+            print(f"  {q:16s} coverage 68% {hits68[q] / n:.2f}  95% {hits95[q] / n:.2f}  mean pull "
+                  f"{np.mean(pulls[q]):+.2f}  rms pull {np.sqrt(np.mean(np.square(pulls[q]))):.2f}  "
+                  f"bias {bias:+.2e} ({unit})")
+            if snr >= 8:
+                lo95, _ = binomial_bounds(n, 0.9545, 0.001)
+                assert hits95[q] >= lo95, (snr, q, hits95[q], n)
+
+
+# ------------------------------------------------------------------ CLI and stores
+
+def run(*args, ok=True):
+    r = CliRunner().invoke(main, [str(a) for a in args])
+    if ok:
+        assert r.exit_code == 0, r.output
+    return r
+
+
+SIM = ["--sources", "cities", "--tilt", "25", "--channels", "64", "--span", "2.2e-6", "--period", "20h",
+       "--snr", "15", "--seed", "4"]
+
+
+def test_cli_infers_a_simulate_product(tmp_path):
+    path = tmp_path / "s.zarr"
+    run("simulate", "--out", path, "--rotations", "4", "--times", "384", *SIM)
+    r = run("infer", path, "--json", "--lmax", "12", "--plot", tmp_path / "p")
+    doc = json.loads(r.output)
+    units = {"rotation_period": "h", "radius": "km", "tilt": "deg", "sub_observer_latitude": "deg",
+             "doppler_span": "1", "edge_offset": "1"}
+    for name, unit in units.items():
+        e = doc[name]
+        assert e["unit"] == unit and e["interval95"][0] <= e["interval68"][0] <= e["value"] <= e["interval68"][1] \
+            <= e["interval95"][1], (name, e)
+    # injected: 20 h, 6371 km, 25°; cities at lmax 12 leave some structure unmodelled: loose tolerances
+    assert doc["rotation_period"]["value"] == pytest.approx(20.0, rel=2e-3)
+    assert doc["radius"]["value"] == pytest.approx(6371.0, rel=0.03)
+    assert doc["tilt"]["value"] == pytest.approx(25.0, abs=6.0)
+    assert (tmp_path / "p_periodogram.png").exists() and (tmp_path / "p_likelihood.png").exists()
+
+
+def test_cli_less_than_two_rotations_asks_for_the_period(tmp_path):
+    path = tmp_path / "one.zarr"
+    run("simulate", "--out", path, "--rotations", "1.5", "--times", "144", *SIM)
+    r = run("infer", path, ok=False)
+    assert r.exit_code != 0
+    msg = r.output.strip()
+    assert len(msg.splitlines()) == 1 and "less than two rotations" in msg and "--period" in msg
+    r = run("infer", path, "--period", "20h", "--lmax", "6", "--json")
+    doc = json.loads(r.output)
+    assert doc["rotation_period"]["fixed"] and doc["rotation_period"]["value"] == pytest.approx(20.0)
+    assert doc["radius"]["value"] == pytest.approx(6371.0, rel=0.05)
+
+
+def test_campaign_store_rows_are_doppler_corrected(tmp_path):
+    """A distant campaign with an orbit: β(t) drifts by many channels; inference in the rest frame."""
+    from mission.infer import infer_product, load_inputs
+    from mission.planner import plan_campaign
+    from mission.runner import block_payload, block_task, prepare_store
+    from mission.spec import CampaignSpec
+
+    spec = CampaignSpec.model_validate({
+        "name": "infer-orbit", "seed": 2,
+        "target": {"planet": {"tilt": 30, "rotation_period": 20, "phase_at_start": 40},
+                   "orbit": {"period": 365, "k_planet": 20, "t_periastron": 61400}},
+        "transmitters": {"catalog": "ylm", "ylm": "0,0,re,3+1,1,re,0.5+2,1,im,0.4+2,2,re,0.4+3,1,re,0.3"},
+        "observer": {"kind": "distant", "sefd": 1.7},
+        "observation": {"nights": 4, "block_duration": 20, "time_step": 20 * 3600 / 64, "channels": 48,
+                        "span": 2.4e-6},
+        "noise": {"kind": "snr", "snr": 8}})
+    plan = plan_campaign(spec)
+    assert np.ptp(np.concatenate([b.beta for b in plan.blocks])) > 20 * plan.rest.step  # drift ≫ a channel
+    store = str(tmp_path / "c.zarr")
+    prepare_store(plan, store)
+    for b in plan.blocks:
+        block_task(store, block_payload(plan, b))
+    inp = load_inputs(store)
+    assert inp.rows.n == sum(b.n_time for b in plan.blocks) and inp.rows.freqs == plan.rest
+    res, _ = infer_product(store, lmax=5)
+    est = res.estimates
+    P = est["rotation_period"]
+    assert P.interval95[0] <= 20 * 3600 <= P.interval95[1] and P.sigma < 1e-2 * P.value
+    R = est["radius"]
+    assert R.interval95[0] * 0.98 <= 6.371e6 <= R.interval95[1] * 1.02
+    assert est["tilt"].interval95[0] - 0.1 <= math.radians(30) <= est["tilt"].interval95[1] + 0.1
+
+
+@pytest.mark.slow
+def test_distant_example_out_of_the_box(tmp_path):
+    """`technomap campaign run` (distant example, 6 rotations) then `technomap infer` on it."""
+    store = tmp_path / "d.zarr"
+    run("campaign", "run", "--out", store, "--no-plots")
+    doc = json.loads(run("infer", store, "--json").output)
+    truth = doc["truth"]
+    for name in ("rotation_period", "radius", "tilt", "doppler_span"):
+        e = doc[name]
+        print(name, e["value"], e["interval95"], "truth", truth[name])
+        assert e["interval95"][0] <= truth[name] <= e["interval95"][1], name
+
+
+@pytest.mark.slow
+def test_moon_store_uses_planner_geometry(tmp_path):
+    """Earth from the Moon (3 blocks of 24.84 h): the axis comes from the planner per sample, so the
+    periodogram's apparent 24.8 h becomes the sidereal period and the radius follows."""
+    store = tmp_path / "m.zarr"
+    run("campaign", "run", "moon", "--out", store, "--no-plots")
+    doc = json.loads(run("infer", store, "--json").output)
+    assert doc["periodogram"]["period"] == pytest.approx(24.84, rel=0.01)
+    assert doc["tilt"]["fixed"] and doc["sub_observer_latitude"]["fixed"]
+    P = doc["rotation_period"]
+    assert P["interval95"][0] <= doc["truth"]["rotation_period"] <= P["interval95"][1]
+    assert doc["radius"]["value"] == pytest.approx(doc["truth"]["radius"], rel=5e-3)
