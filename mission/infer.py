@@ -262,6 +262,10 @@ def plot_inference(result, prefix) -> list[str]:
         ax.plot(pg.period_grid / 3600.0, pg.statistic, lw=0.8)
         ax.axvline(pg.period / 3600.0, color="C3", ls="--", lw=1, label=f"P = {pg.period / 3600:.5g} h")
         ax.set_xscale("log")
+        from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("trial period [h]")
         ax.set_ylabel(f"harmonic sum ({pg.n_harmonics} harmonics) [σ]")
         ax.set_title("periodogram of the dynamic spectrum")

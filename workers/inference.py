@@ -16,9 +16,9 @@ and through a phase offset β = atan2(sin φ, cos θ cos φ) that a longitude sh
 absorbs (:func:`workers.geometry.track`; rotating the axis about the line of sight changes
 neither ξ nor v_los). The map mirrored in the equator with s → −s gives the same data, so only
 |sub-observer latitude| is observable. For an unknown (fixed) axis the inferred ``tilt`` is
-therefore θ at φ = 0, which equals |sub-observer latitude|. When the axis azimuth is known per
-sample (Earth seen from the Moon: ``RestFrameRows.azimuth``), θ itself is inferred with φ(t)
-and the known rotation-phase terms taken from the planner.
+therefore θ at φ = 0, which equals |sub-observer latitude|. When the axis is known per sample
+(Earth seen from the Moon: ``RestFrameRows.azimuth``/``tilt`` and ``known_phase`` from the
+planner), it is used as given and only the period and the Doppler span are inferred.
 
 The edge of the emission. A point at latitude α crosses the limb ξ = 0 of the track
 ξ = A cos χ + C, u = −b A sin χ (b = RΩ/c, A = cos α √(cos²θ cos²φ + sin²φ) = cos α κ,
@@ -38,39 +38,53 @@ it is nearly uncorrelated with the inclination; b = e/cos β_obs and R follow.
 
 Method
 ------
-1. **Period** (:func:`autocorrelation_periodogram`): channel-summed autocorrelation of the
-   whitened, mean-subtracted rows on the time lattice, normalised by the overlap, computed by
-   FFT in O(n_chan N log N). A rotating planet repeats exactly after P, so r(P) reaches the
-   signal variance r_sig(0); the smallest lag whose peak is ≥ 0.6 of the highest one is the
-   fundamental, refined by fitting the peaks at k P. Lags up to T/2 only: a period is
-   accepted only if the data hold two rotations of it and the peak reaches half of r_sig(0).
+1. **Period** (:func:`harmonic_periodogram`): the channel-summed multi-harmonic periodogram
+   H(ν) = Σ_{μ≤M} (S(μν) − 1) of the whitened rows (zero-padded FFT, O(n_chan N log N)),
+   over trial periods up to T/2; comb checks pick the fundamental among multiples and
+   sub-multiples, and the spectrum must repeat one period later (r(P)/r(Δt)), so the
+   harmonics of a single rotation cannot pass as a period. Less than two rotations:
+   :class:`PeriodNotFound`, asking for the period.
 2. **Edge** (:func:`edge_estimate`): the outermost channel whose time-averaged, ±u-folded
    power exceeds 5 σ — a starting value only.
 3. **Evidence** (:class:`EvidenceModel`): for trial (P, e, β_obs) the spectrogram model is
-   P(t_k, u_j) = Re Σ a_lm e^{−im(Ω t_k + χ_k)} sinc(mΩΔt/2) K̃_lm,j(s) with exact harmonic
-   kernels (:func:`workers.inversion.response_kernel`, horizon beam, line width and channel
-   integration included), χ_k the known phase (0 for an unknown axis). The data enter through
-   sufficient statistics per trial period: Y = Φᵀ W d and G = Φᵀ W Φ with Φ the 2l_max + 1
-   time functions {1, 2 Re E_μ, −2 Im E_μ}; then H = AᵀWA and AᵀWd are assembled from Y, G and
-   K̃ without forming A (the same equations as
+   P(t_k, u_j) = Re Σ a_lm e^{−im(Ω t_k + χ_k)} sinc(mΩΔt/2) K̃_lm,j(s) with the exact harmonic
+   kernels of :func:`workers.inversion.response_kernel` (beam, line width and channel
+   integration included), evaluated for any b from one tabulation per latitude
+   (:class:`KernelFamily`), χ_k the known phase (0 for an unknown axis). The data enter
+   through sufficient statistics per trial period: Y = Φᵀ W d and G = Φᵀ W Φ with Φ the
+   2l_max + 1 time functions {1, 2 Re E_μ, −2 Im E_μ}; H = AᵀWA and AᵀWd are assembled from
+   Y, G and K̃ without forming A (the equations of
    :meth:`~workers.inversion.NormalEquations.add_block`, checked against it in the tests),
    and :meth:`~workers.inversion.NormalEquations.solve` returns the log evidence with the map
-   marginalised and τ² at its evidence maximum (prior slope fixed once, so the curve is smooth).
-4. **Maximisation and curves**: the period and the edge are scanned conditionally; the
-   inclination is *profiled* (the edge re-maximised at each trial latitude, giving ê(β) and
-   σ_e(β)). logZ is even in β_obs (mirror symmetry), so the profile is symmetric about 0 and the
-   interval may be one-sided [0, x].
-5. **Intervals**: posteriors ∝ exp(logZ) with flat priors on P, e and β_obs ∈ [0°, 90°];
-   Monte Carlo draws β ~ profile posterior, e | β ~ N(ê(β), σ_e(β)), P ~ its curve give every
-   estimate (and the derived b and R) a σ and shortest 68 % / 95 % intervals.
+   marginalised and τ² at its evidence maximum (prior slope fixed once, so the curves are
+   smooth; the mean brightness a_00 gets a flat prior, see :meth:`EvidenceModel.posterior`).
+4. **Maximisation and curves**: the period and the edge are maximised conditionally, by
+   bracketing and bounded Brent (the evidence in e has cusps where the sharp edge of a
+   channel-integrated kernel crosses a channel boundary, so parabolas alone are unsafe); the
+   inclination is *profiled* (the edge re-maximised at each trial latitude, giving the ridge
+   ê(β)). logZ is even in β_obs (mirror symmetry), so the profile is symmetric about 0 and
+   the interval may be one-sided [0, x].
+5. **Intervals**: posteriors ∝ exp(logZ) with flat priors on P, e and β_obs ∈ [0°, 89°];
+   Monte Carlo draws β ~ profile posterior, e | β ~ ê(β) + the conditional spread of e,
+   P ~ its curve give every estimate (and the derived b and R) a σ and shortest 68 % / 95 %
+   intervals (highest-density on the grid for the inclination).
+
+Limits. The intervals are statistical, for a map of degree ≤ l_max: structure above l_max
+(point-like cities) is not modelled and, once the noise is far below it, biases the
+estimates beyond their intervals (distant example: l_max 10 misses by ~2σ, l_max 20 does
+not; a 30-rotation campaign at l_max 20 leaves the inclination 2.6σ high). The emission
+edge is the edge of the *emission*: with no transmitter on the equator it sits inside bκ
+(cities: −0.06 %). Injection–recovery with random maps whose power falls as (l+1)⁻² — the
+prior's family — gives nominal coverage (tests/test_infer.py); very sparse maps at low SNR
+can tilt the inclination through the Occam factor.
 
 Units: SI and radians throughout (times [s], offsets fractional, radius [m]).
 
 References
 ----------
 .. [1] MacKay, D. J. C. (1992), "Bayesian interpolation", Neural Computation 4, 415 (evidence).
-.. [2] Stellingwerf, R. F. (1978), "Period determination using phase dispersion
-   minimization", ApJ 224, 953 (folding statistics; the autocorrelation is its Fourier dual).
+.. [2] Schwarzenberg-Czerny, A. (1996), "Fast and statistically optimal period search in
+   uneven sampled observations", ApJ 460, L107 (multi-harmonic periodograms).
 """
 from __future__ import annotations
 
@@ -274,7 +288,7 @@ def _hump(c):
 
 def harmonic_periodogram(rows: RestFrameRows, n_harmonics: int = 10, *, oversample: int = 4,
                          min_significance: float = 6.0, coherent: bool = True,
-                         min_channels: int = 16) -> Periodogram:
+                         min_channels: int = 16, min_repetition: float | None = None) -> Periodogram:
     """Rotation period from the periodicity of the dynamic spectrum (paper Sec. 3).
 
     Parameters
@@ -291,6 +305,10 @@ def harmonic_periodogram(rows: RestFrameRows, n_harmonics: int = 10, *, oversamp
         Sum adjacent channels over the signal's coherence length first (module notes).
     min_channels : int
         Keep at least this many channel groups.
+    min_repetition : float, optional
+        Smallest accepted r(P)/r(Δt) (default 0.5; 0.1 when the axis varies per row, as seen
+        from the Moon, where the sub-observer latitude drifts by degrees per rotation and the
+        spectrum does not repeat exactly).
 
     Returns
     -------
@@ -444,10 +462,13 @@ def harmonic_periodogram(rows: RestFrameRows, n_harmonics: int = 10, *, oversamp
         err = math.sqrt(1.0 / (nchan * max(min(na, nb), 1.0)) + rep ** 2 / (nchan * max(n1, 1.0))) / r1
     else:
         err = np.inf
-    if np.isfinite(rep) and rep + err < 0.5:  # (no lag-1 signal correlation: nothing to test)
+    if min_repetition is None:
+        min_repetition = 0.1 if rows.axis_known else 0.5
+    if np.isfinite(rep) and rep + err < min_repetition:  # (no lag-1 signal correlation: nothing to test)
         raise PeriodNotFound(
             f"period: the data span {span_h:.3g} h and the spectrum does not repeat on any period up to half of that "
-            f"(best {P / 3600:.3g} h: {rep:.2f} +- {err:.2f} of the signal variance repeats, needs 0.5); {short}")
+            f"(best {P / 3600:.3g} h: {rep:.2f} +- {err:.2f} of the signal variance repeats, needs "
+            f"{min_repetition:g}); {short}")
     return Periodogram(1.0 / nus, Hs, P, P * P / (2 * M * T), sig, M, g, float(rep))
 
 
@@ -638,12 +659,17 @@ class EvidenceModel:
     prior_slope : float or "auto"
         Prior shape (l+1)^(−p) of :meth:`NormalEquations.solve`; fix it (``select_prior_slope``)
         before scanning so the evidence curves are smooth.
+    n_beam : int, optional
+        Beam nodes of the kernels (default as :func:`~workers.inversion.response_kernel`).
 
     Notes
     -----
     Cost per trial period: O(n (2l_max+1) n_chan) for the sufficient statistics (cached);
-    per trial (e, β_obs): one kernel (O(l_max² n_chan)), the assembly O(n_c (l_max+1)⁴) and
-    the solve. Kernels are cached on (b, kernel-node latitude).
+    per trial (e, β_obs): one :class:`KernelFamily` evaluation (a tabulation per new
+    latitude), the assembly O(n_chan (l_max+1)⁴) and the solve (an eigendecomposition of
+    H, O((l_max+1)⁶) when trial periods couple the harmonics). Measured (benchmarks/
+    bench_infer.py, 9000 rows × 200 channels): 29 ms at l_max 10, 164 ms at l_max 20, against
+    108 ms and 1.06 s for response_kernel + add_block + solve.
     """
 
     def __init__(self, rows: RestFrameRows, model, lmax: int, prior_slope="auto", n_beam: int | None = None):
@@ -1051,7 +1077,7 @@ class PlanetInference:
     ``estimates`` maps ``rotation_period`` [s], ``doppler_span`` [1] (b = RΩ/c),
     ``edge_offset`` [1] (e = b cos β_obs), ``tilt`` [rad], ``sub_observer_latitude`` [rad],
     ``radius`` [m] to :class:`Estimate`. ``curves`` holds the log-evidence curves, ``periodogram``
-    the autocorrelation periodogram (None when the period was given), ``info`` the settings.
+    the harmonic periodogram (None when the period was given), ``info`` the settings.
     """
 
     estimates: dict

@@ -25,11 +25,12 @@ def infer(store, as_json, plot_prefix, period, lmax, seed):
     spanning >= 2 rotations (e.g. `technomap simulate --rotations 6`).
 
     Estimates, each with sigma and 68%/95% intervals: rotation_period [h] (periodogram of
-    the dynamic spectrum, refined by the inversion's Bayesian evidence), doppler_span
-    B/f0 = R Omega/c and edge_offset (the emission edge, B cos(sub-observer latitude)),
-    tilt [deg] (= |sub-observer latitude| for an unknown axis; profile evidence, possibly
-    one-sided) and radius R = c B/(f0 Omega cos(sub-observer latitude)) [km]. Campaign
-    stores are Doppler-corrected block by block; Moon stores use the planner's geometry.
+    the dynamic spectrum, refined by the inversion's Bayesian evidence), edge_offset e (the
+    largest offset of the emission, fractional; in Hz too when f0 is known), tilt [deg]
+    (= |sub-observer latitude| for an unknown axis; profile evidence, possibly one-sided),
+    doppler_span B/f0 = R Omega/c = e/cos(sub-observer latitude) and radius
+    R = c e/(Omega cos(sub-observer latitude)) [km]. Campaign stores are Doppler-corrected
+    block by block; Moon stores take the axis from the planner's geometry.
     """
     from mission.infer import infer_product, plot_inference, report_lines, result_json
 
