@@ -206,6 +206,10 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
                      "rows": info["n_rows"], "channels": info["n_channels"], "span_h": info["span_s"] / 3600.0,
                      "axis": info["axis"], "blocks": inp.n_blocks, "skipped_blocks": inp.skipped_blocks,
                      "intervals": "shortest (highest-density) intervals of the evidence posterior with flat priors"}
+    if not info["noise_known"]:
+        doc["method"]["note"] = ("no noise sigma recorded: the evidence fits one white-noise scale to the residual, "
+                                 "which for noise-free data is the structure above lmax; intervals are then lower "
+                                 "bounds")
     if result.periodogram is not None:
         pg = result.periodogram
         doc["periodogram"] = {"period": pg.period / 3600.0, "unit": "h", "significance_sigma": pg.significance,
@@ -229,6 +233,8 @@ def report_lines(doc: dict) -> list[str]:
         p = doc["periodogram"]
         lines.append(f"periodogram: {p['period']:.6g} h at {p['significance_sigma']:.1f} sigma "
                      f"({p['harmonics']} harmonics)")
+    if "note" in doc["method"]:
+        lines.append(f"note: {doc['method']['note']}")
     truth = doc.get("truth", {})
     for name in FIELDS:
         e = doc[name]
