@@ -88,7 +88,6 @@ References
 """
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass, field
 
@@ -195,42 +194,16 @@ class RestFrameRows:
 
 # ----------------------------------------------------------------------------- BLAS threads
 
-_BLAS_NAMES = (("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
-               ("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),
-               ("openblas_set_num_threads64_", "openblas_get_num_threads64_"),
-               ("openblas_set_num_threads", "openblas_get_num_threads"))
-
-
-@contextlib.contextmanager
 def blas_threads(n: int = 1):
-    """Scope the loaded OpenBLAS libraries (numpy's and scipy's) to ``n`` threads, then restore.
+    """Scope BLAS (numpy's and scipy's OpenBLAS) to ``n`` threads, restoring them afterwards.
 
     The evidence scans are thousands of products of ~100 × 300 matrices; on a loaded machine
-    OpenBLAS threads only contend (measured: 0.3 ms single-threaded vs 8 ms with 2 threads
-    for a 300 × 121 Gram matrix on 2 shared cores). Linux only (reads /proc/self/maps); a
-    no-op elsewhere or when no OpenBLAS is loaded.
+    BLAS threads only contend (measured: 0.3 ms single-threaded vs 8 ms with 2 threads for a
+    300 × 121 Gram matrix on 2 shared cores). A context manager from ``threadpoolctl``.
     """
-    import ctypes
+    from threadpoolctl import threadpool_limits
 
-    restore = []
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = sorted({f[-1] for f in map(str.split, fh) if f and "openblas" in f[-1].lower() and ".so" in f[-1]})
-        for p in paths:
-            lib = ctypes.CDLL(p)
-            for set_name, get_name in _BLAS_NAMES:
-                if hasattr(lib, set_name) and hasattr(lib, get_name):
-                    old = int(getattr(lib, get_name)())
-                    getattr(lib, set_name)(int(n))
-                    restore.append((getattr(lib, set_name), old))
-                    break
-    except OSError:
-        pass
-    try:
-        yield
-    finally:
-        for setter, old in restore:
-            setter(old)
+    return threadpool_limits(limits=int(n), user_api="blas")
 
 
 # ----------------------------------------------------------------------------- periodogram
