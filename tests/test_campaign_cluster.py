@@ -10,7 +10,6 @@ from mission.planner import plan_campaign
 from mission.runner import CampaignCancelled, StoreMismatch, run_blocks, stack_store, store_status
 from mission.spec import CampaignSpec
 
-from cluster import LocalProcessCluster
 
 pytestmark = pytest.mark.cluster
 
@@ -21,13 +20,6 @@ SPEC = CampaignSpec.model_validate({
     "observation": {"nights": 6, "time_step": 23.9344696 * 3600 / 240, "channels": 100},
     "noise": {"kind": "snr", "snr": 5},
 })
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    c = LocalProcessCluster(n_workers=2, nanny=False)
-    yield c
-    c.close()
 
 
 @pytest.fixture(scope="module")

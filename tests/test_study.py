@@ -15,7 +15,6 @@ from mission.study_runner import (StudyCancelled, complete_forward_keys, forward
                                   plan_study, run_study, solve_point)
 from workers import study_metrics as sm
 
-from cluster import LocalProcessCluster
 
 SEFD = {"SKA1-Mid": 1.7, "GBT": 10.0}
 
@@ -249,13 +248,6 @@ def test_study_point_equals_its_standalone_campaign(tmp_path):
 
 
 # --- runs on a real multi-process cluster -------------------------------------------------------------
-
-@pytest.fixture(scope="module")
-def cluster():
-    c = LocalProcessCluster(n_workers=2, nanny=False)
-    yield c
-    c.close()
-
 
 @pytest.fixture(scope="module")
 def client(cluster):

@@ -5,7 +5,7 @@ import sys
 
 import click
 
-from .params import friendly_errors
+from .params import friendly_errors, load_or_exit
 
 
 @click.group()
@@ -14,18 +14,13 @@ def campaign():
 
 
 def _load(spec_path):
-    from mission.spec import SpecError, example_spec, load_spec
+    from mission.spec import example_spec, load_spec
 
     if spec_path is None:
         return example_spec("distant")
     if spec_path in ("ground", "moon", "distant"):
         return example_spec(spec_path)
-    try:
-        return load_spec(spec_path)
-    except SpecError as exc:
-        for line in exc.lines:
-            click.echo(f"{spec_path}: {line}", err=True)
-        raise click.exceptions.Exit(2)
+    return load_or_exit(load_spec, spec_path)
 
 
 @campaign.command()

@@ -63,3 +63,16 @@ def friendly_errors(func):
             raise click.ClickException(str(msg).splitlines()[0] if msg else type(exc).__name__) from None
 
     return wrapper
+
+
+def load_or_exit(loader, path):
+    """``loader(path)``; a :class:`mission.spec.SpecError` prints one ``path: field: message``
+    line per error on stderr and exits with status 2 (no traceback)."""
+    from mission.spec import SpecError
+
+    try:
+        return loader(path)
+    except SpecError as exc:
+        for line in exc.lines:
+            click.echo(f"{path}: {line}", err=True)
+        raise click.exceptions.Exit(2)

@@ -14,7 +14,7 @@ import sys
 import click
 import numpy as np
 
-from .params import friendly_errors
+from .params import friendly_errors, load_or_exit
 
 #: report table columns: (metric, header, format)
 TABLE = (("snr_peak", "SNR", "{:.3g}"), ("mode_correlation", "mode corr", "{:.3f}"),
@@ -30,17 +30,11 @@ def study():
 
 
 def _load(spec_path):
-    from mission.spec import SpecError
     from mission.study import example_study, load_study
 
     if spec_path in (None, "example"):
         return example_study()
-    try:
-        return load_study(spec_path)
-    except SpecError as exc:
-        for line in exc.lines:
-            click.echo(f"{spec_path}: {line}", err=True)
-        raise click.exceptions.Exit(2)
+    return load_or_exit(load_study, spec_path)
 
 
 @study.command()
