@@ -164,3 +164,34 @@ def test_lmax_beyond_channel_resolution():
     with pytest.raises(ValueError, match="lmax.*channels"):
         invert_analytic(np.zeros((96, 20)), TimeGrid.rotations(planet.period, 96),
                         FrequencyGrid.symmetric(2e-6, 20), planet, DeltaModel(), 20)
+
+
+def test_power_spectrum_rows_m_gt_0_match_closed_form():
+    """A single Y_32 (+ its m = −2 partner): |P̃_2(u)|² = |a_32 K_32(u)|² / (W Δu)², other rows 0."""
+    planet = Planet()
+    freqs = FrequencyGrid.symmetric(2e-6, 120)
+    times = TimeGrid.rotations(planet.period, 48)
+    W = DeltaModel().equivalent_width
+    lmax = 4
+    alm = np.zeros(n_coeffs(lmax), complex)
+    a = 0.4 + 0.3j
+    alm[lm_index(3, 2)], alm[lm_index(3, -2)] = a, np.conj(a)  # (−1)^2 conj: a real map
+    d = eq12_spectrogram(alm, lmax, planet, W, times, freqs)
+    ps = power_spectrum(d, times, freqs, planet, DeltaModel(), lmax)
+    # K_32 per channel, integrated here in latitude (du = b cos α dα ⇒ ∫ P(u)/(b√(1−u²/b²)) du = ∫ dα)
+    b = planet.doppler_span
+    x, w = roots_legendre(20)
+    A = math.sqrt(7 / (4 * math.pi) * math.factorial(1) / math.factorial(5))
+    expect = np.zeros(freqs.n)
+    e = freqs.edges
+    for j in range(freqs.n):
+        for sgn in (1, -1):
+            ua, ub = sorted((max(0.0, min(b, sgn * e[j])), max(0.0, min(b, sgn * e[j + 1]))))
+            if ub <= ua:
+                continue
+            a0, a1 = math.acos(ub / b), math.acos(ua / b)
+            al = a0 + (a1 - a0) * 0.5 * (x + 1)
+            integ = np.sum(0.5 * (a1 - a0) * w * (lpmv(2, 3, np.sin(al)) + lpmv(2, 3, -np.sin(al))))
+            expect[j] += abs(a * W * A * integ) ** 2 / (W * freqs.step) ** 2
+    np.testing.assert_allclose(ps[2], expect, rtol=1e-8, atol=1e-12 * expect.max())
+    assert np.all(ps[[0, 1, 3, 4]] < 1e-20 * expect.max())
