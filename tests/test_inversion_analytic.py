@@ -18,29 +18,35 @@ from workers.inversion import invert_analytic, real_to_alm
 from workers.inversion.analytic import power_spectrum
 
 
-def eq12_spectrogram(alm, lmax, planet, W, times, freqs, phase0=0.0):
-    """Paper Eq. 12 (θ = 0 delta model), channel-integrated and time-bin averaged."""
-    b, omega = planet.doppler_span, planet.omega
+def k_lm_channels(l, m, b, freqs, W):
+    """K_lm per channel (paper Eq. 12, θ = 0 delta model) integrated in latitude: du/(b√(1−u²/b²)) = dα."""
     x, w = roots_legendre(20)
-    out = np.zeros((times.n, freqs.n))
+    A = math.sqrt((2 * l + 1) / (4 * math.pi) * math.factorial(l - m) / math.factorial(l + m))
     e = freqs.edges
+    out = np.zeros(freqs.n, complex)
     for j in range(freqs.n):
         for sgn in (1, -1):
             ua, ub = sorted((max(0.0, min(b, sgn * e[j])), max(0.0, min(b, sgn * e[j + 1]))))
             if ub <= ua:
                 continue
-            a0, a1 = math.acos(ub / b), math.acos(ua / b)  # latitude range; du/(b x) = dα
+            a0, a1 = math.acos(ub / b), math.acos(ua / b)  # latitude range of the channel
             al = a0 + (a1 - a0) * 0.5 * (x + 1)
-            wa = 0.5 * (a1 - a0) * w
-            for l in range(lmax + 1):
-                for m in range(0, l + 1):
-                    A = math.sqrt((2 * l + 1) / (4 * math.pi) * math.factorial(l - m) / math.factorial(l + m))
-                    integ = np.sum(wa * (lpmv(m, l, np.sin(al)) + lpmv(m, l, -np.sin(al))))
-                    K = W * A * (-sgn * 1j) ** m * integ
-                    tf = np.exp(-1j * m * (omega * times.centers + planet.azimuth + phase0)) \
-                        * np.sinc(m * times.step / planet.period)
-                    term = alm[lm_index(l, m)] * tf * K
-                    out[:, j] += term.real if m == 0 else 2 * term.real
+            integ = np.sum(0.5 * (a1 - a0) * w * (lpmv(m, l, np.sin(al)) + lpmv(m, l, -np.sin(al))))
+            out[j] += W * A * (-sgn * 1j) ** m * integ
+    return out
+
+
+def eq12_spectrogram(alm, lmax, planet, W, times, freqs, phase0=0.0):
+    """Paper Eq. 12 (θ = 0 delta model), channel-integrated and time-bin averaged."""
+    b, omega = planet.doppler_span, planet.omega
+    out = np.zeros((times.n, freqs.n))
+    for l in range(lmax + 1):
+        for m in range(0, l + 1):
+            K = k_lm_channels(l, m, b, freqs, W)
+            tf = np.exp(-1j * m * (omega * times.centers + planet.azimuth + phase0)) \
+                * np.sinc(m * times.step / planet.period)
+            term = alm[lm_index(l, m)] * tf[:, None] * K[None, :]
+            out += term.real if m == 0 else 2 * term.real
     return out
 
 
@@ -178,20 +184,6 @@ def test_power_spectrum_rows_m_gt_0_match_closed_form():
     alm[lm_index(3, 2)], alm[lm_index(3, -2)] = a, np.conj(a)  # (−1)^2 conj: a real map
     d = eq12_spectrogram(alm, lmax, planet, W, times, freqs)
     ps = power_spectrum(d, times, freqs, planet, DeltaModel(), lmax)
-    # K_32 per channel, integrated here in latitude (du = b cos α dα ⇒ ∫ P(u)/(b√(1−u²/b²)) du = ∫ dα)
-    b = planet.doppler_span
-    x, w = roots_legendre(20)
-    A = math.sqrt(7 / (4 * math.pi) * math.factorial(1) / math.factorial(5))
-    expect = np.zeros(freqs.n)
-    e = freqs.edges
-    for j in range(freqs.n):
-        for sgn in (1, -1):
-            ua, ub = sorted((max(0.0, min(b, sgn * e[j])), max(0.0, min(b, sgn * e[j + 1]))))
-            if ub <= ua:
-                continue
-            a0, a1 = math.acos(ub / b), math.acos(ua / b)
-            al = a0 + (a1 - a0) * 0.5 * (x + 1)
-            integ = np.sum(0.5 * (a1 - a0) * w * (lpmv(2, 3, np.sin(al)) + lpmv(2, 3, -np.sin(al))))
-            expect[j] += abs(a * W * A * integ) ** 2 / (W * freqs.step) ** 2
+    expect = np.abs(a * k_lm_channels(3, 2, planet.doppler_span, freqs, W)) ** 2 / (W * freqs.step) ** 2
     np.testing.assert_allclose(ps[2], expect, rtol=1e-8, atol=1e-12 * expect.max())
     assert np.all(ps[[0, 1, 3, 4]] < 1e-20 * expect.max())
