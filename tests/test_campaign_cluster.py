@@ -69,6 +69,17 @@ def test_resume_skips_done_blocks(plan, tmp_path):
 
         with pytest.raises(CampaignCancelled):
             run_blocks(plan, out, client, on_progress=progress, cancel=cancel)
+        # cancelling drops queued tasks; one already running in a worker thread cannot be
+        # interrupted and may still finish and set its flag: wait until the flags settle
+        import time
+
+        flags = lambda: set(np.flatnonzero(zarr.open_group(out, mode="r")["done"][:]))
+        last, stable_since = flags(), time.time()
+        while time.time() - stable_since < 1.0:
+            time.sleep(0.1)
+            now = flags()
+            if now != last:
+                last, stable_since = now, time.time()
         done_before = set(np.flatnonzero(zarr.open_group(out, mode="r")["done"][:]))
         assert 2 <= len(done_before) < 6
         chunk = lambda b: os.path.join(out, "power", "c", str(b), "0", "0")
