@@ -450,11 +450,7 @@ def get_telescope(name: "str | Telescope") -> Telescope:
     """
     if isinstance(name, Telescope):
         return name
-    hit = _telescope_index().get(normalize_name(name))
-    if hit is None:
-        known = ", ".join(t.name for t in telescopes())
-        raise UnknownNameError(f"unknown telescope {name!r}; known telescopes: {known}")
-    return hit
+    return _lookup(_telescope_index(), telescopes(), "telescope", name)
 
 
 def get_target(name: "str | Target") -> Target:
@@ -467,8 +463,13 @@ def get_target(name: "str | Target") -> Target:
     """
     if isinstance(name, Target):
         return name
-    hit = _target_index().get(normalize_name(name))
+    return _lookup(_target_index(), targets(), "target", name)
+
+
+def _lookup(index, items, kind: str, name):
+    """``index[normalize_name(name)]``, or an :class:`UnknownNameError` listing the known names."""
+    hit = index.get(normalize_name(name))
     if hit is None:
-        known = ", ".join(t.name for t in targets())
-        raise UnknownNameError(f"unknown target {name!r}; known targets: {known}")
+        known = ", ".join(t.name for t in items)
+        raise UnknownNameError(f"unknown {kind} {name!r}; known {kind}s: {known}")
     return hit

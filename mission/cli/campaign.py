@@ -1,11 +1,10 @@
 """``technomap campaign``: example, validate, plan, run, status and invert multi-night campaigns."""
 from __future__ import annotations
 
-import sys
 
 import click
 
-from .params import friendly_errors, load_or_exit
+from .params import friendly_errors, load_or_exit, progress_callback
 
 
 @click.group()
@@ -80,13 +79,7 @@ def run(spec, out, scheduler, n_workers, plots):
     click.echo(f"campaign {s.name!r}: {p.n_blocks} blocks x {p.n_time} x {p.n_chan} -> {out}")
     with dask_client(scheduler, n_workers) as client:
         click.echo(f"dask dashboard: {client.dashboard_link}")
-        with click.progressbar(length=p.n_blocks, label="blocks", file=sys.stderr) as bar:
-            state = {"n": 0}
-
-            def progress(done, total):
-                bar.update(done - state["n"])
-                state["n"] = done
-
+        with progress_callback(p.n_blocks, "blocks") as progress:
             res = run_blocks(p, out, client, on_progress=progress)
         click.echo(f"blocks: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s)")
         stack_store(p, out, client)

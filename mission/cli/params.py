@@ -1,7 +1,9 @@
 """Shared click parameter types and error handling for the technomap commands."""
 from __future__ import annotations
 
+import contextlib
 import functools
+import sys
 import math
 
 import click
@@ -76,3 +78,16 @@ def load_or_exit(loader, path):
         for line in exc.lines:
             click.echo(f"{path}: {line}", err=True)
         raise click.exceptions.Exit(2)
+
+
+@contextlib.contextmanager
+def progress_callback(length: int, label: str):
+    """A click progress bar on stderr, exposed as an ``on_progress(done, total)`` callback."""
+    with click.progressbar(length=length, label=label, file=sys.stderr) as bar:
+        state = {"n": 0}
+
+        def on_progress(done, total):
+            bar.update(done - state["n"])
+            state["n"] = done
+
+        yield on_progress

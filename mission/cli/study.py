@@ -9,12 +9,11 @@ import itertools
 import json
 import math
 import os
-import sys
 
 import click
 import numpy as np
 
-from .params import friendly_errors, load_or_exit
+from .params import friendly_errors, load_or_exit, progress_callback
 
 #: report table columns: (metric, header, format)
 TABLE = (("snr_peak", "SNR", "{:.3g}"), ("mode_correlation", "mode corr", "{:.3f}"),
@@ -88,13 +87,7 @@ def run(spec, out, scheduler, n_workers, batch, cache):
         click.echo(line)
     with dask_client(scheduler, n_workers) as client:
         click.echo(f"dask dashboard: {client.dashboard_link}")
-        with click.progressbar(length=p.n_points, label="campaigns", file=sys.stderr) as bar:
-            state = {"n": 0}
-
-            def progress(done, total):
-                bar.update(done - state["n"])
-                state["n"] = done
-
+        with progress_callback(p.n_points, "campaigns") as progress:
             res = run_study(p, out, client, batch=batch, cache=cache, on_progress=progress)
     click.echo(f"points: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s, "
                f"{res.campaigns_per_minute:.0f} campaigns/min)")
