@@ -46,10 +46,11 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import psutil  # noqa: E402
 
-from mission.planner import plan_campaign  # noqa: E402
-from mission.runner import (add_stack_partials, block_payload, block_task, prepare_store, run_blocks,  # noqa: E402
-                            stack_partial, stack_store)
-from mission.spec import SIDEREAL_DAY_H, CampaignSpec, example_spec  # noqa: E402
+from mission.campaign.planner import plan_campaign  # noqa: E402
+from mission.campaign.blocks import block_payload, block_task, run_blocks  # noqa: E402
+from mission.campaign.stacking import add_stack_partials, stack_partial, stack_store  # noqa: E402
+from mission.campaign.store import prepare_store  # noqa: E402
+from mission.campaign.spec import SIDEREAL_DAY_H, CampaignSpec, example_spec  # noqa: E402
 from workers.blocks import compute_block  # noqa: E402
 from workers.stacking import finish  # noqa: E402
 

@@ -23,9 +23,10 @@ import time
 
 
 def build_store(path, rotations):
-    from mission.planner import plan_campaign
-    from mission.runner import block_payload, block_task, prepare_store
-    from mission.spec import SIDEREAL_DAY_H, CampaignSpec
+    from mission.campaign.planner import plan_campaign
+    from mission.campaign.blocks import block_payload, block_task
+    from mission.campaign.store import prepare_store
+    from mission.campaign.spec import SIDEREAL_DAY_H, CampaignSpec
 
     spec = CampaignSpec.model_validate({
         "name": f"bench-infer-{rotations}", "target": {"orbit": "none", "planet": {"tilt": 20.0}},

@@ -42,7 +42,7 @@ def free_port() -> int:
 
 
 def spec(seed: int) -> dict:
-    from mission.spec import dump_spec, example_spec
+    from mission.campaign.spec import dump_spec, example_spec
 
     s = json.loads(dump_spec(example_spec("distant"), "json"))
     s["observation"].update({"nights": 2, "channels": 100})

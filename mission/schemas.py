@@ -10,7 +10,7 @@ SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
 
 def schemas() -> dict[str, dict]:
     """File name → JSON Schema of every exported spec model."""
-    from .spec import CampaignSpec
+    from .campaign.spec import CampaignSpec
 
     out = {"campaign.schema.json": CampaignSpec.model_json_schema()}
     try:

@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 import zarr
 
-from mission.planner import plan_campaign
-from mission.runner import CampaignCancelled, StoreMismatch, run_blocks, stack_store, store_status
-from mission.spec import CampaignSpec
+from mission.campaign.planner import plan_campaign
+from mission.campaign.blocks import CampaignCancelled, run_blocks
+from mission.campaign.stacking import stack_store
+from mission.campaign.store import StoreMismatch, store_status
+from mission.campaign.spec import CampaignSpec
 
 
 pytestmark = pytest.mark.cluster

@@ -4,10 +4,11 @@ import pytest
 import xarray as xr
 from distributed import Client, LocalCluster
 
-from mission.mapping import invert_to_store, varying_geometry
-from mission.planner import plan_campaign
-from mission.runner import run_blocks, stack_store
-from mission.spec import example_spec
+from mission.campaign.mapping import invert_to_store, varying_geometry
+from mission.campaign.planner import plan_campaign
+from mission.campaign.blocks import run_blocks
+from mission.campaign.stacking import stack_store
+from mission.campaign.spec import example_spec
 
 
 @pytest.fixture(scope="module")

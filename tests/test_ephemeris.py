@@ -1,4 +1,4 @@
-"""Tests for mission.ephemeris against astropy computed differently, closed forms and known ranges."""
+"""Tests for mission.campaign.ephemeris against astropy computed differently, closed forms and known ranges."""
 
 import numpy as np
 import pytest

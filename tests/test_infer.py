@@ -254,9 +254,10 @@ def test_cli_less_than_two_rotations_asks_for_the_period(tmp_path):
 def test_campaign_store_rows_are_doppler_corrected(tmp_path):
     """A distant campaign with an orbit: β(t) drifts by many channels; inference in the rest frame."""
     from mission.infer import infer_product, load_inputs
-    from mission.planner import plan_campaign
-    from mission.runner import block_payload, block_task, prepare_store
-    from mission.spec import CampaignSpec
+    from mission.campaign.planner import plan_campaign
+    from mission.campaign.blocks import block_payload, block_task
+    from mission.campaign.store import prepare_store
+    from mission.campaign.spec import CampaignSpec
 
     spec = CampaignSpec.model_validate({
         "name": "infer-orbit", "seed": 2,

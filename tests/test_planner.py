@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from mission.planner import PlanError, describe, plan_campaign
-from mission.spec import CampaignSpec, example_spec
+from mission.campaign.planner import PlanError, describe, plan_campaign
+from mission.campaign.spec import CampaignSpec, example_spec
 
 
 def test_ground_barycentric_and_orbit_terms_match_astropy():

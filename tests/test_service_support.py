@@ -162,7 +162,7 @@ class Service:
 
 def small_spec(nights: int = 3, channels: int = 100, seed: int = 0, **observation) -> dict:
     """The dashboard's example spec (distant observer), made smaller/larger for tests."""
-    from mission.spec import dump_spec, example_spec
+    from mission.campaign.spec import dump_spec, example_spec
     import json
 
     spec = json.loads(dump_spec(example_spec("distant"), "json"))

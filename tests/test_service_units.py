@@ -13,7 +13,7 @@ from fastapi import HTTPException
 from mission.service.jobs import JobStore
 from mission.service.security import Rejected, check_size, estimate_size, under_root
 from mission.service.settings import Settings
-from mission.spec import example_spec, parse_spec
+from mission.campaign.spec import example_spec, parse_spec
 
 
 def _add(store, job_id, priority=0):

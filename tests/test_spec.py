@@ -6,7 +6,7 @@ import yaml
 from click.testing import CliRunner
 
 from mission.cli import main
-from mission.spec import CampaignSpec, SpecError, dump_spec, example_spec, parse_spec
+from mission.campaign.spec import CampaignSpec, SpecError, dump_spec, example_spec, parse_spec
 
 
 @pytest.mark.parametrize("kind", ["ground", "moon", "distant"])

@@ -9,9 +9,9 @@ import zarr
 from click.testing import CliRunner
 
 from mission.cli import main
-from mission.spec import SpecError, dump_spec, parse_spec
+from mission.campaign.spec import SpecError, dump_spec, parse_spec
 from mission.study import StudySpec, example_study
-from mission.study_runner import (StudyCancelled, complete_forward_keys, forward_key, forward_spec, open_study,
+from mission.study import (StudyCancelled, complete_forward_keys, forward_key, forward_spec, open_study,
                                   plan_study, run_study, solve_point)
 from workers import study_metrics as sm
 
@@ -106,8 +106,8 @@ def test_forward_key_ignores_exactly_what_only_sets_the_noise():
 
 def test_shared_forward_product_matches_each_points_own_campaign_plan():
     """The cache is valid only if every point's own plan has the geometry's blocks and its σ."""
-    from mission.planner import plan_campaign
-    from mission.runner import block_payload
+    from mission.campaign.planner import plan_campaign
+    from mission.campaign.blocks import block_payload
 
     noise_keys = {"seed", "noise_sigma", "noise_kind", "noise_dof"}
     s = small_study(axes={"telescope": ["SKA1-Mid", "GBT"], "nights": [2]}, replicates=1)
@@ -125,7 +125,7 @@ def test_shared_forward_product_matches_each_points_own_campaign_plan():
 
 
 def test_snr_convention_sigma_matches_the_planner():
-    from mission.planner import plan_campaign
+    from mission.campaign.planner import plan_campaign
 
     base = small_study().base.model_dump(mode="json")
     base["noise"] = {"kind": "snr", "snr": 7.0}
@@ -219,10 +219,11 @@ def test_study_point_equals_its_standalone_campaign(tmp_path):
     """With the radiometer σ taken as known, a grid point is the campaign's stacked, inverted map."""
     from distributed import Client, LocalCluster
 
-    from mission.campaign_products import stack_inputs
-    from mission.planner import plan_campaign
-    from mission.runner import run_blocks, stack_store
-    from mission.study_runner import _submit_forward
+    from mission.campaign.stacking import stack_inputs
+    from mission.campaign.planner import plan_campaign
+    from mission.campaign.blocks import run_blocks
+    from mission.campaign.stacking import stack_store
+    from mission.study import _submit_forward
     from workers.inversion import invert
 
     s = small_study(axes={"nights": [2]}, replicates=1, noise_scale="known", outputs={})
@@ -347,7 +348,7 @@ def test_resume_skips_finished_points_and_reads_stored_forward_products(client, 
 
 @pytest.mark.cluster
 def test_a_store_of_another_study_is_refused(study_run, client):
-    from mission.runner import StoreMismatch
+    from mission.campaign.store import StoreMismatch
 
     _, store, _ = study_run
     with pytest.raises(StoreMismatch, match="refusing to overwrite"):

@@ -1,6 +1,6 @@
 """One campaign block, computed inside a Dask task from a small parameter payload.
 
-The payload (:func:`block_payload` in ``mission.runner``) holds plain numbers and short
+The payload (:func:`block_payload` in ``mission.campaign.blocks``) holds plain numbers and short
 arrays only; the transmitter catalogue is rebuilt inside the task (memoised per process),
 so no large array travels through the task graph. The result is deterministic for a given
 (campaign seed, block index): noise comes from ``SeedSequence([seed, block])``, so a task

@@ -13,7 +13,7 @@ def campaign():
 
 
 def _load(spec_path):
-    from mission.spec import example_spec, load_spec
+    from mission.campaign.spec import example_spec, load_spec
 
     if spec_path is None:
         return example_spec("distant")
@@ -27,7 +27,7 @@ def _load(spec_path):
 @click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True)
 def example(observer, fmt):
     """Print a small valid campaign spec of each observer kind."""
-    from mission.spec import dump_spec, example_spec
+    from mission.campaign.spec import dump_spec, example_spec
 
     click.echo(dump_spec(example_spec(observer), fmt))
 
@@ -46,13 +46,13 @@ def validate(spec):
 @friendly_errors
 def plan(spec, plot_path):
     """Print the blocks of SPEC (a file, or ground|moon|distant for an example)."""
-    from mission.planner import describe, plan_campaign
+    from mission.campaign.planner import describe, plan_campaign
 
     p = plan_campaign(_load(spec))
     for line in describe(p):
         click.echo(line)
     if plot_path:
-        from mission.plots_campaign import plot_coverage
+        from mission.campaign.plots import plot_coverage
 
         plot_coverage(p, plot_path)
         click.echo(f"wrote {plot_path}")
@@ -70,9 +70,9 @@ def run(spec, out, scheduler, n_workers, plots):
 
     Re-running on an existing store resumes: done blocks are skipped, never recomputed.
     """
+    from mission.campaign.pipeline import run_campaign
+    from mission.campaign.planner import plan_campaign
     from mission.cluster import dask_client
-    from mission.planner import plan_campaign
-    from mission.runner import run_blocks, stack_store
 
     s = _load(spec)
     p = plan_campaign(s)  # every check happens before anything is submitted
@@ -80,12 +80,10 @@ def run(spec, out, scheduler, n_workers, plots):
     with dask_client(scheduler, n_workers) as client:
         click.echo(f"dask dashboard: {client.dashboard_link}")
         with progress_callback(p.n_blocks, "blocks") as progress:
-            res = run_blocks(p, out, client, on_progress=progress)
+            result = run_campaign(p, out, client, plots=plots, on_progress=progress)
+        res = result.blocks
         click.echo(f"blocks: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s)")
-        stack_store(p, out, client)
-        from mission.campaign_products import finish_products
-
-        for line in finish_products(p, out, plots=plots, client=client):
+        for line in result.lines:
             click.echo(line)
 
 
@@ -94,7 +92,7 @@ def run(spec, out, scheduler, n_workers, plots):
 @friendly_errors
 def status(store):
     """Blocks done / total of a campaign STORE."""
-    from mission.runner import store_status
+    from mission.campaign.store import store_status
 
     done, total = store_status(store)
     click.echo(f"{store}: {done}/{total} blocks done")
@@ -107,7 +105,8 @@ def status(store):
 @friendly_errors
 def invert_cmd(store, plots, scheduler):
     """Invert the stacked products of STORE into its ``map`` group."""
-    from mission.campaign_products import finish_products, plan_from_store
+    from mission.campaign.pipeline import finish_products
+    from mission.campaign.store import plan_from_store
     from mission.cluster import dask_client
 
     with dask_client(scheduler) as client:

@@ -25,7 +25,7 @@ def invert(spectrogram, lmax, method, out, plot_path, spectrum_plot, grid):
     the attributes. If the product has a truth group, the correlations with the catalogue
     truth (on the constrained modes) are printed and stored.
     """
-    from mission.mapping import invert_spectrogram_product
+    from mission.maps import invert_spectrogram_product
 
     try:
         n_lat, n_lon = (int(x) for x in grid.lower().split("x"))

@@ -68,9 +68,9 @@ def friendly_errors(func):
 
 
 def load_or_exit(loader, path):
-    """``loader(path)``; a :class:`mission.spec.SpecError` prints one ``path: field: message``
+    """``loader(path)``; a :class:`mission.campaign.spec.SpecError` prints one ``path: field: message``
     line per error on stderr and exits with status 2 (no traceback)."""
-    from mission.spec import SpecError
+    from mission.campaign.spec import SpecError
 
     try:
         return loader(path)

@@ -24,7 +24,7 @@ def serve(host, port, data, scheduler, n_workers, max_jobs):
 
     from mission.service.app import create_app
     from mission.service.settings import Settings
-    from mission.spec import format_errors
+    from mission.campaign.spec import format_errors
 
     given = {"host": host, "port": port, "data": data, "scheduler": scheduler, "n_workers": n_workers,
              "max_jobs": max_jobs}

@@ -86,7 +86,7 @@ def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam
     else:
         freqs = FrequencyGrid.symmetric(span, channels)
     tx = catalog_from_spec(sources, min_population)
-    from mission.noise_options import make_noise
+    from mission.cli.noise_options import make_noise
 
     noise = make_noise(snr=snr, telescope=telescope, sefd=sefd, distance=distance,
                        eirp_per_unit=eirp_per_person, eirp_total=eirp_total, dnu=dnu, f0=f0,

@@ -5,7 +5,7 @@ Modules (one job each)
 ``settings``  configuration from the environment (``TECHNOMAP_*``) and the CLI;
 ``security``  bearer token, request and campaign size limits, safe product paths, spec policy;
 ``jobs``      the job records (SQLite in WAL mode under the data root);
-``queue``     FIFO/priority scheduling of jobs onto Dask through :mod:`mission.runner`,
+``queue``     FIFO/priority scheduling of jobs onto Dask through :mod:`mission.campaign.pipeline`,
               cancellation and restart reconciliation;
 ``app``       ``create_app(settings)``: the FastAPI routers and their dependencies;
 ``static/``   the dashboard page served at ``/``.

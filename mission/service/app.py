@@ -194,7 +194,7 @@ def submit_campaign(spec: dict[str, Any] = Body(..., description="a campaign spe
 @api.get("/campaigns/example", tags=["jobs"])
 def example_campaign(observer: Literal["ground", "moon", "distant"] = "distant") -> dict[str, Any]:
     """A small valid spec (the same as ``technomap campaign example --format json``)."""
-    from mission.spec import dump_spec, example_spec
+    from mission.campaign.spec import dump_spec, example_spec
 
     return json.loads(dump_spec(example_spec(observer), "json"))
 
@@ -317,7 +317,7 @@ def _openapi(app: FastAPI):
     """The OpenAPI document, with the CampaignSpec JSON Schema as the body of ``POST /campaigns``."""
     if app.openapi_schema:
         return app.openapi_schema
-    from mission.spec import CampaignSpec
+    from mission.campaign.spec import CampaignSpec
 
     doc = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
     spec_schema = CampaignSpec.model_json_schema(ref_template="#/components/schemas/{model}")

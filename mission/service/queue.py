@@ -1,14 +1,14 @@
 """The job queue: admission, FIFO/priority scheduling onto Dask, cancellation, restart.
 
 * **Admission** (:func:`admit`): a submitted spec is validated by
-  :func:`mission.spec.parse_spec`, checked against the service policy and limits
-  (:mod:`.security`) and planned (:func:`mission.planner.plan_campaign`) *before* a job is
+  :func:`mission.campaign.spec.parse_spec`, checked against the service policy and limits
+  (:mod:`.security`) and planned (:func:`mission.campaign.planner.plan_campaign`) *before* a job is
   recorded, so a job that exists has a plan. Blocking; called from a worker thread.
 * **Scheduling**: a dispatcher thread claims the next queued job (highest ``priority``,
   then oldest) whenever fewer than ``max_jobs`` run, and runs it in a bounded
-  ``ThreadPoolExecutor``: :func:`mission.runner.run_blocks` (one Dask task per missing
-  block, at most ``batch`` in flight), :func:`mission.runner.stack_store`, then
-  :func:`mission.campaign_products.finish_products`. Nothing here runs on the event loop.
+  ``ThreadPoolExecutor``: :func:`mission.campaign.pipeline.run_campaign` (one Dask task per
+  missing block, at most ``batch`` in flight, then stack, map and plots). Nothing here runs on
+  the event loop.
 * **Cancellation**: sets the runner's cancel event and cancels every future the job has on
   the scheduler (``client.cancel``), so pending tasks are dropped at once; a queued job is
   cancelled without running.
@@ -28,7 +28,7 @@ import weakref
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from mission.spec import SpecError, parse_spec
+from mission.campaign.spec import SpecError, parse_spec
 
 from .jobs import Job, JobStore
 from .security import Rejected, check_size, check_spec_policy, estimate_size, new_job_id
@@ -45,7 +45,7 @@ def job_store_path(root: Path, job_id: str) -> Path:
 
 def admit(data, settings):
     """Validate, police and plan a submitted spec; return ``(spec, plan)`` or raise :class:`Rejected`."""
-    from mission.planner import PlanError, plan_campaign
+    from mission.campaign.planner import PlanError, plan_campaign
 
     if not isinstance(data, dict):
         raise Rejected(422, ["<root>: the spec must be a JSON object"])
@@ -155,7 +155,7 @@ class JobQueue:
         job_id = new_job_id()
         folder = job_store_path(self.root, job_id).parent
         folder.mkdir(parents=True)
-        from mission.spec import dump_spec
+        from mission.campaign.spec import dump_spec
 
         (folder / "spec.json").write_text(dump_spec(spec, "json"))
         job = self.store.add(job_id, spec.name, spec.model_dump(mode="json"), plan.spec_hash, plan.pixels,
@@ -204,9 +204,8 @@ class JobQueue:
                 return
 
     def _run(self, job: Job, cancel: threading.Event, client: TrackingClient) -> None:
-        from mission.campaign_products import finish_products
-        from mission.planner import plan_campaign
-        from mission.runner import CampaignCancelled, run_blocks, stack_store
+        from mission.campaign.pipeline import run_campaign
+        from mission.campaign.planner import plan_campaign
 
         store = str(job_store_path(self.root, job.id))
         base = job.computed_blocks
@@ -219,22 +218,13 @@ class JobQueue:
             else:
                 self.store.progress(job.id, done, total, computed=base + done - first["resumed"])
 
-        def checkpoint():
-            if cancel.is_set():
-                raise CampaignCancelled("cancelled")
+        def phase(name: str) -> None:  # the job record keeps one "products" phase for map + plots
+            self.store.set_phase(job.id, "products" if name in ("map", "plots") else name)
 
         try:
             plan = plan_campaign(parse_spec(self.store.spec(job.id), f"job {job.id}"))
-            self.store.set_phase(job.id, "blocks")
-            run_blocks(plan, store, client, on_progress=progress, cancel=cancel, batch=self.settings.batch)
-            checkpoint()
-            self.store.set_phase(job.id, "stack")
-            stack_store(plan, store, client)
-            checkpoint()
-            self.store.set_phase(job.id, "products")
-            with self._plot_lock:
-                finish_products(plan, store, plots=True)
-            checkpoint()
+            run_campaign(plan, store, client, on_phase=phase, on_progress=progress, cancel=cancel,
+                         batch=self.settings.batch, products_lock=self._plot_lock)
             self.store.finish(job.id, "done")
         except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
             if self._stopping:

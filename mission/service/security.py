@@ -11,7 +11,7 @@
   ``Content-Length`` and while streaming). Campaigns above ``max_blocks`` blocks or
   ``max_pixels`` pixels get 413, first from an estimate before planning (so huge specs do not
   tie up a thread), then from the plan itself.
-* **No code.** Specs are JSON validated by :func:`mission.spec.parse_spec`; nothing is
+* **No code.** Specs are JSON validated by :func:`mission.campaign.spec.parse_spec`; nothing is
   unpickled or evaluated. ``transmitters.catalog: csv`` names a file on the *server*, so the
   service refuses it (422).
 """

@@ -1,71 +1,25 @@
-"""Glue between products and the inversion: spectrogram/campaign store → map product (+ plots)."""
+"""The map stage: invert a campaign into its store's ``map`` group.
+
+Fixed geometry: the Doppler-corrected stack is inverted as one rotation (paper Eqs. 13–16 for
+the analytic method; the regularized least squares of :mod:`workers.inversion.regularized`
+otherwise). Varying geometry (Earth seen from the Moon): per-block normal equations, each with
+its own axis (θ, φ) and rotation phase, are built on the workers and reduced in a fixed tree,
+so no averaging of the geometry is needed.
+"""
 from __future__ import annotations
 
 import math
-import os
+import operator
 
 import numpy as np
-import xarray as xr
 
+from workers import campaign_store as cs
 
-def _truth_metrics(result, store, lines, attrs):
-    try:
-        truth = xr.open_zarr(store, group="truth", consolidated=False).load()
-    except Exception:  # noqa: BLE001 - no truth group: nothing to compare with
-        return
-    from workers.harmonics import alm_from_sources
-    from workers.inversion import score
+from mission.maps.report import draw_map_products
 
-    t = alm_from_sources(np.radians(truth.lat.values), np.radians(truth.lon.values), truth.power.values, result.lmax)
-    s = score(result, t)
-    attrs.update(truth_mode_correlation=s.mode_correlation, truth_map_correlation=s.map_correlation,
-                 truth_rms_rel_error=s.rms_rel_error, truth_n_modes=s.n_modes)
-    lines.append(f"truth: mode correlation {s.mode_correlation:.4f}, map correlation {s.map_correlation:.4f} "
-                 f"over {s.n_modes} constrained modes")
-
-
-def _plots(ds, plot, spectrum_plot, lines, title):
-    if plot:
-        from workers.plots.maps import plot_map
-
-        sig = ds["map_sigma"].values
-        plot_map(ds.lat.values, ds.lon.values, ds["map"].values, plot, title=title,
-                 units=ds["map"].attrs["units"], sigma=sig if np.nanmax(sig) > 0 else None)
-        lines.append(f"wrote {plot}")
-    if spectrum_plot:
-        from workers.plots.power_spectrum import plot_power_spectrum
-
-        plot_power_spectrum(ds.power_spectrum.values, ds.harmonic.values, ds.frequency.values, spectrum_plot)
-        lines.append(f"wrote {spectrum_plot}")
-
-
-def invert_spectrogram_product(path, *, lmax=20, method="regularized", out="map.zarr", plot=None,
-                               spectrum_plot=None, n_lat=181, n_lon=360) -> list[str]:
-    """Invert a spectrogram product into a map product; return report lines."""
-    from workers.inversion import invert
-    from workers.map_product import map_dataset
-    from workers.products import decode_grids, decode_model, decode_planet, open_product, write_product
-
-    ds = open_product(path, "spectrogram")
-    if ds.attrs.get("model") == "observed":
-        raise ValueError("model: the product was imported from a file without an emission model; the inversion "
-                         "assumes the horizon beam: re-import with a model, or simulate")
-    times, freqs = decode_grids(ds)
-    planet, model = decode_planet(ds), decode_model(ds)
-    power = np.asarray(ds["power"].values, float)
-    sigma = ds.attrs.get("noise_sigma")
-    kw = {"noise_sigma": sigma} if sigma else {}
-    result = invert(power, times, freqs, planet, model, lmax, method=method, **kw)
-    lines = [f"{method} inversion, lmax {lmax}: {int(np.count_nonzero(result.constrained))} constrained modes, "
-             f"regularization {result.regularization:.4g} ({result.regularization_name})"]
-    attrs = {"source_product": os.path.abspath(path), "tilt_deg": math.degrees(planet.tilt)}
-    _truth_metrics(result, path, lines, attrs)
-    mds = map_dataset(result, n_lat=n_lat, n_lon=n_lon, freqs=freqs, tilt=planet.tilt,
-                      power_unit=ds["power"].attrs.get("units", "1"), attrs=attrs)
-    write_product(mds, out)
-    lines.append(f"wrote {out}")
-    _plots(mds, plot, spectrum_plot, lines, f"{method} map, l <= {lmax}")
-    return lines
+from .planner import CampaignPlan
+from .plots import plot_base
+from .stacking import stack_inputs, tree_reduce
 
 
 def varying_geometry(plan) -> bool:
@@ -73,6 +27,57 @@ def varying_geometry(plan) -> bool:
     tilt = np.concatenate([b.tilt for b in plan.blocks])
     az = np.concatenate([b.azimuth for b in plan.blocks])
     return bool(np.ptp(tilt) > 1e-6 or np.ptp(az) > 1e-6)
+
+
+def normal_equations_partial(store: str, block: int, lmax: int, rest_args: tuple, model_spec: tuple,
+                             planet_args: tuple, segment_s: float, noise_known: bool):
+    """Dask task: the normal equations AᵀWA, AᵀWd of one Doppler-corrected block.
+
+    The block is cut into segments of at most ``segment_s`` with their own axis (θ, φ) and
+    rotation phase, so a geometry that changes through the campaign (Earth seen from the
+    Moon) is modelled sample by sample rather than averaged into a stack.
+    """
+    from workers.emission import make_model
+    from workers.geometry import Planet
+    from workers.grids import FrequencyGrid, TimeGrid
+    from workers.inversion import NormalEquations, response_kernel
+    from workers.stacking import correct_rows
+
+    rest = FrequencyGrid(*rest_args)
+    model = make_model(model_spec[0], **model_spec[1])
+    radius, period = planet_args
+    omega = 2 * math.pi / period
+    blk = cs.read_block(store, block)
+    rows = correct_rows(blk["power"], blk["freq_start"], rest.step, blk["beta"], rest)
+    t = blk["time"]
+    step = float(t[1] - t[0]) if t.size > 1 else period / 1200
+    n_seg = max(1, int(segment_s // step))
+    ne = NormalEquations(lmax)
+    for i in range(0, t.size, n_seg):
+        sl = slice(i, min(t.size, i + n_seg))
+        mid = (sl.start + sl.stop - 1) // 2
+        planet = Planet(radius, period, float(blk["tilt"][mid]), float(blk["azimuth"][mid]))
+        phase0 = float(blk["psi"][mid] - omega * t[mid])
+        kernel = response_kernel(lmax, planet, model, rest, phase0=phase0)
+        times = TimeGrid(float(t[sl.start] - step / 2), step, sl.stop - sl.start)
+        sigma = blk["noise_sigma"] if noise_known else None
+        ne.add_block(rows[sl], times, kernel, noise_sigma=sigma)
+    return ne
+
+
+def reduce_normal_equations(plan: CampaignPlan, store: str, client, segment_s: float = 3 * 3600.0):
+    """Sum the per-block normal equations on Dask (pairwise on the workers)."""
+    spec = plan.spec
+    em = spec.emission
+    kw = {"beam_width": math.radians(em.beam_width), "line_sigma": em.line_width}
+    if em.model == "horizon":
+        kw["profile"] = em.beam_profile
+    rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)
+    known = plan.noise_convention != "none"
+    futs = [client.submit(normal_equations_partial, store, b.index, spec.inversion.lmax, rest_args, (em.model, kw),
+                          (plan.planet.radius, plan.planet.period), segment_s, known, pure=False)
+            for b in plan.blocks]
+    return tree_reduce(client, futs, operator.add)
 
 
 def invert_to_store(plan, store, client=None) -> list[str]:
@@ -86,8 +91,6 @@ def invert_to_store(plan, store, client=None) -> list[str]:
     from workers.inversion.regularized import result_from_posterior
     from workers.map_product import map_dataset
 
-    from .campaign_products import stack_inputs
-
     power, times, freqs, planet, sigma, phase0 = stack_inputs(plan, store)
     lmax = plan.spec.inversion.lmax
     method = plan.spec.inversion.method
@@ -97,8 +100,6 @@ def invert_to_store(plan, store, client=None) -> list[str]:
     known = plan.spec.inversion.noise_scale == "known" and plan.noise_convention != "none"
     if varying_geometry(plan) and client is not None:
         from workers.inversion import response_kernel
-
-        from .runner import reduce_normal_equations
 
         ne = reduce_normal_equations(plan, store, client)
         ne.noise_known = known  # block σ set the relative weights; 'estimated' fits their scale
@@ -135,8 +136,6 @@ def invert_to_store(plan, store, client=None) -> list[str]:
     except ValueError:
         pass
     mds.to_zarr(store, group="map", mode="w", zarr_format=3, consolidated=False)
-    from .campaign_products import plot_base
-
     base = plot_base(store)
-    _plots(mds, f"{base}_map.png", None, lines, f"{plan.spec.name}: {method} map, l <= {lmax}")
+    draw_map_products(mds, f"{base}_map.png", None, lines, f"{plan.spec.name}: {method} map, l <= {lmax}")
     return lines

@@ -1,0 +1,77 @@
+"""One campaign, start to finish: plan → blocks → stack → map → products.
+
+This is the only place the stages are put in order; the CLI (``technomap campaign run``) and
+the service's job queue both call :func:`run_campaign`, so a campaign run either way writes
+the same store.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+from dataclasses import dataclass, field
+
+from workers.campaign_store import normalize_store
+
+from .blocks import CampaignCancelled, RunResult, run_blocks
+from .mapping import invert_to_store
+from .planner import CampaignPlan
+from .plots import write_plots
+from .stacking import stack_store
+
+PHASES = ("blocks", "stack", "map", "plots")
+
+
+@dataclass
+class CampaignRun:
+    """What :func:`run_campaign` did: the block stage's result and the report lines."""
+
+    blocks: RunResult
+    lines: list[str] = field(default_factory=list)
+
+
+def finish_products(plan: CampaignPlan, store: str, plots: bool = True, client=None) -> list[str]:
+    """The map and plot stages on a stacked store; report lines.
+
+    ``client`` lets a campaign whose geometry varies (Moon) reduce per-block normal
+    equations on the workers; without one the stack is inverted.
+    """
+    store = normalize_store(store)
+    lines = invert_to_store(plan, store, client)
+    if plots:
+        lines += write_plots(plan, store)
+    where = store if "://" in store else os.path.abspath(store)
+    lines.append(f"products: {where} (groups: stack, stack_uncorrected, map)")
+    return lines
+
+
+def run_campaign(plan: CampaignPlan, store: str, client, *, plots: bool = True, on_phase=None,
+                 on_progress=None, cancel: threading.Event | None = None, batch: int = 256,
+                 products_lock=None) -> CampaignRun:
+    """Run every stage of ``plan`` into ``store`` on ``client``; resume where a store exists.
+
+    ``on_phase(name)`` is called as each of :data:`PHASES` starts, ``on_progress(done, total)``
+    after each block. Setting ``cancel`` stops the run with :class:`CampaignCancelled` at the
+    next block or between stages. ``products_lock`` (a context manager, e.g. a lock around
+    matplotlib in a threaded service) is held through the map and plot stages.
+    """
+    def enter(name):
+        if cancel is not None and cancel.is_set():
+            raise CampaignCancelled(f"campaign cancelled before its {name} stage")
+        if on_phase:
+            on_phase(name)
+
+    store = normalize_store(store)
+    enter("blocks")
+    res = run_blocks(plan, store, client, on_progress=on_progress, cancel=cancel, batch=batch)
+    enter("stack")
+    stack_store(plan, store, client)
+    with products_lock if products_lock is not None else contextlib.nullcontext():
+        enter("map")
+        lines = finish_products(plan, store, plots=False, client=client)
+        if plots:
+            enter("plots")
+            lines[-1:-1] = write_plots(plan, store)
+    if cancel is not None and cancel.is_set():
+        raise CampaignCancelled("campaign cancelled after its products were written")
+    return CampaignRun(res, lines)

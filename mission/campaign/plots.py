@@ -1,0 +1,71 @@
+"""Campaign figures: phase coverage of a plan, an observed block and the stacks (PNGs beside the store)."""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .planner import CampaignPlan
+
+
+def plot_coverage(plan, path, n_phase: int = 72):
+    """Rotational-phase coverage of a plan, per block (PNG)."""
+    from workers.plots import _pyplot
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 3.5), dpi=110)
+    for b in plan.blocks:
+        ph = np.degrees(b.fold_phase % (2 * np.pi))
+        ax.plot(ph, np.full(ph.size, b.index), ".", ms=1.5)
+    ax.set_xlabel("rotation phase [deg]")
+    ax.set_ylabel("block")
+    cov = plan.coverage(n_phase)
+    ax.set_title(f"{plan.spec.name}: {np.count_nonzero(cov) / cov.size:.0%} of phase covered")
+    ax.set_xlim(0, 360)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_base(store: str) -> str:
+    """PNGs go beside a local store, or into the working directory for a remote URL."""
+    store = store.rstrip("/")
+    if "://" in store:
+        return os.path.abspath(os.path.splitext(store.rsplit("/", 1)[-1])[0])
+    return os.path.splitext(os.path.abspath(store))[0]
+
+
+def write_plots(plan: CampaignPlan, store: str) -> list[str]:
+    import xarray as xr
+
+    from workers.plots.spectrogram import plot_spectrogram
+
+    base = plot_base(store)
+    out = []
+    from workers.campaign_store import read_block
+
+    blk = read_block(store, 0)  # one observed block, with its orbital drift, as recorded
+    freq = blk["freq_start"] + plan.rest.step * (np.arange(blk["power"].shape[1]) + 0.5)
+    unit = "population" if plan.spec.transmitters.catalog == "cities" else "1"
+    view = xr.Dataset({"power": (("time", "frequency"), blk["power"], {"units": unit})},
+                      coords={"time": blk["time"] - blk["time"][0] + plan.time_step / 2, "frequency": freq},
+                      attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
+    path = f"{base}_spectrogram.png"
+    drift = "with its Doppler drift" if np.any(blk["beta"]) else "no orbital drift for this observer"
+    plot_spectrogram(view, path, title=f"{plan.spec.name}: block 0 as observed ({drift})",
+                     log=plan.noise_convention == "none")
+    out.append(f"wrote {path}")
+    for group in ("stack", "stack_uncorrected"):
+        ds = xr.open_zarr(store, group=group, consolidated=False).load()
+        hours = ds.phase.values / plan.planet.omega / 3600.0
+        view = xr.Dataset({"power": (("time", "frequency"), np.nan_to_num(ds["stack"].values),
+                                     {"units": ds["stack"].attrs.get("units", "")})},
+                          coords={"time": hours * 3600.0, "frequency": ds.frequency.values},
+                          attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
+        path = f"{base}_{group}.png"
+        plot_spectrogram(view, path, title=f"{plan.spec.name}: {group.replace('_', ' ')} of {plan.n_blocks} blocks",
+                         log=plan.noise_convention == "none")
+        out.append(f"wrote {path}")
+    return out

@@ -1,0 +1,120 @@
+"""The stack stage: Doppler-correct, phase-fold and reduce every block on the workers.
+
+Each block is corrected to the rest frame with its per-sample β and folded on the rotation
+phase (:mod:`workers.stacking`); the partial sums are reduced pairwise in a fixed tree
+(:func:`tree_reduce`), so stacks are bitwise reproducible. The uncorrected stack is written
+beside the corrected one to show the smearing that correction removes.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from workers import campaign_store as cs
+
+from .planner import CampaignPlan
+
+
+def stack_partial(store: str, block: int, n_phase: int, rest_args: tuple):
+    """Dask task: phase-folded partial sums of one block, Doppler-corrected and uncorrected.
+
+    Both come from a single read of the block. Returns {"stack": (Σwx, Σw, n),
+    "stack_uncorrected": (...)}.
+    """
+    from workers.grids import FrequencyGrid
+    from workers.stacking import correct_rows, fold
+
+    rest = FrequencyGrid(*rest_args)
+    blk = cs.read_block(store, block)
+    w = 1.0 / blk["noise_sigma"] ** 2 if blk["noise_sigma"] > 0 else 1.0
+    out = {}
+    for group, beta in (("stack", blk["beta"]), ("stack_uncorrected", np.zeros_like(blk["beta"]))):
+        rows = correct_rows(blk["power"], blk["freq_start"], rest.step, beta, rest)
+        out[group] = fold(rows, blk["fold_phase"], w, n_phase)
+    return out
+
+
+def add_stack_partials(a: dict, b: dict) -> dict:
+    """Sum two per-block partial-sum dicts (associative, so a tree reduction is valid)."""
+    from workers.stacking import add_partials
+
+    return {k: add_partials(a[k], b[k]) for k in a}
+
+
+def tree_reduce(client, futures, combine):
+    """Reduce ``futures`` pairwise on the cluster in a fixed (block-order) tree.
+
+    The pairing never depends on completion order, so floating-point sums — and every
+    product built from them — are bitwise reproducible. Intermediates are released as soon
+    as their parent has been computed; only the total reaches the client.
+    """
+    level = list(futures)
+    del futures  # the caller must not hold the leaves either (pass the list inline)
+    if not level:
+        return None
+    depth = 0
+    while len(level) > 1:
+        depth += 1
+        # deeper merges outrank the leaves, so pairs merge as soon as both halves exist and
+        # worker memory holds O(workers) partials instead of every finished leaf
+        nxt = [client.submit(combine, level[i], level[i + 1], pure=False, priority=depth)
+               for i in range(0, len(level) - 1, 2)]
+        if len(level) % 2:
+            nxt.append(level[-1])
+        level = nxt
+    return level[0].result()
+
+
+def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = None) -> dict:
+    """Reduce the corrected and uncorrected stacks across blocks on Dask; write the groups."""
+    import xarray as xr
+
+    from workers.stacking import finish
+
+    store = cs.normalize_store(store)
+    if n_phase is None:
+        n_phase = max(8, int(round(plan.fold_period_s / plan.time_step)))
+    rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)
+    # no reference to the leaves is kept here: each is released once merged (worker memory
+    # stays flat in the number of blocks)
+    total = tree_reduce(client, [client.submit(stack_partial, store, b.index, n_phase, rest_args, pure=False)
+                                 for b in plan.blocks], add_stack_partials)
+    out = {}
+    unit = "population" if plan.spec.transmitters.catalog == "cities" else "1"
+    phase = (np.arange(n_phase) + 0.5) * 2 * np.pi / n_phase
+    for group in ("stack", "stack_uncorrected"):
+        stack, weight, coverage = finish(total[group])
+        ds = xr.Dataset(
+            {"stack": (("phase", "frequency"), stack, {"units": unit, "long_name": "phase-folded stack"}),
+             "weight": (("phase",), weight, {"units": f"({unit})^-2", "long_name": "sum of inverse noise variances"}),
+             "coverage": (("phase",), coverage, {"units": "1", "long_name": "rows stacked per phase bin"})},
+            coords={"phase": ("phase", phase, {"units": "rad"}),
+                    "frequency": ("frequency", plan.rest.centers, {"units": "1", "long_name": "rest-frame fractional offset"})},
+            attrs={"doppler_corrected": int(group == "stack"), "n_blocks": plan.n_blocks,
+                   "fold_period_s": plan.fold_period_s})
+        ds.to_zarr(store, group=group, mode="w", zarr_format=3, consolidated=False)
+        out[group] = ds
+    return out
+
+
+def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
+    """The stack as a one-rotation spectrogram: (power, TimeGrid, FrequencyGrid, planet, σ per row)."""
+    import xarray as xr
+
+    from workers.geometry import Planet
+    from workers.grids import TimeGrid
+
+    ds = xr.open_zarr(store, group=group, consolidated=False)
+    stack = np.asarray(ds["stack"].values, float)
+    weight = np.asarray(ds.weight.values, float)
+    n_phase = stack.shape[0]
+    times = TimeGrid(0.0, plan.planet.period / n_phase, n_phase)
+    b0 = plan.blocks[0]
+    tilt = float(np.mean(np.concatenate([b.tilt for b in plan.blocks])))
+    az = float(np.mean(np.concatenate([b.azimuth for b in plan.blocks])))
+    planet = Planet(plan.planet.radius, plan.planet.period, tilt, az)
+    with np.errstate(divide="ignore"):
+        sigma = np.where(weight > 0, 1.0 / np.sqrt(weight), np.inf)
+    if plan.noise_convention == "none":
+        sigma = np.where(weight > 0, 1.0, np.inf)
+    phase0 = float(b0.psi[0] - plan.planet.omega * b0.time_s[0]) if plan.spec.observer.kind != "moon" else 0.0
+    return stack, times, plan.rest, planet, sigma, phase0

@@ -1,0 +1,120 @@
+"""The campaign store: its template, the spec-hash check on resume, and the ``done`` count.
+
+One zarr v3 store per campaign (layout in :mod:`workers.campaign_store`): ``power`` has one
+aligned chunk per block, the per-sample geometry (ψ, θ, φ, β) is stored eagerly beside it, and
+units are on every variable and coordinate. A store from another campaign (different spec
+hash) is refused, never overwritten.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+from workers import campaign_store as cs
+
+from .planner import CampaignPlan, plan_campaign
+from .spec import CampaignSpec
+
+
+class StoreMismatch(ValueError):
+    """An existing store belongs to another campaign (different spec hash)."""
+
+
+def _pad(rows, n, fill=np.nan):
+    out = np.full(n, fill)
+    out[: len(rows)] = rows
+    return out
+
+
+def template_dataset(plan: CampaignPlan):
+    """The store template (coordinates eager, ``power`` lazy) with units on everything."""
+    import dask.array as da
+    import xarray as xr
+
+    from workers.products import planet_attrs, software_version
+
+    nb, nt, nc = plan.n_blocks, plan.n_time, plan.n_chan
+    per_sample = {}
+    for name, units, attr in (("time", "s", "time_s"), ("mjd", "d", "mjd"), ("beta", "1", "beta"),
+                              ("v_bary", "m/s", "v_bary"), ("v_orbit", "m/s", "v_orbit"), ("v_moon", "m/s", "v_moon"),
+                              ("psi", "rad", "psi"), ("tilt", "rad", "tilt"), ("azimuth", "rad", "azimuth"),
+                              ("fold_phase", "rad", "fold_phase")):
+        arr = np.stack([_pad(getattr(b, attr), nt) for b in plan.blocks])
+        per_sample[name] = (("block", "sample"), arr, {"units": units})
+    freq = np.stack([b.freq_start + plan.rest.step * (np.arange(nc) + 0.5) for b in plan.blocks])
+    spec = plan.spec
+    unit = "population" if spec.transmitters.catalog == "cities" else "1"
+    data = {
+        "power": (("block", "sample", "channel"), da.full((nb, nt, nc), np.nan, dtype=np.float32, chunks=(1, nt, nc)),
+                  {"units": unit, "long_name": "observed power per pixel (carries the orbital drift)"}),
+        "done": (("block",), np.zeros(nb, np.int8), {"units": "1", "long_name": "1 when the block is written"}),
+        "noise_sigma": (("block",), np.array([b.noise_sigma for b in plan.blocks]), {"units": unit}),
+        "start_mjd": (("block",), np.array([b.start_mjd for b in plan.blocks]), {"units": "d"}),
+        "freq_start": (("block",), np.array([b.freq_start for b in plan.blocks]), {"units": "1"}),
+        "n_valid": (("block",), np.array([b.n_time for b in plan.blocks], np.int64), {"units": "1"}),
+        **{k: v for k, v in per_sample.items() if k != "time"},
+    }
+    coords = {"time": per_sample["time"],
+              "frequency": (("block", "channel"), freq, {"units": "1", "long_name": "observed fractional offset"})}
+    model_params = plan.model.params()
+    attrs = {
+        "technomap_product": cs.PRODUCT, "product_version": 1, "software_version": software_version(),
+        "spec": json.dumps(spec.model_dump(mode="json")), "spec_hash": plan.spec_hash, "name": spec.name,
+        "observer": spec.observer.kind, "source_name": plan.target_name, "telescope": plan.telescope or "",
+        "f0_hz": plan.f0_hz, "time_step_s": plan.time_step, "frequency_start": plan.rest.start,
+        "channel_width": plan.rest.step, "n_channels": plan.rest.n, "obs_start_mjd": plan.blocks[0].start_mjd,
+        "noise_convention": plan.noise_convention, "fold_period_s": plan.fold_period_s,
+        **planet_attrs(plan.planet), **model_params,
+    }
+    for key, val in (("ra_deg", plan.ra_deg), ("dec_deg", plan.dec_deg), ("distance_m", plan.distance_m),
+                     ("sefd_jy", plan.sefd_jy), ("eirp_per_unit_w", plan.eirp_per_unit_w)):
+        if val is not None:
+            attrs[key] = float(val)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def prepare_store(plan: CampaignPlan, store: str) -> np.ndarray:
+    """Create the template or check an existing store; return the ``done`` flags."""
+    store = cs.normalize_store(os.fspath(store))
+    if os.path.exists(store) or ("://" in store and _remote_exists(store)):
+        try:
+            attrs = cs.store_attrs(store)
+        except Exception:  # noqa: BLE001
+            raise StoreMismatch(f"store: {store} exists and is not a campaign store; choose another --out") from None
+        if attrs.get("technomap_product") != cs.PRODUCT:
+            raise StoreMismatch(f"store: {store} exists and is not a campaign store; choose another --out")
+        if attrs.get("spec_hash") != plan.spec_hash:
+            raise StoreMismatch(f"store: {store} holds campaign {attrs.get('name')!r} with spec hash "
+                                f"{str(attrs.get('spec_hash'))[:12]}, not {plan.spec_hash[:12]}; refusing to overwrite "
+                                "(choose another --out or delete it)")
+        return cs.read_done(store)
+    cs.create_template(store, template_dataset(plan), plan.n_time, plan.n_chan)
+    return np.zeros(plan.n_blocks, bool)
+
+
+def _remote_exists(url: str) -> bool:
+    import fsspec
+
+    fs, path = fsspec.core.url_to_fs(url)
+    return fs.exists(path)
+
+
+def store_status(store: str) -> tuple[int, int]:
+    """(blocks done, blocks total) of a campaign store."""
+    attrs = cs.store_attrs(store)
+    if attrs.get("technomap_product") != cs.PRODUCT:
+        raise ValueError(f"store: {store} is not a campaign store")
+    done = cs.read_done(store)
+    return int(done.sum()), int(done.size)
+
+
+def plan_from_store(store: str) -> CampaignPlan:
+    """Re-plan the campaign recorded in a store (planning is deterministic)."""
+    from workers.campaign_store import PRODUCT, store_attrs
+
+    attrs = store_attrs(store)
+    if attrs.get("technomap_product") != PRODUCT:
+        raise ValueError(f"store: {store} is not a campaign store")
+    return plan_campaign(CampaignSpec.model_validate(json.loads(attrs["spec"])))

@@ -1,0 +1,154 @@
+"""Inference results in the campaign spec's field names and units, as text, JSON and plots.
+
+Estimates are reported as ``rotation_period`` [h], ``radius`` [km], ``tilt`` [deg],
+``sub_observer_latitude`` [deg], ``doppler_span`` [1] (B/f0 = RΩ/c) and ``edge_offset`` [1]
+(the largest observable offset, B cos β_obs), each with σ and 68 %/95 % intervals.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .inputs import InferenceInputs
+
+#: output field → (estimate key, unit, factor from SI/radians)
+FIELDS = {
+    "rotation_period": ("rotation_period", "h", 1.0 / 3600.0),
+    "radius": ("radius", "km", 1e-3),
+    "tilt": ("tilt", "deg", 180.0 / math.pi),
+    "sub_observer_latitude": ("sub_observer_latitude", "deg", 180.0 / math.pi),
+    "doppler_span": ("doppler_span", "1", 1.0),
+    "edge_offset": ("edge_offset", "1", 1.0),
+}
+
+
+def estimates_dict(result, inp: InferenceInputs) -> dict:
+    """Machine-readable estimates: each field with value, sigma, interval68, interval95, unit."""
+    out = {}
+    for name, (key, unit, fac) in FIELDS.items():
+        e = result.estimates[key]
+        out[name] = {"value": e.value * fac, "sigma": e.sigma * fac,
+                     "interval68": [e.interval68[0] * fac, e.interval68[1] * fac],
+                     "interval95": [e.interval95[0] * fac, e.interval95[1] * fac], "unit": unit}
+        if e.fixed:
+            out[name]["fixed"] = True
+    if inp.f0_hz:
+        e = result.estimates["edge_offset"]
+        out["edge_offset_hz"] = {"value": e.value * inp.f0_hz, "sigma": e.sigma * inp.f0_hz,
+                                 "interval68": [x * inp.f0_hz for x in e.interval68],
+                                 "interval95": [x * inp.f0_hz for x in e.interval95], "unit": "Hz"}
+    return out
+
+
+def result_json(result, inp: InferenceInputs, path=None) -> dict:
+    """The ``--json`` document: estimates, method settings, periodogram summary, truth (if recorded)."""
+    doc = {"product": inp.kind, "observer": inp.observer}
+    if path is not None:
+        doc["store"] = os.path.abspath(os.fspath(path))
+    doc.update(estimates_dict(result, inp))
+    info = dict(result.info)
+    doc["method"] = {"lmax": info["lmax"], "prior_slope": info["prior_slope"], "noise_known": info["noise_known"],
+                     "noise_scale": info["noise_scale"], "evaluations": info["n_evaluations"],
+                     "rows": info["n_rows"], "channels": info["n_channels"], "span_h": info["span_s"] / 3600.0,
+                     "axis": info["axis"], "blocks": inp.n_blocks, "skipped_blocks": inp.skipped_blocks,
+                     "intervals": "shortest (highest-density) intervals of the evidence posterior with flat priors"}
+    if not info["noise_known"]:
+        doc["method"]["note"] = ("no noise sigma recorded: the evidence fits one white-noise scale to the residual, "
+                                 "which for noise-free data is the structure above lmax; intervals are then lower "
+                                 "bounds")
+    if result.periodogram is not None:
+        pg = result.periodogram
+        doc["periodogram"] = {"period": pg.period / 3600.0, "unit": "h", "significance_sigma": pg.significance,
+                              "harmonics": pg.n_harmonics}
+    if inp.truth:
+        doc["truth"] = {"note": "recorded in the store; not used by the inference", **inp.truth}
+    return doc
+
+
+def report_lines(doc: dict) -> list[str]:
+    """Human-readable lines of a :func:`result_json` document."""
+    def fmt(v, unit):
+        if unit == "1":
+            return f"{v:.6g}"
+        return f"{v:.6g} {unit}"
+
+    lines = [f"{doc['product']} ({doc['observer']}), lmax {doc['method']['lmax']}, "
+             f"{doc['method']['rows']} rows x {doc['method']['channels']} channels over "
+             f"{doc['method']['span_h']:.4g} h"]
+    if "periodogram" in doc:
+        p = doc["periodogram"]
+        lines.append(f"periodogram: {p['period']:.6g} h at {p['significance_sigma']:.1f} sigma "
+                     f"({p['harmonics']} harmonics)")
+    if "note" in doc["method"]:
+        lines.append(f"note: {doc['method']['note']}")
+    truth = doc.get("truth", {})
+    for name in FIELDS:
+        e = doc[name]
+        u = e["unit"]
+        lo68, hi68 = e["interval68"]
+        lo95, hi95 = e["interval95"]
+        s = (f"{name}: {fmt(e['value'], u)} +- {e['sigma']:.3g}  68% [{lo68:.6g}, {hi68:.6g}]  "
+             f"95% [{lo95:.6g}, {hi95:.6g}]")
+        if e.get("fixed"):
+            s = f"{name}: {fmt(e['value'], u)} (given, not inferred)"
+        if name in truth and not e.get("fixed"):
+            t = truth[name]
+            where = "in 68%" if lo68 <= t <= hi68 else "in 95%" if lo95 <= t <= hi95 else "outside 95%"
+            s += f"  | truth {t:.6g} ({where})"
+        lines.append(s)
+    return lines
+
+
+def plot_inference(result, prefix) -> list[str]:
+    """``PREFIX_periodogram.png`` and ``PREFIX_likelihood.png``; returns the paths written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = []
+    prefix = os.fspath(prefix)
+    if result.periodogram is not None:
+        pg = result.periodogram
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot(pg.period_grid / 3600.0, pg.statistic, lw=0.8)
+        ax.axvline(pg.period / 3600.0, color="C3", ls="--", lw=1, label=f"P = {pg.period / 3600:.5g} h")
+        ax.set_xscale("log")
+        from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xlabel("trial period [h]")
+        ax.set_ylabel(f"harmonic sum ({pg.n_harmonics} harmonics) [σ]")
+        ax.set_title("periodogram of the dynamic spectrum")
+        ax.legend()
+        fig.tight_layout()
+        path = f"{prefix}_periodogram.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        out.append(path)
+    names = [n for n in ("rotation_period", "edge_offset", "tilt") if n in result.curves]
+    fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.5))
+    axes = np.atleast_1d(axes)
+    conv = {"rotation_period": (1 / 3600.0, "rotation period [h]"), "edge_offset": (1e6, "edge offset e [1e-6]"),
+            "tilt": (180 / math.pi, "tilt = |sub-observer latitude| [deg]")}
+    for ax, name in zip(axes, names):
+        c = result.curves[name]
+        f, label = conv[name]
+        ax.plot(c.x * f, c.log_evidence, "o-", ms=3)
+        est = result.estimates[name]
+        ax.axvspan(est.interval95[0] * f, est.interval95[1] * f, color="C0", alpha=0.12, label="95%")
+        ax.axvspan(est.interval68[0] * f, est.interval68[1] * f, color="C0", alpha=0.25, label="68%")
+        ax.axvline(est.value * f, color="C3", lw=1)
+        ax.set_xlabel(label)
+        ax.set_ylabel(f"Δ log evidence ({c.kind})")
+        ax.set_ylim(max(-20.0, float(np.min(c.log_evidence))) - 1, 1)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = f"{prefix}_likelihood.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    out.append(path)
+    return out

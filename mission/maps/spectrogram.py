@@ -1,0 +1,38 @@
+"""Invert a ``technomap simulate`` spectrogram product into a map product (``technomap invert``)."""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .report import draw_map_products, truth_metrics
+
+
+def invert_spectrogram_product(path, *, lmax=20, method="regularized", out="map.zarr", plot=None,
+                               spectrum_plot=None, n_lat=181, n_lon=360) -> list[str]:
+    """Invert a spectrogram product into a map product; return report lines."""
+    from workers.inversion import invert
+    from workers.map_product import map_dataset
+    from workers.products import decode_grids, decode_model, decode_planet, open_product, write_product
+
+    ds = open_product(path, "spectrogram")
+    if ds.attrs.get("model") == "observed":
+        raise ValueError("model: the product was imported from a file without an emission model; the inversion "
+                         "assumes the horizon beam: re-import with a model, or simulate")
+    times, freqs = decode_grids(ds)
+    planet, model = decode_planet(ds), decode_model(ds)
+    power = np.asarray(ds["power"].values, float)
+    sigma = ds.attrs.get("noise_sigma")
+    kw = {"noise_sigma": sigma} if sigma else {}
+    result = invert(power, times, freqs, planet, model, lmax, method=method, **kw)
+    lines = [f"{method} inversion, lmax {lmax}: {int(np.count_nonzero(result.constrained))} constrained modes, "
+             f"regularization {result.regularization:.4g} ({result.regularization_name})"]
+    attrs = {"source_product": os.path.abspath(path), "tilt_deg": math.degrees(planet.tilt)}
+    truth_metrics(result, path, lines, attrs)
+    mds = map_dataset(result, n_lat=n_lat, n_lon=n_lon, freqs=freqs, tilt=planet.tilt,
+                      power_unit=ds["power"].attrs.get("units", "1"), attrs=attrs)
+    write_product(mds, out)
+    lines.append(f"wrote {out}")
+    draw_map_products(mds, plot, spectrum_plot, lines, f"{method} map, l <= {lmax}")
+    return lines
