@@ -91,7 +91,7 @@ import uuid
 
 import numpy as np
 
-from .grids import FrequencyGrid, TimeGrid
+from ..grids import FrequencyGrid, TimeGrid
 
 #: sigproc telescope ids. 0–12 and 20 follow blimpy's ``observatory_info.csv`` (the
 #: Breakthrough Listen table); FAST = 21 and MeerKAT = 64 follow sigproc's ``aliases.c``.
