@@ -163,7 +163,7 @@ def _windows(spec: CampaignSpec, start, telescope, ra, dec):
     from astropy.coordinates import SkyCoord
     import astropy.units as u
 
-    from .ephemeris import max_altitude_deg, observing_windows
+    from mission.campaign.ephemeris import max_altitude_deg, observing_windows
 
     el = telescope.min_elevation.to_value("deg")
     lat = telescope.lat.to_value("deg")
@@ -195,7 +195,7 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
 
     from mission.catalogs import Telescope, get_telescope
 
-    from .ephemeris import configure_offline
+    from mission.campaign.ephemeris import configure_offline
 
     configure_offline()
     obs, kind = spec.observation, spec.observer.kind
@@ -250,7 +250,7 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
         from astropy.coordinates import SkyCoord
         import astropy.units as u
 
-        from .ephemeris import barycentric_velocity
+        from mission.campaign.ephemeris import barycentric_velocity
 
         if cat is not None and spec.target.ra is None and spec.target.dec is None:
             coord = cat.skycoord  # with proper motion and epoch: Proxima's shifts v_bc by ~10 m/s
@@ -258,7 +258,7 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
             coord = SkyCoord(ra=ra * u.deg, dec=dec * u.deg, frame="icrs")
         v_bary = np.asarray(barycentric_velocity(telescope.location, coord, times_all), float)
     if kind == "moon":
-        from .ephemeris import moon_view_interpolated, paper_moon_approximation
+        from mission.campaign.ephemeris import moon_view_interpolated, paper_moon_approximation
 
         view = moon_view_interpolated(times_all)
         paper = paper_moon_approximation(times_all, start)

@@ -1,4 +1,4 @@
-"""Tests for mission.ephemeris against astropy computed differently, closed forms and known ranges."""
+"""Tests for mission.campaign.ephemeris against astropy computed differently, closed forms and known ranges."""
 
 import numpy as np
 import pytest
@@ -17,7 +17,8 @@ from astropy.utils import iers
 from astropy.utils import data as astropy_data
 from astropy.utils.exceptions import AstropyWarning
 
-from mission import ephemeris as E
+from mission.campaign import ephemeris as E
+from mission.campaign.ephemeris.moon import _wrap_pi
 
 E.configure_offline()
 
@@ -80,7 +81,7 @@ def test_frame_vectors_match_get_body():
     theta_test = np.arccos(np.einsum("ij,ij->i", pole, z_test))
     phi_test = np.arctan2(np.einsum("ij,ij->i", pole, np.cross(z_test, _unit(r))), np.einsum("ij,ij->i", pole, _unit(r)))
     np.testing.assert_allclose(mv.theta_rad, theta_test, atol=1e-4)
-    np.testing.assert_allclose(E._wrap_pi(mv.phi_rad - phi_test), 0, atol=2e-4)
+    np.testing.assert_allclose(_wrap_pi(mv.phi_rad - phi_test), 0, atol=2e-4)
     # the axis components reproduce (sinθcosφ, sinθsinφ, cosθ)
     comp = np.stack([np.einsum("ij,ij->i", mv.pole, a) for a in (mv.x_hat, mv.y_hat, mv.z_hat)], axis=-1)
     st, ct = np.sin(mv.theta_rad), np.cos(mv.theta_rad)
@@ -116,8 +117,8 @@ def test_rotation_phase_greenwich_and_sub_observer_point():
     m_itrs = get_body("moon", t, ephemeris="builtin").transform_to(ITRS(obstime=t))
     lon_test = np.arctan2(m_itrs.cartesian.y.value, m_itrs.cartesian.x.value)
     lon_formula = np.arctan2(-np.sin(ph), np.cos(th) * np.cos(ph)) - psi
-    np.testing.assert_allclose(E._wrap_pi(lon_formula - lon_test), 0, atol=1e-4)
-    np.testing.assert_allclose(E._wrap_pi(mv.sub_observer_lon_rad - lon_test), 0, atol=1e-4)
+    np.testing.assert_allclose(_wrap_pi(lon_formula - lon_test), 0, atol=1e-4)
+    np.testing.assert_allclose(_wrap_pi(mv.sub_observer_lon_rad - lon_test), 0, atol=1e-4)
 
 
 def test_sub_observer_latitude_vs_pole_separation():
@@ -179,8 +180,8 @@ def test_paper_approximation_matches_at_t0_and_has_paper_rates():
     eph = E.moon_view_of_earth(t)
     assert pa.source == "paper"
     np.testing.assert_allclose(np.degrees(pa.theta_rad), 23.4)
-    assert E._wrap_pi(pa.phi_rad[0] - eph.phi_rad[0]) == pytest.approx(0, abs=1e-12)
-    assert E._wrap_pi(pa.psi_rad[0] - eph.psi_rad[0]) == pytest.approx(0, abs=1e-12)
+    assert _wrap_pi(pa.phi_rad[0] - eph.phi_rad[0]) == pytest.approx(0, abs=1e-12)
+    assert _wrap_pi(pa.psi_rad[0] - eph.psi_rad[0]) == pytest.approx(0, abs=1e-12)
     assert np.all(np.diff(np.unwrap(pa.phi_rad)) < 0)
     lon = np.unwrap(pa.sub_observer_lon_rad)
     mean_p = 2 * np.pi / abs((lon[-1] - lon[0]) / (t[-1] - t[0]).to_value(u.s)) / 3600
@@ -195,11 +196,11 @@ def test_interpolated_view_matches_direct():
     mi = E.moon_view_interpolated(t, node_step_s=1800)
     md = E.moon_view_of_earth(t)
     for k in ("theta_rad", "phi_rad", "psi_rad"):
-        np.testing.assert_allclose(E._wrap_pi(getattr(mi, k) - getattr(md, k)), 0, atol=1e-9)
+        np.testing.assert_allclose(_wrap_pi(getattr(mi, k) - getattr(md, k)), 0, atol=1e-9)
     np.testing.assert_allclose(mi.radial_velocity_ms, md.radial_velocity_ms, atol=1e-5)
     np.testing.assert_allclose(mi.apparent_period_s, md.apparent_period_s, rtol=1e-7)
     np.testing.assert_allclose(mi.sub_observer_lat_rad, md.sub_observer_lat_rad, atol=3e-6)
-    np.testing.assert_allclose(E._wrap_pi(mi.sub_observer_lon_rad - md.sub_observer_lon_rad), 0, atol=3e-6)
+    np.testing.assert_allclose(_wrap_pi(mi.sub_observer_lon_rad - md.sub_observer_lon_rad), 0, atol=3e-6)
 
 
 def test_shapes_scalar_and_2d():

@@ -53,7 +53,7 @@ def _pointing(telescope, ra_deg, dec_deg, tstart_mjd):
     from astropy.coordinates import AltAz, EarthLocation, SkyCoord
     from astropy.time import Time
 
-    from mission.ephemeris import configure_offline
+    from mission.campaign.ephemeris import configure_offline
 
     configure_offline()
     loc = EarthLocation.from_geodetic(site.lon, site.lat, site.height)

@@ -1,0 +1,1 @@
+"""Campaign: spec, planner, ephemeris, runner, stacking, mapping and products."""
