@@ -18,7 +18,7 @@ from astropy.utils import data as astropy_data
 from astropy.utils.exceptions import AstropyWarning
 
 from mission.campaign import ephemeris as E
-from mission.campaign.ephemeris.moon import _wrap_pi
+from mission.campaign.ephemeris.frame import _wrap_pi
 
 E.configure_offline()
 

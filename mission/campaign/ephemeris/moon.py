@@ -1,31 +1,15 @@
-"""Planner geometry from astropy, fully offline: Earth seen from the Moon, visibility, Doppler.
+"""Earth seen from the Moon: (θ, φ, ψ), their rates and the Earth–Moon velocity, per time sample.
 
-Everything here runs without a network: IERS auto-download is off, IERS tables are the
-bundled ones (``astropy-iers-data``), and the solar-system ephemeris is astropy's
-``"builtin"`` one (ERFA ``epv00`` for the Earth, ``moon98`` for the Moon), selected per call
-with ``ephemeris="builtin"`` or ``with solar_system_ephemeris.set("builtin")``.
-:func:`configure_offline` is the single place that touches astropy's configuration; every
-public function calls it first (it is idempotent and cheap).
+:func:`moon_view_of_earth` evaluates the paper's Moon-based observer geometry (paper
+Eqs. 1-4, in the frame described in :mod:`.frame`) from the builtin ephemeris, with rates
+by central differences; :func:`moon_view_interpolated` does the same on coarse nodes with
+cubic splines for long, dense grids; :func:`paper_moon_approximation` is the paper's own
+simplification (Section 5: θ = 23.4° fixed, φ uniform with the 27.3-day period), to be
+shown beside the ephemeris. All three return a :class:`MoonView`.
 
-Units at this API edge: astropy ``Time``, ``EarthLocation`` and ``SkyCoord`` in; plain
-float arrays out, with the unit in the field or argument name (``_rad``, ``_deg``,
-``_m``, ``_ms``, ``_s``). ``workers/`` kernels take these floats directly.
-
-Paper frame for the Moon-based observer (README "Frame"; paper Eqs. 1-4; facts.md
-"Earth seen from the Moon"):
-
-* origin at Earth's centre; **+x = Earth→Moon unit vector** (the observer, at the Moon's
-  centre, lies far along +x);
-* **z = instantaneous orbit normal of the Moon about the Earth**, (r × v)/|r × v| with r, v
-  the geocentric position and velocity of the Moon (osculating, so it carries the
-  short-period wobble of the lunar orbit, not only the 18.6-yr nodal precession);
-* y = z × x.
-
-Earth's spin axis (the Celestial Intermediate Pole, CIP, from the IAU 2006/2000A
-precession-nutation model, ``erfa.c2i06a``) has components (sinθ cosφ, sinθ sinφ, cosθ) in
-that frame. The CIP differs from the ITRS pole by polar motion (~0.3″) and from the GCRS z
-axis by precession-nutation (≈ 9′ in 2026, growing ≈ 20″/yr), so the GCRS z axis is *not*
-used.
+Units at this API edge: astropy ``Time`` in; plain float arrays out, with the unit in the
+field name (``_rad``, ``_m``, ``_ms``, ``_s``). ``workers/`` kernels take these floats
+directly.
 """
 
 from __future__ import annotations
@@ -36,35 +20,20 @@ from dataclasses import dataclass, field
 import erfa
 import numpy as np
 from astropy import units as u
-from astropy.coordinates import (
-    AltAz,
-    EarthLocation,
-    SkyCoord,
-    UnitSphericalRepresentation,
-    get_body,
-    get_body_barycentric_posvel,
-    solar_system_ephemeris,
-)
 from astropy.time import Time
-from astropy.utils import iers
 from astropy.utils.exceptions import AstropyWarning
+
+from .frame import _TWO_PI, _geometry, _wrap_pi
+from .offline import _check_time, configure_offline
 
 __all__ = [
     "SIDEREAL_MONTH_S",
     "OMEGA_EARTH_RAD_S",
     "PAPER_THETA_DEG",
     "MoonView",
-    "configure_offline",
     "moon_view_of_earth",
     "moon_view_interpolated",
     "paper_moon_approximation",
-    "target_altitude",
-    "sun_altitude",
-    "observing_windows",
-    "max_altitude_deg",
-    "never_rises",
-    "propagate_target",
-    "barycentric_velocity",
 ]
 
 #: Sidereal month (Moon's orbital period relative to the stars), s: 27.321662 d.
@@ -76,119 +45,6 @@ OMEGA_EARTH_RAD_S = 7.292_115_0e-5
 PAPER_THETA_DEG = 23.4
 #: Mean Earth–Moon distance, m (used only by the paper approximation).
 _MEAN_EARTH_MOON_M = 384_400e3
-
-_TWO_PI = 2.0 * np.pi
-
-
-# --------------------------------------------------------------------------- offline setup
-def configure_offline() -> None:
-    """Make astropy's Earth-orientation machinery work offline, without hangs or errors.
-
-    Sets, in ``astropy.utils.iers.conf`` (process-wide, idempotent; the only configuration
-    this module ever changes):
-
-    * ``auto_download = False``: use the bundled IERS-A/B and leap-second tables; never
-      fetch. Must be in place before the first ``Time`` scale conversion or coordinate
-      transform, so every public function here calls this first.
-    * ``auto_max_age = None``: with downloads off, astropy otherwise *raises* for times past
-      the table's predictive range once the bundled table is older than 30 days. With
-      ``None`` it extrapolates (UT1-UTC and polar motion held at the last tabulated value).
-      The bundled table covers dates to about 2027-12 (facts.md); later dates are degraded
-      at the level of ~1 s of UT1 per year or so (≈ 0.004° of rotation phase per second of
-      UT1 error) and ~0.3″ of polar motion, negligible for planning.
-      :func:`moon_view_of_earth` warns when it is extrapolating.
-    * ``iers_degraded_accuracy = "warn"``: for IERS-B-only use outside the table, warn
-      instead of raising.
-
-    Nothing else is set: the solar-system ephemeris is chosen per call, never globally.
-
-    Returns
-    -------
-    None
-    """
-    iers.conf.auto_download = False
-    iers.conf.auto_max_age = None
-    iers.conf.iers_degraded_accuracy = "warn"
-
-
-# ------------------------------------------------------------------------------ helpers
-def _check_time(name: str, times) -> Time:
-    if not isinstance(times, Time):
-        raise ValueError(f"{name}={times!r} is not an astropy Time: pass astropy.time.Time values")
-    return times
-
-
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.einsum("...i,...i->...", a, b)
-
-
-def _unit(a: np.ndarray) -> np.ndarray:
-    return a / np.linalg.norm(a, axis=-1, keepdims=True)
-
-
-def _wrap_pi(a):
-    return (np.asarray(a) + np.pi) % _TWO_PI - np.pi
-
-
-def _earth_orientation(t: Time) -> tuple[np.ndarray, np.ndarray, bool]:
-    """GCRS→ITRS rotation matrices and the CIP, for a flat Time array.
-
-    Returns (rc2t (N,3,3), cip (N,3) in GCRS axes, extrapolated flag). Uses IAU 2006/2000A
-    (``erfa.c2i06a``), the Earth rotation angle from UT1 (``erfa.era00``) and polar motion
-    from the bundled IERS table (``erfa.pom00``), i.e. the same chain as astropy's
-    CIRS→ITRS transform.
-    """
-    tt = t.tt
-    table = iers.earth_orientation_table.get()
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=erfa.ErfaWarning, message=".*dubious year.*")
-        ut1 = t.ut1
-        xp, yp, status = table.pm_xy(t.jd1, t.jd2, return_status=True)
-    extrapolated = bool(np.any(np.asarray(status) == iers.TIME_BEYOND_IERS_RANGE))
-    rc2i = erfa.c2i06a(tt.jd1, tt.jd2)
-    era = erfa.era00(ut1.jd1, ut1.jd2)
-    rpom = erfa.pom00(xp.to_value(u.rad), yp.to_value(u.rad), erfa.sp00(tt.jd1, tt.jd2))
-    rc2t = erfa.c2tcio(rc2i, era, rpom)
-    # v_cirs = rc2i @ v_gcrs, so the CIRS z axis (the CIP) in GCRS axes is rc2i's third row.
-    return rc2t, rc2i[:, 2, :], extrapolated
-
-
-def _moon_geocentric(t: Time) -> tuple[np.ndarray, np.ndarray]:
-    """Geometric geocentric position (m) and velocity (m/s) of the Moon, ICRS/GCRS axes, (N,3)."""
-    with solar_system_ephemeris.set("builtin"):
-        pm, vm = get_body_barycentric_posvel("moon", t)
-        pe, ve = get_body_barycentric_posvel("earth", t)
-    r = (pm - pe).xyz.to_value(u.m).T
-    v = (vm - ve).xyz.to_value(u.m / u.s).T
-    return np.atleast_2d(r), np.atleast_2d(v)
-
-
-def _geometry(t: Time) -> dict:
-    """All instantaneous (non-derivative) quantities for a flat Time array."""
-    r, v = _moon_geocentric(t)
-    rc2t, pole, extrapolated = _earth_orientation(t)
-    dist = np.linalg.norm(r, axis=-1)
-    x = r / dist[:, None]
-    z = _unit(np.cross(r, v))
-    y = np.cross(z, x)
-    pc = np.stack([_dot(pole, x), _dot(pole, y), _dot(pole, z)], axis=-1)
-    theta = np.arccos(np.clip(pc[:, 2], -1.0, 1.0))
-    phi = np.arctan2(pc[:, 1], pc[:, 0])
-    # Greenwich on the equator: ITRS x axis in GCRS axes is rc2t's first row.
-    g = rc2t[:, 0, :]
-    gc = np.stack([_dot(g, x), _dot(g, y), _dot(g, z)], axis=-1)
-    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
-    e1 = np.stack([ct * cp, ct * sp, -st], axis=-1)  # first column of R(θ, φ), paper Eq. 1
-    e2 = np.stack([-sp, cp, np.zeros_like(sp)], axis=-1)  # second column
-    psi = np.arctan2(_dot(gc, e2), _dot(gc, e1)) % _TWO_PI
-    # sub-observer (sub-Moon) point: the Earth→Moon direction in ITRS
-    m_itrs = np.einsum("nij,nj->ni", rc2t, x)
-    sub_lat = np.arcsin(np.clip(m_itrs[:, 2], -1.0, 1.0))
-    sub_lon = np.arctan2(m_itrs[:, 1], m_itrs[:, 0])
-    return dict(
-        theta=theta, phi=phi, psi=psi, sub_lat=sub_lat, sub_lon=sub_lon, dist=dist,
-        vrad=_dot(v, x), x=x, y=y, z=z, pole=pole, extrapolated=extrapolated,
-    )
 
 
 # ------------------------------------------------------------------------- Moon geometry
@@ -487,277 +343,3 @@ def paper_moon_approximation(times: Time, t0: Time) -> MoonView:
         radial_velocity_ms=np.zeros(dt.shape),
         source="paper",
     )
-
-
-# ------------------------------------------------------------------- ground visibility
-def propagate_target(target: SkyCoord, epoch: Time) -> SkyCoord:
-    """Target position at ``epoch``, applying proper motion if the coordinate carries it.
-
-    Parameters
-    ----------
-    target : astropy.coordinates.SkyCoord
-        Scalar target. If it has proper motions (``pm_ra_cosdec``, ``pm_dec``), its
-        ``obstime`` is the catalogue epoch; when ``obstime`` is None, J2000.0 is assumed
-        (Gaia DR3 uses J2016.0: set ``obstime`` explicitly for Gaia positions).
-    epoch : astropy.time.Time
-        Target epoch(s), any shape.
-
-    Returns
-    -------
-    astropy.coordinates.SkyCoord
-        ICRS coordinate with the shape of ``epoch`` when there is proper motion (else the
-        target's scalar position, which broadcasts), **without** velocity data and
-        without ``obstime``, so downstream transforms do not try to apply space motion
-        again. Distance is kept if given. Barnard's star moves 10.4″/yr (facts.md).
-
-    Notes
-    -----
-    Uses ``SkyCoord.apply_space_motion`` (ERFA ``pmsafe``, rigorous, includes radial
-    velocity / perspective acceleration when given). Without a distance ERFA assumes a
-    large one; its "distance overridden" warning is silenced here.
-    """
-    configure_offline()
-    epoch = _check_time("epoch", epoch)
-    icrs = target.icrs
-    diffs = icrs.data.differentials
-    has_pm = "s" in diffs
-    if has_pm:
-        base = target if target.obstime is not None else SkyCoord(icrs, obstime=Time("J2000.0", scale="tt"))
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", category=erfa.ErfaWarning, message=".*distance overridden.*")
-            moved = base.apply_space_motion(new_obstime=epoch).icrs
-    else:
-        moved = icrs
-    sph = moved.spherical
-    if isinstance(moved.data, UnitSphericalRepresentation) or sph.distance.unit == u.one:
-        return SkyCoord(ra=moved.ra, dec=moved.dec, frame="icrs")
-    return SkyCoord(ra=moved.ra, dec=moved.dec, distance=moved.distance, frame="icrs")
-
-
-def target_altitude(site: EarthLocation, target: SkyCoord, times: Time) -> np.ndarray:
-    """Geometric altitude of a target above the site's horizon.
-
-    Parameters
-    ----------
-    site : astropy.coordinates.EarthLocation
-        Telescope location.
-    target : astropy.coordinates.SkyCoord
-        Scalar target (proper motion applied per sample when present, see
-        :func:`propagate_target`).
-    times : astropy.time.Time
-        Sample times, any shape.
-
-    Returns
-    -------
-    numpy.ndarray
-        Altitude in degrees, shape of ``times``. Geometric (no refraction: AltAz with
-        pressure 0), topocentric, including aberration and, if the target has a distance,
-        parallax.
-    """
-    configure_offline()
-    times = _check_time("times", times)
-    coord = propagate_target(target, times)
-    frame = AltAz(obstime=times, location=site)
-    return np.asarray(coord.transform_to(frame).alt.to_value(u.deg))
-
-
-def sun_altitude(site: EarthLocation, times: Time) -> np.ndarray:
-    """Geometric altitude of the Sun's centre at the site, degrees (builtin ephemeris).
-
-    Parameters
-    ----------
-    site : astropy.coordinates.EarthLocation
-    times : astropy.time.Time
-        Any shape.
-
-    Returns
-    -------
-    numpy.ndarray
-        Altitude in degrees, shape of ``times``. Astronomical night: < -18°.
-    """
-    configure_offline()
-    times = _check_time("times", times)
-    sun = get_body("sun", times, location=site, ephemeris="builtin")
-    return np.asarray(sun.transform_to(AltAz(obstime=times, location=site)).alt.to_value(u.deg))
-
-
-def max_altitude_deg(site_lat_deg, dec_deg) -> np.ndarray:
-    """Altitude of a source at upper culmination: 90° - |lat - dec| (degrees in, degrees out).
-
-    Parameters
-    ----------
-    site_lat_deg : float or array_like
-        Site latitude, degrees, in [-90, 90]. Quantities are converted.
-    dec_deg : float or array_like
-        Declination, degrees, in [-90, 90]. Quantities are converted.
-
-    Returns
-    -------
-    numpy.ndarray
-        Geometric maximum altitude, degrees (no refraction; the culmination is on the
-        meridian, so the formula is exact for a fixed direction).
-    """
-    lat = np.asarray(u.Quantity(site_lat_deg, u.deg).to_value(u.deg))
-    dec = np.asarray(u.Quantity(dec_deg, u.deg).to_value(u.deg))
-    if np.any(np.abs(lat) > 90.0) or not np.all(np.isfinite(lat)):
-        raise ValueError(f"site_lat_deg={site_lat_deg!r} is out of range: must be in [-90, 90] deg")
-    if np.any(np.abs(dec) > 90.0) or not np.all(np.isfinite(dec)):
-        raise ValueError(f"dec_deg={dec_deg!r} is out of range: must be in [-90, 90] deg")
-    return 90.0 - np.abs(lat - dec)
-
-
-def never_rises(site_lat_deg, dec_deg, min_elevation_deg) -> np.ndarray | bool:
-    """True when a target never reaches ``min_elevation_deg`` at the site.
-
-    Parameters
-    ----------
-    site_lat_deg, dec_deg : float or array_like
-        Degrees (or angle Quantities), each in [-90, 90].
-    min_elevation_deg : float or array_like
-        Minimum usable elevation, degrees, in [-90, 90].
-
-    Returns
-    -------
-    bool or numpy.ndarray of bool
-        ``max_altitude_deg(lat, dec) < min_elevation_deg``. The planner turns True into a
-        one-line error before anything runs, e.g. Barnard's star (dec +4.7°) at a site at
-        lat -89° with min elevation 15°: max altitude 3.7°.
-    """
-    elev = np.asarray(u.Quantity(min_elevation_deg, u.deg).to_value(u.deg))
-    if np.any(np.abs(elev) > 90.0) or not np.all(np.isfinite(elev)):
-        raise ValueError(f"min_elevation_deg={min_elevation_deg!r} is out of range: must be in [-90, 90] deg")
-    out = max_altitude_deg(site_lat_deg, dec_deg) < elev
-    return bool(out) if np.ndim(out) == 0 else out
-
-
-def observing_windows(
-    site: EarthLocation,
-    target: SkyCoord,
-    start: Time,
-    nights: int,
-    min_elevation_deg: float,
-    sun_max_alt_deg: float | None = None,
-    step_s: float = 300.0,
-) -> list[tuple[Time, Time]]:
-    """Intervals when the target is above ``min_elevation_deg`` (and, optionally, the Sun is low).
-
-    Parameters
-    ----------
-    site : astropy.coordinates.EarthLocation
-        Telescope location.
-    target : astropy.coordinates.SkyCoord
-        Scalar target; proper motion applied if present.
-    start : astropy.time.Time
-        Scalar start of the first "night".
-    nights : int
-        Number of consecutive 24-h windows, in [1, 3660].
-    min_elevation_deg : float
-        Minimum target elevation, degrees, in [-90, 90).
-    sun_max_alt_deg : float or None, optional
-        If given, also require the Sun's altitude below this, degrees, in [-90, 90]
-        (-18 for astronomical night). None (default): radio, daytime allowed.
-    step_s : float, optional
-        Sampling step, seconds, in [10, 3600] (default 300).
-
-    Returns
-    -------
-    list of (Time, Time)
-        Chronological (start, end) pairs in UTC. Empty if the target never qualifies.
-
-    Notes
-    -----
-    **Definition of a night**: window k is [start + k·24 h, start + (k+1)·24 h). Each is
-    sampled every ``step_s`` (end point included); the margin
-    m(t) = min(alt - min_elev, sun_max_alt - sun_alt) is positive inside a window, and each
-    edge is placed by linear interpolation of m between the bracketing samples, so edges are
-    accurate to seconds even with 5-min sampling (altitude is smooth). An interval that runs
-    across a 24-h boundary is split there; a circumpolar target with no Sun limit gives one
-    full-length interval per night. Intervals shorter than one step that fall between two
-    samples may be missed. Use :func:`never_rises` for the closed-form check upstream.
-
-    Cost: one AltAz transform (and one Sun position, if requested) per sample; about
-    0.1 s per 10^4 samples after warm-up.
-    """
-    configure_offline()
-    start = _check_time("start", start)
-    if start.shape != ():
-        raise ValueError(f"start has shape {start.shape}: must be a scalar Time")
-    if not isinstance(nights, (int, np.integer)) or not 1 <= nights <= 3660:
-        raise ValueError(f"nights={nights!r} is out of range: must be an integer in [1, 3660]")
-    if not (np.isfinite(min_elevation_deg) and -90.0 <= min_elevation_deg < 90.0):
-        raise ValueError(f"min_elevation_deg={min_elevation_deg!r} is out of range: must be in [-90, 90) deg")
-    if sun_max_alt_deg is not None and not (np.isfinite(sun_max_alt_deg) and -90.0 <= sun_max_alt_deg <= 90.0):
-        raise ValueError(f"sun_max_alt_deg={sun_max_alt_deg!r} is out of range: must be None or in [-90, 90] deg")
-    if not (np.isfinite(step_s) and 10.0 <= step_s <= 3600.0):
-        raise ValueError(f"step_s={step_s!r} is out of range: must be in [10, 3600] s")
-
-    day = 86400.0
-    n_step = int(np.ceil(day / step_s))
-    local = np.minimum(np.arange(n_step + 1) * step_s, day)  # 0 .. 86400 inclusive
-    offsets = (np.arange(nights)[:, None] * day + local[None, :])  # (nights, n_step+1)
-    times = start.utc + offsets.ravel() * u.s
-    margin = target_altitude(site, target, times) - min_elevation_deg
-    if sun_max_alt_deg is not None:
-        margin = np.minimum(margin, sun_max_alt_deg - sun_altitude(site, times))
-    margin = margin.reshape(offsets.shape)
-
-    windows: list[tuple[Time, Time]] = []
-    for k in range(nights):
-        m, s = margin[k], offsets[k]
-        up = m > 0.0
-        if not up.any():
-            continue
-        edges = np.flatnonzero(np.diff(up.astype(np.int8)))  # state changes between i and i+1
-        bounds_s, bounds_e = ([s[0]] if up[0] else []), []
-        for i in edges:
-            frac = m[i] / (m[i] - m[i + 1])  # linear zero crossing of the margin
-            tc = s[i] + frac * (s[i + 1] - s[i])
-            (bounds_s if up[i + 1] else bounds_e).append(tc)
-        if up[-1]:
-            bounds_e.append(s[-1])
-        for a, b in zip(bounds_s, bounds_e):
-            if b > a:
-                windows.append((start.utc + a * u.s, start.utc + b * u.s))
-    return windows
-
-
-# ---------------------------------------------------------------------------- Doppler
-def barycentric_velocity(site: EarthLocation, target: SkyCoord, times: Time) -> np.ndarray:
-    """Barycentric radial-velocity correction of a ground site towards a target.
-
-    Parameters
-    ----------
-    site : astropy.coordinates.EarthLocation
-        Telescope location.
-    target : astropy.coordinates.SkyCoord
-        Scalar target. Proper motion is applied per sample (:func:`propagate_target`); a
-        distance, if given, adds parallax. The target's own radial velocity is ignored
-        here (it belongs to the source's Doppler terms).
-    times : astropy.time.Time
-        Sample times, any shape.
-
-    Returns
-    -------
-    numpy.ndarray
-        v_bc in m/s, shape of ``times``.
-
-    Notes
-    -----
-    ``SkyCoord.radial_velocity_correction(kind="barycentric", obstime=times, location=site)``
-    with the builtin ephemeris (Wright & Eastman 2014, Eq. 28: relativistic, with the
-    site's gravitational redshift). **Sign (astropy's): v_bc is what you ADD to a
-    measured radial velocity to get the barycentric one**; v_bc > 0 when the observer moves
-    *towards* the target (the target looks blueshifted). It is an optical-convention
-    velocity, v_bc = c·z_bc, and composes multiplicatively:
-    1 + z_bary = (1 + z_measured)(1 + z_bc). So, with ``workers.orbit``,
-    f_emit = f_obs · doppler_factor(β_K, β_γ) / doppler_factor(v_bc / c), where β_K and
-    β_γ are the source's Keplerian and systemic terms (receding positive).
-
-    Magnitudes (facts.md): ±21 km/s over a year and 183 m/s diurnal at SKA-Mid for Proxima.
-    """
-    configure_offline()
-    times = _check_time("times", times)
-    coord = propagate_target(target, times)
-    with solar_system_ephemeris.set("builtin"):
-        v = coord.radial_velocity_correction(kind="barycentric", obstime=times, location=site)
-    return np.asarray(np.broadcast_to(v.to_value(u.m / u.s), times.shape), dtype=float)
