@@ -42,8 +42,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from cluster import LocalProcessCluster  # noqa: E402
 
 from mission.spec import SIDEREAL_DAY_H  # noqa: E402
-from mission.study import StudySpec, example_study  # noqa: E402
-from mission.study_runner import open_study, plan_study, run_study  # noqa: E402
+from mission.study import StudySpec, example_study, open_study, plan_study, run_study  # noqa: E402
 
 
 def throughput_study(quick: bool) -> StudySpec:

@@ -10,9 +10,8 @@ from click.testing import CliRunner
 
 from mission.cli import main
 from mission.spec import SpecError, dump_spec, parse_spec
-from mission.study import StudySpec, example_study
-from mission.study_runner import (StudyCancelled, complete_forward_keys, forward_key, forward_spec, open_study,
-                                  plan_study, run_study, solve_point)
+from mission.study import (StudyCancelled, StudySpec, complete_forward_keys, example_study, forward_key, forward_spec,
+                           open_study, plan_study, run_study, solve_point)
 from workers import study_metrics as sm
 
 
@@ -222,7 +221,7 @@ def test_study_point_equals_its_standalone_campaign(tmp_path):
     from mission.campaign_products import stack_inputs
     from mission.planner import plan_campaign
     from mission.runner import run_blocks, stack_store
-    from mission.study_runner import _submit_forward
+    from mission.study.forward import _submit_forward
     from workers.inversion import invert
 
     s = small_study(axes={"nights": [2]}, replicates=1, noise_scale="known", outputs={})

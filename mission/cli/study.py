@@ -1,7 +1,7 @@
 """``technomap study``: example, validate, plan, run and report trade studies.
 
-Thin commands: parse, call :mod:`mission.study` / :mod:`mission.study_runner`, print. The
-two report figures are drawn here (``_plot_*``), from the study store only.
+Thin commands: parse, call :mod:`mission.study`, print. The two report figures are drawn
+here (``_plot_*``), from the study store only.
 """
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ def validate(spec):
 @friendly_errors
 def plan(spec):
     """Plan every grid point of SPEC (default: the example) and print the shared forward products."""
-    from mission.study_runner import plan_study
+    from mission.study import plan_study
 
     for line in plan_study(_load(spec)).describe():
         click.echo(line)
@@ -79,7 +79,7 @@ def plan(spec):
 def run(spec, out, scheduler, n_workers, batch, cache):
     """Run SPEC (default: the example) into one zarr store; re-running resumes."""
     from mission.cluster import dask_client
-    from mission.study_runner import plan_study, run_study
+    from mission.study import plan_study, run_study
 
     s = _load(spec)
     p = plan_study(s)  # every point is checked before anything is submitted
@@ -107,7 +107,7 @@ def run(spec, out, scheduler, n_workers, batch, cache):
 @friendly_errors
 def report(store, csv_path, plots, metric, threshold):
     """Print the table of STORE (replicate mean ± std), the minimum EIRP for a quality, and plots."""
-    from mission.study_runner import eirp_axis, min_eirp, open_study, summary_rows, write_csv
+    from mission.study import eirp_axis, min_eirp, open_study, summary_rows, write_csv
 
     ds = open_study(store)
     rows = summary_rows(ds)
@@ -232,7 +232,7 @@ def _plot_vs_nights(ds, path, metric):
 
 
 def _plot_min_eirp(ds, path, metric, threshold):
-    from mission.study_runner import eirp_axis, min_eirp
+    from mission.study import eirp_axis, min_eirp
     from workers.plots import _pyplot
 
     plt = _pyplot()

@@ -67,8 +67,8 @@ import numpy as np
 
 from workers.study_metrics import METRICS
 
-from .study import AXIS_UNITS, StudySpec, axis_label
-from .spec import CampaignSpec
+from .spec import AXIS_UNITS, StudySpec, axis_label
+from ..spec import CampaignSpec
 
 PRODUCT = "study"
 #: bump when the forward product's content or layout changes (part of every forward key)
@@ -163,7 +163,7 @@ class StudyPlan:
 
     def campaign_plan(self, key: str):
         """The (re-)planned forward campaign of ``key`` (a small LRU: points run in key order)."""
-        from .planner import plan_campaign
+        from ..planner import plan_campaign
 
         if key not in self._plans:
             self._plans[key] = plan_campaign(self.geometries[key].spec)
@@ -239,7 +239,7 @@ def _geometry(key: str, fspec: CampaignSpec, plan, needs_peak: bool) -> Geometry
     az = float(np.mean(np.concatenate([b.azimuth for b in plan.blocks])))
     peak = None
     if needs_peak:
-        from .planner import reference_peak
+        from ..planner import reference_peak
 
         peak = reference_peak(plan)
     return Geometry(key, fspec, plan.n_blocks, n_phase, fspec.inversion.lmax, plan.time_step, plan.rest.step,
@@ -254,7 +254,7 @@ def plan_study(study: StudySpec) -> StudyPlan:
     campaign with no observable time, ...); each point then only needs its noise σ. A
     1,000-point study with a few forward products plans in seconds.
     """
-    from .planner import PlanError, plan_campaign
+    from ..planner import PlanError, plan_campaign
 
     geoms: dict[str, Geometry] = {}
     by_fspec: dict[str, str] = {}
@@ -647,7 +647,7 @@ def prepare_study_store(plan: StudyPlan, store: str) -> np.ndarray:
     """Create the template or check an existing store; return the ``done`` flags (grid shape)."""
     import zarr
 
-    from .runner import StoreMismatch, _remote_exists
+    from ..runner import StoreMismatch, _remote_exists
 
     store = os.fspath(store)
     if os.path.exists(store) or ("://" in store and _remote_exists(store)):
@@ -759,7 +759,7 @@ def _point_payload(plan: StudyPlan, p: PointPlan) -> dict:
 
 def _submit_forward(client, plan: StudyPlan, key: str, store: str | None, token: str, fan_in: int = 8):
     """Submit one forward product: a task per block, a tree of sums, the reduce. Returns (future, n_blocks)."""
-    from .runner import block_payload
+    from ..runner import block_payload
 
     cplan = plan.campaign_plan(key)
     geom = plan.geometries[key]

@@ -40,7 +40,7 @@ from typing import Annotated, Any, Iterator, Literal, Union
 from pydantic import Field, ValidationError, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from .spec import (Q, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSpec, EmissionSpec, InversionSpec, NoiseSpec, ObservationSpec,
+from ..spec import (Q, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSpec, EmissionSpec, InversionSpec, NoiseSpec, ObservationSpec,
                    ObserverSpec, PlanetSpec, TargetSpec, TelescopeSpec, _Model)
 
 #: axis names in grid order (``replicate``, from ``seed``, is always the last dimension)
@@ -48,7 +48,7 @@ AXES = ("telescope", "target", "distance", "nights", "eirp_per_person", "eirp_to
 #: units of the numeric axes (stored as the ``units`` attribute of the study store's coordinates)
 AXIS_UNITS = {"telescope": "1", "target": "1", "distance": "pc", "nights": "1", "eirp_per_person": "W",
               "eirp_total": "W", "tilt": "deg", "emission": "1", "seed": "1"}
-#: largest grid a study may have (plannable in memory; see mission.study_runner for execution)
+#: largest grid a study may have (plannable in memory; see mission.study.run for execution)
 MAX_POINTS = 100_000
 
 _Nights = Annotated[int, Field(ge=1, le=3650)]
@@ -280,6 +280,6 @@ def example_study() -> StudySpec:
 
 def load_study(path) -> StudySpec:
     """Read a study spec from a YAML or JSON file; raise :class:`~mission.spec.SpecError`."""
-    from .spec import load_spec
+    from ..spec import load_spec
 
     return load_spec(path, model=StudySpec)
