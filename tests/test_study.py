@@ -221,7 +221,7 @@ def test_study_point_equals_its_standalone_campaign(tmp_path):
     from mission.campaign_products import stack_inputs
     from mission.planner import plan_campaign
     from mission.runner import run_blocks, stack_store
-    from mission.study.forward import _submit_forward
+    from mission.study.run import _submit_forward
     from workers.inversion import invert
 
     s = small_study(axes={"nights": [2]}, replicates=1, noise_scale="known", outputs={})

@@ -1,0 +1,85 @@
+"""One trade-study grid point (a Dask task): its noise, its posterior and its map-quality metrics.
+
+Block noise is drawn exactly as a campaign block's (``SeedSequence([seed, block])``,
+:func:`workers.blocks.block_noise`), corrected and folded like the signal, and enters
+the cached normal equations linearly (:func:`workers.study_metrics.noisy_normal_equations`);
+the evidence-regularized posterior is solved and scored
+(:func:`workers.study_metrics.point_metrics`) over the modes the geometry constrains (the
+noise-free inversion's constrained set, kept in the forward product). By default
+(``StudySpec.noise_scale = "estimated"``) σ sets the weights and the evidence fits the
+noise scale: at high SNR the band-limited model's truncation error exceeds the radiometer
+noise, and a fit that takes σ as exact then overfits (the map's correlation collapses
+from ≈ 0.95 to ≈ 0 at lmax 8 as the EIRP grows). ``"known"`` reproduces
+``technomap campaign``'s inversion exactly (tested). Drawing a block's noise costs less than a
+task, so noise is drawn inside the point task; the expensive per-block work (synthesis) is
+one task per block.
+
+The forward product comes from :mod:`mission.study.forward`; the optional maps are written
+to the point's own chunk of the store (:func:`mission.study.store._write_maps`).
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from .forward import ForwardProduct, load_forward
+from .store import _write_maps
+
+@functools.lru_cache(maxsize=4)
+def _truth(catalog: str, min_population: int, lmax: int) -> np.ndarray:
+    from workers.blocks import cached_catalog
+    from workers.inversion import truth_alm
+
+    return truth_alm(cached_catalog(catalog, min_population), lmax)
+
+
+def stacked_noise(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussian", dof=None) -> np.ndarray:
+    """Σ of the corrected, folded noise rows per phase bin — each block's noise drawn exactly as
+    :func:`workers.blocks.compute_block` draws it (``SeedSequence([seed, block])``)."""
+    from workers.blocks import block_noise
+    from workers.grids import FrequencyGrid
+    from workers.stacking import correct_rows, fold
+
+    rest = FrequencyGrid(*fp.rest)
+    b = fp.blocks
+    out = np.zeros_like(fp.signal_sum)
+    for j in range(len(b["index"])):
+        n = int(b["n_time"][j])
+        noise = block_noise((n, fp.n_chan), sigma, seed, int(b["index"][j]), kind, dof)
+        rows = correct_rows(noise, float(b["freq_start"][j]), rest.step, b["beta"][j, :n], rest)
+        out += fold(rows, b["fold_phase"][j, :n], 1.0, fp.n_phase)[0]
+    return out
+
+
+def solve_point(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussian", dof=None, *,
+                known_noise: bool = False):
+    """Posterior of one grid point: (InversionResult, noise-free stack, row counts)."""
+    from workers.inversion.regularized import result_from_posterior
+    from workers.study_metrics import noisy_normal_equations
+
+    count = fp.count
+    good = count > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        noise = np.where(good[:, None], stacked_noise(fp, sigma, seed, kind, dof) / np.maximum(count, 1)[:, None], 0.0)
+    signal = fp.signal
+    kernel = fp.kernel()
+    ne = noisy_normal_equations(fp.normal_equations(), signal, noise, fp.times(), kernel, count, sigma,
+                                known=known_noise)
+    result = result_from_posterior(ne.solve("auto"), kernel)
+    return result, signal, count
+
+
+def point_task(store: str, p: dict, fwd) -> tuple[int, dict]:
+    """Dask task: one grid point's metrics (and, optionally, its maps written to the store)."""
+    from workers.study_metrics import point_metrics
+
+    fp = fwd if isinstance(fwd, ForwardProduct) else load_forward(store, fwd)
+    result, signal, count = solve_point(fp, p["sigma"], p["seed"], p["kind"], p["dof"],
+                                        known_noise=p["noise_scale"] == "known")
+    m = point_metrics(result, _truth(fp.catalog, fp.min_population, fp.lmax), signal=signal, row_weight=count,
+                      sigma=p["sigma"], modes=fp.modes, top_n=p["top_n"], radius=p["radius"], mirror=fp.mirror,
+                      significance=p["significance"], n_lat=p["grid_lat"])
+    if p["map_lat"]:
+        _write_maps(store, tuple(p["index"]), result, p["map_lat"])
+    return p["flat"], m

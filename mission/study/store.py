@@ -1,0 +1,219 @@
+"""The trade-study store: its zarr layout and template, what is done (resume), and its writes.
+
+Store (``technomap_product = "study"``), one zarr v3 group
+    dims: the swept axes (:meth:`StudySpec.dims`) then ``replicate``;
+    ``done``, ``snr_peak``, ``map_snr``, ``mode_correlation``, ``map_correlation``,
+    ``peaks_recovered``, ``median_sigma``, ``n_constrained`` (dims + replicate),
+    ``noise_sigma`` and ``forward_id`` (written with the template),
+    ``<metric>_mean``/``<metric>_std``/``n_done`` over replicates (written at the end),
+    optional ``map``/``map_sigma`` (…, map_lat, map_lon), one chunk per point, written by
+    the point task (aligned: no two tasks share a chunk), and the ``forward/<key>`` groups.
+    Metrics and ``done`` are written only by the client (one writer), metrics first, in
+    flushes of a few points, so a resumed run recomputes at most the unflushed points.
+
+:func:`prepare_study_store` creates the template (:func:`study_dataset`) or checks that an
+existing store holds the same study and returns its ``done`` flags (resume);
+``_flush`` writes finished points, ``_write_maps`` a point's maps, :func:`summarize_store`
+the replicate statistics. The ``forward/<key>`` groups are :mod:`mission.study.forward`'s.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+
+import numpy as np
+
+from workers.study_metrics import METRICS
+
+from .forward import FORWARD_VERSION
+from .plan import StudyPlan, _sefd_jy
+from .spec import AXIS_UNITS, StudySpec, axis_label
+
+PRODUCT = "study"
+#: per-point variables written by the client (besides ``done``)
+POINT_VARS = METRICS + ("n_constrained",)
+
+
+def _coords(study: StudySpec) -> dict:
+    coords = {}
+    for name, values in study.dims():
+        if name == "replicate":
+            coords["replicate"] = ("replicate", np.arange(len(values)), {"units": "1"})
+            coords["seed"] = ("replicate", np.array(values, dtype=np.int64), {"units": "1", "long_name": "noise seed"})
+            continue
+        labels = [axis_label(name, v) for v in values]
+        arr = np.array(labels, dtype=object) if isinstance(labels[0], str) else np.array(labels)
+        coords[name] = (name, arr, {"units": AXIS_UNITS[name]})
+        if name == "telescope":
+            sefd = [_sefd_jy(study.base.model_copy(update={"observer": study.base.observer.model_copy(
+                update={"telescope": v})})) for v in values]
+            coords["sefd"] = ("telescope", np.array(sefd), {"units": "Jy", "long_name": "system equivalent flux density"})
+        if name == "target":
+            from mission.catalogs import get_target
+
+            coords["target_distance"] = ("target", np.array([get_target(v).distance.to_value("pc") for v in values]),
+                                         {"units": "pc"})
+    return coords
+
+
+def _units(study: StudySpec) -> str:
+    return "population" if study.base.transmitters.catalog == "cities" else "1"
+
+
+METRIC_ATTRS = {
+    "snr_peak": ("1", "brightest-pixel SNR of the noise-free stack (max S sqrt(n_k)/sigma)"),
+    "map_snr": ("1", "(brightest recovered pixel - map mean) / posterior sigma there"),
+    "mode_correlation": ("1", "mode-space correlation with the catalogue truth over the constrained modes (l >= 1)"),
+    "map_correlation": ("1", "area-weighted map correlation with the truth over the constrained modes"),
+    "peaks_recovered": ("1", "fraction of the top-N true population centres with a significant recovered maximum "
+                             "within the match radius (mirror allowed for an equatorial observer)"),
+    "median_sigma": (None, "area-weighted median of the posterior sigma map"),
+    "n_constrained": ("1", "number of constrained packed (l, m) modes"),
+}
+
+
+def _map_grid(n_lat: int):
+    lat = np.linspace(-90.0, 90.0, n_lat)
+    lon = -180.0 + 360.0 * (np.arange(2 * n_lat) + 0.5) / (2 * n_lat)
+    return lat, lon
+
+
+def study_dataset(plan: StudyPlan):
+    """The store template: coordinates, per-point noise, NaN metrics, lazy maps (units on all)."""
+    import dask.array as da
+    import xarray as xr
+
+    from workers.products import software_version
+
+    study = plan.study
+    dims = [n for n, _ in study.dims()]
+    shape = study.shape
+    unit = _units(study)
+    sigma = np.full(shape, np.nan)
+    fid = np.full(shape, -1, np.int32)
+    keys = plan.forward_keys
+    kid = {k: i for i, k in enumerate(keys)}
+    for p in plan.points:
+        sigma[p.index] = p.sigma
+        fid[p.index] = kid[p.forward_key]
+    data = {"done": (dims, np.zeros(shape, np.int8), {"units": "1", "long_name": "1 when the point's metrics are written"}),
+            "noise_sigma": (dims, sigma, {"units": unit, "long_name": "per-pixel noise sigma of every block"}),
+            "forward_id": (dims, fid, {"units": "1", "long_name": "index into attrs forward_keys"})}
+    for name in POINT_VARS:
+        u, long = METRIC_ATTRS[name]
+        data[name] = (dims, np.full(shape, np.nan), {"units": u or f"{unit} sr-1", "long_name": long})
+    for name in METRICS:
+        u, long = METRIC_ATTRS[name]
+        data[f"{name}_mean"] = (dims[:-1], np.full(shape[:-1], np.nan), {"units": u or f"{unit} sr-1",
+                                                                         "long_name": f"replicate mean of {name}"})
+        data[f"{name}_std"] = (dims[:-1], np.full(shape[:-1], np.nan), {"units": u or f"{unit} sr-1",
+                                                                        "long_name": f"replicate sample std of {name}"})
+    data["n_done"] = (dims[:-1], np.zeros(shape[:-1], np.int32), {"units": "1", "long_name": "replicates done"})
+    coords = _coords(study)
+    if study.outputs.maps:
+        n_lat = study.outputs.map_lat
+        lat, lon = _map_grid(n_lat)
+        full = shape + (n_lat, 2 * n_lat)
+        chunks = (1,) * len(shape) + (n_lat, 2 * n_lat)
+        for name in ("map", "map_sigma"):
+            data[name] = (dims + ["map_lat", "map_lon"], da.full(full, np.nan, dtype=np.float32, chunks=chunks),
+                          {"units": f"{unit} sr-1"})
+        coords["map_lat"] = ("map_lat", lat, {"units": "deg"})
+        coords["map_lon"] = ("map_lon", lon, {"units": "deg"})
+    attrs = {"technomap_product": PRODUCT, "product_version": 1, "software_version": software_version(),
+             "study": json.dumps(study.model_dump(mode="json")), "study_hash": plan.study_hash, "name": study.name,
+             "dims": json.dumps(dims), "forward_keys": json.dumps(keys), "forward_version": FORWARD_VERSION,
+             "metric_definitions": "see workers.study_metrics"}
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def prepare_study_store(plan: StudyPlan, store: str) -> np.ndarray:
+    """Create the template or check an existing store; return the ``done`` flags (grid shape)."""
+    import zarr
+
+    from ..runner import StoreMismatch, _remote_exists
+
+    store = os.fspath(store)
+    if os.path.exists(store) or ("://" in store and _remote_exists(store)):
+        try:
+            attrs = dict(zarr.open_group(store, mode="r", zarr_format=3).attrs)
+        except Exception:  # noqa: BLE001
+            attrs = {}
+        if attrs.get("technomap_product") != PRODUCT:
+            raise StoreMismatch(f"store: {store} exists and is not a study store; choose another --out")
+        if attrs.get("study_hash") != plan.study_hash:
+            raise StoreMismatch(f"store: {store} holds study {attrs.get('name')!r} with hash "
+                                f"{str(attrs.get('study_hash'))[:12]}, not {plan.study_hash[:12]}; refusing to "
+                                "overwrite (choose another --out or delete it)")
+        return np.asarray(zarr.open_array(store, path="done", mode="r")[...], bool)
+    ds = study_dataset(plan)
+    enc = {name: {"chunks": ds[name].shape} for name in ds.data_vars if name not in ("map", "map_sigma")}
+    for name in ("map", "map_sigma"):
+        if name in ds:
+            enc[name] = {"chunks": ds[name].data.chunksize, "fill_value": np.nan}
+    if "://" in store:
+        ds.to_zarr(store, mode="w-", compute=False, zarr_format=3, consolidated=False, encoding=enc)
+    else:
+        parent = os.path.dirname(os.path.abspath(store.rstrip("/")))
+        tmp = os.path.join(parent, f".{os.path.basename(store.rstrip('/'))}.tmp-{uuid.uuid4().hex[:8]}")
+        try:
+            ds.to_zarr(tmp, mode="w", compute=False, zarr_format=3, consolidated=False, encoding=enc)
+            os.rename(tmp, store)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    zarr.open_group(store, path="forward", mode="a", zarr_format=3)
+    return np.zeros(plan.shape, bool)
+
+
+def _flush(store: str, results: list) -> None:
+    """Write buffered (index, metrics) results: metrics first, then ``done`` (single writer)."""
+    import zarr
+
+    if not results:
+        return
+    g = zarr.open_group(store, mode="r+", zarr_format=3)
+    for name in POINT_VARS:
+        arr = g[name]
+        a = arr[...]
+        for idx, m in results:
+            a[idx] = m[name]
+        arr[...] = a
+    done = g["done"]
+    a = done[...]
+    for idx, _ in results:
+        a[idx] = 1
+    done[...] = a
+
+
+def _write_maps(store: str, index: tuple, result, n_lat: int) -> None:
+    import zarr
+
+    lat, lon = _map_grid(n_lat)
+    g = zarr.open_group(store, mode="r+", zarr_format=3)
+    for name, values in (("map", result.map(np.radians(lat), np.radians(lon))),
+                         ("map_sigma", result.map_sigma(np.radians(lat), np.radians(lon)))):
+        arr = g[name]
+        if arr.chunks[:len(index)] != (1,) * len(index) or tuple(arr.chunks[len(index):]) != values.shape:
+            raise RuntimeError(f"store: {name} chunks {arr.chunks} are not one chunk per grid point; refusing an "
+                               "unaligned region write (it would lose data)")
+        arr[index] = values.astype(np.float32)
+
+
+def summarize_store(store: str) -> None:
+    """Write the replicate means, spreads and counts of every metric (done points only)."""
+    import zarr
+
+    from workers.study_metrics import replicate_stats
+
+    g = zarr.open_group(store, mode="r+", zarr_format=3)
+    done = np.asarray(g["done"][...], bool)
+    n = None
+    for name in METRICS:
+        v = np.where(done, g[name][...], np.nan)
+        mean, std, n = replicate_stats(v, axis=-1)
+        g[f"{name}_mean"][...] = mean
+        g[f"{name}_std"][...] = std
+    g["n_done"][...] = np.asarray(n, np.int32)
