@@ -1,7 +1,7 @@
 """``technomap study``: example, validate, plan, run and report trade studies.
 
-Thin commands: parse, call :mod:`mission.study` / :mod:`mission.study`, print. The
-two report figures are drawn here (``_plot_*``), from the study store only.
+Thin commands: parse, call :mod:`mission.study`, print. The two report figures are drawn
+here (``_plot_*``), from the study store only.
 """
 from __future__ import annotations
 

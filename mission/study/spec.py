@@ -1,7 +1,7 @@
 """Trade-study specification: a base campaign plus the axes to sweep (pydantic v2, JSON Schema).
 
 A study answers "which telescope, how many nights and which EIRP recover a map of a given
-quality for a given target?". It is a :class:`~mission.spec.CampaignSpec` (``base``) and a
+quality for a given target?". It is a :class:`~mission.campaign.spec.CampaignSpec` (``base``) and a
 set of axes (:class:`StudyAxes`); every point of their Cartesian product is one campaign
 (:meth:`StudySpec.point_spec`). Axis values use the same units and quantity strings as the
 campaign fields they set:
@@ -40,7 +40,7 @@ from typing import Annotated, Any, Iterator, Literal, Union
 from pydantic import Field, ValidationError, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from .spec import (Q, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSpec, EmissionSpec, InversionSpec, NoiseSpec, ObservationSpec,
+from mission.campaign.spec import (Q, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSpec, EmissionSpec, InversionSpec, NoiseSpec, ObservationSpec,
                    ObserverSpec, PlanetSpec, TargetSpec, TelescopeSpec, _Model)
 
 #: axis names in grid order (``replicate``, from ``seed``, is always the last dimension)
@@ -48,7 +48,7 @@ AXES = ("telescope", "target", "distance", "nights", "eirp_per_person", "eirp_to
 #: units of the numeric axes (stored as the ``units`` attribute of the study store's coordinates)
 AXIS_UNITS = {"telescope": "1", "target": "1", "distance": "pc", "nights": "1", "eirp_per_person": "W",
               "eirp_total": "W", "tilt": "deg", "emission": "1", "seed": "1"}
-#: largest grid a study may have (plannable in memory; see mission.study_runner for execution)
+#: largest grid a study may have (plannable in memory; see mission.study.run for execution)
 MAX_POINTS = 100_000
 
 _Nights = Annotated[int, Field(ge=1, le=3650)]
@@ -279,7 +279,7 @@ def example_study() -> StudySpec:
 
 
 def load_study(path) -> StudySpec:
-    """Read a study spec from a YAML or JSON file; raise :class:`~mission.spec.SpecError`."""
-    from .spec import load_spec
+    """Read a study spec from a YAML or JSON file; raise :class:`~mission.campaign.spec.SpecError`."""
+    from mission.campaign.spec import load_spec
 
     return load_spec(path, model=StudySpec)

@@ -1,0 +1,267 @@
+"""Noise-free forward products of a trade study: the cache shared by its grid points.
+
+The noise-free signal does not depend on the telescope's SEFD, the EIRP, the distance or
+the noise seed: those set only the noise σ. A point's *forward spec*
+(:func:`forward_spec`) is its campaign with those fields removed (for ground observers the
+telescope stays: its site sets the observing windows). Its SHA-256 is the *forward key*.
+For each key, one Dask task per block synthesises the noise-free block, corrects its
+Doppler drift and folds it on the rotation phase (the campaign's stacking,
+:mod:`workers.stacking`); one reduce task sums the folds into the noise-free stack s,
+builds the response kernel and the noise-free normal equations (H₁, r₁, q₁) and writes
+them to the store's ``forward/<key>`` group (:class:`ForwardProduct`). Points with the
+same key — in this run or a resumed one — read it instead of recomputing.
+
+Here: the key (:func:`forward_spec`, :func:`forward_key`), what planning keeps of a product
+(:class:`Geometry`), the product (:class:`ForwardProduct`), its Dask tasks
+(:func:`forward_block_task`, :func:`sum_partials_task`, :func:`forward_task`, submitted by
+:mod:`mission.study.run`) and its ``forward/<key>`` group (:func:`write_forward`,
+:func:`load_forward`, :func:`complete_forward_keys`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.campaign.spec import CampaignSpec
+
+#: bump when the forward product's content or layout changes (part of every forward key)
+FORWARD_VERSION = 1
+
+
+def forward_spec(spec: CampaignSpec) -> CampaignSpec:
+    """The campaign without the fields that only set the noise (module notes).
+
+    Removed: noise (kind ``none``), seed, name, target distance and observer SEFD; for
+    non-ground observers also the telescope, and the target name when the orbit is ``none``
+    (it would only set the distance). Two campaigns with equal forward specs have identical
+    noise-free blocks and stacks.
+    """
+    d = spec.model_dump(mode="json")
+    d["name"], d["seed"], d["noise"] = "forward", 0, {"kind": "none"}
+    d["target"]["distance"] = None
+    d["observer"]["sefd"] = None
+    if d["observer"]["kind"] != "ground":
+        d["observer"]["telescope"] = None
+        d["observer"]["sun_max_altitude"] = None
+        if d["target"]["orbit"] == "none":
+            d["target"]["name"] = d["target"]["ra"] = d["target"]["dec"] = None
+    return CampaignSpec.model_validate(d)
+
+
+def forward_key(fspec: CampaignSpec) -> str:
+    """SHA-256 identifying a forward product (forward spec + :data:`FORWARD_VERSION`)."""
+    import hashlib
+
+    return hashlib.sha256(f"{FORWARD_VERSION}:{fspec.spec_hash()}".encode()).hexdigest()
+
+
+@dataclass
+class Geometry:
+    """What the points sharing one forward product need to know about it (no big arrays)."""
+
+    key: str
+    spec: CampaignSpec  # the forward spec
+    n_blocks: int
+    n_phase: int
+    lmax: int
+    time_step: float
+    channel_width: float
+    f0_hz: float
+    mirror: bool
+    reference_peak: float | None = None
+
+
+@dataclass
+class ForwardProduct:
+    """Noise-free stack, response kernel and normal equations shared by grid points.
+
+    Attributes
+    ----------
+    signal_sum : ndarray, shape (n_phase, n_rest)
+        Σ of the Doppler-corrected noise-free rows folded into each phase bin [power units].
+    count : ndarray, shape (n_phase,)
+        Rows per phase bin n_k.
+    H, rhs, dWd, n_data
+        Normal equations of the stack s = signal_sum/count with W₁ = diag(n_k)
+        (:func:`workers.study_metrics.noisy_normal_equations`).
+    kernel_values : ndarray, complex, shape ((lmax+1)², n_rest)
+        :class:`workers.inversion.ResponseKernel` values.
+    blocks : dict of ndarray
+        Per block: ``index``, ``n_time``, ``freq_start``, and NaN-padded ``beta`` and
+        ``fold_phase`` (n_blocks, n_time_max) — what the noise of a block needs.
+    """
+
+    key: str
+    lmax: int
+    rest: tuple  # (start, step, n) of the rest-frame channels
+    n_phase: int
+    n_chan: int  # observed channels per block
+    period: float
+    tilt: float
+    azimuth: float
+    phase0: float
+    model: str
+    signal_sum: np.ndarray
+    count: np.ndarray
+    H: np.ndarray
+    rhs: np.ndarray
+    dWd: float
+    n_data: int
+    kernel_values: np.ndarray
+    blocks: dict
+    catalog: str
+    min_population: int
+    mirror: bool
+    modes: np.ndarray  # bool, packed: the modes the geometry constrains (noise-free inversion)
+
+    @property
+    def signal(self) -> np.ndarray:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.count[:, None] > 0, self.signal_sum / self.count[:, None], np.nan)
+
+    def times(self):
+        from workers.grids import TimeGrid
+
+        return TimeGrid(0.0, self.period / self.n_phase, self.n_phase)
+
+    def kernel(self):
+        from workers.grids import FrequencyGrid
+        from workers.inversion import ResponseKernel
+
+        return ResponseKernel(self.lmax, self.kernel_values, FrequencyGrid(*self.rest), self.period, self.tilt,
+                              self.azimuth, self.phase0, self.model)
+
+    def normal_equations(self):
+        from workers.inversion import NormalEquations
+
+        return NormalEquations(self.lmax, self.H, self.rhs, self.dWd, self.n_data, True, False)
+
+
+def forward_info(plan, geom: Geometry) -> dict:
+    """Small parameters of the reduce task of one forward product."""
+    b0 = plan.blocks[0]
+    phase0 = float(b0.psi[0] - plan.planet.omega * b0.time_s[0]) if plan.spec.observer.kind != "moon" else 0.0
+    spec = plan.spec
+    nb, nt = plan.n_blocks, plan.n_time
+    pad = lambda name: np.stack([np.pad(np.asarray(getattr(b, name), float), (0, nt - b.n_time),  # noqa: E731
+                                        constant_values=np.nan) for b in plan.blocks])
+    em = spec.emission
+    kw = {"beam_width": math.radians(em.beam_width), "line_sigma": em.line_width}
+    if em.model == "horizon":
+        kw["profile"] = em.beam_profile
+    return {
+        "key": geom.key, "lmax": geom.lmax, "rest": (plan.rest.start, plan.rest.step, plan.rest.n),
+        "n_phase": geom.n_phase, "n_chan": plan.n_chan, "period": plan.planet.period,
+        "radius": plan.planet.radius, "tilt": float(np.mean(np.concatenate([b.tilt for b in plan.blocks]))),
+        "azimuth": float(np.mean(np.concatenate([b.azimuth for b in plan.blocks]))), "phase0": phase0,
+        "model": em.model, "model_kwargs": kw, "catalog": spec.transmitters.catalog_spec(),
+        "min_population": spec.transmitters.min_population, "mirror": geom.mirror,
+        "blocks": {"index": np.array([b.index for b in plan.blocks]), "n_time": np.array([b.n_time for b in plan.blocks]),
+                   "freq_start": np.array([b.freq_start for b in plan.blocks]), "beta": pad("beta"),
+                   "fold_phase": pad("fold_phase")},
+        "n_blocks": nb,
+    }
+
+
+def forward_block_task(payload: dict, rest: tuple, n_phase: int):
+    """Dask task: one block's noise-free, Doppler-corrected, phase-folded partial sums."""
+    from workers.blocks import block_signal
+    from workers.grids import FrequencyGrid
+    from workers.stacking import correct_rows, fold
+
+    grid = FrequencyGrid(*rest)
+    n = payload["n_time"]
+    sig = block_signal(payload)[:n]
+    rows = correct_rows(sig, payload["freq_start"], grid.step, np.asarray(payload["beta"], float), grid)
+    return fold(rows, np.asarray(payload["fold_phase"], float), 1.0, n_phase)
+
+
+def sum_partials_task(*parts):
+    """Dask task: add block partial sums (a node of the tree reduction)."""
+    from workers.stacking import add_partials
+
+    return functools.reduce(add_partials, parts)
+
+
+def forward_task(store: str | None, info: dict, *parts) -> ForwardProduct:
+    """Dask task: noise-free stack → kernel → normal equations; persisted when ``store`` is given."""
+    from workers.emission import make_model
+    from workers.geometry import Planet
+    from workers.grids import FrequencyGrid, TimeGrid
+    from workers.inversion import NormalEquations, response_kernel
+    from workers.inversion.regularized import result_from_posterior
+
+    sum_x, _, count = sum_partials_task(*parts)
+    rest = FrequencyGrid(*info["rest"])
+    planet = Planet(info["radius"], info["period"], info["tilt"], info["azimuth"])
+    model = make_model(info["model"], **info["model_kwargs"])
+    kernel = response_kernel(info["lmax"], planet, model, rest, phase0=info["phase0"])
+    times = TimeGrid(0.0, info["period"] / info["n_phase"], info["n_phase"])
+    good = count > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(good[:, None], sum_x / np.maximum(count, 1)[:, None], np.nan)
+        row_sigma = np.where(good, 1.0 / np.sqrt(np.maximum(count, 1)), 1.0)
+    ne = NormalEquations(info["lmax"]).add_block(s, times, kernel, noise_sigma=row_sigma[:, None], mask=good)
+    # the modes the geometry constrains: the noise-free inversion (noise scale = truncation error)
+    free = dataclasses.replace(ne, noise_known=False)
+    modes = result_from_posterior(free.solve("auto"), kernel).constrained
+    fp = ForwardProduct(info["key"], info["lmax"], tuple(info["rest"]), info["n_phase"], info["n_chan"],
+                        info["period"], info["tilt"], info["azimuth"], info["phase0"], kernel.model, sum_x, count,
+                        ne.H, ne.rhs, ne.dWd, ne.n_data, kernel.values, info["blocks"], info["catalog"],
+                        info["min_population"], info["mirror"], modes)
+    if store is not None:
+        write_forward(store, fp)
+    return fp
+
+
+_FP_ARRAYS = ("signal_sum", "count", "H", "rhs", "kernel_values", "modes")
+_FP_SCALARS = ("key", "lmax", "rest", "n_phase", "n_chan", "period", "tilt", "azimuth", "phase0", "model",
+               "dWd", "n_data", "catalog", "min_population", "mirror")
+
+
+def write_forward(store: str, fp: ForwardProduct) -> None:
+    """Write ``forward/<key>`` (idempotent; ``complete`` is set last)."""
+    import zarr
+
+    g = zarr.open_group(store, path=f"forward/{fp.key}", mode="w", zarr_format=3)
+    for name in _FP_ARRAYS:
+        a = np.asarray(getattr(fp, name))
+        g.create_array(name, shape=a.shape, dtype=a.dtype, chunks=a.shape or None, overwrite=True)[...] = a
+    for name, a in fp.blocks.items():
+        a = np.asarray(a)
+        g.create_array(f"block_{name}", shape=a.shape, dtype=a.dtype, chunks=a.shape, overwrite=True)[...] = a
+    attrs = {k: (list(v) if isinstance(v, tuple) else v) for k, v in
+             ((k, getattr(fp, k)) for k in _FP_SCALARS)}
+    attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in attrs.items()}
+    g.attrs.update({**attrs, "complete": True})
+
+
+def complete_forward_keys(store: str) -> set:
+    """Keys of the forward products already in ``store``."""
+    import zarr
+
+    try:
+        g = zarr.open_group(store, mode="r", zarr_format=3)["forward"]
+    except (KeyError, FileNotFoundError):
+        return set()
+    return {name for name, sub in g.groups() if sub.attrs.get("complete")}
+
+
+@functools.lru_cache(maxsize=8)
+def load_forward(store: str, key: str) -> ForwardProduct:
+    """Read ``forward/<key>`` (memoised per process: forward products are immutable)."""
+    import zarr
+
+    g = zarr.open_group(store, mode="r", zarr_format=3)[f"forward/{key}"]
+    a = dict(g.attrs)
+    if not a.get("complete"):
+        raise RuntimeError(f"store: forward product {key[:12]} in {store} is incomplete; rerun the study")
+    kw = {k: a[k] for k in _FP_SCALARS}
+    kw["rest"] = tuple(kw["rest"])
+    kw.update({k: g[k][...] for k in _FP_ARRAYS})
+    kw["blocks"] = {k[len("block_"):]: g[k][...] for k, _ in g.arrays() if k.startswith("block_")}
+    return ForwardProduct(**kw)
