@@ -38,7 +38,7 @@ def test_invert_recovers_a_known_map(ylm_product, method):
     # Re Y_22 with coefficient 0.5 ⇒ a_22 = a_2,-2 = 0.25 (Y_{l,-m} = (-1)^m conj Y_lm); a_00 = 1
     assert alm[lm_index(0, 0)].real == pytest.approx(1.0, rel=2e-2)
     assert alm[lm_index(2, 2)].real == pytest.approx(0.25, rel=2e-2)
-    for name in ("alm", "alm_sigma", "constrained", "map", "map_sigma", "power_spectrum"):
+    for name in ("alm", "alm_sigma", "constrained", "intensity", "intensity_sigma", "power_spectrum"):
         assert name in ds and "units" in ds[name].attrs
     assert ds.attrs["method"] == method and ds.attrs["lmax"] == 6
     assert "odd l+m" in ds.attrs["null_space"]

@@ -55,11 +55,11 @@ def test_submit_poll_download(service, http):
         r = http.get(products[name]["url"])
         assert r.status_code == 200 and r.headers["content-type"] == "application/x-netcdf"
         nc = xr.open_dataset(io.BytesIO(r.content), engine="scipy")
-        np.testing.assert_array_equal(nc["stack"].values, read_group(store, products[name]["group"], "stack"))
-        assert nc["stack"].attrs["units"] == "population"
+        np.testing.assert_array_equal(nc["folded_power"].values, read_group(store, products[name]["group"], "folded_power"))
+        assert nc["folded_power"].attrs["units"] == "population"
     if "map.nc" in products:  # the inversion is built in this checkout
         nc = xr.open_dataset(io.BytesIO(http.get(products["map.nc"]["url"]).content), engine="scipy")
-        assert "map" in nc and not any(np.iscomplexobj(v.values) for v in nc.variables.values())
+        assert "intensity" in nc and not any(np.iscomplexobj(v.values) for v in nc.variables.values())
     r = http.get(products["campaign_stack.png"]["url"])
     assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -237,7 +237,7 @@ def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_p
         # the runner's stack_store adds the partial sums in completion order, so two runs of
         # the same campaign agree only to rounding: compare to 1e-12 of the peak
         for group in ("stack", "stack_uncorrected"):
-            for var in ("stack", "weight", "coverage"):
+            for var in ("folded_power", "weight", "coverage"):
                 x, y = read_group(store, group, var), read_group(ref_store, group, var)
                 np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * np.nanmax(np.abs(y)))
     finally:

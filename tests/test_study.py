@@ -276,7 +276,7 @@ def test_cache_is_hit_and_every_point_is_done(study_run):
     assert ds["done"].values.all() and ds["n_done"].values.min() == 2
     assert ds["mode_correlation"].dims == ("telescope", "nights", "replicate")
     assert ds["median_sigma"].attrs["units"] == "population sr-1" and ds["nights"].attrs["units"] == "1"
-    maps = zarr.open_group(store, mode="r")["map"][...]
+    maps = zarr.open_group(store, mode="r")["intensity"][...]
     assert maps.shape == (2, 2, 2, 12, 24) and np.isfinite(maps).all()
 
 

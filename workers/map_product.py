@@ -4,8 +4,8 @@ Layout (``technomap_product = "map"``)
     ``alm(l, m)``            complex a_lm (NaN where |m| > l, and for unconstrained analytic modes)
     ``alm_sigma(l, m)``      posterior (regularized) or propagated (analytic) σ of a_lm
     ``constrained(l, m)``    1 where the data constrain the mode, 0 in the null space
-    ``map(lat, lon)``        Σ a_lm Y_lm [power sr⁻¹]
-    ``map_sigma(lat, lon)``  pixel σ of the map (from the posterior covariance when available)
+    ``intensity(lat, lon)``  Σ a_lm Y_lm [power sr⁻¹] (not ``map``: that name hides ``Dataset.map``)
+    ``intensity_sigma(lat, lon)``  pixel σ of the map (from the posterior covariance when available)
     ``power_spectrum(harmonic, frequency)``  |P̃(mΩ, Δf)|² (paper Fig. 5)
     attrs                    method, regularization value and name, lmax, conventions, the null
                              space of this configuration, truth metrics when a truth was given.
@@ -66,8 +66,8 @@ def map_dataset(result, *, n_lat: int = 181, n_lon: int = 360, freqs=None, tilt:
          "alm_sigma": (("l", "m"), _lm_grid(result.alm_sigma, lmax), {"units": alm_units}),
          "constrained": (("l", "m"), _lm_grid(result.constrained.astype(np.int8), lmax, -1, np.int8),
                          {"units": "1", "long_name": "1 constrained, 0 null space, -1 |m| > l"}),
-         "map": (("lat", "lon"), the_map, {"units": alm_units}),
-         "map_sigma": (("lat", "lon"), sigma, {"units": alm_units}),
+         "intensity": (("lat", "lon"), the_map, {"units": alm_units}),
+         "intensity_sigma": (("lat", "lon"), sigma, {"units": alm_units}),
          "power_spectrum": (("harmonic", "frequency"), np.asarray(result.power_spectrum, float),
                             {"units": f"({power_unit})2", "long_name": "|P~(m Omega, df)|^2"})},
         coords={"l": ("l", np.arange(lmax + 1), {"units": "1"}),

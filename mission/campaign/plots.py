@@ -60,8 +60,8 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
     for group in ("stack", "stack_uncorrected"):
         ds = xr.open_zarr(store, group=group, consolidated=False).load()
         hours = ds.phase.values / plan.planet.omega / 3600.0
-        view = xr.Dataset({"power": (("time", "frequency"), np.nan_to_num(ds["stack"].values),
-                                     {"units": ds["stack"].attrs.get("units", "")})},
+        view = xr.Dataset({"power": (("time", "frequency"), np.nan_to_num(ds["folded_power"].values),
+                                     {"units": ds["folded_power"].attrs.get("units", "")})},
                           coords={"time": hours * 3600.0, "frequency": ds.frequency.values},
                           attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
         path = f"{base}_{group}.png"

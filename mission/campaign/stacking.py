@@ -84,7 +84,7 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
     for group in ("stack", "stack_uncorrected"):
         stack, weight, coverage = finish(total[group])
         ds = xr.Dataset(
-            {"stack": (("phase", "frequency"), stack, {"units": unit, "long_name": "phase-folded stack"}),
+            {"folded_power": (("phase", "frequency"), stack, {"units": unit, "long_name": "phase-folded stack"}),
              "weight": (("phase",), weight, {"units": f"({unit})^-2", "long_name": "sum of inverse noise variances"}),
              "coverage": (("phase",), coverage, {"units": "1", "long_name": "rows stacked per phase bin"})},
             coords={"phase": ("phase", phase, {"units": "rad"}),
@@ -104,7 +104,7 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
     from workers.grids import TimeGrid
 
     ds = xr.open_zarr(store, group=group, consolidated=False)
-    stack = np.asarray(ds["stack"].values, float)
+    stack = np.asarray(ds["folded_power"].values, float)
     weight = np.asarray(ds.weight.values, float)
     n_phase = stack.shape[0]
     times = TimeGrid(0.0, plan.planet.period / n_phase, n_phase)

@@ -20,7 +20,7 @@ from .params import friendly_errors
 def invert(spectrogram, lmax, method, out, plot_path, spectrum_plot, grid):
     """Recover the transmitter map a_lm from SPECTROGRAM (a `technomap simulate` product).
 
-    Writes alm(l, m), alm_sigma, constrained, map(lat, lon), map_sigma and
+    Writes alm(l, m), alm_sigma, constrained, intensity(lat, lon), intensity_sigma and
     power_spectrum(harmonic, frequency), with the method, regularization and null space in
     the attributes. If the product has a truth group, the correlations with the catalogue
     truth (on the constrained modes) are printed and stored.

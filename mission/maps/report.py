@@ -30,9 +30,9 @@ def draw_map_products(ds, plot, spectrum_plot, lines, title):
     if plot:
         from workers.plots.maps import plot_map
 
-        sig = ds["map_sigma"].values
-        plot_map(ds.lat.values, ds.lon.values, ds["map"].values, plot, title=title,
-                 units=ds["map"].attrs["units"], sigma=sig if np.nanmax(sig) > 0 else None)
+        sig = ds["intensity_sigma"].values
+        plot_map(ds.lat.values, ds.lon.values, ds["intensity"].values, plot, title=title,
+                 units=ds["intensity"].attrs["units"], sigma=sig if np.nanmax(sig) > 0 else None)
         lines.append(f"wrote {plot}")
     if spectrum_plot:
         from workers.plots.power_spectrum import plot_power_spectrum

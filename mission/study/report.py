@@ -23,7 +23,7 @@ def open_study(store: str):
     if ds.attrs.get("technomap_product") != PRODUCT:
         raise ValueError(f"store: {store} is not a study store (technomap_product "
                          f"{ds.attrs.get('technomap_product')!r})")
-    return ds.drop_vars([v for v in ("map", "map_sigma") if v in ds]).load()
+    return ds.drop_vars([v for v in ("intensity", "intensity_sigma") if v in ds]).load()
 
 
 def summary_rows(ds) -> list[dict]:

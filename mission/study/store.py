@@ -6,7 +6,7 @@ Store (``technomap_product = "study"``), one zarr v3 group
     ``peaks_recovered``, ``median_sigma``, ``n_constrained`` (dims + replicate),
     ``noise_sigma`` and ``forward_id`` (written with the template),
     ``<metric>_mean``/``<metric>_std``/``n_done`` over replicates (written at the end),
-    optional ``map``/``map_sigma`` (…, map_lat, map_lon), one chunk per point, written by
+    optional ``intensity``/``intensity_sigma`` (…, map_lat, map_lon), one chunk per point, written by
     the point task (aligned: no two tasks share a chunk), and the ``forward/<key>`` groups.
     Metrics and ``done`` are written only by the client (one writer), metrics first, in
     flushes of a few points, so a resumed run recomputes at most the unflushed points.
@@ -117,7 +117,7 @@ def study_dataset(plan: StudyPlan):
         lat, lon = _map_grid(n_lat)
         full = shape + (n_lat, 2 * n_lat)
         chunks = (1,) * len(shape) + (n_lat, 2 * n_lat)
-        for name in ("map", "map_sigma"):
+        for name in ("intensity", "intensity_sigma"):
             data[name] = (dims + ["map_lat", "map_lon"], da.full(full, np.nan, dtype=np.float32, chunks=chunks),
                           {"units": f"{unit} sr-1"})
         coords["map_lat"] = ("map_lat", lat, {"units": "deg"})
@@ -149,8 +149,8 @@ def prepare_study_store(plan: StudyPlan, store: str) -> np.ndarray:
                                 "overwrite (choose another --out or delete it)")
         return np.asarray(zarr.open_array(store, path="done", mode="r")[...], bool)
     ds = study_dataset(plan)
-    enc = {name: {"chunks": ds[name].shape} for name in ds.data_vars if name not in ("map", "map_sigma")}
-    for name in ("map", "map_sigma"):
+    enc = {name: {"chunks": ds[name].shape} for name in ds.data_vars if name not in ("intensity", "intensity_sigma")}
+    for name in ("intensity", "intensity_sigma"):
         if name in ds:
             enc[name] = {"chunks": ds[name].data.chunksize, "fill_value": np.nan}
     if "://" in store:
@@ -193,8 +193,8 @@ def _write_maps(store: str, index: tuple, result, n_lat: int) -> None:
 
     lat, lon = _map_grid(n_lat)
     g = zarr.open_group(store, mode="r+", zarr_format=3)
-    for name, values in (("map", result.map(np.radians(lat), np.radians(lon))),
-                         ("map_sigma", result.map_sigma(np.radians(lat), np.radians(lon)))):
+    for name, values in (("intensity", result.map(np.radians(lat), np.radians(lon))),
+                         ("intensity_sigma", result.map_sigma(np.radians(lat), np.radians(lon)))):
         arr = g[name]
         if arr.chunks[:len(index)] != (1,) * len(index) or tuple(arr.chunks[len(index):]) != values.shape:
             raise RuntimeError(f"store: {name} chunks {arr.chunks} are not one chunk per grid point; refusing an "
