@@ -95,10 +95,10 @@ import numpy as np
 from scipy.fft import next_fast_len, rfft
 from scipy.special import ndtr, roots_legendre
 
-from .geometry import C_LIGHT
-from .grids import FrequencyGrid
-from .harmonics import legendre_table, lm_arrays
-from .inversion import NormalEquations
+from ..geometry import C_LIGHT
+from ..grids import FrequencyGrid
+from ..harmonics import legendre_table, lm_arrays
+from ..inversion import NormalEquations
 
 __all__ = ["RestFrameRows", "Periodogram", "PeriodNotFound", "Estimate", "Curve", "PlanetInference",
            "EvidenceModel", "harmonic_periodogram", "edge_estimate", "infer_planet",
@@ -533,7 +533,7 @@ class KernelFamily:
 
     def __init__(self, lmax: int, lat: float, model, freqs: FrequencyGrid, n_beam: int | None = None,
                  tone_oversample: int = 4):
-        from .inversion.kernels import _beam_nodes
+        from ..inversion.kernels import _beam_nodes
 
         self.lmax, self.lat, self.freqs = int(lmax), float(lat), freqs
         s = math.sin(lat)
