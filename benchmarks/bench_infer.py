@@ -44,7 +44,9 @@ def main(argv=None):
 
     from mission.infer import infer_product, load_inputs
     from workers.grids import TimeGrid
-    from workers.inference import EvidenceModel, blas_threads, harmonic_periodogram
+    from workers.inference.evidence import EvidenceModel
+    from workers.inference.periodogram import harmonic_periodogram
+    from workers.inference.rows import blas_threads
     from workers.inversion import NormalEquations, response_kernel
     from workers.geometry import Planet
 

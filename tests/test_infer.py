@@ -19,8 +19,12 @@ from workers.emission import DeltaModel, HorizonBeam
 from workers.geometry import Planet
 from workers.grids import FrequencyGrid, TimeGrid
 from workers.harmonics import lm_arrays, n_coeffs, synthesize_map
-from workers.inference import (EvidenceModel, KernelFamily, PeriodNotFound, RestFrameRows, harmonic_periodogram,
-                               hpd_interval, infer_planet, shortest_interval)
+from workers.inference.driver import infer_planet
+from workers.inference.evidence import EvidenceModel
+from workers.inference.intervals import hpd_interval, shortest_interval
+from workers.inference.kernel_family import KernelFamily
+from workers.inference.periodogram import PeriodNotFound, harmonic_periodogram
+from workers.inference.rows import RestFrameRows
 from workers.inversion import NormalEquations, response_kernel
 from workers.spectrogram import synthesize_catalog
 from workers.transmitters import LatLonGrid, grid_map

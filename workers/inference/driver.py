@@ -1,0 +1,239 @@
+"""The host-planet inference driver: :func:`infer_planet` runs steps 1–5 on rest-frame rows.
+
+Starting values from the periodogram (:mod:`.periodogram`) and the edge (:mod:`.edge`); then
+the evidence (:mod:`.evidence`) is maximised in the period and the edge and profiled in the
+inclination (:mod:`.scans`), and Monte Carlo draws over the approximate posterior give every
+estimate a σ and intervals (:mod:`.intervals`): posteriors ∝ exp(logZ) with flat priors on P,
+e and β_obs ∈ [0°, 89°]; draws β ~ profile posterior, e | β ~ ê(β) + the conditional spread of
+e, P ~ its curve give every estimate (and the derived b and R) a σ and shortest 68 % / 95 %
+intervals (highest-density on the grid for the inclination). The Doppler span and radius
+invert B ≡ f0 R Ω / c (paper Sec. 3, Eq. 9) at the sub-observer latitude:
+b = e / cos β_obs, R = c b / Ω (:mod:`.edge`). Returns a :class:`PlanetInference`.
+
+Units: SI and radians throughout (times [s], offsets fractional, radius [m]).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..geometry import C_LIGHT
+from .edge import edge_estimate
+from .evidence import EvidenceModel
+from .intervals import Curve, Estimate, _density, _sample
+from .periodogram import Periodogram, harmonic_periodogram
+from .rows import RestFrameRows, blas_threads
+from .scans import _Cached, _curve, _maximize
+
+#: coarse grid of sub-observer latitudes [deg] searched before the profile is refined
+COARSE_LATITUDES_DEG = (0.0, 12.0, 24.0, 36.0, 48.0, 60.0, 72.0, 84.0)
+#: latitude ceiling [rad] of the inclination search (the kernel degenerates at the pole)
+MAX_LATITUDE = math.radians(89.0)
+
+
+@dataclass(frozen=True)
+class PlanetInference:
+    """What :func:`infer_planet` returns (SI units, radians).
+
+    ``estimates`` maps ``rotation_period`` [s], ``doppler_span`` [1] (b = RΩ/c),
+    ``edge_offset`` [1] (e = b cos β_obs), ``tilt`` [rad], ``sub_observer_latitude`` [rad],
+    ``radius`` [m] to :class:`Estimate`. ``curves`` holds the log-evidence curves, ``periodogram``
+    the harmonic periodogram (None when the period was given), ``info`` the settings.
+    """
+
+    estimates: dict
+    curves: dict
+    periodogram: Periodogram | None
+    info: dict = field(default_factory=dict)
+
+
+def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period: float | None = None,
+                 n_samples: int = 20000, seed: int = 0, coarse_latitudes=COARSE_LATITUDES_DEG,
+                 default_lmax: int = 20) -> PlanetInference:
+    """Infer rotation period, Doppler span, inclination and radius from rest-frame rows.
+
+    Parameters
+    ----------
+    rows : RestFrameRows
+        Doppler-corrected rows with absolute times (and, for a Moon observer, the known phase
+        terms and axis azimuth per row).
+    model : emission model
+        The transmitters' beam and line width (:mod:`workers.emission`).
+    lmax : int, optional
+        Degree of the marginalised map (checked against the time-bin Nyquist limit). None:
+        ``default_lmax`` capped by that limit and by the channels inside the edge.
+    period : float, optional
+        Sidereal rotation period [s] when known; it is then held fixed (``Estimate.fixed``).
+        Without it the data must span at least two rotations.
+    n_samples : int
+        Monte Carlo draws for σ and intervals.
+    seed : int
+        Seed of those draws (deterministic output).
+    coarse_latitudes : sequence of float
+        Sub-observer latitudes [deg] of the initial inclination search.
+    default_lmax : int
+        See ``lmax``.
+
+    Returns
+    -------
+    PlanetInference
+
+    Raises
+    ------
+    PeriodNotFound
+        Without ``period``, when the data do not hold two rotations of any period.
+    ValueError
+        Bad inputs (``lmax`` above the Nyquist limit, no detectable emission, ...).
+
+    Notes
+    -----
+    See the package notes (:mod:`workers.inference`) for the model, the parametrisation (P, e, β_obs)
+    and the intervals.
+    """
+    with blas_threads(1):
+        return _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax)
+
+
+def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax):
+    auto = lmax is None
+    if not auto and not (isinstance(lmax, (int, np.integer)) and 1 <= lmax):
+        raise ValueError(f"lmax: must be an integer >= 1, got {lmax!r}")
+    e0 = edge_estimate(rows, model.line_sigma)
+    n_in = int(np.sum(np.abs(rows.freqs.centers) < e0))
+    if auto:
+        lmax = max(1, min(int(default_lmax), n_in - 1))
+    known = rows.axis_known
+    pgram = None
+    if period is None:
+        pgram = harmonic_periodogram(rows, lmax)
+        P0, sP0 = pgram.period, pgram.period_sigma
+        if known or rows.known_phase is not None:
+            # the periodogram sees the apparent rate Ω + <dχ/dt>; remove the known part
+            chi = EvidenceModel(rows, model, 1)._chi
+            o = np.argsort(rows.time)
+            rate = np.polyfit(np.asarray(rows.time, float)[o], np.unwrap(chi[o]), 1)[0]
+            P0 = 2 * math.pi / (2 * math.pi / P0 - rate)
+    else:
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"period: must be a positive time in s, got {period!r}")
+        P0, sP0 = float(period), 0.0
+    nyq = int(math.floor(P0 / (2 * rows.step) - 1e-9))
+    if auto:
+        lmax = max(1, min(lmax, nyq))
+    if lmax > nyq:
+        raise ValueError(f"lmax: time bins of {rows.step:g} s resolve harmonics m <= {nyq} of a {P0 / 3600:.3g} h "
+                         f"rotation, got lmax={lmax}; lower --lmax")
+    if n_in < lmax + 1:
+        raise ValueError(f"lmax: {n_in} channels inside the emission edge resolve lmax <= {max(n_in - 1, 0)}, "
+                         f"got lmax={lmax}")
+    ev = EvidenceModel(rows, model, lmax)
+    du = rows.freqs.step
+    e_lo, e_hi = 0.2 * e0, rows.freqs.end
+    P_lo, P_hi = 0.5 * P0, 2.0 * P0
+    coarse = [math.radians(x) for x in coarse_latitudes if math.radians(x) <= MAX_LATITUDE]
+    if known:
+        coarse = [0.0]  # the axis is given per row: the tilt argument is unused
+    ev.select_prior_slope(P0, e0, coarse[len(coarse) // 3])
+    # 1. coarse inclination at the starting values; the edge; the period
+    lat_c = coarse[int(np.argmax([ev.log_evidence(P0, e0, x) for x in coarse]))] if len(coarse) > 1 else coarse[0]
+    e1, se = _maximize(_Cached(lambda e: ev.log_evidence(P0, e, lat_c)), e0, du, lo=e_lo, hi=e_hi)
+    if period is None:
+        hP = max(0.5 * sP0, 1e-7 * P0)
+        P1, sP = _maximize(_Cached(lambda p: ev.log_evidence(p, e1, lat_c)), P0, hP, lo=P_lo, hi=P_hi)
+    else:
+        P1, sP = P0, 0.0
+    # 2. inclination profile: the edge re-maximised at every trial latitude
+    e_at: dict = {}
+    h_e = max(se, 0.01 * du) if math.isfinite(se) else du
+
+    def profile(lat):
+        key = round(lat, 12)
+        if key not in e_at:
+            near = sorted(e_at, key=lambda k: abs(k - key))[:2]
+            starts = [e_at[near[0]][0] if near else e1]
+            if len(near) == 2:  # linear extrapolation of the ridge ê(β)
+                k0, k1 = near
+                starts.append(e_at[k0][0] + (e_at[k1][0] - e_at[k0][0]) * (key - k0) / (k1 - k0))
+            fe = _Cached(lambda e: ev.log_evidence(P1, e, lat))
+            start = max((float(np.clip(x, e_lo, e_hi)) for x in starts), key=fe)
+            eh, val = _maximize(fe, start, h_e, lo=e_lo, hi=e_hi, width=False, xatol=0.2 * h_e)
+            e_at[key] = (eh, h_e, val)
+        return e_at[key][2]
+
+    curves = {}
+    if known:
+        lat1 = lat_c
+        e_at[round(lat1, 12)] = (e1, se, None)
+    else:
+        fl = _Cached(profile)
+        best = coarse[int(np.argmax([ev.log_evidence(P1, e1, x) for x in coarse]))]
+        spacing = float(np.min(np.diff(coarse))) if len(coarse) > 1 else math.radians(10.0)
+        lat1, slat = _maximize(fl, best, 0.5 * spacing, lo=0.0, hi=MAX_LATITUDE, mirror=True, width="parabola",
+                               xatol=0.05 * spacing)
+        lat_grid, lat_vals = _curve(fl, lat1, max(slat, math.radians(0.1)), lo=0.0, hi=MAX_LATITUDE, n=9)
+        i = int(np.argmax(lat_vals))
+        if lat_vals[i] > fl(lat1):
+            lat1 = float(lat_grid[i])
+        fl(lat1)
+        curves["tilt"] = Curve("tilt", lat_grid, lat_vals - lat_vals.max(), "profile")
+    e_hat, s_e, _ = e_at[round(lat1, 12)]
+    # 3. conditional curves of the edge and the period at the maximum
+    fe2 = _Cached(lambda e: ev.log_evidence(P1, e, lat1))
+    e_grid, e_vals = _curve(fe2, e_hat, s_e if math.isfinite(s_e) else h_e, lo=e_lo, hi=e_hi, n=11)
+    if e_vals.max() > fe2(e_hat):
+        e_hat = float(e_grid[np.argmax(e_vals)])
+    curves["edge_offset"] = Curve("edge_offset", e_grid, e_vals - e_vals.max(), "conditional")
+    if period is None:
+        fP2 = _Cached(lambda p: ev.log_evidence(p, e_hat, lat1))
+        P_grid, P_vals = _curve(fP2, P1, sP, lo=P_lo, hi=P_hi, n=11)
+        curves["rotation_period"] = Curve("rotation_period", P_grid, P_vals - P_vals.max(), "conditional")
+        if P_vals.max() > fP2(P1):
+            P1 = float(P_grid[np.argmax(P_vals)])
+    # --- Monte Carlo over the approximate posterior --------------------------------------
+    rng = np.random.default_rng(seed)
+    fxe, pe = _density(e_grid, e_vals)
+    if known:
+        lat_s = np.full(n_samples, lat1)
+        e_s = _sample(fxe, pe, rng, n_samples)
+        kap_s = np.full(n_samples, ev.kappa(lat1))
+    else:
+        fx, p = _density(lat_grid, lat_vals, mirror=True)
+        lat_s = _sample(fx, p, rng, n_samples)
+        keys = np.array(sorted(e_at))
+        eh = np.array([e_at[k][0] for k in keys])
+        # e | β ~ ê(β) (the profile's ridge) + the conditional spread at the maximum
+        e_s = np.interp(lat_s, keys, eh) - e_hat + _sample(fxe, pe, rng, n_samples)
+        kap_s = np.cos(lat_s)
+    if period is None:
+        fxp, pp = _density(P_grid, P_vals)
+        P_s = _sample(fxp, pp, rng, n_samples)
+    else:
+        P_s = np.full(n_samples, P1)
+    b_s = e_s / kap_s
+    R_s = C_LIGHT * b_s * P_s / (2 * math.pi)
+    b_hat = e_hat / ev.kappa(lat1)
+    R_hat = C_LIGHT * b_hat * P1 / (2 * math.pi)
+    est = {
+        "rotation_period": Estimate.from_samples(P1, P_s) if period is None else Estimate.given(P1),
+        "edge_offset": Estimate.from_samples(e_hat, e_s),
+        "doppler_span": Estimate.from_samples(b_hat, b_s),
+        "radius": Estimate.from_samples(R_hat, R_s),
+    }
+    if known:  # the planner's axis, weighted over the rows
+        w = rows.weights / rows.weights.sum()
+        est["tilt"] = Estimate.given(float(np.sum(w * np.asarray(rows.tilt, float))))
+        est["sub_observer_latitude"] = Estimate.given(float(np.sum(w * ev.sub_observer_latitude(0.0))))
+    else:
+        est["tilt"] = Estimate.from_density(lat1, fx, p, lat_s)
+        est["sub_observer_latitude"] = Estimate.from_density(lat1, fx, p, lat_s)
+    post, logz = ev.posterior(P1, e_hat, lat1)
+    info = {"lmax": int(lmax), "prior_slope": ev.prior_slope, "noise_known": rows.noise_sigma is not None,
+            "noise_scale": post.noise_scale if post is not None else float("nan"), "log_evidence": logz,
+            "n_evaluations": ev.n_evaluations, "n_rows": rows.n, "n_channels": rows.freqs.n,
+            "span_s": rows.span,
+            "axis": ("known per row (planner geometry); tilt and sub-observer latitude given" if known
+                     else "unknown, fixed (tilt = |sub-observer latitude|)"),
+            "edge_start": e0, "period_start": P0}
+    return PlanetInference(est, curves, pgram, info)
