@@ -43,7 +43,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
 import psutil  # noqa: E402
 
 from mission.campaign.planner import plan_campaign  # noqa: E402

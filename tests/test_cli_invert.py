@@ -1,5 +1,4 @@
 """`technomap invert` and the map product: round trip, truth metrics, bad input."""
-import numpy as np
 import pytest
 import xarray as xr
 from click.testing import CliRunner

@@ -6,7 +6,6 @@ import os
 import h5py
 import numpy as np
 import pytest
-import xarray as xr
 from click.testing import CliRunner
 
 from mission.cli import main

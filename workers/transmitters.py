@@ -17,7 +17,6 @@ ring-convolution fast path.
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

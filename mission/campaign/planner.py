@@ -153,7 +153,7 @@ def _rest_grid(spec: CampaignSpec) -> FrequencyGrid:
 
 def _windows(spec: CampaignSpec, start, telescope, ra, dec):
     """Observing windows (astropy Times) for the observer kind."""
-    from astropy.time import Time, TimeDelta
+    from astropy.time import TimeDelta
 
     obs = spec.observation
     kind = spec.observer.kind

@@ -28,7 +28,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
 from .jobs import Job, JobStore, State
-from .queue import STORE_NAME, JobQueue, job_store_path
+from .queue import STORE_NAME, JobQueue
 from .security import BodySizeLimit, Rejected, check_job_id, job_dir, require_token, under_root
 from .settings import Settings
 
