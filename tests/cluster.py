@@ -66,3 +66,22 @@ class LocalProcessCluster:
                 p.wait(10)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def wait_until_settled(client, prefix: str, timeout: float = 120.0) -> None:
+    """Block until no worker still runs or holds a task whose key starts with ``prefix``.
+
+    A cancelled future stops the scheduler from caring, not the worker: a task that was already
+    executing runs to the end (and writes what it writes). Reading a store right after a cancel
+    races those tasks; reading it after this returns does not.
+    """
+
+    def busy(dask_worker, prefix=prefix):
+        return [str(k) for k, ts in dask_worker.state.tasks.items() if str(k).startswith(prefix)
+                and ts.state not in ("memory", "released", "forgotten", "error")]
+
+    deadline = time.time() + timeout
+    while any(client.run(busy).values()):
+        if time.time() > deadline:
+            raise TimeoutError(f"tasks {prefix}* still running after {timeout} s")
+        time.sleep(0.2)

@@ -8,6 +8,7 @@ import pytest
 import zarr
 from click.testing import CliRunner
 
+from cluster import wait_until_settled
 from mission.cli import main
 from mission.campaign.spec import SpecError, dump_spec, parse_spec
 from mission.study import (StudyCancelled, StudySpec, complete_forward_keys, example_study, forward_key, forward_spec,
@@ -334,6 +335,9 @@ def test_resume_skips_finished_points_and_reads_stored_forward_products(client, 
     done_before = zarr.open_group(store, mode="r")["done"][...].astype(bool)
     n_before = int(done_before.sum())
     assert 3 <= n_before < s.n_points
+    # a forward product already executing when the run was cancelled still finishes and writes
+    # itself: read what is stored only once nothing of the cancelled run is left on the workers
+    wait_until_settled(client, "study-")
     stored = complete_forward_keys(store)
     assert len(stored) >= 1
     res = run_study(s, store, client, batch=2)
