@@ -293,7 +293,12 @@ def test_make_header_refuses_placeholders():
 
 @pytest.mark.parametrize("fmt", ["h5", "fil"])
 def test_blimpy_reads_our_files(tmp_path, fmt):
-    blimpy = pytest.importorskip("blimpy")
+    """Outside reference: Breakthrough Listen's own reader (blimpy, in the dev extra). Skipped
+    without it, except under TECHNOMAP_REQUIRE_BLIMPY (set by .ci/run), where it fails."""
+    if os.environ.get("TECHNOMAP_REQUIRE_BLIMPY"):
+        import blimpy  # CI: a missing outside reader is a failure, not a skip
+    else:
+        blimpy = pytest.importorskip("blimpy")
     power = _data()
     h = fb.make_header(F0, FREQS, TIMES, **OBS)
     block = fb.to_file_order(power, True)
