@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from references import real_slot_basis, synthesize, ylm_table
 from test_inversion_analytic import eq12_spectrogram, random_alm
 from workers.emission import DeltaModel, HorizonBeam
 from workers.geometry import Planet
@@ -151,11 +152,35 @@ def test_partial_phase_coverage():
 
 
 def test_map_and_sigma_map():
-    r, truth = _single("2,1,re+0,0,0.5", TILT30, lmax=3)
+    """Outside references, all from ``scipy.special.sph_harm_y`` (tests/references.py): the map
+    must be Σ â_lm Y_lm; its σ must be the posterior covariance propagated through basis maps
+    built here; and on the constrained modes it must equal the injected I = Re Y_21 + 0.5 Y_00
+    within 4 σ (SNR 100, θ = 30°). Measured: |z| ≤ 0.71, error 0.34% of the peak."""
+    r, _ = _single("2,1,re+0,0,0.5", TILT30, lmax=3)
     lat, lon = np.radians(np.arange(-80, 81, 20.0)), np.radians(np.arange(-180, 180, 30.0))
-    assert r.map(lat, lon).shape == (lat.size, lon.size)
-    s = r.map_sigma(lat, lon)
-    assert s.shape == (lat.size, lon.size) and np.all(s > 0)
+    got, sig = r.map(lat, lon), r.map_sigma(lat, lon)
+    assert got.shape == sig.shape == (lat.size, lon.size)
+    ref = synthesize(r.alm, 3, lat, lon)
+    np.testing.assert_allclose(got, ref.real, atol=1e-12 * np.abs(ref).max())
+    assert np.abs(ref.imag).max() < 1e-12 * np.abs(ref).max()  # a_l,−m = (−1)^m conj(a_lm): a real map
+    B = real_slot_basis(3, lat, lon).reshape(n_coeffs(3), -1)
+    np.testing.assert_allclose(sig.ravel(), np.sqrt(np.einsum("ip,ij,jp->p", B, r.covariance, B)), rtol=1e-10)
+    # the truth, typed in: I = Re Y_21 + 0.5 Y_00, i.e. real slots x[0,0] = 0.5, x[2,1] = Re a_21 = 0.5
+    x_true = np.zeros(n_coeffs(3))
+    x_true[lm_index(0, 0)] = x_true[lm_index(2, 1)] = 0.5
+    table = ylm_table(3, lat, lon)
+    Y = table[lm_index(2, 1)].real + 0.5 * table[lm_index(0, 0)].real
+    np.testing.assert_allclose((x_true @ B).reshape(Y.shape), Y, atol=1e-14)
+    l, m = lm_arrays(3)
+    c = r.constrained[l * l + l + np.abs(m)]  # per real slot: both slots of (l, |m|) share the flag
+    assert not c[lm_index(1, 0)] and not c[lm_index(3, 0)] and c.sum() == n_coeffs(3) - 2  # null space: m = 0, l odd
+    sig_c = np.sqrt(np.einsum("ip,ij,jp->p", B[c], r.covariance[np.ix_(c, c)], B[c]))
+    err = (alm_to_real(r.alm, 3)[c] - x_true[c]) @ B[c]
+    peak = np.abs(Y).max()
+    assert np.all(np.abs(err) <= 4 * sig_c), np.abs(err / sig_c).max()
+    assert np.abs(err).max() < 2 / 100 * peak and sig_c.max() < 3 / 100 * peak  # ∝ 1/SNR at SNR 100
+    # the full map (null modes at their prior) still holds the truth within its σ
+    assert np.all(np.abs(got - Y) <= 4 * sig)
 
 
 def test_bad_input():
