@@ -1,6 +1,9 @@
 """Metrics, and the population-map acceptance cases (truth from the catalogue, not the model)."""
+import math
+
 import numpy as np
 import pytest
+from scipy.special import sph_harm_y
 
 from test_inversion_analytic import random_alm
 from workers.emission import HorizonBeam
@@ -59,17 +62,45 @@ def test_population_map_noise_free_correlates(population):
         assert s.mode_correlation >= 0.98 and s.map_correlation >= 0.98
 
 
+def catalogue_alm(tx, lmax):
+    """Outside truth: a_lm = Σ_i p_i conj Y_lm(lat_i, lon_i) with scipy's sph_harm_y, not truth_alm."""
+    l, m = lm_arrays(lmax)
+    return np.array([np.sum(tx.power * np.conj(sph_harm_y(li, mi, np.pi / 2 - tx.lat, tx.lon))) for li, mi in zip(l, m)])
+
+
 def test_snr5_regularized_beats_analytic(population):
-    """Brightest-pixel SNR 5, three seeds: rms error over the even modes (the analytic
-    recipe's constrained set), regularized below analytic in every seed."""
+    """Brightest-pixel SNR 5, three seeds, even modes (the analytic recipe's constrained set),
+    against the catalogue truth computed here with ``scipy.special.sph_harm_y``:
+
+    * the analytic recipe is linear, so its error is the noise-free bias plus what its
+      propagated σ predicts, √(bias² + Σσ²)/‖a‖ (measured 0.66–0.70 against 0.665), and its
+      errors are inside its intervals: mean |â − a|²/σ² within the sampling error of 1;
+    * the regularized map is better by a margin (≤ 0.8 × the analytic error; measured 0.73),
+      and its posterior σ is honest to ~25% (mean |â − a|²/σ² ≤ 1.6; measured 1.14–1.33).
+    """
     d, times, freqs, planet, kernel, truth = population
     sig = d.max() / 5
     l, m = lm_arrays(20)
     even = (l + m) % 2 == 0
+    truth = catalogue_alm(cities(), 20)
+    norm = np.sqrt(np.sum(np.abs(truth[even]) ** 2))
+
+    def rel(alm):
+        return np.sqrt(np.sum(np.abs(alm[even] - truth[even]) ** 2)) / norm
+
+    bias = rel(invert_analytic(d, times, freqs, planet, HorizonBeam(), 20).alm)
+    assert bias < 0.06  # noise-free, l ≤ 20 of a point catalogue (measured 0.045)
+    n_modes = int(even.sum())
     for seed in range(3):
         dn = d + np.random.default_rng(seed).normal(size=d.shape) * sig
-        ra = invert_analytic(dn, times, freqs, planet, HorizonBeam(), 20)
+        ra = invert_analytic(dn, times, freqs, planet, HorizonBeam(), 20, noise_sigma=sig)
         rr = invert_regularized(dn, times, freqs, planet, HorizonBeam(), 20, kernel=kernel, noise_sigma=sig)
-        ea = mode_errors(ra.alm, truth, even, lmax=20)["rms_rel"]
-        er = mode_errors(rr.alm, truth, even, lmax=20)["rms_rel"]
-        assert er < ea
+        ea, er = rel(ra.alm), rel(rr.alm)
+        assert ea == pytest.approx(mode_errors(ra.alm, truth, even, lmax=20)["rms_rel"], rel=1e-9)
+        predicted = math.sqrt(bias ** 2 + np.sum(ra.alm_sigma[even] ** 2) / norm ** 2)
+        assert ea == pytest.approx(predicted, rel=0.1), (seed, ea, predicted)
+        z2a = np.mean(np.abs(ra.alm[even] - truth[even]) ** 2 / ra.alm_sigma[even] ** 2)
+        assert abs(z2a - 1) < 4 * math.sqrt(1 / n_modes) + 0.1, (seed, z2a)
+        assert er < 0.8 * ea, (seed, er, ea)
+        z2r = np.mean(np.abs(rr.alm[even] - truth[even]) ** 2 / rr.alm_sigma[even] ** 2)
+        assert z2r < 1.6, (seed, z2r)
