@@ -217,22 +217,66 @@ def test_map_correlation():
     assert map_correlation(a, -2 * a + 3, lat) == pytest.approx(-1.0)
 
 
-def test_power_spectrum_figure(tmp_path):
-    # a spectrogram over one rotation whose column j is modulated at harmonic m = 3
-    n_t, n_f = 240, 64
-    t = np.arange(n_t) / n_t
-    freq = np.linspace(-1.5e-6, 1.5e-6, n_f)
-    spec = np.zeros((n_t, n_f))
-    spec[:, 40] = 2.0 + np.cos(2 * np.pi * 3 * t)
-    p_tilde = np.fft.ifft(spec, axis=0)  # paper Eq. 13 up to normalisation
-    m = np.fft.fftfreq(n_t, 1.0 / n_t).astype(int)
-    power = np.abs(p_tilde) ** 2
-    assert power[m == 3, 40] == pytest.approx(0.25) and power[m == 5, 40] < 1e-20
-    out = plot_power_spectrum(power, m, freq, tmp_path / "fig5.png", m_max=20)
+def drawn_mesh(monkeypatch, draw):
+    """Run ``draw()`` with ``plt.close`` disabled; return the figure's one QuadMesh (the plotted array)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import QuadMesh
+
+    before = set(plt.get_fignums())
+    with monkeypatch.context() as mp:
+        mp.setattr(plt, "close", lambda *a, **k: None)
+        draw()
+    (num,) = set(plt.get_fignums()) - before
+    fig = plt.figure(num)
+    meshes = [c for c in fig.axes[0].collections if isinstance(c, QuadMesh)]  # axes[1] is the colour bar
+    plt.close(fig)
+    assert len(meshes) == 1
+    return meshes[0]
+
+
+def test_power_spectrum_figure(tmp_path, monkeypatch):
+    """Outside reference: a single Y_32 (+ its m = −2 partner) seen by the θ = 0 delta model,
+    whose spectrogram is paper Eq. 12 typed in with scipy's lpmv (test_inversion_analytic), so
+    |P̃(mΩ, u)|² is |a_32 K_32(u)|²/(W Δu)² on the m = 2 row and 0 on every other row. The
+    test reads the array and the cell edges the figure actually draws, not numpy's FFT."""
+    from test_inversion_analytic import eq12_spectrogram, k_lm_channels
+    from workers.emission import DeltaModel
+    from workers.geometry import Planet
+    from workers.grids import FrequencyGrid, TimeGrid
+    from workers.harmonics import lm_index, n_coeffs
+    from workers.inversion.analytic import power_spectrum
+
+    planet, lmax, W = Planet(), 4, DeltaModel().equivalent_width
+    freqs = FrequencyGrid.symmetric(2e-6, 120)
+    times = TimeGrid.rotations(planet.period, 48)
+    alm = np.zeros(n_coeffs(lmax), complex)
+    a = 0.4 + 0.3j
+    alm[lm_index(3, 2)], alm[lm_index(3, -2)] = a, np.conj(a)
+    d = eq12_spectrogram(alm, lmax, planet, W, times, freqs)
+    expect = np.zeros((lmax + 1, freqs.n))
+    expect[2] = np.abs(a * k_lm_channels(3, 2, planet.doppler_span, freqs, W)) ** 2 / (W * freqs.step) ** 2
+    ps = power_spectrum(d, times, freqs, planet, DeltaModel(), lmax)
+    m = np.arange(lmax + 1)
+    out = tmp_path / "fig5.png"
+    mesh = drawn_mesh(monkeypatch, lambda: plot_power_spectrum(ps, m, freqs.centers, out))
     assert png_size(out) == (920, 690)
-    # complex input is squared; linear scale works
-    plot_power_spectrum(p_tilde, m, freq, tmp_path / "lin.png", log=False, m_max=20)
+    drawn = np.asarray(mesh.get_array()).reshape(lmax + 1, freqs.n)
+    floor = expect.max() * 1e-6  # the log scale shows 6 decades below the peak
+    np.testing.assert_allclose(drawn, np.maximum(expect, floor), rtol=1e-7, atol=1e-6 * floor)
+    xy = mesh.get_coordinates()
+    np.testing.assert_allclose(xy[0, :, 0], freqs.edges / 1e-6, rtol=1e-9, atol=1e-12)  # columns: Δf/f0 in 1e-6
+    np.testing.assert_allclose(xy[:, 0, 1], np.arange(lmax + 2) - 0.5)  # rows: m = 0..lmax
+    # complex P̃ straight from numpy's ifft (all m, negative ones included, unsorted, channels
+    # descending): squared, m < 0 and m > m_max dropped, rows sorted; time bins attenuate row m by sinc(m/48)
+    p_tilde = np.fft.ifft(d, axis=0)[:, ::-1] / (W * freqs.step)
+    mm = np.fft.fftfreq(times.n, 1.0 / times.n).astype(int)
+    mesh = drawn_mesh(monkeypatch, lambda: plot_power_spectrum(p_tilde, mm, freqs.centers[::-1], tmp_path / "lin.png",
+                                                              log=False, m_max=3))
+    sinc2 = np.sinc(np.arange(4) / times.n)[:, None] ** 2
+    np.testing.assert_allclose(np.asarray(mesh.get_array()).reshape(4, freqs.n), expect[:4] * sinc2,
+                               rtol=1e-7, atol=1e-9 * expect.max())
+    power = np.abs(p_tilde) ** 2
     with pytest.raises(ValueError, match="n_harmonic, n_frequency"):
-        plot_power_spectrum(power.T, m, freq, tmp_path / "bad.png")
+        plot_power_spectrum(power.T, mm, freqs.centers, tmp_path / "bad.png")
     with pytest.raises(ValueError, match="non-negative"):
-        plot_power_spectrum(-power, m, freq, tmp_path / "bad.png")
+        plot_power_spectrum(-power, mm, freqs.centers, tmp_path / "bad.png")
