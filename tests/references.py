@@ -29,3 +29,11 @@ def real_slot_basis(lmax: int, lat, lon) -> np.ndarray:
             y = Y[l * l + l + abs(m)]
             out[l * l + l + m] = y.real if m == 0 else (2 * y.real if m > 0 else -2 * y.imag)
     return out
+
+
+def catalogue_alm(tx, lmax: int) -> np.ndarray:
+    """A point catalogue's a_lm = Σ_i p_i conj Y_lm(lat_i, lon_i) (README conventions) with
+    ``sph_harm_y``, packed l² + l + m; ``tx`` has ``lat``, ``lon`` [rad] and ``power``."""
+    polar = np.pi / 2 - np.asarray(tx.lat, float)
+    return np.array([np.sum(tx.power * np.conj(sph_harm_y(l, m, polar, tx.lon)))
+                     for l in range(lmax + 1) for m in range(-l, l + 1)])

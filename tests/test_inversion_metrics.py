@@ -3,8 +3,8 @@ import math
 
 import numpy as np
 import pytest
-from scipy.special import sph_harm_y
 
+from references import catalogue_alm
 from test_inversion_analytic import random_alm
 from workers.emission import HorizonBeam
 from workers.geometry import Planet
@@ -62,15 +62,9 @@ def test_population_map_noise_free_correlates(population):
         assert s.mode_correlation >= 0.98 and s.map_correlation >= 0.98
 
 
-def catalogue_alm(tx, lmax):
-    """Outside truth: a_lm = Σ_i p_i conj Y_lm(lat_i, lon_i) with scipy's sph_harm_y, not truth_alm."""
-    l, m = lm_arrays(lmax)
-    return np.array([np.sum(tx.power * np.conj(sph_harm_y(li, mi, np.pi / 2 - tx.lat, tx.lon))) for li, mi in zip(l, m)])
-
-
 def test_snr5_regularized_beats_analytic(population):
     """Brightest-pixel SNR 5, three seeds, even modes (the analytic recipe's constrained set),
-    against the catalogue truth computed here with ``scipy.special.sph_harm_y``:
+    against the catalogue truth computed with ``scipy.special.sph_harm_y`` (tests/references.py):
 
     * the analytic recipe is linear, so its error is the noise-free bias plus what its
       propagated σ predicts, √(bias² + Σσ²)/‖a‖ (measured 0.66–0.70 against 0.665), and its

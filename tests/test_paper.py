@@ -169,23 +169,73 @@ def test_simulation_facts_against_geometry(run):
     assert 0 < sum(c["share"] for c in bp["top_cities"]) <= 1 + 1e-9
 
 
-def test_accuracy_rows(run):
+@pytest.fixture(scope="module")
+def quick_products():
+    """The simulations and inversions behind ``--quick`` (seeded: the very arrays the CLI scored)."""
+    from mission.paper.config import PaperConfig
+    from mission.paper.simulate import compute_products
+
+    return compute_products(PaperConfig.quick_run())
+
+
+def test_accuracy_rows(run, quick_products):
+    """Outside reference: the catalogue a_lm computed here with ``scipy.special.sph_harm_y``
+    (tests/references.py), not the code's truth_alm. Every row's mode correlation and rms error
+    is recomputed against it with numpy; then each reconstruction has a floor to reach:
+    noise-free ≥ 0.999 (even modes) and ≥ 0.9 (odd modes at tilt); noisy: the errors inside the
+    reported σ (mean |â − a|²/σ² in [0.4, 2]; the single-seed spread of the analytic recipe is
+    1.00 ± 0.25 over 10 seeds) and a correlation within 0.1 of the radiometer limit √(S/(S+N)),
+    S = Σ|a|² and N = Σσ² of the analytic recipe over l ≥ 1 (measured 0.80 against 0.85)."""
+    from references import catalogue_alm
+    from workers.harmonics import lm_arrays
+
     _, report, _ = run
+    p = quick_products
     L = report["config"]["lmax"]
-    assert L == 8
+    assert L == 8 and p.truth.size == (L + 1) ** 2
+    l, m = lm_arrays(L)
+    even, odd_m = (l + m) % 2 == 0, ((l + m) % 2 == 1) & (m != 0)
     n_even = (L + 1) * (L + 2) // 2  # per l: l + 1 values of m with l + m even
     n_odd_m = L * (L + 1) // 2 - (L + 1) // 2  # per l: l odd ones, minus m = 0 for odd l
+    assert even.sum() == n_even and odd_m.sum() == n_odd_m
+    truth = catalogue_alm(p.tx, L)
+
+    def corr(alm, sel):
+        sel = sel & (l >= 1) & np.isfinite(alm)
+        a, t = alm[sel], truth[sel]
+        return float(np.real(np.sum(a * np.conj(t))) / np.sqrt(np.sum(np.abs(a) ** 2) * np.sum(np.abs(t) ** 2)))
+
+    def rms(alm, sel):
+        return float(np.sqrt(np.sum(np.abs(alm[sel] - truth[sel]) ** 2) / np.sum(np.abs(truth[sel]) ** 2)))
+
+    def z2(res, sel):
+        return float(np.mean(np.abs(res.alm[sel] - truth[sel]) ** 2 / res.alm_sigma[sel] ** 2))
+
+    r = p.results
+    rows = {"fig7_analytic_even": (r["analytic_noisy"], even), "fig8a_regularized_even": (r["regularized_noisy"], even),
+            "ref_analytic_clean_even": (r["analytic_clean"], even), "fig8b_tilt_odd": (r["regularized_tilt_noisy"], odd_m),
+            "fig8b_tilt_odd_constrained": (r["regularized_tilt_noisy"], odd_m & r["regularized_tilt_noisy"].constrained),
+            "fig8b_tilt_even": (r["regularized_tilt_noisy"], even), "ref_tilt_clean_odd": (r["regularized_tilt_clean"], odd_m)}
     acc = {a["key"]: a for a in report["accuracy"]}
-    assert acc["fig7_analytic_even"]["n_modes"] == n_even
-    assert acc["fig8b_tilt_odd"]["n_modes"] == n_odd_m
-    # noise-free analytic recipe on the paper's case recovers the even modes
-    assert acc["ref_analytic_clean_even"]["mode_correlation"] > 0.99
+    for key, (res, sel) in rows.items():
+        assert acc[key]["n_modes"] == int(sel.sum()), key
+        assert acc[key]["mode_correlation"] == pytest.approx(corr(res.alm, sel), rel=1e-9), key
+        assert acc[key]["rms_rel_error"] == pytest.approx(rms(res.alm, sel), rel=1e-9), key
+    # noise-free: the analytic recipe is exact up to lmax truncation; the tilted axis reveals odd modes
+    assert corr(r["analytic_clean"].alm, even) > 0.999 and rms(r["analytic_clean"].alm, even) < 0.03
+    assert corr(r["regularized_tilt_clean"].alm, odd_m) > 0.9
+    # noisy (brightest-pixel SNR 5): the radiometer limit of the linear recipe, and honest intervals
+    sel = even & (l >= 1)
+    S, N = np.sum(np.abs(truth[sel]) ** 2), np.sum(r["analytic_noisy"].alm_sigma[sel] ** 2)
+    limit = math.sqrt(S / (S + N))
     for key in ("fig7_analytic_even", "fig8a_regularized_even", "fig8b_tilt_even"):
-        assert 0.5 < acc[key]["mode_correlation"] <= 1.0, key
-    # odd l+m, m != 0 modes: invisible at tilt 0, recovered at tilt 30
-    assert acc["ref_tilt_clean_odd"]["mode_correlation"] > 0.8
-    assert acc["fig8b_tilt_odd"]["mode_correlation"] > 0.4
-    assert acc["fig8b_tilt_odd_constrained"]["n_modes"] > 0
+        res, sel = rows[key]
+        assert limit - 0.1 < corr(res.alm, sel) <= 1.0, (key, corr(res.alm, sel), limit)
+        assert 0.4 < z2(res, sel) < 2.0, (key, z2(res, sel))
+    tilt = r["regularized_tilt_noisy"]
+    assert rows["fig8b_tilt_odd_constrained"][1].sum() > 0
+    assert 0.4 < z2(tilt, odd_m & tilt.constrained) < 2.0
+    assert corr(tilt.alm, odd_m & tilt.constrained) > 0.6 and corr(tilt.alm, odd_m) > 0.4  # measured 0.77, 0.68
     # a tilted axis breaks the north-south mirror: the full map correlates better
     assert acc["fig8b_tilt_even"]["full_map_correlation"] > acc["fig8a_regularized_even"]["full_map_correlation"]
 
