@@ -225,6 +225,12 @@ SIM = ["--sources", "cities", "--tilt", "25", "--channels", "64", "--span", "2.2
 
 
 def test_cli_infers_a_simulate_product(tmp_path):
+    """Outside reference: the injection (20 h, 6371 km, 25°) and the closed forms B = RΩ/c and
+    edge = B cos θ computed here. Each truth must lie within 3σ of the estimate, σ being what the
+    CLI reports, and (except the edge offset, whose intervals are too narrow with cities'
+    structure above lmax 12: measured 2.3σ off, see README) inside the reported 95% interval;
+    σ itself must be smaller than a third of the old hand-set tolerances (2e-3, 3%, 6°), so the
+    bound is tighter than those were. The reported values obey R = cB/Ω and edge = B cos θ."""
     path = tmp_path / "s.zarr"
     run("simulate", "--out", path, "--rotations", "4", "--times", "384", *SIM)
     r = run("infer", path, "--json", "--lmax", "12", "--plot", tmp_path / "p")
@@ -235,10 +241,23 @@ def test_cli_infers_a_simulate_product(tmp_path):
         e = doc[name]
         assert e["unit"] == unit and e["interval95"][0] <= e["interval68"][0] <= e["value"] <= e["interval68"][1] \
             <= e["interval95"][1], (name, e)
-    # injected: 20 h, 6371 km, 25°; cities at lmax 12 leave some structure unmodelled: loose tolerances
-    assert doc["rotation_period"]["value"] == pytest.approx(20.0, rel=2e-3)
-    assert doc["radius"]["value"] == pytest.approx(6371.0, rel=0.03)
-    assert doc["tilt"]["value"] == pytest.approx(25.0, abs=6.0)
+        assert e["sigma"] == pytest.approx((e["interval68"][1] - e["interval68"][0]) / 2, rel=0.2), (name, e)
+    c = 299_792_458.0
+    b = 6.371e6 * 2 * math.pi / (20 * 3600) / c
+    truth = {"rotation_period": 20.0, "radius": 6371.0, "tilt": 25.0, "sub_observer_latitude": 25.0,
+             "doppler_span": b, "edge_offset": b * math.cos(math.radians(25))}
+    for name, t in truth.items():
+        e = doc[name]
+        assert doc["truth"][name] == pytest.approx(t, rel=1e-9), name  # the store recorded the injection
+        assert abs(e["value"] - t) <= 3 * e["sigma"], (name, e, t)
+        if name != "edge_offset":
+            assert e["interval95"][0] <= t <= e["interval95"][1], (name, e, t)
+    assert doc["rotation_period"]["sigma"] < 2e-3 * 20 / 3 and doc["radius"]["sigma"] < 0.03 * 6371 / 3
+    assert doc["tilt"]["sigma"] < 6.0 / 3
+    # the reported quantities are one consistent geometry: R = c B P / 2π, edge = B cos θ
+    B, P = doc["doppler_span"]["value"], doc["rotation_period"]["value"] * 3600
+    assert doc["radius"]["value"] * 1e3 == pytest.approx(c * B * P / (2 * math.pi), rel=1e-6)
+    assert doc["edge_offset"]["value"] == pytest.approx(B * math.cos(math.radians(doc["tilt"]["value"])), rel=1e-6)
     assert (tmp_path / "p_periodogram.png").exists() and (tmp_path / "p_likelihood.png").exists()
 
 
