@@ -170,3 +170,28 @@ def test_bad_input():
         invert_regularized(np.zeros((47, 20)), times, freqs, planet, DeltaModel(), 4)
     with pytest.raises(ValueError, match="prior_slope"):
         invert_regularized(np.ones((48, 20)), times, freqs, planet, DeltaModel(), 4, prior_slope=-1)
+
+
+def test_high_snr_tilt_30_within_sigma_of_truth():
+    """Issue 14: at SNR 1e4 the ~1% model error of the discretised map dominates the
+    recorded σ; with that σ trusted the fit was biased far beyond it (a_00 = 0.34 against
+    0.50). The noise scale now floats when the evidence calls for it. Truth: the grid map's
+    a_lm straight from scipy.special.sph_harm_y."""
+    from scipy.special import sph_harm_y
+
+    planet = Planet(tilt=TILT30, azimuth=0.0)
+    freqs = FrequencyGrid.symmetric(2e-6, 80)
+    times = TimeGrid.rotations(planet.period, 144)
+    tx = ylm_map("2,1,re+0,0,0.5", LatLonGrid(360, 720))
+    d = synthesize_catalog(tx, HorizonBeam(), planet, times, freqs)
+    sig = 1e-4 * np.abs(d).max()
+    d = d + np.random.default_rng(0).normal(size=d.shape) * sig
+    r = invert_regularized(d, times, freqs, planet, HorizonBeam(), 4, noise_sigma=sig)
+    for l, m in [(0, 0), (2, 1), (2, 2)]:
+        t = np.sum(tx.power * np.conj(sph_harm_y(l, m, np.pi / 2 - tx.lat, tx.lon)))
+        i = lm_index(l, m)
+        assert abs(r.alm[i] - t) < 0.03 * 0.5, (l, m, r.alm[i], t)  # 3% of a_00's truth
+    # a_00 (the mean, fed by the whole map) within a few σ; the others sit within ~5σ of the
+    # truth: the kernel's own ~0.1% discretisation error is not white noise
+    t00 = np.sum(tx.power) / np.sqrt(4 * np.pi)
+    assert abs(r.alm[0] - t00) < 3 * r.alm_sigma[0], (r.alm[0], t00, r.alm_sigma[0])

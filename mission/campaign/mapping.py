@@ -108,13 +108,17 @@ def invert_to_store(plan, store, client=None) -> list[str]:
         method = "regularized (per-block geometry)"
     elif method == "regularized":
         from workers.inversion import NormalEquations, response_kernel
+        from workers.inversion.regularized import default_fit_lmax, sub_kernel
 
-        kernel = response_kernel(lmax, planet, plan.model, freqs, phase0=phase0)
+        # fit above lmax and integrate those modes out (workers.inversion.regularized.default_fit_lmax)
+        fit_lmax = default_fit_lmax(lmax, times, freqs, planet)
+        kernel = response_kernel(fit_lmax, planet, plan.model, freqs, phase0=phase0)
         data = np.where(good[:, None], power, np.nan)
         rows_sigma = np.where(good, sigma, 1.0) if plan.noise_convention != "none" else None  # masked rows: any σ
-        ne = NormalEquations(lmax).add_block(data, times, kernel, noise_sigma=rows_sigma, mask=good)
+        ne = NormalEquations(fit_lmax).add_block(data, times, kernel, noise_sigma=rows_sigma, mask=good)
         ne.noise_known = known
-        result = result_from_posterior(ne.solve(), kernel, data, times, planet, plan.model, mask=good)
+        post = ne.solve().truncate(lmax)
+        result = result_from_posterior(post, sub_kernel(kernel, lmax), data, times, planet, plan.model, mask=good)
     else:
         result = invert(power, times, freqs, planet, plan.model, lmax, method=method, phase0=phase0)
     mds = map_dataset(result, freqs=freqs, tilt=planet.tilt,

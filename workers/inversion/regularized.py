@@ -44,22 +44,25 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from ..geometry import Planet
 from ..grids import FrequencyGrid, TimeGrid
 from ..harmonics import lm_arrays, n_coeffs
+from .posterior import Posterior, coupling_blocks, solve_one
 from .kernels import (InversionResult, ResponseKernel, _check_lmax, _column_factors,
                       _kernel_pos, real_to_alm, response_kernel)
 
-__all__ = ["NormalEquations", "Posterior", "invert_regularized", "PRIOR_SLOPES"]
+__all__ = ["NormalEquations", "Posterior", "invert_regularized", "default_fit_lmax", "sub_kernel", "PRIOR_SLOPES"]
 
 #: prior slopes p tried by ``prior_slope="auto"``
 PRIOR_SLOPES = (0.0, 1.0, 2.0, 3.0)
 CONSTRAINED_RATIO = 0.5
+#: largest internal degree :func:`default_fit_lmax` picks (cost grows as fit_lmax⁴ in memory
+#: of the covariance and ~fit_lmax³ in the kernel build)
+FIT_LMAX_CAP = 48
 
 
 def _weights(noise_sigma, shape, power):
@@ -172,15 +175,23 @@ class NormalEquations:
         cR, cI = _column_factors(self.lmax, times, kernel.period)
         KR, KI = _kernel_pos(kernel)
         if w2 is None:
-            GRR = KR.T @ (wc[:, None] * KR)
-            GRI = KR.T @ (wc[:, None] * KI)
-            GII = KI.T @ (wc[:, None] * KI)
-            MRR = cR.T @ (wt[:, None] * cR)
-            MRI = cR.T @ (wt[:, None] * cI)
-            MII = cI.T @ (wt[:, None] * cI)
-            self.H += MRR * GRR + MRI * GRI + MRI.T * GRI.T + MII * GII
+            # K columns depend on (l, |m|) only and c columns on the signed m only: form the
+            # Gram matrices on those representatives and gather (4x fewer flops for G, and M
+            # costs O(n_t lmax²) instead of O(n_t n²)).
+            ks, kinv = _representatives(self.lmax, "l|m|")
+            cs, cinv = _representatives(self.lmax, "m")
+            kR, kI, wkR, wkI = KR[:, ks], KI[:, ks], wc[:, None] * KR[:, ks], wc[:, None] * KI[:, ks]
+            GRR, GRI, GII = (X.T @ Y for X, Y in ((kR, wkR), (kR, wkI), (kI, wkI)))
+            gR, gI = cR[:, cs], cI[:, cs]
+            MRR, MRI, MII = (X.T @ (wt[:, None] * Y) for X, Y in ((gR, gR), (gR, gI), (gI, gI)))
+            for g in _coupled_groups(self.lmax, (MRR, MRI, MII), cs):
+                ik, ic = np.ix_(kinv[g], kinv[g]), np.ix_(cinv[g], cinv[g])
+                MRI_f, GRI_f = MRI[ic], GRI[ik]
+                self.H[np.ix_(g, g)] += (MRR[ic] * GRR[ik] + MRI_f * GRI_f + MRI_f.T * GRI_f.T
+                                         + MII[ic] * GII[ik])
             dw = d * wc[None, :]
-            self.rhs += ((wt[:, None] * cR) * (dw @ KR)).sum(0) + ((wt[:, None] * cI) * (dw @ KI)).sum(0)
+            DR, DI = dw.T @ (wt[:, None] * gR), dw.T @ (wt[:, None] * gI)  # (n_chan, 2 lmax + 1)
+            self.rhs += (kR[:, kinv] * DR[:, cinv]).sum(0) + (kI[:, kinv] * DI[:, cinv]).sum(0)
             self.dWd += float(np.sum(wt[:, None] * wc[None, :] * d * d))
             self.n_data += int(np.count_nonzero(wt)) * int(np.count_nonzero(wc))
         else:
@@ -218,8 +229,17 @@ class NormalEquations:
 
     merge = __add__
 
-    def solve(self, prior_slope="auto", *, constrained_ratio: float = CONSTRAINED_RATIO) -> "Posterior":
-        """Evidence-optimal posterior (module notes). ``prior_slope``: p ≥ 0 or ``"auto"``."""
+    def solve(self, prior_slope="auto", *, constrained_ratio: float = CONSTRAINED_RATIO,
+              noise_scale: str | None = None) -> "Posterior":
+        """Evidence-optimal posterior (module notes). ``prior_slope``: p ≥ 0 or ``"auto"``.
+
+        ``noise_scale``: ``"known"`` trusts W = 1/σ² exactly; ``"fit"`` profiles a common
+        scale s (W → W/s², s² = Q/N); ``"auto"`` fits it only when that raises the log
+        evidence by more than ½ ln N (one extra parameter, the BIC penalty) — i.e. when the
+        residuals are not consistent with the recorded σ, as at high SNR where structure the
+        model cannot represent dominates them. None: ``"known"`` if the blocks carried σ,
+        else ``"fit"``.
+        """
         if self._empty or self.n_data == 0:
             raise ValueError("normal equations: no data accumulated (add_block first)")
         if prior_slope == "auto":
@@ -228,108 +248,45 @@ class NormalEquations:
             if not (isinstance(prior_slope, (int, float)) and np.isfinite(prior_slope) and 0 <= prior_slope <= 10):
                 raise ValueError(f"prior_slope: must be 'auto' or a number in [0, 10], got {prior_slope!r}")
             slopes = (float(prior_slope),)
-        best = None
-        blocks = _blocks(self.H, self.lmax)
-        for p in slopes:
-            post = _solve_one(self, p, blocks, constrained_ratio)
-            if best is None or post.log_evidence > best.log_evidence:
-                best = post
-        return best
+        if noise_scale not in (None, "known", "fit", "auto"):
+            raise ValueError(f"noise_scale: must be 'known', 'fit' or 'auto', got {noise_scale!r}")
+        if not self.noise_known:
+            modes = ("fit",)  # unit weights: the scale must be fitted
+        else:
+            modes = {None: ("known",), "known": ("known",), "fit": ("fit",), "auto": ("known", "fit")}[noise_scale]
+        blocks = coupling_blocks(self.H, self.lmax)
+        best = {}
+        for mode in modes:
+            for p in slopes:
+                post = solve_one(self, p, blocks, constrained_ratio, mode == "fit")
+                if mode not in best or post.log_evidence > best[mode].log_evidence:
+                    best[mode] = post
+        if len(best) == 2 and best["fit"].log_evidence - best["known"].log_evidence <= 0.5 * math.log(self.n_data):
+            return best["known"]
+        return best[modes[-1]]
 
 
-def _blocks(H, lmax):
-    """Index groups of parameters that H couples: per |m| if cross-|m| terms vanish, else all."""
+def _representatives(lmax, key):
+    """(first slot of each class, class of every slot) for the packed slots grouped by
+    ``key``: ``"l|m|"`` (kernel columns) or ``"m"`` (time-factor columns)."""
+    l, m = lm_arrays(lmax)
+    k = l * l + l + np.abs(m) if key == "l|m|" else m
+    _, first, inv = np.unique(k, return_index=True, return_inverse=True)
+    return first, inv
+
+
+def _coupled_groups(lmax, Ms, cs):
+    """Slot groups the time factors couple: one per |m| when whole, uniform rotations make
+    the cross-|m| entries of every M vanish (then H is block diagonal and only the blocks are
+    formed), else all slots."""
     _, m = lm_arrays(lmax)
     am = np.abs(m)
-    groups = [np.flatnonzero(am == k) for k in range(lmax + 1)]
-    scale = np.max(np.abs(H)) if H.size else 0.0
-    if scale == 0:
-        return groups
-    same = am[:, None] == am[None, :]
-    if np.max(np.where(same, 0.0, np.abs(H))) <= 1e-12 * scale:
-        return groups
-    return [np.arange(H.shape[0])]
-
-
-@dataclass(frozen=True)
-class Posterior:
-    """Gaussian posterior of the real parameters x (:func:`~.kernels.alm_to_real`).
-
-    Attributes: ``mean`` (n,), ``cov`` (n, n), ``prior_var`` (n,), ``variance_ratio`` (n,),
-    ``constrained`` (n,) bool, ``tau2`` (prior variance scale τ² [power² sr⁻²]),
-    ``prior_slope`` p, ``noise_scale`` (σ multiplier: 1 when σ was given), ``log_evidence``,
-    ``null_dim`` (number of eigen-directions with posterior/prior > 0.99).
-    """
-
-    lmax: int
-    mean: np.ndarray
-    cov: np.ndarray
-    prior_var: np.ndarray
-    variance_ratio: np.ndarray
-    constrained: np.ndarray
-    tau2: float
-    prior_slope: float
-    noise_scale: float
-    log_evidence: float
-    null_dim: int
-
-
-def _solve_one(ne: NormalEquations, p, blocks, ratio_cut):
-    l, _ = lm_arrays(ne.lmax)
-    _, m = lm_arrays(ne.lmax)
-    f = (l + 1.0) ** (-p) * np.where(m == 0, 1.0, 0.5)
-    sf = np.sqrt(f)
-    Hp = ne.H * sf[:, None] * sf[None, :]
-    rp = ne.rhs * sf
-    es, Us, idx = [], [], []
-    for g in blocks:
-        e, U = np.linalg.eigh(Hp[np.ix_(g, g)])
-        es.append(np.maximum(e, 0.0))
-        Us.append(U)
-        idx.append(g)
-    e_all = np.concatenate(es)
-    c_all = np.concatenate([U.T @ rp[g] for U, g in zip(Us, idx)])
-    emax = float(e_all.max()) if e_all.size else 0.0
-    N = ne.n_data
-    if emax <= 0:
-        raise ValueError("normal equations: the data constrain no mode (all kernels vanish)")
-
-    def neg_log_ev(loglam):
-        lam = math.exp(loglam)
-        Q = max(ne.dWd - float(np.sum(c_all ** 2 / (e_all + lam))), 1e-300, 1e-15 * ne.dWd)
-        occam = 0.5 * float(np.sum(np.log1p(e_all / lam)))
-        if ne.noise_known:
-            return occam + 0.5 * Q
-        return occam + 0.5 * N * math.log(Q / N) + 0.5 * N
-
-    lo, hi = math.log(emax * 1e-15), math.log(emax * 1e4)
-    grid = np.linspace(lo, hi, 121)
-    vals = np.array([neg_log_ev(g) for g in grid])
-    i = int(np.argmin(vals))
-    a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
-    res = minimize_scalar(neg_log_ev, bounds=(a, b), method="bounded", options={"xatol": 1e-4})
-    loglam = float(res.x) if res.fun <= vals[i] else float(grid[i])
-    lam = math.exp(loglam)
-    Q = max(ne.dWd - float(np.sum(c_all ** 2 / (e_all + lam))), 1e-15 * ne.dWd, 1e-300)
-    beta = 1.0 if ne.noise_known else N / Q
-    n = ne.H.shape[0]
-    mean = np.zeros(n)
-    cov = np.zeros((n, n))
-    ratio = np.ones(n)
-    null_dim = 0
-    for e, U, g in zip(es, Us, idx):
-        d = 1.0 / (e + lam)
-        z = U @ (d * (U.T @ rp[g]))
-        mean[g] = sf[g] * z
-        Cz = (U * d[None, :]) @ U.T / beta
-        cov[np.ix_(g, g)] = Cz * sf[g][:, None] * sf[g][None, :]
-        ratio[g] = lam * np.einsum("ik,k,ik->i", U, d, U)
-        null_dim += int(np.sum(lam * d > 0.99))
-    tau2 = 1.0 / (beta * lam)
-    prior_var = tau2 * f
-    return Posterior(ne.lmax, mean, cov, prior_var, ratio, ratio < ratio_cut, tau2, float(p),
-                     1.0 if ne.noise_known else 1.0 / math.sqrt(beta), -float(neg_log_ev(loglam)),
-                     null_dim)
+    ac = am[cs]
+    cross = ac[:, None] != ac[None, :]
+    scale = max(float(np.max(np.abs(M))) for M in Ms)
+    if scale > 0 and max(float(np.max(np.abs(np.where(cross, M, 0.0)))) for M in Ms) > 1e-12 * scale:
+        return [np.arange(m.size)]
+    return [np.flatnonzero(am == k) for k in range(lmax + 1)]
 
 
 def _check_regularized_input(power, times, freqs, planet, lmax):
@@ -349,11 +306,37 @@ def _check_regularized_input(power, times, freqs, planet, lmax):
                          f"got lmax={lmax}")
 
 
+def default_fit_lmax(lmax: int, times: TimeGrid, freqs: FrequencyGrid, planet: Planet) -> int:
+    """Internal degree the map is fitted at: 2·lmax, capped at :data:`FIT_LMAX_CAP` (cost) and
+    by what the grids resolve (Nyquist in time, channels inside ±B), never below ``lmax``.
+
+    Why: a real map (a city catalogue) has power at every l. Fitted at l ≤ lmax only, that
+    power leaks into the reported modes as a bias that grows relative to σ with the SNR
+    (issue 14: truth correlation 0.93 → 0.08 from SNR 50 to 200 at tilt 30°). Fitting the
+    band lmax < l ≤ fit_lmax with the same evidence-chosen prior spectrum and integrating it
+    out (:meth:`Posterior.truncate`) keeps that structure out of the reported modes and
+    inside their σ.
+    """
+    nyq = int(math.floor(planet.period / (2 * times.step) - 1e-9))
+    n_in = int(np.sum(np.abs(freqs.centers) < planet.doppler_span))
+    return max(lmax, min(2 * lmax, FIT_LMAX_CAP, nyq, n_in - 1))
+
+
+def sub_kernel(kernel: ResponseKernel, lmax: int) -> ResponseKernel:
+    """The rows l ≤ ``lmax`` of a kernel (l-major packing: the first (lmax+1)² rows)."""
+    return replace(kernel, lmax=lmax, values=kernel.values[:n_coeffs(lmax)])
+
+
 def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Planet, model,
                        lmax: int = 20, *, noise_sigma=None, mask=None, phase0: float = 0.0,
                        prior_slope="auto", kernel: ResponseKernel | None = None,
-                       constrained_ratio: float = CONSTRAINED_RATIO) -> InversionResult:
+                       constrained_ratio: float = CONSTRAINED_RATIO, fit_lmax: int | None = None,
+                       noise_scale: str = "auto") -> InversionResult:
     """Bayesian (evidence-regularized) least-squares map for any beam, axis and time coverage.
+
+    The map is fitted at ``fit_lmax`` (default :func:`default_fit_lmax`, 2·lmax) and the
+    modes l ≤ ``lmax`` are reported with the higher ones integrated out, so structure above
+    lmax neither biases the reported modes nor is missing from their σ.
 
     Parameters
     ----------
@@ -367,7 +350,7 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
     model : emission model
         Horizon, Gaussian or delta, with any line width.
     lmax : int
-        Largest degree (default 20).
+        Largest degree reported (default 20).
     noise_sigma : float or ndarray, optional
         σ per pixel [power units] (scalar, (n_t,), (n_chan,), (n_t, n_chan)). None: unit
         weights, noise scale estimated by the evidence.
@@ -379,9 +362,16 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
         p of the per-l prior variance shape (l+1)^(−p); "auto" picks from
         :data:`PRIOR_SLOPES` by evidence.
     kernel : ResponseKernel, optional
-        Pre-built kernel (reused across calls); default :func:`~.kernels.response_kernel`.
+        Pre-built kernel (reused across calls), for lmax ≥ ``fit_lmax``; default
+        :func:`~.kernels.response_kernel` at ``fit_lmax``. Without ``fit_lmax`` a kernel
+        sets it to ``min(kernel.lmax, default)``.
     constrained_ratio : float
         Posterior/prior variance below which a mode counts as constrained (default 0.5).
+    fit_lmax : int, optional
+        Internal degree (≥ lmax); ``fit_lmax = lmax`` is the old, band-limited model.
+    noise_scale : {"auto", "known", "fit"}
+        With ``noise_sigma``: trust it, fit a common scale, or fit it when the evidence
+        calls for it (:meth:`NormalEquations.solve`). Ignored without ``noise_sigma``.
 
     Returns
     -------
@@ -389,15 +379,28 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
         ``alm`` posterior mean, ``alm_sigma`` posterior σ, ``constrained`` mask,
         ``regularization`` = τ², ``covariance`` of the real parameters, ``power_spectrum``
         of the data (whole uniform rotations) or else of the posterior model
-        (``info["power_spectrum_source"]``).
+        (``info["power_spectrum_source"]``), ``info["fit_lmax"]``.
     """
     _check_regularized_input(power, times, freqs, planet, lmax)
+    if fit_lmax is None:
+        fit_lmax = default_fit_lmax(lmax, times, freqs, planet)
+        if kernel is not None:
+            fit_lmax = max(lmax, min(fit_lmax, kernel.lmax))
+    else:
+        _check_lmax(fit_lmax)
+        if fit_lmax < lmax:
+            raise ValueError(f"fit_lmax: must be >= lmax = {lmax}, got {fit_lmax}")
+        _check_regularized_input(power, times, freqs, planet, fit_lmax)
     if kernel is None:
-        kernel = response_kernel(lmax, planet, model, freqs, phase0=phase0)
-    elif kernel.lmax != lmax or kernel.freqs != freqs:
-        raise ValueError("kernel: built for a different lmax or frequency grid")
-    ne = NormalEquations(lmax).add_block(power, times, kernel, noise_sigma=noise_sigma, mask=mask)
-    post = ne.solve(prior_slope, constrained_ratio=constrained_ratio)
+        kernel = response_kernel(fit_lmax, planet, model, freqs, phase0=phase0)
+    elif kernel.lmax < fit_lmax or kernel.freqs != freqs:
+        raise ValueError(f"kernel: built for lmax {kernel.lmax} or another frequency grid; needs lmax >= "
+                         f"{fit_lmax} on these channels")
+    kernel = sub_kernel(kernel, fit_lmax) if kernel.lmax > fit_lmax else kernel
+    ne = NormalEquations(fit_lmax).add_block(power, times, kernel, noise_sigma=noise_sigma, mask=mask)
+    post = ne.solve(prior_slope, constrained_ratio=constrained_ratio, noise_scale=noise_scale)
+    if fit_lmax > lmax:
+        post, kernel = post.truncate(lmax), sub_kernel(kernel, lmax)
     return result_from_posterior(post, kernel, power, times, planet, model, mask=mask)
 
 
@@ -434,5 +437,6 @@ def result_from_posterior(post: Posterior, kernel: ResponseKernel, power=None, t
         power_spectrum=spec, harmonics=np.arange(lmax + 1), covariance=post.cov,
         info={"prior_slope": post.prior_slope, "log_evidence": post.log_evidence,
               "noise_scale": post.noise_scale, "null_dim": post.null_dim,
+              "fit_lmax": post.fit_lmax if post.fit_lmax is not None else lmax,
               "power_spectrum_source": src,
               "kernel_model": kernel.model, "tilt": kernel.tilt, "azimuth": kernel.azimuth})
