@@ -97,7 +97,13 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
 
 
 def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
-    """The stack as a one-rotation spectrogram: (power, TimeGrid, FrequencyGrid, planet, σ per row)."""
+    """The stack as a one-rotation spectrogram: (power, TimeGrid, FrequencyGrid, planet, σ per row, phase0).
+
+    The stack is folded on ``fold_phase``, which already holds the start phase (the
+    prime meridian's rotation angle ψ, ``planet.phase_at_start`` included), so row k of the
+    stack is at ψ = Ω t_k exactly and ``phase0`` is 0: adding the start phase again would
+    rotate the map by −phase_at_start (issue 13, defect 1).
+    """
     import xarray as xr
 
     from workers.geometry import Planet
@@ -108,7 +114,6 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
     weight = np.asarray(ds.weight.values, float)
     n_phase = stack.shape[0]
     times = TimeGrid(0.0, plan.planet.period / n_phase, n_phase)
-    b0 = plan.blocks[0]
     tilt = float(np.mean(np.concatenate([b.tilt for b in plan.blocks])))
     az = float(np.mean(np.concatenate([b.azimuth for b in plan.blocks])))
     planet = Planet(plan.planet.radius, plan.planet.period, tilt, az)
@@ -116,5 +121,4 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
         sigma = np.where(weight > 0, 1.0 / np.sqrt(weight), np.inf)
     if plan.noise_convention == "none":
         sigma = np.where(weight > 0, 1.0, np.inf)
-    phase0 = float(b0.psi[0] - plan.planet.omega * b0.time_s[0]) if plan.spec.observer.kind != "moon" else 0.0
-    return stack, times, plan.rest, planet, sigma, phase0
+    return stack, times, plan.rest, planet, sigma, 0.0
