@@ -24,10 +24,14 @@ def test_ground_barycentric_and_orbit_terms_match_astropy():
     expect = np.array([star.apply_space_motion(new_obstime=ti).radial_velocity_correction(
         "barycentric", obstime=ti, location=site).to_value("m/s") for ti in t])
     np.testing.assert_allclose(b.v_bary[::50], expect, atol=0.1)
-    # Keplerian planet velocity, rebuilt here: circular orbit, K_p = K* M*/m_p, phase 0 at MJD 61000
+    # Keplerian planet velocity, rebuilt here: circular orbit, K_p = K* M*/m_p, phase 0 at BJD_TDB MJD 61000,
+    # evaluated at the barycentric arrival time BJD_TDB = TDB + light-time (astropy directly)
     c = 299792458.0
     k_p = 1.38 * 0.120 / (1.17 * 5.9722e24 / 1.98841e30)  # m/s: K* M*/m_p (IAU 2015 Earth and Sun masses)
-    v_k = k_p * np.cos(2 * np.pi * (b.mjd - 61000.0) / 11.18427 + np.pi / 2)  # ν + ω with ω = 90°
+    tt = Time(b.mjd, format="mjd", scale="utc")
+    bjd = (tt.tdb + tt.light_travel_time(star.apply_space_motion(new_obstime=tt), "barycentric", location=site,
+                                         ephemeris="builtin")).mjd
+    v_k = k_p * np.cos(2 * np.pi * (bjd - 61000.0) / 11.18427 + np.pi / 2)  # ν + ω with ω = 90°
     gamma = -22.2e3
     beta = (1 + b.v_bary / c) / ((1 + v_k / c) * (1 + gamma / c)) - 1
     np.testing.assert_allclose(b.beta, beta, rtol=0, atol=1e-9)  # 0.3 m/s (mass constants); a missing term is ~1e-4

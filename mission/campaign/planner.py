@@ -3,9 +3,17 @@
 For every block (a night at a ground site, or a fixed-length block for a Moon-based or
 distant observer) and every time sample it records
 
-* ``time_s``   seconds since the phase origin (the campaign start), bin centres;
-* ``psi``      rotation angle of the prime meridian (the paper's Ω t, plus the start phase;
-               from the ephemeris for Earth seen from the Moon);
+* ``time_s``   seconds since the phase origin (the campaign start), bin centres (UTC);
+* ``t_emit``   the same instants as emission times: seconds of TDB at the source since the
+               emission of the campaign start's signal, t_b − t_b(start) with
+               t_b = TDB + barycentric light-time (ground) or TDB (distant);
+* ``bjd_tdb``  the barycentric arrival time as an MJD in TDB (BJD_TDB − 2400000.5), the time
+               scale of ``orbit.t_periastron`` and of published ephemerides;
+* ``light_time_s``  the light-time subtracted: barycentric (ground, astropy
+               ``Time.light_travel_time``), Earth–Moon distance / c (Moon), 0 (distant);
+* ``psi``      rotation angle of the prime meridian at the emission time (the paper's Ω t with
+               t = ``t_emit``, plus the start phase; from the ephemeris at the emission time
+               for Earth seen from the Moon);
 * ``tilt``, ``azimuth``  the axis orientation (θ, φ) (time-varying for the Moon);
 * ``fold_phase``  rotation phase relative to the observer, minus the sub-observer longitude,
                used for stacking (equal to ψ for a fixed axis with φ = 0);
@@ -63,6 +71,9 @@ class Block:
     v_moon: np.ndarray
     freq_start: float  # observed-frame fractional offset of the lower edge of channel 0
     noise_sigma: float = 0.0
+    t_emit: np.ndarray | None = None
+    bjd_tdb: np.ndarray | None = None
+    light_time_s: np.ndarray | None = None
     paper_tilt: np.ndarray | None = None
     paper_azimuth: np.ndarray | None = None
 
@@ -119,8 +130,42 @@ def _resolve_target(spec: CampaignSpec):
     return None, spec.name, t.ra, t.dec, dist
 
 
+def _target_coord(spec: CampaignSpec, cat, ra, dec, dist):
+    """The target as a SkyCoord with its space motion: the catalogue's, or the spec's with explicit ra/dec.
+
+    Proper motion, parallax (or distance) and radial velocity are kept, so the observing
+    windows, the barycentric correction and the light-time all see the star where it is
+    on the night observed (Proxima moves 3.9″/yr: 15.6 m/s of v_bc over a year).
+    """
+    if ra is None or dec is None:
+        return None
+    import astropy.units as u
+    from astropy.coordinates import Distance, SkyCoord
+    from astropy.time import Time
+
+    t = spec.target
+    if cat is not None and t.ra is None and t.dec is None:
+        return cat.skycoord
+    kw = {"ra": ra * u.deg, "dec": dec * u.deg, "frame": "icrs"}
+    if t.distance is not None or t.parallax is None:
+        if dist is not None:
+            kw["distance"] = dist * u.m
+    else:
+        kw["distance"] = Distance(parallax=t.parallax * u.mas)
+    if t.pm_ra_cosdec is not None:
+        kw.update(pm_ra_cosdec=t.pm_ra_cosdec * u.mas / u.yr, pm_dec=t.pm_dec * u.mas / u.yr,
+                  radial_velocity=(t.radial_velocity or 0.0) * u.km / u.s, obstime=Time(t.epoch, scale="tdb"))
+    return SkyCoord(**kw)
+
+
 def _orbit_velocity(spec: CampaignSpec, cat, mjd: np.ndarray) -> tuple[np.ndarray, float]:
-    """Planet Keplerian radial velocity (m/s, receding positive) and the systemic γ (m/s)."""
+    """Planet Keplerian radial velocity (m/s, receding positive) and the systemic γ (m/s).
+
+    ``mjd`` is the barycentric arrival time in TDB (BJD_TDB − 2400000.5), the scale of
+    ``orbit.t_periastron``: the Kepler phase is evaluated at the emission time, up to the
+    constant light-time from the system (issue 13: topocentric UTC was off by up to 92 m/s
+    for K = 47 km/s, P = 11.2 d).
+    """
     o = spec.target.orbit
     if o == "none":
         return np.zeros_like(mjd), 0.0
@@ -151,7 +196,7 @@ def _rest_grid(spec: CampaignSpec) -> FrequencyGrid:
     return FrequencyGrid.symmetric(obs.span, obs.channels)
 
 
-def _windows(spec: CampaignSpec, start, telescope, ra, dec):
+def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord):
     """Observing windows (astropy Times) for the observer kind."""
     from astropy.time import TimeDelta
 
@@ -160,9 +205,6 @@ def _windows(spec: CampaignSpec, start, telescope, ra, dec):
     if kind != "ground":
         d = TimeDelta(obs.block_duration * 3600.0, format="sec")
         return [(start + i * d, start + (i + 1) * d) for i in range(obs.nights)]
-    from astropy.coordinates import SkyCoord
-    import astropy.units as u
-
     from mission.campaign.ephemeris import max_altitude_deg, observing_windows
 
     el = telescope.min_elevation.to_value("deg")
@@ -171,7 +213,6 @@ def _windows(spec: CampaignSpec, start, telescope, ra, dec):
         raise PlanError(f"target: {spec.target.name or (ra, dec)} never rises above the minimum elevation "
                         f"{el:g} deg at {telescope.name} (maximum altitude {float(max_altitude_deg(lat, dec)):.1f} deg); "
                         "choose another telescope or target")
-    coord = SkyCoord(ra=ra * u.deg, dec=dec * u.deg, frame="icrs")
     sun = spec.observer.sun_max_altitude
     wins = observing_windows(telescope.location, coord, start, obs.nights, el, sun)
     merged = []
@@ -217,7 +258,8 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
     if tel is not None:
         telescope = get_telescope(tel) if isinstance(tel, str) else Telescope.from_dict(tel.to_catalog_dict())
     start = Time(obs.start, scale="utc")
-    windows = _windows(spec, start, telescope, ra, dec)
+    coord = _target_coord(spec, cat, ra, dec, dist)
+    windows = _windows(spec, start, telescope, ra, dec, coord)
     if kind == "ground" and ra is None:
         raise PlanError("target: a ground campaign needs coordinates")
     plan = CampaignPlan(spec=spec, spec_hash=spec.spec_hash(), planet=planet, model=model, rest=rest,
@@ -246,33 +288,37 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
     # --- Doppler terms and geometry per sample ----------------------------------------
     v_bary = np.zeros(all_mjd.size)
     v_moon = np.zeros(all_mjd.size)
+    light = np.zeros(all_mjd.size)
+    tdb_s = (times_all.tdb - start.tdb).sec  # TDB seconds since the start (≈ time_s to 2 ms)
     if kind == "ground":
-        from astropy.coordinates import SkyCoord
-        import astropy.units as u
+        from mission.campaign.ephemeris import barycentric_light_time, barycentric_velocity
 
-        from mission.campaign.ephemeris import barycentric_velocity
-
-        if cat is not None and spec.target.ra is None and spec.target.dec is None:
-            coord = cat.skycoord  # with proper motion and epoch: Proxima's shifts v_bc by ~10 m/s
-        else:
-            coord = SkyCoord(ra=ra * u.deg, dec=dec * u.deg, frame="icrs")
         v_bary = np.asarray(barycentric_velocity(telescope.location, coord, times_all), float)
+        both = barycentric_light_time(telescope.location, coord, Time(np.append(all_mjd, start.mjd), format="mjd",
+                                                                       scale="utc"))
+        light, light0 = both[:-1], float(both[-1])
+        t_emit = tdb_s + (light - light0)  # barycentric arrival (≡ emission, up to a constant)
+    else:
+        t_emit = tdb_s
+    bjd = times_all.tdb.mjd + light / 86400.0
     if kind == "moon":
         from mission.campaign.ephemeris import moon_view_interpolated, paper_moon_approximation
 
         view = moon_view_interpolated(times_all)
         paper = paper_moon_approximation(times_all, start)
-        psi, tilt, azim = view.psi_rad, view.theta_rad, view.phi_rad
-        fold = np.unwrap(-view.sub_observer_lon_rad)
+        light = view.distance_m / C_M_S  # Earth's orientation when the signal left it
+        psi = view.psi_rad - view.psi_rate_rad_s * light
+        tilt, azim = view.theta_rad, view.phi_rad
+        fold = np.unwrap(-view.sub_observer_lon_rad) - view.psi_rate_rad_s * light
+        t_emit = tdb_s - (light - light[0])
         v_moon = view.radial_velocity_ms
         v_orbit, gamma = np.zeros(all_mjd.size), 0.0
     else:
-        t_all = np.concatenate([b[2] for b in blocks])
-        psi = planet.omega * t_all + math.radians(p.phase_at_start)
+        psi = planet.omega * t_emit + math.radians(p.phase_at_start)
         tilt = np.full(all_mjd.size, planet.tilt)
         azim = np.full(all_mjd.size, planet.azimuth)
         fold = psi
-        v_orbit, gamma = _orbit_velocity(spec, cat, all_mjd)
+        v_orbit, gamma = _orbit_velocity(spec, cat, bjd)
     one_plus_beta = (1 + v_bary / C_M_S) / ((1 + v_orbit / C_M_S) * (1 + gamma / C_M_S) * (1 + v_moon / C_M_S))
     beta = one_plus_beta - 1.0
     # --- blocks and their observed bands -------------------------------------------------
@@ -291,6 +337,7 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
         v_src = C_M_S * ((1 + v_orbit[sl] / C_M_S) * (1 + gamma / C_M_S) - 1)
         blk = Block(j, float(start_mjd), float(t0), n, centers, mjd, psi[sl], tilt[sl], azim[sl], fold[sl], bb,
                     v_bary[sl], v_src, v_moon[sl], lo_edges[-1])
+        blk.t_emit, blk.bjd_tdb, blk.light_time_s = t_emit[sl], bjd[sl], light[sl]
         if kind == "moon":
             blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
         plan.blocks.append(blk)

@@ -87,7 +87,9 @@ class OrbitSpec(_Model):
     k_planet: Q("km/s", "planet line-of-sight velocity semi-amplitude", ge=0, le=1000)
     eccentricity: float = Field(0.0, ge=0, lt=1, description="orbital eccentricity [1], 0 <= e < 1")
     omega: Q("deg", "argument of periastron of the planet", ge=-360, le=360) = 90.0
-    t_periastron: float = Field(61000.0, description="time of periastron [MJD]", allow_inf_nan=False)
+    t_periastron: float = Field(61000.0, description="time of periastron [MJD in BJD_TDB: barycentric dynamical "
+                                "time at the solar-system barycentre, BJD_TDB - 2400000.5, as published "
+                                "ephemerides give it]", allow_inf_nan=False)
     systemic_rv: Q("km/s", "systemic radial velocity of the star (positive = receding)", ge=-1000, le=1000) = 0.0
 
 
@@ -98,12 +100,38 @@ class TargetSpec(_Model):
     ra: Q("deg", "ICRS right ascension", ge=0, lt=360) | None = None
     dec: Q("deg", "ICRS declination", ge=-90, le=90) | None = None
     distance: Q("pc", "distance", gt=0, le=1e6) | None = None
+    pm_ra_cosdec: Q("mas/yr", "proper motion in right ascension times cos(dec), with explicit ra/dec",
+                    ge=-1e5, le=1e5) | None = None
+    pm_dec: Q("mas/yr", "proper motion in declination, with explicit ra/dec", ge=-1e5, le=1e5) | None = None
+    parallax: Q("mas", "parallax, with explicit ra/dec (sets the distance when 'distance' is not given)",
+                gt=0, le=1e4) | None = None
+    radial_velocity: Q("km/s", "star's radial velocity for its space motion (perspective acceleration), with "
+                       "explicit ra/dec; the systemic Doppler term is orbit.systemic_rv", ge=-1e4, le=1e4) | None = None
+    epoch: str = Field("J2000.0", description="epoch of ra/dec with proper motion (Julian year 'J2016.0' or ISO "
+                       "8601 TDB), e.g. 'J2016.0' for Gaia DR3")
     planet: PlanetSpec = PlanetSpec()
     orbit: OrbitSpec | Literal["catalog", "none"] = Field(
         "catalog", description="Keplerian orbit, 'catalog' (from the target catalogue) or 'none'")
 
+    @field_validator("epoch")
+    @classmethod
+    def _epoch(cls, v):
+        from astropy.time import Time
+
+        try:
+            Time(v, scale="tdb")
+        except ValueError:
+            raise ValueError(f"epoch: {v!r} is not a Julian epoch ('J2000.0') or an ISO 8601 time") from None
+        return v
+
     @model_validator(mode="after")
     def _name_or_coordinates(self):
+        motion = [k for k in ("pm_ra_cosdec", "pm_dec", "parallax", "radial_velocity") if getattr(self, k) is not None]
+        if motion and (self.ra is None or self.dec is None):
+            raise ValueError(f"target.{motion[0]}: needs explicit 'ra' and 'dec' (a catalogue target brings its "
+                             "own proper motion)")
+        if (self.pm_ra_cosdec is None) != (self.pm_dec is None):
+            raise ValueError("target: give both 'pm_ra_cosdec' and 'pm_dec', or neither")
         if self.name is not None:
             from mission.catalogs import get_target
 

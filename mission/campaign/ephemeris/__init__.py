@@ -24,10 +24,10 @@ One job per module (imports run downwards only):
 * :mod:`.sites` — target and Sun altitude at a ground site, culmination checks and
   observing windows;
 * :mod:`.barycentric` — :func:`barycentric_velocity`: the site's velocity toward the
-  target (Wright & Eastman 2014, Eq. 28).
+  target (Wright & Eastman 2014, Eq. 28), and :func:`barycentric_light_time` (BJD_TDB − TDB).
 """
 
-from .barycentric import barycentric_velocity
+from .barycentric import barycentric_light_time, barycentric_velocity
 from .moon import (
     OMEGA_EARTH_RAD_S,
     PAPER_THETA_DEG,
@@ -57,4 +57,5 @@ __all__ = [
     "never_rises",
     "propagate_target",
     "barycentric_velocity",
+    "barycentric_light_time",
 ]

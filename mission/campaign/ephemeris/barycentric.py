@@ -5,6 +5,8 @@ solar-system barycentre (Wright & Eastman 2014, Eq. 28, via astropy's
 ``radial_velocity_correction`` with the builtin ephemeris), with the target's proper motion
 applied per sample (:func:`~.targets.propagate_target`). It is the observer term that the
 planner divides out of the source's orbital Doppler factors (``workers.orbit``).
+:func:`barycentric_light_time` is the light-time (Rømer delay, astropy's geometric
+``light_travel_time``) from the site to the barycentre towards the target: BJD_TDB − TDB.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from astropy.time import Time
 from .offline import _check_time, configure_offline
 from .targets import propagate_target
 
-__all__ = ["barycentric_velocity"]
+__all__ = ["barycentric_velocity", "barycentric_light_time"]
 
 
 # ---------------------------------------------------------------------------- Doppler
@@ -60,3 +62,20 @@ def barycentric_velocity(site: EarthLocation, target: SkyCoord, times: Time) -> 
     with solar_system_ephemeris.set("builtin"):
         v = coord.radial_velocity_correction(kind="barycentric", obstime=times, location=site)
     return np.asarray(np.broadcast_to(v.to_value(u.m / u.s), times.shape), dtype=float)
+
+
+def barycentric_light_time(site: EarthLocation, target: SkyCoord, times: Time) -> np.ndarray:
+    """Light-travel time from the site to the solar-system barycentre towards the target, s.
+
+    BJD_TDB = TDB(site) + this (astropy ``Time.light_travel_time(kind="barycentric")``,
+    builtin ephemeris; proper motion applied per sample by :func:`propagate_target`; a
+    distance adds the wavefront curvature). Varies by ±499 s over a year and by ±21 ms over
+    a day (Earth's radius); for Proxima it spans 709 s over 2027 (2.96° of Earth-twin
+    rotation, issue 13). The planner uses it to put the rotation and Keplerian phases at the
+    emission time (README Conventions).
+    """
+    configure_offline()
+    times = _check_time("times", times)
+    coord = propagate_target(target, times)
+    dt = times.light_travel_time(coord, kind="barycentric", location=site, ephemeris="builtin")
+    return np.asarray(np.broadcast_to(dt.to_value(u.s), times.shape), dtype=float)
