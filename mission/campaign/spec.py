@@ -65,6 +65,17 @@ def Q(unit: str, description: str, **bounds):
                      WithJsonSchema(schema)]
 
 
+def _check_time(value: str, scale: str, message: str) -> str:
+    """``value`` if astropy reads it as a time in ``scale``; else ValueError(message)."""
+    from astropy.time import Time
+
+    try:
+        Time(value, scale=scale)
+    except ValueError:
+        raise ValueError(message) from None
+    return value
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_default=True)
 
@@ -116,13 +127,7 @@ class TargetSpec(_Model):
     @field_validator("epoch")
     @classmethod
     def _epoch(cls, v):
-        from astropy.time import Time
-
-        try:
-            Time(v, scale="tdb")
-        except ValueError:
-            raise ValueError(f"epoch: {v!r} is not a Julian epoch ('J2000.0') or an ISO 8601 time") from None
-        return v
+        return _check_time(v, "tdb", f"epoch: {v!r} is not a Julian epoch ('J2000.0') or an ISO 8601 time")
 
     @model_validator(mode="after")
     def _name_or_coordinates(self):
@@ -231,13 +236,7 @@ class ObservationSpec(_Model):
     @field_validator("start")
     @classmethod
     def _iso(cls, v):
-        from astropy.time import Time
-
-        try:
-            Time(v, scale="utc")
-        except ValueError:
-            raise ValueError(f"start: {v!r} is not an ISO 8601 UTC time, e.g. '2027-01-15T00:00:00'") from None
-        return v
+        return _check_time(v, "utc", f"start: {v!r} is not an ISO 8601 UTC time, e.g. '2027-01-15T00:00:00'")
 
 
 class NoiseSpec(_Model):
