@@ -5,6 +5,8 @@ Layout (``technomap_product = "campaign"``)
                                         NaN in padding rows of short blocks
     ``done(block)``                     1 once the block's chunk is written (one chunk per
                                         block, so no two tasks share a chunk)
+    ``digest(block)``                   64-bit BLAKE2b digest of the block's float32 chunk
+                                        content, written before ``done`` (:func:`block_digest`)
     ``time(block, sample)`` [s], ``mjd(block, sample)`` [d], ``beta``, ``v_bary``,
     ``v_orbit``, ``v_moon`` [m/s], ``psi``, ``tilt``, ``azimuth``, ``fold_phase`` [rad]
     ``frequency(block, channel)``       observed fractional offset of each channel centre
@@ -15,6 +17,12 @@ Facts this module relies on (measured with zarr 3.1, see facts.md): region write
 to whole chunks from many processes are safe; writes that share a chunk lose data
 silently, so :func:`write_block` asserts the alignment; zarr 3 skips writing fill-value
 chunks, so chunk existence never means "done" — the ``done`` array does.
+
+Integrity: every chunk is stored with a CRC32C checksum (zarr's ``crc32c`` codec, after
+zstd with its own frame checksum), so a flipped or truncated chunk fails to decode instead of
+reading back as other numbers; a deleted chunk reads back as NaN fill and a chunk copied from
+another block decodes cleanly, so each block's content digest is recorded beside ``done`` and
+:func:`verify_blocks` / :func:`read_block` compare it. ``done`` alone never vouches for a block.
 """
 from __future__ import annotations
 
@@ -22,9 +30,56 @@ import os
 import shutil
 import uuid
 
+import hashlib
+
 import numpy as np
 
 PRODUCT = "campaign"
+
+
+class DamagedBlocks(ValueError):
+    """Done blocks whose chunk is unreadable or whose content differs from its recorded digest."""
+
+    def __init__(self, store: str, reasons: dict):
+        self.store, self.reasons = str(store), {int(k): str(v) for k, v in reasons.items()}
+        self.blocks = sorted(self.reasons)
+        first = self.blocks[0] if self.blocks else None
+        detail = f" (block {first}: {self.reasons[first]})" if first is not None else ""
+        super().__init__(f"store: {len(self.blocks)} damaged block(s) in {self.store}: {block_ranges(self.blocks)}"
+                         f"{detail}; re-run the campaign to recompute them")
+
+    def __reduce__(self):  # picklable across Dask workers with its fields
+        return (type(self), (self.store, self.reasons))
+
+
+def block_ranges(blocks) -> str:
+    """``[1, 2, 3, 7]`` → ``"1-3, 7"`` (short, for one-line messages)."""
+    out, blocks = [], sorted(blocks)
+    i = 0
+    while i < len(blocks):
+        j = i
+        while j + 1 < len(blocks) and blocks[j + 1] == blocks[j] + 1:
+            j += 1
+        out.append(str(blocks[i]) if i == j else f"{blocks[i]}-{blocks[j]}")
+        i = j + 1
+    return ", ".join(out)
+
+
+def block_digest(data: np.ndarray) -> int:
+    """64-bit BLAKE2b digest of a block's content as stored (little-endian float32 bytes).
+
+    Never 0, so the ``digest`` array's fill value always means "no digest recorded".
+    """
+    raw = np.ascontiguousarray(data, dtype="<f4").tobytes()
+    return int.from_bytes(hashlib.blake2b(raw, digest_size=8).digest(), "little") or 1
+
+
+def checksummed(fill_value, chunks) -> dict:
+    """zarr v3 encoding with checksummed chunks: zstd (frame checksum on), then CRC32C."""
+    from zarr.codecs import Crc32cCodec, ZstdCodec
+
+    return {"chunks": chunks, "fill_value": fill_value,
+            "compressors": (ZstdCodec(level=3, checksum=True), Crc32cCodec())}
 
 
 def normalize_store(store) -> str:
@@ -42,16 +97,15 @@ def _open(store, path, mode="r"):
 def create_template(path: str, ds, n_time: int, n_chan: int) -> None:
     """Write the template dataset ``ds`` (power as a lazy dask array) once, atomically."""
     path = os.fspath(path).rstrip("/")
+    encoding = {"power": checksummed(np.nan, (1, n_time, n_chan)), "done": checksummed(0, (1,)),
+                "digest": checksummed(0, (1,))}
     if "://" in path:  # remote fsspec store: no rename; write in place
-        ds.to_zarr(path, mode="w-", compute=False, zarr_format=3, consolidated=False,
-                   encoding={"power": {"chunks": (1, n_time, n_chan)}, "done": {"chunks": (1,)}})
+        ds.to_zarr(path, mode="w-", compute=False, zarr_format=3, consolidated=False, encoding=encoding)
         return
     parent = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(parent, f".{os.path.basename(path)}.tmp-{uuid.uuid4().hex[:8]}")
     try:
-        ds.to_zarr(tmp, mode="w", compute=False, zarr_format=3, consolidated=False,
-                   encoding={"power": {"chunks": (1, n_time, n_chan), "fill_value": np.nan},
-                             "done": {"chunks": (1,), "fill_value": 0}})
+        ds.to_zarr(tmp, mode="w", compute=False, zarr_format=3, consolidated=False, encoding=encoding)
         os.rename(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -66,21 +120,78 @@ def write_block(store: str, block: int, data: np.ndarray) -> None:
                            "unaligned region write (it would lose data)")
     if data.shape != tuple(power.shape[1:]):
         raise RuntimeError(f"store: block {block} has shape {data.shape}, expected {power.shape[1:]}")
+    data = np.asarray(data, dtype=np.float32)
     power[block] = data
+    _open(store, "digest", "r+")[block] = np.uint64(block_digest(data))  # before done: a kill leaves it undone
     _open(store, "done", "r+")[block] = 1
 
 
 def read_done(store: str) -> np.ndarray:
-    return np.asarray(_open(store, "done")[:], dtype=bool)
+    """The ``done`` flags; a flag whose chunk cannot be decoded counts as not done."""
+    arr = _open(store, "done")
+    try:
+        return np.asarray(arr[:], dtype=bool)
+    except Exception:  # noqa: BLE001 - a damaged flag chunk: read the others one by one
+        out = np.zeros(arr.shape[0], bool)
+        for b in range(arr.shape[0]):
+            try:
+                out[b] = bool(arr[b])
+            except Exception:  # noqa: BLE001
+                pass
+        return out
+
+
+def _check_block(power, digests, block: int):
+    """(the block's full chunk, None) if it decodes and matches its digest, else (None, reason)."""
+    try:
+        data = np.asarray(power[block])
+    except Exception as exc:  # noqa: BLE001 - checksum/zstd errors: the chunk is damaged
+        return None, f"unreadable chunk ({type(exc).__name__}: {str(exc).splitlines()[0][:80]})"
+    if digests is None:  # a store written before digests existed: readability is all we can check
+        return data, None
+    try:
+        want = int(digests[block])
+    except Exception as exc:  # noqa: BLE001
+        return None, f"unreadable digest ({type(exc).__name__})"
+    if want == 0:
+        return None, "no digest recorded"
+    if block_digest(data) != want:
+        return None, "content differs from its recorded digest (missing, replaced or altered chunk)"
+    return data, None
+
+
+def _digests(store):
+    try:
+        return _open(store, "digest")
+    except Exception:  # noqa: BLE001 - a product_version 1 store has no digests
+        return None
+
+
+def verify_blocks(store: str, done: np.ndarray | None = None) -> dict:
+    """``{block: reason}`` for every done block whose chunk is unreadable or fails its digest."""
+    done = read_done(store) if done is None else done
+    power, digests = _open(store, "power"), _digests(store)
+    bad = {}
+    for b in np.flatnonzero(done):
+        _, reason = _check_block(power, digests, int(b))
+        if reason is not None:
+            bad[int(b)] = reason
+    return bad
 
 
 def read_block(store: str, block: int) -> dict:
-    """One block's power and per-sample coordinates (valid rows only)."""
+    """One block's power and per-sample coordinates (valid rows only), verified.
+
+    Raises :class:`DamagedBlocks` if the chunk does not decode or differs from its digest.
+    """
     import zarr
 
     g = zarr.open_group(store, mode="r", zarr_format=3)
     n = int(g["n_valid"][block])
-    out = {"power": np.asarray(g["power"][block, :n], float)}
+    data, reason = _check_block(g["power"], _digests(store), block)
+    if reason is not None:
+        raise DamagedBlocks(store, {block: reason})
+    out = {"power": np.asarray(data[:n], float)}
     for name in ("time", "beta", "fold_phase", "psi", "tilt", "azimuth"):
         out[name] = np.asarray(g[name][block, :n], float)
     out["freq_start"] = float(g["freq_start"][block])

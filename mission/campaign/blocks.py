@@ -4,14 +4,15 @@
 generates its block from a small payload (:func:`block_payload`; seeds are
 ``SeedSequence([seed, block])`` in :mod:`workers.blocks`), writes its aligned chunk and sets
 ``done`` (:func:`block_task`), so a block retried on another worker writes identical bytes and
-a resumed campaign never recomputes a done block.
+a resumed campaign never recomputes a done block — unless it fails verification (checksum or
+content digest, :func:`mission.campaign.store.prepare_store`), in which case it is recomputed.
 """
 from __future__ import annotations
 
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from workers import campaign_store as cs
 
@@ -54,6 +55,7 @@ class RunResult:
     computed: list
     skipped: list
     seconds: float
+    damaged: dict = field(default_factory=dict)  # done blocks that failed verification, recomputed
 
 
 def run_blocks(plan: CampaignPlan, store: str, client, *, on_progress=None, cancel: threading.Event | None = None,
@@ -63,7 +65,7 @@ def run_blocks(plan: CampaignPlan, store: str, client, *, on_progress=None, canc
 
     t_start = time.perf_counter()
     store = cs.normalize_store(store)
-    done = prepare_store(plan, store)
+    done, damaged = prepare_store(plan, store)
     todo = [b for b in plan.blocks if not done[b.index]]
     skipped = [b.index for b in plan.blocks if done[b.index]]
     total, finished = plan.n_blocks, len(skipped)
@@ -86,7 +88,7 @@ def run_blocks(plan: CampaignPlan, store: str, client, *, on_progress=None, canc
         except BaseException:
             client.cancel(futs)
             raise
-    return RunResult(store, sorted(computed), skipped, time.perf_counter() - t_start)
+    return RunResult(store, sorted(computed), skipped, time.perf_counter() - t_start, damaged)
 
 
 class CampaignCancelled(RuntimeError):

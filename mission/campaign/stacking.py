@@ -4,6 +4,10 @@ Each block is corrected to the rest frame with its per-sample β and folded on t
 phase (:mod:`workers.stacking`); the partial sums are reduced pairwise in a fixed tree
 (:func:`tree_reduce`), so stacks are bitwise reproducible. The uncorrected stack is written
 beside the corrected one to show the smearing that correction removes.
+
+Every block is verified as it is read (:func:`workers.campaign_store.read_block`); a damaged
+block stops the stage with :class:`workers.campaign_store.DamagedBlocks` naming every
+damaged block, so no stack is ever written from one.
 """
 from __future__ import annotations
 
@@ -76,8 +80,12 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
     rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)
     # no reference to the leaves is kept here: each is released once merged (worker memory
     # stays flat in the number of blocks)
-    total = tree_reduce(client, [client.submit(stack_partial, store, b.index, n_phase, rest_args, pure=False)
-                                 for b in plan.blocks], add_stack_partials)
+    try:
+        total = tree_reduce(client, [client.submit(stack_partial, store, b.index, n_phase, rest_args, pure=False)
+                                     for b in plan.blocks], add_stack_partials)
+    except cs.DamagedBlocks:  # name them all, not just the first a worker hit
+        damaged = cs.verify_blocks(store, np.ones(plan.n_blocks, bool))
+        raise cs.DamagedBlocks(store, damaged or {-1: "damaged while stacking"}) from None
     out = {}
     unit = "population" if plan.spec.transmitters.catalog == "cities" else "1"
     phase = (np.arange(n_phase) + 0.5) * 2 * np.pi / n_phase

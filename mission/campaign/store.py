@@ -1,9 +1,11 @@
-"""The campaign store: its template, the spec-hash check on resume, and the ``done`` count.
+"""The campaign store: its template, the spec-hash and integrity checks on resume, and status.
 
 One zarr v3 store per campaign (layout in :mod:`workers.campaign_store`): ``power`` has one
 aligned chunk per block, the per-sample geometry (ψ, θ, φ, β) is stored eagerly beside it, and
 units are on every variable and coordinate. A store from another campaign (different spec
-hash) is refused, never overwritten.
+hash) is refused, never overwritten. On resume every done block is verified (its chunk's
+CRC32C and its recorded content digest, :func:`workers.campaign_store.verify_blocks`); a
+damaged block counts as not done, so it is recomputed rather than stacked.
 """
 from __future__ import annotations
 
@@ -50,6 +52,8 @@ def template_dataset(plan: CampaignPlan):
         "power": (("block", "sample", "channel"), da.full((nb, nt, nc), np.nan, dtype=np.float32, chunks=(1, nt, nc)),
                   {"units": unit, "long_name": "observed power per pixel (carries the orbital drift)"}),
         "done": (("block",), np.zeros(nb, np.int8), {"units": "1", "long_name": "1 when the block is written"}),
+        "digest": (("block",), np.zeros(nb, np.uint64),
+                   {"units": "1", "long_name": "BLAKE2b-64 digest of the block's float32 power chunk (0: none)"}),
         "noise_sigma": (("block",), np.array([b.noise_sigma for b in plan.blocks]), {"units": unit}),
         "start_mjd": (("block",), np.array([b.start_mjd for b in plan.blocks]), {"units": "d"}),
         "freq_start": (("block",), np.array([b.freq_start for b in plan.blocks]), {"units": "1"}),
@@ -60,7 +64,7 @@ def template_dataset(plan: CampaignPlan):
               "frequency": (("block", "channel"), freq, {"units": "1", "long_name": "observed fractional offset"})}
     model_params = plan.model.params()
     attrs = {
-        "technomap_product": cs.PRODUCT, "product_version": 1, "software_version": software_version(),
+        "technomap_product": cs.PRODUCT, "product_version": 2, "software_version": software_version(),
         "spec": json.dumps(spec.model_dump(mode="json")), "spec_hash": plan.spec_hash, "name": spec.name,
         "observer": spec.observer.kind, "source_name": plan.target_name, "telescope": plan.telescope or "",
         "f0_hz": plan.f0_hz, "time_step_s": plan.time_step, "frequency_start": plan.rest.start,
@@ -75,8 +79,12 @@ def template_dataset(plan: CampaignPlan):
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def prepare_store(plan: CampaignPlan, store: str) -> np.ndarray:
-    """Create the template or check an existing store; return the ``done`` flags."""
+def prepare_store(plan: CampaignPlan, store: str) -> tuple[np.ndarray, dict]:
+    """Create the template or check an existing store.
+
+    Returns ``(done, damaged)``: the flags of the blocks that are done *and verified*, and
+    ``{block: reason}`` for done blocks that failed verification (to be recomputed).
+    """
     store = cs.normalize_store(os.fspath(store))
     if os.path.exists(store) or ("://" in store and _remote_exists(store)):
         try:
@@ -89,9 +97,12 @@ def prepare_store(plan: CampaignPlan, store: str) -> np.ndarray:
             raise StoreMismatch(f"store: {store} holds campaign {attrs.get('name')!r} with spec hash "
                                 f"{str(attrs.get('spec_hash'))[:12]}, not {plan.spec_hash[:12]}; refusing to overwrite "
                                 "(choose another --out or delete it)")
-        return cs.read_done(store)
+        done = cs.read_done(store)
+        damaged = cs.verify_blocks(store, done)
+        done[list(damaged)] = False
+        return done, damaged
     cs.create_template(store, template_dataset(plan), plan.n_time, plan.n_chan)
-    return np.zeros(plan.n_blocks, bool)
+    return np.zeros(plan.n_blocks, bool), {}
 
 
 def _remote_exists(url: str) -> bool:
@@ -102,12 +113,22 @@ def _remote_exists(url: str) -> bool:
 
 
 def store_status(store: str) -> tuple[int, int]:
-    """(blocks done, blocks total) of a campaign store."""
-    attrs = cs.store_attrs(store)
+    """(blocks done and verified, blocks total) of a campaign store."""
+    done, total, _ = store_report(store)
+    return done, total
+
+
+def store_report(store: str) -> tuple[int, int, dict]:
+    """(blocks done and verified, blocks total, ``{block: reason}`` of damaged done blocks)."""
+    try:
+        attrs = cs.store_attrs(store)
+    except Exception:  # noqa: BLE001 - unreadable metadata: not a store we can report on
+        raise ValueError(f"store: {store} is not a readable campaign store") from None
     if attrs.get("technomap_product") != cs.PRODUCT:
         raise ValueError(f"store: {store} is not a campaign store")
     done = cs.read_done(store)
-    return int(done.sum()), int(done.size)
+    damaged = cs.verify_blocks(store, done)
+    return int(done.sum()) - len(damaged), int(done.size), damaged
 
 
 def plan_from_store(store: str) -> CampaignPlan:

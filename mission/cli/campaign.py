@@ -12,6 +12,12 @@ def campaign():
     """Multi-night observing campaigns run as Dask tasks into a zarr store."""
 
 
+def block_ranges(blocks) -> str:
+    from workers.campaign_store import block_ranges as ranges  # numpy only when needed
+
+    return ranges(blocks)
+
+
 def _load(spec_path):
     from mission.campaign.spec import example_spec, load_spec
 
@@ -82,6 +88,9 @@ def run(spec, out, scheduler, n_workers, plots):
         with progress_callback(p.n_blocks, "blocks") as progress:
             result = run_campaign(p, out, client, plots=plots, on_progress=progress)
         res = result.blocks
+        if res.damaged:
+            click.echo(f"blocks: {len(res.damaged)} damaged done block(s) failed verification and were "
+                       f"recomputed: {block_ranges(res.damaged)}", err=True)
         click.echo(f"blocks: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s)")
         for line in result.lines:
             click.echo(line)
@@ -91,11 +100,31 @@ def run(spec, out, scheduler, n_workers, plots):
 @click.argument("store", type=click.Path(exists=True, file_okay=False))
 @friendly_errors
 def status(store):
-    """Blocks done / total of a campaign STORE."""
-    from mission.campaign.store import store_status
+    """Blocks done (and verified) / total of a campaign STORE, and any damaged blocks."""
+    from mission.campaign.store import store_report
 
-    done, total = store_status(store)
-    click.echo(f"{store}: {done}/{total} blocks done")
+    done, total, damaged = store_report(store)
+    extra = f"; {len(damaged)} damaged: {block_ranges(damaged)} (re-run to recompute)" if damaged else ""
+    click.echo(f"{store}: {done}/{total} blocks done{extra}")
+
+
+@campaign.command()
+@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@friendly_errors
+def verify(store):
+    """Check every done block of STORE against its checksum and content digest.
+
+    Exit status 0 when every done block verifies, 1 when any is damaged (one line per block).
+    """
+    from mission.campaign.store import store_report
+
+    done, total, damaged = store_report(store)
+    for block, reason in sorted(damaged.items()):
+        click.echo(f"{store}: block {block}: {reason}", err=True)
+    if damaged:
+        raise click.ClickException(f"{store}: {len(damaged)} damaged block(s): {block_ranges(damaged)}; "
+                                   "re-run the campaign to recompute them")
+    click.echo(f"{store}: {done}/{total} blocks done, all verified")
 
 
 @campaign.command("invert")

@@ -1,0 +1,156 @@
+"""Damaged campaign stores: flipped, deleted, swapped and truncated chunks are found and never stacked.
+
+The reference for every check is the store as it was before the damage (the bytes a correct
+run wrote), and the damage is done on disk to the chunk files, the way a failing disk, an
+operator or a bad copy would do it.
+"""
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import zarr
+from click.testing import CliRunner
+
+from mission.campaign.blocks import block_payload, block_task
+from mission.campaign.planner import plan_campaign
+from mission.campaign.spec import CampaignSpec
+from mission.campaign.stacking import stack_partial
+from mission.campaign.store import prepare_store, store_report
+from mission.cli import main
+from workers import campaign_store as cs
+
+SPEC = {
+    "name": "integrity-test", "seed": 11,
+    "target": {"orbit": "none", "planet": {"tilt": 15}},
+    "observer": {"kind": "distant", "sefd": 1.7},
+    "observation": {"nights": 6, "time_step": 23.9344696 * 3600 / 120, "channels": 40},
+    "noise": {"kind": "snr", "snr": 5},
+}
+
+
+def chunk(store, block, array="power"):
+    path = os.path.join(store, array, "c", str(block), "0", "0")
+    return path if array == "power" else os.path.join(store, array, "c", str(block))
+
+
+def damage(store):
+    """Flip a byte of block 1, delete block 2, copy block 0 over block 3, truncate block 4."""
+    p = chunk(store, 1)
+    raw = bytearray(open(p, "rb").read())
+    raw[len(raw) // 2] ^= 0x01
+    open(p, "wb").write(bytes(raw))
+    os.remove(chunk(store, 2))
+    shutil.copyfile(chunk(store, 0), chunk(store, 3))
+    p = chunk(store, 4)
+    raw = open(p, "rb").read()
+    open(p, "wb").write(raw[: len(raw) // 2])
+    return {1, 2, 3, 4}
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_campaign(CampaignSpec.model_validate(SPEC))
+
+
+@pytest.fixture(scope="module")
+def reference(plan, tmp_path_factory):
+    """A complete store written block by block without Dask (same task function as the cluster)."""
+    store = str(tmp_path_factory.mktemp("ref") / "ref.zarr")
+    prepare_store(plan, store)
+    for b in plan.blocks:
+        block_task(store, block_payload(plan, b))
+    return store
+
+
+def power(store):
+    return zarr.open_group(store, mode="r")["power"][:]
+
+
+def test_chunks_carry_checksums(reference):
+    codecs = [c["name"] for c in json.load(open(os.path.join(reference, "power", "zarr.json")))["codecs"]]
+    assert codecs[-1] == "crc32c"
+    assert any(c["name"] == "zstd" and c["configuration"]["checksum"] for c in
+               json.load(open(os.path.join(reference, "power", "zarr.json")))["codecs"])
+
+
+def test_resume_finds_every_kind_of_damage_and_recomputes_bitwise(plan, reference, tmp_path):
+    store = str(tmp_path / "c.zarr")
+    shutil.copytree(reference, store)
+    expected = damage(store)
+    done, damaged = prepare_store(plan, store)
+    assert set(damaged) == expected
+    assert "unreadable" in damaged[1] and "unreadable" in damaged[4]  # CRC32C catches flip and truncation
+    assert "digest" in damaged[2] and "digest" in damaged[3]  # NaN fill and a swapped chunk decode cleanly
+    assert sorted(np.flatnonzero(~done)) == sorted(expected)
+    for b in sorted(expected):
+        block_task(store, block_payload(plan, plan.blocks[b]))
+    np.testing.assert_array_equal(power(store), power(reference))  # bitwise, NaN padding included
+    assert store_report(store) == (plan.n_blocks, plan.n_blocks, {})
+
+
+def test_stack_task_refuses_a_damaged_block(plan, reference, tmp_path):
+    store = str(tmp_path / "c.zarr")
+    shutil.copytree(reference, store)
+    shutil.copyfile(chunk(store, 0), chunk(store, 3))
+    args = (plan.rest.start, plan.rest.step, plan.rest.n)
+    stack_partial(store, 0, 16, args)  # an intact block reads fine
+    with pytest.raises(cs.DamagedBlocks) as err:
+        stack_partial(store, 3, 16, args)
+    assert err.value.blocks == [3] and "\n" not in str(err.value)
+    import pickle
+
+    assert pickle.loads(pickle.dumps(err.value)).blocks == [3]  # crosses the Dask worker boundary intact
+
+
+def test_deleted_digest_or_done_chunk_is_not_trusted(plan, reference, tmp_path):
+    store = str(tmp_path / "c.zarr")
+    shutil.copytree(reference, store)
+    os.remove(chunk(store, 5, "digest"))
+    raw = bytearray(open(chunk(store, 0, "done"), "rb").read())
+    raw[-1] ^= 0xFF
+    open(chunk(store, 0, "done"), "wb").write(bytes(raw))
+    done, damaged = prepare_store(plan, store)
+    assert not done[0] and not done[5] and set(damaged) == {5}
+
+
+def test_cli_status_and_verify_name_damaged_blocks(reference, tmp_path):
+    store = str(tmp_path / "c.zarr")
+    shutil.copytree(reference, store)
+    r = CliRunner().invoke(main, ["campaign", "verify", store])
+    assert r.exit_code == 0 and "6/6 blocks done, all verified" in r.output
+    damage(store)
+    r = CliRunner().invoke(main, ["campaign", "status", store])
+    assert r.exit_code == 0, r.output
+    assert "2/6 blocks done; 4 damaged: 1-4" in r.output
+    r = CliRunner().invoke(main, ["campaign", "verify", store])
+    assert r.exit_code == 1 and "Traceback" not in r.output
+    assert "4 damaged block(s): 1-4" in r.output
+    for b in (1, 2, 3, 4):
+        assert f"block {b}: " in r.output
+
+
+@pytest.mark.slow
+def test_cli_rerun_on_damaged_store_recomputes_and_reproduces_the_map(tmp_path):
+    """The real CLI: run, damage four chunks, re-run → exit 0, damaged blocks named, map bitwise as before."""
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps(SPEC))
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    env.pop("DASK_SCHEDULER_ADDRESS", None)
+    cmd = [sys.executable, "-c", "from mission.cli import main; main()", "campaign", "run", str(spec),
+           "--out", "c.zarr", "--workers", "1", "--no-plots"]
+    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    store = str(tmp_path / "c.zarr")
+    ref_map = zarr.open_group(store, mode="r")["map"]["intensity"][:]
+    ref_power = power(store)
+    damage(store)
+    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert "4 damaged done block(s) failed verification and were recomputed: 1-4" in r.stderr
+    assert "4 computed, 2 already done" in r.stdout
+    np.testing.assert_array_equal(power(store), ref_power)
+    np.testing.assert_array_equal(zarr.open_group(store, mode="r")["map"]["intensity"][:], ref_map)
