@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,16 +40,19 @@ def chunk(store, block, array="power"):
 
 def damage(store):
     """Flip a byte of block 1, delete block 2, copy block 0 over block 3, truncate block 4."""
-    p = chunk(store, 1)
-    raw = bytearray(open(p, "rb").read())
-    raw[len(raw) // 2] ^= 0x01
-    open(p, "wb").write(bytes(raw))
+    flip(chunk(store, 1))
     os.remove(chunk(store, 2))
     shutil.copyfile(chunk(store, 0), chunk(store, 3))
-    p = chunk(store, 4)
-    raw = open(p, "rb").read()
-    open(p, "wb").write(raw[: len(raw) // 2])
+    p = Path(chunk(store, 4))
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
     return {1, 2, 3, 4}
+
+
+def flip(path, where=None):
+    p = Path(path)
+    raw = bytearray(p.read_bytes())
+    raw[len(raw) // 2 if where is None else where] ^= 0x01
+    p.write_bytes(bytes(raw))
 
 
 @pytest.fixture(scope="module")
@@ -71,10 +75,9 @@ def power(store):
 
 
 def test_chunks_carry_checksums(reference):
-    codecs = [c["name"] for c in json.load(open(os.path.join(reference, "power", "zarr.json")))["codecs"]]
-    assert codecs[-1] == "crc32c"
-    assert any(c["name"] == "zstd" and c["configuration"]["checksum"] for c in
-               json.load(open(os.path.join(reference, "power", "zarr.json")))["codecs"])
+    codecs = json.loads(Path(reference, "power", "zarr.json").read_text())["codecs"]
+    assert codecs[-1]["name"] == "crc32c"
+    assert any(c["name"] == "zstd" and c["configuration"]["checksum"] for c in codecs)
 
 
 def test_resume_finds_every_kind_of_damage_and_recomputes_bitwise(plan, reference, tmp_path):
@@ -110,9 +113,7 @@ def test_deleted_digest_or_done_chunk_is_not_trusted(plan, reference, tmp_path):
     store = str(tmp_path / "c.zarr")
     shutil.copytree(reference, store)
     os.remove(chunk(store, 5, "digest"))
-    raw = bytearray(open(chunk(store, 0, "done"), "rb").read())
-    raw[-1] ^= 0xFF
-    open(chunk(store, 0, "done"), "wb").write(bytes(raw))
+    flip(chunk(store, 0, "done"), -1)
     done, damaged = prepare_store(plan, store)
     assert not done[0] and not done[5] and set(damaged) == {5}
 

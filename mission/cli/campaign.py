@@ -1,7 +1,6 @@
 """``technomap campaign``: example, validate, plan, run, status and invert multi-night campaigns."""
 from __future__ import annotations
 
-
 import click
 
 from .params import friendly_errors, load_or_exit, progress_callback
