@@ -101,7 +101,7 @@ def throughput(client, tmp, quick):
               f"{60 * s.n_points / wall:6.1f} campaigns/min; forward products computed {res.forward_computed} "
               f"({res.forward_blocks} block tasks)  [{load()}]")
     same = all(np.array_equal(out[True][2][m].values, out[False][2][m].values)
-               for m in ("mode_correlation", "peaks_recovered", "median_sigma"))
+               for m in ("map_correlation", "peaks_recovered", "median_sigma"))
     print(f"  speed-up from the forward-product cache: {out[False][1] / out[True][1]:.2f}x "
           f"(metrics identical: {same})")
 

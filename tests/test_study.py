@@ -274,7 +274,7 @@ def test_cache_is_hit_and_every_point_is_done(study_run):
     assert len(complete_forward_keys(store)) == 2
     ds = open_study(store)
     assert ds["done"].values.all() and ds["n_done"].values.min() == 2
-    assert ds["mode_correlation"].dims == ("telescope", "nights", "replicate")
+    assert ds["map_correlation"].dims == ("telescope", "nights", "replicate")
     assert ds["median_sigma"].attrs["units"] == "population sr-1" and ds["nights"].attrs["units"] == "1"
     maps = zarr.open_group(store, mode="r")["intensity"][...]
     assert maps.shape == (2, 2, 2, 12, 24) and np.isfinite(maps).all()
@@ -298,7 +298,7 @@ def test_reported_snr_scales_with_sefd_and_sqrt_nights(study_run):
 def test_quality_increases_with_nights_and_sensitivity(study_run):
     _, store, _ = study_run
     ds = open_study(store)
-    for name in ("mode_correlation_mean", "map_correlation_mean", "map_snr_mean"):
+    for name in ("map_correlation_mean", "map_snr_mean"):
         q = ds[name]
         assert (q.sel(nights=4) > q.sel(nights=1)).all(), name
         order = np.argsort(ds["sefd"].values)  # most sensitive first
@@ -315,7 +315,7 @@ def test_without_the_cache_every_point_recomputes_and_results_are_identical(stud
     res = run_study(s, str(tmp_path / "nocache.zarr"), client, cache=False, batch=4)
     assert res.forward_computed == s.n_points and res.forward_blocks == 4 * (1 + 4)
     a, b = open_study(store), open_study(str(tmp_path / "nocache.zarr"))
-    for name in ("snr_peak", "mode_correlation", "peaks_recovered", "median_sigma"):
+    for name in ("snr_peak", "map_correlation", "peaks_recovered", "median_sigma"):
         np.testing.assert_array_equal(a[name].values, b[name].values)
 
 
@@ -389,4 +389,225 @@ def test_cli_run_on_a_scheduler_and_report(study_run, cluster, tmp_path):
     import os
 
     assert os.path.exists(f"{base}_quality_vs_nights.png")
-    assert "no EIRP axis" in r.output
+    assert "requirements plot skipped" in r.output
+
+
+# --- issue 16: one correlation metric, checked against scipy's Y_lm on a grid ----------------------------
+
+def _sph_map(alm, lmax, lat, lon):
+    """Real map Σ a_lm Y_lm with scipy.special.sph_harm_y (polar = π/2 − lat), independent of workers.harmonics."""
+    from scipy.special import sph_harm_y
+
+    polar, az = np.meshgrid(np.pi / 2 - lat, lon, indexing="ij")
+    out = np.zeros(polar.shape, complex)
+    for l in range(lmax + 1):
+        for m in range(-l, l + 1):
+            out += alm[l * l + l + m] * sph_harm_y(l, m, polar, az)
+    return out.real
+
+
+def test_the_one_map_correlation_equals_a_grid_correlation_made_with_scipy():
+    """`mode corr` and `map corr` were identical in every row: by Parseval they are one metric.
+
+    The study keeps one, ``map_correlation``, and it must equal the area-weighted Pearson
+    correlation of the two maps (made from the constrained modes, l ≥ 1) synthesised with
+    scipy.special.sph_harm_y on a fine lat/lon grid.
+    """
+    from workers.blocks import cached_catalog
+    from workers.inversion import InversionResult, truth_alm
+    from workers.harmonics import lm_arrays
+
+    lmax = 8
+    truth = truth_alm(cached_catalog("cities", 100_000), lmax)
+    l, m = lm_arrays(lmax)
+    rng = np.random.default_rng(3)
+    noise = (rng.normal(size=truth.size) + 1j * rng.normal(size=truth.size)) * 0.6 * np.abs(truth[l >= 1]).mean()
+    pos = np.where(m >= 0, noise, 0)
+    neg = np.array([(-1) ** abs(mm) * np.conj(pos[ll * ll + ll - mm]) if mm < 0 else 0 for ll, mm in zip(l, m)])
+    alm = truth + pos + neg
+    alm[m == 0] = alm[m == 0].real + 0j
+    modes = (m != 0) & ~((l == 5) & (np.abs(m) == 2))  # a tilted geometry's unconstrained modes, say
+    res = InversionResult("regularized", lmax, alm, np.full(alm.size, 0.1), modes, np.zeros(alm.size), 1.0, "x",
+                          np.zeros((lmax + 1, 1)), np.arange(lmax + 1))
+    sig = np.zeros((4, 2 * 4))
+    got = sm.point_metrics(res, truth, signal=sig, row_weight=np.ones(4), sigma=1.0, modes=modes)
+    corr = [k for k in sm.METRICS if "correlation" in k]
+    assert corr == ["map_correlation"], f"duplicate correlation metrics {corr}: they agree to " \
+        f"{abs(got.get('mode_correlation', 0) - got['map_correlation']):.1e} (one metric by Parseval)"
+    n = 180
+    lat = -np.pi / 2 + np.pi * (np.arange(n) + 0.5) / n
+    lon = 2 * np.pi * (np.arange(2 * n) + 0.5) / (2 * n)
+    sel = modes & (l >= 1)
+    A, T = _sph_map(np.where(sel, alm, 0), lmax, lat, lon), _sph_map(np.where(sel, truth, 0), lmax, lat, lon)
+    w = np.cos(lat)[:, None] * np.ones_like(A)
+    A, T = A - np.average(A, weights=w), T - np.average(T, weights=w)
+    ref = np.average(A * T, weights=w) / np.sqrt(np.average(A * A, weights=w) * np.average(T * T, weights=w))
+    assert 0.3 < ref < 0.95  # a hard case: neither perfect nor noise
+    assert got["map_correlation"] == pytest.approx(ref, abs=2e-4)
+
+
+# --- issue 16: the planner's answer ----------------------------------------------------------------------
+
+def test_requirement_brackets_every_entry():
+    from mission.study import requirement
+
+    x = np.array([100.0, 1000.0, 10000.0])
+    std = np.full(3, 0.01)
+    r = requirement(x, [0.5, 0.8, 0.95], std, 0.9, 0.96, "W")
+    # closed form: linear in log10 x between 1000 (0.8) and 10000 (0.95)
+    assert r["bound"] == "interpolated" and r["value"] == pytest.approx(10 ** (3 + 0.1 / 0.15))
+    assert (r["lo"]["x"], r["hi"]["x"]) == (1000.0, 10000.0) and "between 1000 W: q=0.800 and 1e+04 W" in r["text"]
+    r = requirement(x, [0.92, 0.94, 0.95], std, 0.9, 0.96, "W")
+    assert r["bound"] == "at_most" and r["text"].startswith("≤ 100 W (met at the lowest grid value")
+    r = requirement(x, [0.5, 0.6, 0.7], std, 0.9, 0.96, "W")
+    assert r["bound"] == "more_than" and r["value"] is None and r["text"].startswith("> 1e+04 W (not met on the grid")
+    r = requirement(x, [0.5, 0.6, 0.7], std, 0.95, 0.949, "W")
+    assert r["bound"] == "above_ceiling" and "ceiling 0.949" in r["text"]
+    r = requirement(x * 3.0, [0.5, 0.8, 0.95], std, 0.9, 0.96, "kW", factor=1e-3)  # printed in the spec's unit
+    assert r["lo"]["x"] == pytest.approx(3.0) and "3 kW" in r["text"]
+
+
+def test_axis_units_are_kept_as_the_spec_wrote_them():
+    s = small_study(axes={"distance": ["5 lyr", "10 lyr"], "eirp_per_person": ["1 kW", "10 kW"]})
+    assert s.axes.units == {"distance": "lyr", "eirp_per_person": "kW"}
+    assert s.axes.distance[1] == pytest.approx(3.06601, rel=1e-5)  # stored in pc ...
+    unit, factor = s.axes.display("distance")
+    assert unit == "lyr" and s.axes.distance[1] * factor == pytest.approx(10.0, rel=1e-12)  # ... printed in lyr
+    again = StudySpec.model_validate(s.model_dump(mode="json"))
+    assert again.axes.units == s.axes.units and again.spec_hash() == s.spec_hash()
+    lines = errors({**s.model_dump(mode="json"), "axes": {"distance": [3.0], "units": {"distance": "kg"}}})
+    assert any(x.startswith("axes.units.distance:") and "not a unit of pc" in x for x in lines)
+
+
+GBT_STUDY = {"telescope": ["GBT"], "distance": ["10 lyr"], "nights": [1, 3], "eirp_per_person": ["300 W", "3000 W"]}
+
+
+@pytest.fixture(scope="module")
+def answer_run(client, tmp_path_factory):
+    s = small_study(axes=GBT_STUDY, outputs={})
+    store = str(tmp_path_factory.mktemp("answer") / "gbt.zarr")
+    run_study(s, store, client, batch=4)
+    return s, store
+
+
+def _direct_quality(client, spec, store, key, tmp):
+    """Quality of one grid point from a direct campaign run (blocks, stack, map on Dask) — not the study code."""
+    import xarray as xr
+
+    from mission.campaign.pipeline import run_campaign
+    from mission.campaign.planner import plan_campaign
+    from mission.study import load_forward
+    from workers.blocks import cached_catalog
+    from workers.inversion import mode_correlation, truth_alm
+    from workers.map_product import alm_from_dataset
+
+    out = str(tmp / f"{spec.name}.zarr")
+    run_campaign(plan_campaign(spec), out, client, plots=False)
+    with xr.open_zarr(out, group="map", consolidated=False) as m:
+        alm = alm_from_dataset(m.load())
+    lmax = spec.inversion.lmax
+    truth = truth_alm(cached_catalog(spec.transmitters.catalog_spec(), spec.transmitters.min_population), lmax)
+    return mode_correlation(alm, truth, load_forward(store, key).modes, lmax=lmax, l_min=1)
+
+
+@pytest.mark.cluster
+def test_answer_agrees_with_direct_campaign_runs_at_two_grid_points(answer_run, client, tmp_path):
+    """The answer's minimum EIRP at 1 night is bracketed by 300 W and 3000 W; direct campaigns there agree."""
+    from mission.study import answer
+
+    s, store = answer_run
+    ds = open_study(store)
+    ans = answer(ds, "map_correlation", 0.9, store)
+    (g,) = ans["groups"]
+    assert g["labels"] == {"telescope": "GBT", "sefd": "10 Jy", "distance": "10 lyr"}
+    at1 = next(r for r in g["min_eirp"] if r["nights"] == 1)["requirement"]
+    assert at1["bound"] == "interpolated" and (at1["lo"]["x"], at1["hi"]["x"]) == (300.0, 3000.0)
+    plan = plan_study(s)
+    keys = json.loads(ds.attrs["forward_keys"])
+    direct = {}
+    for e in (0, 1):
+        for r in range(2):
+            idx = (0, 0, 0, e, r)  # telescope, distance, nights=1, eirp, replicate
+            spec = s.point_spec(idx).model_copy(update={"inversion": s.base.inversion})
+            key = keys[int(ds["forward_id"].values[idx])]
+            direct[e, r] = _direct_quality(client, spec, store, key, tmp_path)
+            study_q = float(ds["map_correlation"].values[idx])
+            assert direct[e, r] == pytest.approx(study_q, abs=2e-3), (e, r)  # same seed: same noise, same map
+        mean, std = ds["map_correlation_mean"].values[0, 0, 0, e], ds["map_correlation_std"].values[0, 0, 0, e]
+        assert abs(np.mean([direct[e, 0], direct[e, 1]]) - mean) <= max(std, 1e-3)  # within the replicate scatter
+    assert np.mean([direct[0, r] for r in range(2)]) < 0.9 <= np.mean([direct[1, r] for r in range(2)])
+    assert plan.n_points == s.n_points
+
+
+@pytest.mark.cluster
+def test_answer_brackets_ceiling_and_units_from_the_cli(answer_run):
+    s, store = answer_run
+    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.9", "--format", "json"])
+    assert r.exit_code == 0, r.output
+    ans = json.loads(r.output)
+    (g,) = ans["groups"]
+    assert ans["eirp_unit"] == "W" and ans["nights_unit"] == "blocks"
+    bounds = {(row["eirp"], row["requirement"]["bound"]) for row in g["min_nights"]}
+    assert bounds == {(300.0, "more_than"), (3000.0, "at_most")}  # q(300 W) < 0.9 at 1 and 3 blocks
+    assert 0.9 < g["ceiling"] < 1.0 and g["lift"] == []
+    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.99"])
+    assert r.exit_code == 0, r.output
+    assert "ABOVE the ceiling" in r.output and "never (threshold 0.99 > noise-free ceiling" in r.output
+    assert "axes.lmax" in r.output and "SEFD only, continuous tracking" in r.output
+    r = CliRunner().invoke(main, ["study", "report", store, "--plots"])
+    assert r.exit_code == 0, r.output
+    assert "distance [lyr]" in r.output and " 10 " in r.output and "3.066" not in r.output
+    assert "eirp_per_person [W]" in r.output and "map corr [1]" in r.output and "mode corr" not in r.output
+    import os
+
+    assert os.path.exists(store.removesuffix(".zarr") + "_requirements.png")
+
+
+@pytest.mark.cluster
+def test_the_study_store_opens_with_open_datatree(answer_run):
+    import xarray as xr
+
+    _, store = answer_run
+    tree = xr.open_datatree(store, engine="zarr", consolidated=False)
+    assert tree["map_correlation"].dims == ("telescope", "distance", "nights", "eirp_per_person", "replicate")
+    fwd = tree["forward"]
+    assert len(fwd.children) == 2
+    for child in fwd.children.values():
+        assert child.attrs["complete"] and "map_correlation" in child.attrs["ceiling"]
+        assert child["H"].ndim == 2
+
+
+def test_ground_example_observing_hours_match_astropy_altaz_windows():
+    """Each site's windows on Ross 128 b, from astropy AltAz directly (1-min sampling), match the plan."""
+    import astropy.units as u
+    from astropy.coordinates import AltAz, EarthLocation, SkyCoord
+    from astropy.time import Time
+
+    from mission.campaign.ephemeris import configure_offline
+
+    configure_offline()
+    s = example_study("ground")
+    assert s.base.observer.kind == "ground" and s.base.target.name == "Ross 128 b"
+    s = s.model_copy(update={"axes": s.axes.model_copy(update={"nights": [3]}), "replicates": 1})
+    plan = plan_study(StudySpec.model_validate(s.model_dump(mode="json")))
+    site = {"SKA1-Mid": (-30.7211, 21.4111, 1050, 15), "FAST": (25.6531, 106.8567, 1000, 50),
+            "GBT": (38.4331, -79.8398, 824, 6)}  # lat, lon [deg], height [m], elevation limit [deg]
+    star = SkyCoord(ra=176.93499 * u.deg, dec=0.80456 * u.deg)
+    start = Time(s.base.observation.start, scale="utc")
+    t = start + np.arange(0, 3 * 1440 + 1) * u.min
+    step = s.base.observation.time_step
+    hours = {}
+    for g in plan.geometries.values():
+        name = g.spec.observer.telescope
+        lat, lon, h, el = site[name]
+        loc = EarthLocation(lat=lat * u.deg, lon=lon * u.deg, height=h * u.m)
+        up = star.transform_to(AltAz(obstime=t, location=loc)).alt.deg >= el
+        edges = np.flatnonzero(np.diff(up.astype(int)))  # contiguous windows over the 3 nights
+        bounds = np.concatenate([[0] if up[0] else [], edges + 1, [up.size] if up[-1] else []]).astype(int)
+        windows = [(b - a) * 60.0 for a, b in zip(bounds[::2], bounds[1::2])]
+        assert len(windows) == g.n_blocks, name
+        for ref, got in zip(windows, g.blocks_s):  # a block holds whole time steps of its window
+            assert ref - step - 120 <= got <= ref + 120, (name, ref / 3600, got / 3600)
+        hours[name] = sum(windows) / 3 / 3600
+    # real sites differ: FAST's 50 deg limit gives the shortest nights, GBT's 6 deg the longest
+    assert hours["FAST"] < 5 < hours["SKA1-Mid"] < hours["GBT"] < 12

@@ -15,11 +15,15 @@ Metrics (:func:`point_metrics`)
 ``map_snr``
     (I_max − Ī)/σ_I at the brightest pixel of the recovered map, with Ī its area mean and
     σ_I the posterior σ there.
-``mode_correlation``, ``map_correlation``
-    Correlation with the catalogue truth (:func:`workers.inversion.mode_correlation`, l ≥ 1,
-    and :func:`workers.inversion.map_correlation`) over the modes the *geometry* constrains:
-    the constrained set of the noise-free inversion (e.g. all but m = 0, odd l at a tilt).
-    A mode the noise leaves unconstrained keeps its posterior mean ≈ 0 and lowers the
+``map_correlation``
+    Area-weighted Pearson correlation of the recovered map with the catalogue truth, both
+    made from the modes the *geometry* constrains (the constrained set of the noise-free
+    inversion, e.g. all but m = 0, odd l at a tilt) with l ≥ 1 (the mean removed). By
+    Parseval it equals the mode-space correlation Re Σ w a t* / √(Σ w|a|² Σ w|t|²)
+    (w = 1 for m = 0, 2 for m > 0; :func:`workers.inversion.mode_correlation`), which is
+    how it is computed: exactly, with no grid. (The study once reported both as
+    ``mode_correlation`` and ``map_correlation``; they agreed to 1e-7 in every row.) A mode
+    the noise leaves unconstrained keeps its posterior mean ≈ 0 and lowers the
     correlation; a mode no geometry can see is excluded.
 ``peaks_recovered``
     Fraction of the ``top_n`` true population centres recovered within the map's
@@ -62,10 +66,11 @@ from .harmonics import lm_arrays, synthesize_map
 
 __all__ = ["adjoint_rows", "noisy_normal_equations", "stack_snr", "metric_grid", "area_mean",
            "area_median", "local_maxima", "top_peaks", "angular_distance", "peak_recovery",
-           "map_snr", "gaussian_window", "smoothed", "point_metrics", "replicate_stats", "min_value_for_quality", "METRICS"]
+           "map_snr", "gaussian_window", "smoothed", "point_metrics", "replicate_stats", "min_value_for_quality",
+           "bracket_for_quality", "METRICS"]
 
 #: metric names returned by :func:`point_metrics`, in table order
-METRICS = ("snr_peak", "map_snr", "mode_correlation", "map_correlation", "peaks_recovered", "median_sigma")
+METRICS = ("snr_peak", "map_snr", "map_correlation", "peaks_recovered", "median_sigma")
 
 
 # --- normal equations of signal + noise ------------------------------------------------------
@@ -340,7 +345,7 @@ def point_metrics(result, truth, *, signal, row_weight, sigma, modes=None, top_n
     maxima are neither population centres nor features a map at this resolution can be
     asked to recover. The significance uses the smoothed map's own posterior σ.
     """
-    from .inversion import map_correlation, mode_correlation
+    from .inversion import mode_correlation
 
     lmax = result.lmax
     modes = result.constrained if modes is None else np.asarray(modes, bool)
@@ -355,8 +360,7 @@ def point_metrics(result, truth, *, signal, row_weight, sigma, modes=None, top_n
     return {
         "snr_peak": stack_snr(signal, row_weight, sigma),
         "map_snr": map_snr(rec, sig, lat),
-        "mode_correlation": mode_correlation(result.alm, truth, modes, lmax=lmax, l_min=1),
-        "map_correlation": map_correlation(result.alm, truth, modes, lmax=lmax),
+        "map_correlation": mode_correlation(result.alm, truth, modes, lmax=lmax, l_min=1),  # = map space (Parseval)
         "peaks_recovered": peak_recovery(smooth.map(lat, lon), smooth.map_sigma(lat, lon), plat, plon, lat, lon, rad,
                                          mirror=mirror, significance=significance),
         "median_sigma": area_median(sig, lat),
@@ -399,21 +403,38 @@ def min_value_for_quality(x, quality, threshold: float, *, log: bool = True) -> 
         x[0] if the first finite point already passes; the interpolated first upward
         crossing otherwise; NaN if the threshold is never reached.
     """
+    return bracket_for_quality(x, quality, threshold, log=log)[0]
+
+
+def bracket_for_quality(x, quality, threshold: float, *, log: bool = True):
+    """Where ``quality`` first reaches ``threshold`` along x, and how well the grid pins it.
+
+    Parameters as :func:`min_value_for_quality` (x need not be sorted; NaN quality skipped).
+
+    Returns
+    -------
+    (value, kind, lo, hi)
+        ``kind`` is ``"at_most"`` (met at the lowest finite grid value: value = x_lo, the true
+        requirement is ≤ it), ``"interpolated"`` (value between the grid points lo and hi,
+        linear in log x), ``"more_than"`` (not met on the grid: value NaN, the requirement
+        is > x_hi, the largest finite grid value) or ``"unknown"`` (no finite quality).
+        ``lo`` is the index (into the *input* x) of the last grid point below the threshold,
+        ``hi`` of the first one at or above it (None when there is none).
+    """
     x = np.asarray(x, float)
     q = np.asarray(quality, float)
-    ok = np.isfinite(q)
-    x, q = x[ok], q[ok]
-    if x.size == 0:
-        return float("nan")
-    order = np.argsort(x)
-    x, q = x[order], q[order]
-    above = q >= threshold
+    idx = np.flatnonzero(np.isfinite(q))
+    if idx.size == 0:
+        return float("nan"), "unknown", None, None
+    idx = idx[np.argsort(x[idx])]
+    xs, qs = x[idx], q[idx]
+    above = qs >= threshold
     if not above.any():
-        return float("nan")
+        return float("nan"), "more_than", int(idx[-1]), None
     k = int(np.argmax(above))
     if k == 0:
-        return float(x[0])
-    xa, xb = (np.log(x[k - 1]), np.log(x[k])) if log else (x[k - 1], x[k])
-    f = (threshold - q[k - 1]) / (q[k] - q[k - 1])
+        return float(xs[0]), "at_most", None, int(idx[0])
+    xa, xb = (np.log(xs[k - 1]), np.log(xs[k])) if log else (xs[k - 1], xs[k])
+    f = (threshold - qs[k - 1]) / (qs[k] - qs[k - 1])
     v = xa + f * (xb - xa)
-    return float(np.exp(v) if log else v)
+    return float(np.exp(v) if log else v), "interpolated", int(idx[k - 1]), int(idx[k])

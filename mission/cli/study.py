@@ -1,26 +1,23 @@
 """``technomap study``: example, validate, plan, run and report trade studies.
 
-Thin commands: parse, call :mod:`mission.study`, print. The two report figures are drawn
-here (``_plot_*``), from the study store only.
+Thin commands: parse, call :mod:`mission.study`, print. The report's figures are
+:mod:`mission.study.plots`'.
 """
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import os
 
 import click
-import numpy as np
 
 from .params import friendly_errors, load_or_exit, progress_callback
 
 #: report table columns: (metric, header, format)
-TABLE = (("snr_peak", "SNR", "{:.3g}"), ("mode_correlation", "mode corr", "{:.3f}"),
-         ("map_correlation", "map corr", "{:.3f}"), ("peaks_recovered", "peaks", "{:.2f}"),
-         ("median_sigma", "median sigma", "{:.3g}"))
-#: most panels a report figure draws (further facet values are left out, and said so)
-MAX_PANELS = 16
+TABLE = (("snr_peak", "SNR [1]", "{:.3g}"), ("map_correlation", "map corr [1]", "{:.3f}"),
+         ("peaks_recovered", "peaks [fraction]", "{:.2f}"), ("median_sigma", "median sigma", "{:.3g}"))
+#: quality metrics a requirement can be asked for
+QUALITY = click.Choice(["map_correlation", "peaks_recovered"])
 
 
 @click.group()
@@ -38,12 +35,15 @@ def _load(spec_path):
 
 @study.command()
 @click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True)
-def example(fmt):
-    """Print a small study spec (108 campaigns; a few minutes on a laptop)."""
+@click.option("--observer", type=click.Choice(["distant", "ground"]), default="distant", show_default=True,
+              help="distant: SEFD only, continuous tracking (108 campaigns); ground: SKA1-Mid, FAST and GBT at their "
+                   "sites with real observing windows on Ross 128 b (54 campaigns).")
+def example(fmt, observer):
+    """Print a small study spec (a few minutes on a laptop)."""
     from mission.campaign.spec import dump_spec
     from mission.study import example_study
 
-    click.echo(dump_spec(example_study(), fmt))
+    click.echo(dump_spec(example_study(observer), fmt))
 
 
 @study.command()
@@ -100,55 +100,84 @@ def run(spec, out, scheduler, n_workers, batch, cache):
 @click.argument("store", type=click.Path(exists=True, file_okay=False))
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), help="Also export one row per grid point.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the two PNGs beside the store.")
-@click.option("--metric", type=click.Choice(["mode_correlation", "map_correlation", "peaks_recovered"]),
-              default="map_correlation", show_default=True, help="Quality metric of the plots and the EIRP table.")
+@click.option("--metric", type=QUALITY, default="map_correlation", show_default=True,
+              help="Quality metric of the plots and the requirements.")
 @click.option("--threshold", type=click.FloatRange(-1, 1), default=0.9, show_default=True,
-              help="Quality the minimum-EIRP table asks for.")
+              help="Quality the requirements ask for.")
 @friendly_errors
 def report(store, csv_path, plots, metric, threshold):
-    """Print the table of STORE (replicate mean ± std), the minimum EIRP for a quality, and plots."""
-    from mission.study import eirp_axis, min_eirp, open_study, summary_rows, write_csv
+    """Print the table of STORE (replicate mean ± std), the requirements for a quality, and plots."""
+    from mission.study import answer, answer_lines, open_study, summary_rows, write_csv
+    from mission.study.plots import plot_quality_vs_nights, plot_requirements
 
     ds = open_study(store)
     rows = summary_rows(ds)
     dims = json.loads(ds.attrs["dims"])[:-1]
-    for line in _table(rows, dims):
+    for line in _table(ds, rows, dims):
         click.echo(line)
     n_rep = ds.sizes["replicate"]
     done = int(ds["done"].values.sum())
-    click.echo(f"{done}/{ds['done'].size} campaigns done, {n_rep} replicate(s) per point; "
-               f"units: median sigma in {ds['median_sigma'].attrs.get('units')}")
+    click.echo(f"{done}/{ds['done'].size} campaigns done, {n_rep} replicate(s) per point")
     base = os.path.splitext(os.path.abspath(store.rstrip("/")))[0]
-    if eirp_axis(ds) is not None:
-        table = min_eirp(ds, metric, threshold)
-        click.echo(f"minimum {eirp_axis(ds)} [W] for {metric} >= {threshold:g} (nan: not reached on the grid):")
-        for line in _eirp_lines(table):
-            click.echo(line)
+    ans = answer(ds, metric, threshold, store)
+    for line in answer_lines(ans):
+        click.echo(line)
     if csv_path:
         n = write_csv(ds, csv_path)
         click.echo(f"wrote {csv_path} ({n} rows)")
     if plots:
         if "nights" in ds.dims:
-            click.echo(f"wrote {_plot_vs_nights(ds, f'{base}_quality_vs_nights.png', metric)}")
+            click.echo(f"wrote {plot_quality_vs_nights(ds, f'{base}_quality_vs_nights.png', metric, threshold)}")
         else:
             click.echo("no nights axis: quality-vs-nights plot skipped")
-        if eirp_axis(ds) is not None:
-            click.echo(f"wrote {_plot_min_eirp(ds, f'{base}_min_eirp.png', metric, threshold)}")
+        if "nights" in ds.dims and ans["eirp_axis"]:
+            click.echo(f"wrote {plot_requirements(ans, f'{base}_requirements.png')}")
         else:
-            click.echo("no EIRP axis: minimum-EIRP plot skipped")
+            click.echo("no nights and EIRP axes: requirements plot skipped")
+
+
+@study.command()
+@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.option("--metric", type=QUALITY, default="map_correlation", show_default=True, help="Quality metric.")
+@click.option("--threshold", type=click.FloatRange(-1, 1), default=0.9, show_default=True,
+              help="Quality the requirements ask for (replicate mean >= threshold).")
+@click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
+@friendly_errors
+def answer(store, metric, threshold, fmt):
+    """Minimum nights at each EIRP, minimum EIRP at each nights value and the quality ceiling, per telescope.
+
+    Every entry says how the grid brackets it: met at the lowest grid value (an upper bound),
+    interpolated between two grid points (both shown), not met on the grid (a lower bound),
+    or never (the threshold is above the noise-free ceiling).
+    """
+    from mission.study import answer as study_answer, answer_lines, open_study
+
+    ans = study_answer(open_study(store), metric, threshold, store)
+    if fmt == "json":
+        click.echo(json.dumps(ans, indent=2))
+        return
+    for line in answer_lines(ans):
+        click.echo(line)
 
 
 # --- printing -------------------------------------------------------------------------------------
 
 def _fmt_label(v) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
-def _table(rows, dims) -> list[str]:
-    head = [*dims, "n"] + [h for _, h, _ in TABLE]
+def _table(ds, rows, dims) -> list[str]:
+    """The per-point table: every header with its unit, axis values in the units the spec used."""
+    from mission.study import axis_display
+
+    disp = {d: axis_display(ds, d) for d in dims}
+    head = [d if d in ("telescope", "target", "emission") else f"{d} [{disp[d][0]}]" for d in dims]
+    head += ["n [replicates]"]
+    head += [h if name != "median_sigma" else f"{h} [{ds['median_sigma'].attrs.get('units')}]" for name, h, _ in TABLE]
     body = []
     for r in rows:
-        cells = [_fmt_label(r[d]) for d in dims] + [str(r["n_done"])]
+        cells = [_fmt_label(r[d] * disp[d][1]) if isinstance(r[d], float) else _fmt_label(r[d]) for d in dims]
+        cells += [str(r["n_done"])]
         for name, _, fmt in TABLE:
             m, s = r[f"{name}_mean"], r[f"{name}_std"]
             cell = fmt.format(m) if math.isfinite(m) else "-"
@@ -159,117 +188,3 @@ def _table(rows, dims) -> list[str]:
     width = [max(len(h), *(len(c[i]) for c in body)) if body else len(h) for i, h in enumerate(head)]
     line = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, width))  # noqa: E731
     return [line(head), line(["-" * w for w in width])] + [line(c) for c in body]
-
-
-def _item(v):
-    return v.item() if hasattr(v, "item") else v
-
-
-def _eirp_lines(table) -> list[str]:
-    dims = list(table.dims)
-    out = []
-    for idx in itertools.product(*(range(table.sizes[d]) for d in dims)):
-        labels = ", ".join(f"{d}={_fmt_label(_item(table[d].values[i]))}" for d, i in zip(dims, idx))
-        out.append(f"  {labels or 'all'}: {float(table.values[idx]):.3g}")
-    return out
-
-
-# --- figures --------------------------------------------------------------------------------------------
-
-def _label(ds, dim, i):
-    v = _item(ds[dim].values[i])
-    unit = ds[dim].attrs.get("units", "1")
-    return f"{dim}={_fmt_label(v)}" + (f" {unit}" if unit not in ("1", "") else "")
-
-
-def _facets(ds, skip):
-    """(selection dict, title) of each panel: every combination of the dims not in ``skip``."""
-    dims = [d for d in json.loads(ds.attrs["dims"])[:-1] if d not in skip]
-    combos = list(itertools.product(*(range(ds.sizes[d]) for d in dims)))
-    out = [({d: i for d, i in zip(dims, c)}, ", ".join(_label(ds, d, i) for d, i in zip(dims, c)))
-           for c in combos[:MAX_PANELS]]
-    return out, len(combos) - len(out)
-
-
-def _grid(plt, n):
-    cols = min(n, 3)
-    rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(max(4.2 * cols, 7.5), 3.2 * rows + 0.5), dpi=110, squeeze=False)
-    for ax in axes.ravel()[n:]:
-        ax.set_visible(False)
-    return fig, axes.ravel()
-
-
-def _plot_vs_nights(ds, path, metric):
-    from workers.plots import _pyplot
-
-    plt = _pyplot()
-    panels, dropped = _facets(ds, {"telescope", "nights"})
-    fig, axes = _grid(plt, len(panels))
-    tels = range(ds.sizes["telescope"]) if "telescope" in ds.dims else [None]
-    x = ds["nights"].values
-    for ax, (sel, title) in zip(axes, panels):
-        for t in tels:
-            s = dict(sel, **({"telescope": t} if t is not None else {}))
-            mean = ds[f"{metric}_mean"].isel(s).transpose("nights").values
-            std = np.nan_to_num(ds[f"{metric}_std"].isel(s).transpose("nights").values)
-            name = str(ds["telescope"].values[t]) if t is not None else "telescope (fixed)"
-            if t is not None and "sefd" in ds:
-                name += f" ({float(ds['sefd'].values[t]):g} Jy)"
-            ax.errorbar(x, mean, yerr=std, marker="o", capsize=3, label=name)
-        ax.set_xscale("log" if x.min() > 0 and x.max() / x.min() >= 4 else "linear")
-        ax.set_xlabel("nights (blocks)")
-        ax.set_ylabel(metric.replace("_", " "))
-        ax.set_title(title or ds.attrs.get("name", ""), fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(f"{ds.attrs.get('name')}: {metric.replace('_', ' ')} vs nights (mean ± std over replicates)"
-                 + (f"\n{dropped} panels not shown" if dropped else ""), fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
-
-
-def _plot_min_eirp(ds, path, metric, threshold):
-    from mission.study import eirp_axis, min_eirp
-    from workers.plots import _pyplot
-
-    plt = _pyplot()
-    table = min_eirp(ds, metric, threshold)
-    dim = eirp_axis(ds)
-    target = next((d for d in ("target", "distance") if d in table.dims), None)
-    panels, dropped = _facets(ds, {"telescope", "nights", dim} | ({target} if target else set()))
-    fig, axes = _grid(plt, len(panels))
-    tels = list(range(ds.sizes["telescope"])) if "telescope" in ds.dims else [None]
-    targets = list(range(ds.sizes[target])) if target else [None]
-    for ax, (sel, title) in zip(axes, panels):
-        for k, t in enumerate(tels):
-            for g in targets:
-                s = dict(sel, **({"telescope": t} if t is not None else {}), **({target: g} if g is not None else {}))
-                vals = table.isel(s)
-                name = " / ".join(n for n in ((str(ds["telescope"].values[t]) if t is not None else ""),
-                                              (_label(ds, target, g) if g is not None else "")) if n)
-                marker = "osd^v<>"[targets.index(g) % 7] if g is not None else "o"
-                if "nights" in vals.dims:
-                    ax.plot(ds["nights"].values, vals.transpose("nights").values, marker=marker, color=f"C{k}",
-                            label=name or "min EIRP")
-                else:
-                    ax.plot([k], [float(vals.values)], marker=marker, color=f"C{k}", ls="none", label=name)
-        if "nights" in table.dims:
-            ax.set_xlabel("nights (blocks)")
-        else:
-            ax.set_xticks(range(len(tels)))
-            ax.set_xticklabels([str(ds["telescope"].values[t]) if t is not None else "" for t in tels], fontsize=7)
-        ax.set_yscale("log")
-        ax.set_ylabel(f"min {dim} [W]")
-        ax.set_title(title or ds.attrs.get("name", ""), fontsize=8)
-        ax.grid(alpha=0.3, which="both")
-    axes[0].legend(fontsize=6)
-    fig.suptitle(f"{ds.attrs.get('name')}: minimum {dim} for {metric.replace('_', ' ')} >= {threshold:g}\n"
-                 "(log-interpolated between grid EIRPs; missing: not reached)"
-                 + (f"; {dropped} panels not shown" if dropped else ""), fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path

@@ -29,7 +29,10 @@ import numpy as np
 from mission.campaign.spec import CampaignSpec
 
 #: bump when the forward product's content or layout changes (part of every forward key)
-FORWARD_VERSION = 1
+#: (2: the noise-free quality ceiling, dimension names on every array)
+FORWARD_VERSION = 2
+#: quality metrics whose noise-free value (the ceiling) each forward product keeps
+CEILING_METRICS = ("map_correlation", "peaks_recovered")
 
 
 def forward_spec(spec: CampaignSpec) -> CampaignSpec:
@@ -73,6 +76,8 @@ class Geometry:
     f0_hz: float
     mirror: bool
     reference_peak: float | None = None
+    observing_s: float = 0.0  # total observed time of the forward plan (sum of block samples × step) [s]
+    blocks_s: tuple = ()  # observed time of each block [s]
 
 
 @dataclass
@@ -117,6 +122,7 @@ class ForwardProduct:
     min_population: int
     mirror: bool
     modes: np.ndarray  # bool, packed: the modes the geometry constrains (noise-free inversion)
+    ceiling: dict = dataclasses.field(default_factory=dict)  # noise-free metrics and their diagnosis
 
     @property
     def signal(self) -> np.ndarray:
@@ -208,14 +214,56 @@ def forward_task(store: str | None, info: dict, *parts) -> ForwardProduct:
     ne = NormalEquations(info["lmax"]).add_block(s, times, kernel, noise_sigma=row_sigma[:, None], mask=good)
     # the modes the geometry constrains: the noise-free inversion (noise scale = truncation error)
     free = dataclasses.replace(ne, noise_known=False)
-    modes = result_from_posterior(free.solve("auto"), kernel).constrained
+    free_result = result_from_posterior(free.solve("auto"), kernel)
+    modes = free_result.constrained
+    ceiling = noise_free_ceiling(free_result, s, count, modes, info)
     fp = ForwardProduct(info["key"], info["lmax"], tuple(info["rest"]), info["n_phase"], info["n_chan"],
                         info["period"], info["tilt"], info["azimuth"], info["phase0"], kernel.model, sum_x, count,
                         ne.H, ne.rhs, ne.dWd, ne.n_data, kernel.values, info["blocks"], info["catalog"],
-                        info["min_population"], info["mirror"], modes)
+                        info["min_population"], info["mirror"], modes, ceiling)
     if store is not None:
         write_forward(store, fp)
     return fp
+
+
+@functools.lru_cache(maxsize=4)
+def truth_of(catalog: str, min_population: int, lmax: int) -> np.ndarray:
+    """Catalogue truth a_lm (packed, complex) of a forward product's transmitters [power units]."""
+    from workers.blocks import cached_catalog
+    from workers.inversion import truth_alm
+
+    return truth_alm(cached_catalog(catalog, min_population), lmax)
+
+
+def noise_free_ceiling(free_result, signal, count, modes, info: dict) -> dict:
+    """The quality ceiling: the metrics of the noise-free inversion, and what limits them.
+
+    Noise only lowers a map's quality, so the noise-free value of each metric in
+    :data:`CEILING_METRICS` is the most any EIRP, SEFD or distance can reach with this
+    geometry, coverage and lmax. Besides the values it returns the diagnosis a planner needs
+    to lift it: ``mirror`` (observer in the equatorial plane: odd l + m unconstrained, a tilt
+    lifts it), ``unconstrained_power`` (fraction of the band-limited truth's l ≥ 1 power in
+    modes the geometry leaves unconstrained: more phase coverage, i.e. nights or longer
+    windows, lifts it) and ``band_limit_error`` (rms misfit of the noise-free model to the
+    noise-free stack over the rms stack: structure above lmax; a higher ``inversion.lmax``
+    lifts it).
+    """
+    from workers.harmonics import lm_arrays
+    from workers.study_metrics import point_metrics
+
+    lmax = info["lmax"]
+    truth = truth_of(info["catalog"], info["min_population"], lmax)
+    met = info.get("metrics") or {}
+    m = point_metrics(free_result, truth, signal=np.nan_to_num(signal), row_weight=count, sigma=1.0, modes=modes,
+                      top_n=met.get("top_n", 10), radius=met.get("radius"), mirror=info["mirror"],
+                      significance=met.get("significance", 2.0), n_lat=met.get("grid_lat"))
+    l, mm = lm_arrays(lmax)
+    w = np.where(mm == 0, 1.0, 2.0) * ((mm >= 0) & (l >= 1))
+    power = w * np.abs(truth) ** 2
+    lost = float(power[~np.asarray(modes, bool)].sum() / power.sum()) if power.sum() > 0 else float("nan")
+    out = {k: float(m[k]) for k in CEILING_METRICS}
+    out.update({"mirror": bool(info["mirror"]), "unconstrained_power": lost, "lmax": lmax})
+    return out
 
 
 _FP_ARRAYS = ("signal_sum", "count", "H", "rhs", "kernel_values", "modes")
@@ -228,16 +276,20 @@ def write_forward(store: str, fp: ForwardProduct) -> None:
     import zarr
 
     g = zarr.open_group(store, path=f"forward/{fp.key}", mode="w", zarr_format=3)
+    # every array has dimension names (one per axis, unique per array) so that the whole store
+    # opens with xarray.open_datatree
     for name in _FP_ARRAYS:
         a = np.asarray(getattr(fp, name))
-        g.create_array(name, shape=a.shape, dtype=a.dtype, chunks=a.shape or None, overwrite=True)[...] = a
+        g.create_array(name, shape=a.shape, dtype=a.dtype, chunks=a.shape or None, overwrite=True,
+                       dimension_names=[f"{name}_{i}" for i in range(a.ndim)])[...] = a
     for name, a in fp.blocks.items():
         a = np.asarray(a)
-        g.create_array(f"block_{name}", shape=a.shape, dtype=a.dtype, chunks=a.shape, overwrite=True)[...] = a
+        g.create_array(f"block_{name}", shape=a.shape, dtype=a.dtype, chunks=a.shape, overwrite=True,
+                       dimension_names=[f"block_{name}_{i}" for i in range(a.ndim)])[...] = a
     attrs = {k: (list(v) if isinstance(v, tuple) else v) for k, v in
              ((k, getattr(fp, k)) for k in _FP_SCALARS)}
     attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in attrs.items()}
-    g.attrs.update({**attrs, "complete": True})
+    g.attrs.update({**attrs, "ceiling": fp.ceiling, "complete": True})
 
 
 def complete_forward_keys(store: str) -> set:
@@ -264,4 +316,16 @@ def load_forward(store: str, key: str) -> ForwardProduct:
     kw["rest"] = tuple(kw["rest"])
     kw.update({k: g[k][...] for k in _FP_ARRAYS})
     kw["blocks"] = {k[len("block_"):]: g[k][...] for k, _ in g.arrays() if k.startswith("block_")}
+    kw["ceiling"] = dict(a.get("ceiling") or {})
     return ForwardProduct(**kw)
+
+
+def forward_ceilings(store: str) -> dict:
+    """Forward key → its noise-free ceiling dict (:func:`noise_free_ceiling`), complete products only."""
+    import zarr
+
+    try:
+        g = zarr.open_group(store, mode="r", zarr_format=3)["forward"]
+    except (KeyError, FileNotFoundError):
+        return {}
+    return {name: dict(sub.attrs.get("ceiling") or {}) for name, sub in g.groups() if sub.attrs.get("complete")}

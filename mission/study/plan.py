@@ -136,8 +136,9 @@ def _geometry(key: str, fspec: CampaignSpec, plan, needs_peak: bool) -> Geometry
         from mission.campaign.planner import reference_peak
 
         peak = reference_peak(plan)
+    blocks_s = tuple(float(b.n_time * plan.time_step) for b in plan.blocks)
     return Geometry(key, fspec, plan.n_blocks, n_phase, fspec.inversion.lmax, plan.time_step, plan.rest.step,
-                    plan.f0_hz, abs(math.sin(tilt) * math.cos(az)) < 1e-9, peak)
+                    plan.f0_hz, abs(math.sin(tilt) * math.cos(az)) < 1e-9, peak, sum(blocks_s), blocks_s)
 
 
 def plan_study(study: StudySpec) -> StudyPlan:

@@ -19,19 +19,10 @@ to the point's own chunk of the store (:func:`mission.study.store._write_maps`).
 """
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
-from .forward import ForwardProduct, load_forward
+from .forward import ForwardProduct, load_forward, truth_of
 from .store import _write_maps
-
-@functools.lru_cache(maxsize=4)
-def _truth(catalog: str, min_population: int, lmax: int) -> np.ndarray:
-    from workers.blocks import cached_catalog
-    from workers.inversion import truth_alm
-
-    return truth_alm(cached_catalog(catalog, min_population), lmax)
 
 
 def stacked_noise(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussian", dof=None) -> np.ndarray:
@@ -77,7 +68,7 @@ def point_task(store: str, p: dict, fwd) -> tuple[int, dict]:
     fp = fwd if isinstance(fwd, ForwardProduct) else load_forward(store, fwd)
     result, signal, count = solve_point(fp, p["sigma"], p["seed"], p["kind"], p["dof"],
                                         known_noise=p["noise_scale"] == "known")
-    m = point_metrics(result, _truth(fp.catalog, fp.min_population, fp.lmax), signal=signal, row_weight=count,
+    m = point_metrics(result, truth_of(fp.catalog, fp.min_population, fp.lmax), signal=signal, row_weight=count,
                       sigma=p["sigma"], modes=fp.modes, top_n=p["top_n"], radius=p["radius"], mirror=fp.mirror,
                       significance=p["significance"], n_lat=p["grid_lat"])
     if p["map_lat"]:

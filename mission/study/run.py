@@ -76,6 +76,9 @@ def _submit_forward(client, plan: StudyPlan, key: str, store: str | None, token:
     cplan = plan.campaign_plan(key)
     geom = plan.geometries[key]
     info = forward_info(cplan, geom)
+    m = plan.study.metrics
+    info["metrics"] = {"top_n": m.top_n, "significance": m.peak_significance, "grid_lat": m.grid_lat,
+                       "radius": math.radians(m.match_radius) if m.match_radius is not None else None}
     rest = info["rest"]
     parts = []
     for b in cplan.blocks:

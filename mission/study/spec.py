@@ -16,6 +16,7 @@ axis                sets                                          values
 ``eirp_per_person`` ``noise.eirp_per_person`` (clears eirp_total) [W per unit source power]
 ``eirp_total``      ``noise.eirp_total`` (clears eirp_per_person) [W]
 ``tilt``            ``target.planet.tilt``                        [deg]
+``lmax``            ``inversion.lmax``                            integers (the map's band limit)
 ``emission``        ``emission.model``                            horizon | gaussian | delta
 ``seed``            ``seed`` (noise replicates)                   integers
 =================== ============================================ =========================
@@ -44,10 +45,13 @@ from mission.campaign.spec import (Q, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSp
                    ObserverSpec, PlanetSpec, TargetSpec, TelescopeSpec, _Model)
 
 #: axis names in grid order (``replicate``, from ``seed``, is always the last dimension)
-AXES = ("telescope", "target", "distance", "nights", "eirp_per_person", "eirp_total", "tilt", "emission", "seed")
+AXES = ("telescope", "target", "distance", "nights", "eirp_per_person", "eirp_total", "tilt", "lmax", "emission",
+        "seed")
 #: units of the numeric axes (stored as the ``units`` attribute of the study store's coordinates)
 AXIS_UNITS = {"telescope": "1", "target": "1", "distance": "pc", "nights": "1", "eirp_per_person": "W",
-              "eirp_total": "W", "tilt": "deg", "emission": "1", "seed": "1"}
+              "eirp_total": "W", "tilt": "deg", "lmax": "1", "emission": "1", "seed": "1"}
+#: numeric axes whose values may be given with units (the unit of the first string is kept for printing)
+QUANTITY_AXES = ("distance", "eirp_per_person", "eirp_total", "tilt")
 #: largest grid a study may have (plannable in memory; see mission.study.run for execution)
 MAX_POINTS = 100_000
 
@@ -85,6 +89,8 @@ def _apply(data: dict, axis: str, value) -> dict:
         data["noise"][axis], data["noise"][other] = value, None
     elif axis == "tilt":
         data["target"]["planet"]["tilt"] = value
+    elif axis == "lmax":
+        data["inversion"]["lmax"] = value
     elif axis == "emission":
         data["emission"]["model"] = value
     elif axis in ("seed", "replicate"):
@@ -114,8 +120,35 @@ class StudyAxes(_Model):
     eirp_total: list[Q("W", "total EIRP of all transmitters", gt=0)] | None = _axis(
         "noise.eirp_total values (needs base.noise.kind 'link_budget'); exclusive with eirp_per_person")
     tilt: list[Q("deg", "axis polar angle θ", ge=0, le=180)] | None = _axis("target.planet.tilt values")
+    lmax: list[Annotated[int, Field(ge=1, le=60)]] | None = _axis(
+        "inversion.lmax values: the band limit sets the noise-free quality ceiling as well as the noise per mode")
     emission: list[Literal["horizon", "gaussian", "delta"]] | None = _axis("emission.model values")
     seed: list[_Seed] | None = _axis("noise seeds (replicates); or use the study's 'replicates'")
+    units: dict[Literal["distance", "eirp_per_person", "eirp_total", "tilt"], str] = Field(
+        default_factory=dict, description="units the report prints each quantity axis in (default: the unit of the "
+                                          "axis's first value when given as a string, e.g. '10 lyr' -> lyr; otherwise "
+                                          "the axis unit pc, W or deg)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _remember_units(cls, data):
+        """Keep the unit the spec wrote (``"10 lyr"`` → ``lyr``) so the report prints values in it."""
+        if not isinstance(data, dict):
+            return data
+        units = dict(data.get("units") or {})
+        for name in QUANTITY_AXES:
+            vals = data.get(name)
+            if name in units or not isinstance(vals, list) or not vals or not isinstance(vals[0], str):
+                continue
+            try:
+                import astropy.units as u
+
+                q = u.Quantity(vals[0].strip())
+                if q.unit != u.dimensionless_unscaled:
+                    units[name] = q.unit.to_string()
+            except (TypeError, ValueError):
+                pass  # the field validator reports the bad value
+        return {**data, "units": units} if units else data
 
     @model_validator(mode="after")
     def _exclusive_and_unique(self):
@@ -131,8 +164,25 @@ class StudyAxes(_Model):
             dup = sorted({x for x in labels if labels.count(x) > 1}, key=str)
             if dup:
                 errors.append(((name,), f"duplicate values {dup!r}; list each value once"))
+        for name, unit in self.units.items():
+            try:
+                import astropy.units as u
+
+                u.Unit(AXIS_UNITS[name]).to(u.Unit(unit))
+            except (TypeError, ValueError, u.UnitConversionError):
+                errors.append((("units", name), f"{unit!r} is not a unit of {AXIS_UNITS[name]}"))
         _raise(errors, "StudyAxes")
         return self
+
+    def display(self, name: str) -> tuple[str, float]:
+        """(unit, factor) to print values of axis ``name``: printed = stored × factor."""
+        base = AXIS_UNITS.get(name, "1")
+        unit = self.units.get(name, base)
+        if unit == base:
+            return base, 1.0
+        import astropy.units as u
+
+        return unit, float(u.Unit(base).to(u.Unit(unit)))
 
 
 class MetricsSpec(_Model):
@@ -258,23 +308,46 @@ class StudySpec(_Model):
         return hashlib.sha256(canon.encode()).hexdigest()
 
 
-def example_study() -> StudySpec:
+def example_study(observer: str = "distant") -> StudySpec:
     """A small study that runs in a few minutes on a laptop (two workers).
 
-    Three telescopes of increasing SEFD × two distances × three night counts × three EIRPs ×
-    two noise replicates (108 campaigns) of the paper's cities seen by a distant observer
-    (tilt 20°, so the north–south ambiguity is lifted), l ≤ 8. Points differing only in
-    telescope, EIRP or seed share one noise-free forward product: 3 forward products.
+    ``"distant"`` (SEFD only, continuous tracking): three telescopes of increasing SEFD × two
+    distances × three night counts × three EIRPs × two noise replicates (108 campaigns) of the
+    paper's cities seen by a distant observer (tilt 20°, so the north–south ambiguity is
+    lifted), l ≤ 8. A "night" is one 24-h block of continuous observation: the telescope
+    enters only through its SEFD, with no site, horizon or elevation limit. Points differing
+    only in telescope, EIRP or seed share one noise-free forward product: 3 forward products.
+
+    ``"ground"``: the same Earth twin around Ross 128 (the catalogue target at 11 ly, Dec
+    +0.8°, visible from both hemispheres), observed by SKA1-Mid, FAST and GBT *at their sites*:
+    each night is the window while the target is above the telescope's elevation limit, with
+    the barycentric and orbital drifts of a real campaign. Three telescopes × three night
+    counts × three EIRPs × two replicates (54 campaigns); the site sets the windows, so each
+    telescope × nights is its own forward product (9).
     """
+    if observer == "ground":
+        base = CampaignSpec(
+            name="ross128-earth-twin",
+            target=TargetSpec(name="Ross 128 b", orbit="catalog", planet=PlanetSpec(tilt=20.0)),
+            emission=EmissionSpec(model="horizon"), observer=ObserverSpec(kind="ground", telescope="SKA1-Mid"),
+            observation=ObservationSpec(start="2027-03-01T00:00:00", nights=1, time_step=SIDEREAL_DAY_H * 3600 / 240,
+                                        channels=96, span=1.8e-6, f0=1.42),
+            noise=NoiseSpec(kind="link_budget", eirp_per_person=1e4), seed=1, inversion=InversionSpec(lmax=8))
+        return StudySpec(name="ground-telescope-trade", base=base,
+                         axes=StudyAxes(telescope=["SKA1-Mid", "FAST", "GBT"], nights=[1, 3, 9],
+                                        eirp_per_person=["300 W", "3000 W", "30000 W"]),
+                         replicates=2)
+    if observer != "distant":
+        raise ValueError(f"observer: must be 'distant' or 'ground', got {observer!r}")
     base = CampaignSpec(
         name="earth-twin", target=TargetSpec(orbit="none", distance=5.0, planet=PlanetSpec(tilt=20.0)),
         emission=EmissionSpec(model="horizon"),
         observer=ObserverSpec(kind="distant", telescope="SKA1-Mid"),
         observation=ObservationSpec(nights=1, time_step=SIDEREAL_DAY_H * 3600 / 240, channels=96, span=1.8e-6, f0=1.42),
         noise=NoiseSpec(kind="link_budget", eirp_per_person=1e4), seed=1, inversion=InversionSpec(lmax=8))
-    return StudySpec(name="telescope-trade", base=base,
-                     axes=StudyAxes(telescope=["SKA1-Mid", "MeerKAT", "GBT"], distance=[5.0, 10.0], nights=[1, 3, 9],
-                                    eirp_per_person=[1e2, 1e3, 1e4]),
+    return StudySpec(name="telescope-trade-sefd-only", base=base,
+                     axes=StudyAxes(telescope=["SKA1-Mid", "MeerKAT", "GBT"], distance=["5 lyr", "10 lyr"],
+                                    nights=[1, 3, 9], eirp_per_person=["100 W", "1000 W", "10000 W"]),
                      replicates=2)
 
 

@@ -2,7 +2,7 @@
 
 Store (``technomap_product = "study"``), one zarr v3 group
     dims: the swept axes (:meth:`StudySpec.dims`) then ``replicate``;
-    ``done``, ``snr_peak``, ``map_snr``, ``mode_correlation``, ``map_correlation``,
+    ``done``, ``snr_peak``, ``map_snr``, ``map_correlation``,
     ``peaks_recovered``, ``median_sigma``, ``n_constrained`` (dims + replicate),
     ``noise_sigma`` and ``forward_id`` (written with the template),
     ``<metric>_mean``/``<metric>_std``/``n_done`` over replicates (written at the end),
@@ -27,7 +27,7 @@ import numpy as np
 
 from workers.study_metrics import METRICS
 
-from .forward import FORWARD_VERSION
+from .forward import CEILING_METRICS, FORWARD_VERSION, forward_ceilings
 from .plan import StudyPlan, _sefd_jy
 from .spec import AXIS_UNITS, StudySpec, axis_label
 
@@ -65,8 +65,8 @@ def _units(study: StudySpec) -> str:
 METRIC_ATTRS = {
     "snr_peak": ("1", "brightest-pixel SNR of the noise-free stack (max S sqrt(n_k)/sigma)"),
     "map_snr": ("1", "(brightest recovered pixel - map mean) / posterior sigma there"),
-    "mode_correlation": ("1", "mode-space correlation with the catalogue truth over the constrained modes (l >= 1)"),
-    "map_correlation": ("1", "area-weighted map correlation with the truth over the constrained modes"),
+    "map_correlation": ("1", "area-weighted correlation of the recovered map with the truth over the constrained "
+                             "modes, l >= 1 (equal to the mode-space correlation by Parseval)"),
     "peaks_recovered": ("1", "fraction of the top-N true population centres with a significant recovered maximum "
                              "within the match radius (mirror allowed for an equatorial observer)"),
     "median_sigma": (None, "area-weighted median of the posterior sigma map"),
@@ -111,6 +111,14 @@ def study_dataset(plan: StudyPlan):
         data[f"{name}_std"] = (dims[:-1], np.full(shape[:-1], np.nan), {"units": u or f"{unit} sr-1",
                                                                         "long_name": f"replicate sample std of {name}"})
     data["n_done"] = (dims[:-1], np.zeros(shape[:-1], np.int32), {"units": "1", "long_name": "replicates done"})
+    hours = np.full(shape[:-1], np.nan)
+    for p in plan.points:
+        hours[p.index[:-1]] = plan.geometries[p.forward_key].observing_s / 3600.0
+    data["observing_time"] = (dims[:-1], hours, {"units": "h", "long_name": "time on target of the whole campaign "
+                                                                             "(sum of the planned windows)"})
+    for name in CEILING_METRICS:
+        data[f"{name}_ceiling"] = (dims[:-1], np.full(shape[:-1], np.nan), {
+            "units": "1", "long_name": f"noise-free {name}: the most any EIRP, SEFD or distance reaches here"})
     coords = _coords(study)
     if study.outputs.maps:
         n_lat = study.outputs.map_lat
@@ -217,3 +225,9 @@ def summarize_store(store: str) -> None:
         g[f"{name}_mean"][...] = mean
         g[f"{name}_std"][...] = std
     g["n_done"][...] = np.asarray(n, np.int32)
+    ceilings = forward_ceilings(store)
+    keys = json.loads(g.attrs["forward_keys"])
+    fid = np.asarray(g["forward_id"][...])[..., 0]
+    for name in CEILING_METRICS:
+        vals = np.array([ceilings.get(k, {}).get(name, np.nan) for k in keys] + [np.nan])
+        g[f"{name}_ceiling"][...] = vals[np.where(fid >= 0, fid, len(keys))]
