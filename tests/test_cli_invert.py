@@ -47,7 +47,7 @@ def test_invert_recovers_a_known_map(ylm_product, method):
 
 def test_analytic_refuses_tilt_and_points_to_regularized(tmp_path):
     path = tmp_path / "t.zarr"
-    run("simulate", "--out", str(path), "--tilt", "30", *SMALL)
+    run("simulate", "--out", str(path), "--tilt", "30deg", *SMALL)
     r = run("invert", str(path), "--method", "analytic", "--out", str(tmp_path / "m.zarr"), ok=False)
     assert r.exit_code != 0 and "regularized" in r.output and "Traceback" not in r.output
     assert not (tmp_path / "m.zarr").exists()
@@ -66,7 +66,7 @@ def test_lmax_beyond_resolution_and_non_products(ylm_product, tmp_path):
 
 def test_tilted_product_reports_the_zonal_null_space(tmp_path):
     path = tmp_path / "t.zarr"
-    run("simulate", "--out", str(path), "--tilt", "30", "--sources", "ylm:0,0,re,1+2,1,re,0.3", "--model", "delta",
+    run("simulate", "--out", str(path), "--tilt", "30deg", "--sources", "ylm:0,0,re,1+2,1,re,0.3", "--model", "delta",
         *SMALL)
     run("invert", str(path), "--lmax", "4", "--out", str(tmp_path / "m.zarr"), "--grid", "19x36")
     ds = xr.open_zarr(tmp_path / "m.zarr", consolidated=False)

@@ -76,7 +76,7 @@ def test_fil_round_trip_exact(tmp_path, order):
     assert set(hdr) <= set(SIGPROC_KEYWORDS) and "nfpc" not in hdr  # standard keywords only
     assert (hdr["foff"] < 0) == (order == "descending") and hdr["nbits"] == 32
     r = run("import", tmp_path / "p.fil", "--out", tmp_path / "back.zarr", "--f0", "1.42GHz",
-            "--rotation-period", "24.84h", "--phase-origin", "60310.25")
+            "--rotation-period", "24.84h", "--phase-origin", "60310.25 MJD")
     assert r.exit_code == 0, r.output
     back = open_product(tmp_path / "back.zarr")
     np.testing.assert_array_equal(back["power"].values, power)
@@ -102,7 +102,7 @@ def test_missing_observation_values_are_required(tmp_path, drop, option):
     r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "p.h5")
     assert r.exit_code == 2 and option in r.output and "Traceback" not in r.output
     assert not (tmp_path / "p.h5").exists()
-    value = {"--tstart": "60310.25", "--source-name": "X", "--ra": "10", "--dec": "-5", "--f0": "1.42GHz"}[option]
+    value = {"--tstart": "60310.25 MJD", "--source-name": "X", "--ra": "10deg", "--dec": "-5deg", "--f0": "1.42GHz"}[option]
     r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "p.h5", option, value)
     assert r.exit_code == 0, r.output
 
@@ -117,7 +117,7 @@ def test_unknown_telescope_gets_id_zero_with_note(tmp_path):
 
 def test_split_into_power_of_two_files(tmp_path):
     make_product(tmp_path / "p.zarr", n_t=100)
-    r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "s.h5", "--split-seconds", "2000")
+    r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "s.h5", "--split-seconds", "2000s")
     assert r.exit_code == 0, r.output
     # 2000 s / 60 s = 33.3 spectra → 32 per file, 3 files, 4 spectra left over
     names = sorted(n for n in os.listdir(tmp_path) if n.endswith(".h5"))

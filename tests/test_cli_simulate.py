@@ -46,9 +46,9 @@ def test_simulate_ylm_and_csv_sources(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--tilt", "200"], "--tilt"),
+    (["--tilt", "200deg"], "--tilt"), (["--tilt", "20"], "--tilt"),
     (["--line-width", "-1"], "--line-width"),
-    (["--beam-width", "-2"], "--beam-width"),
+    (["--beam-width", "-2deg"], "--beam-width"),
     (["--channels", "1"], "--channels"),
     (["--radius", "5 s"], "--radius"),
     (["--sources", "ylm:2,5"], "sources"),
@@ -75,7 +75,7 @@ def test_bad_csv(tmp_path, content, needle):
 
 def test_help_states_units():
     r = run("simulate", "--help")
-    for unit in ("[deg]", "fractional", "Hz"):
+    for unit in ("angle units", "fractional", "Hz"):
         assert unit in r.output
 
 

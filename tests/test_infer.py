@@ -220,7 +220,7 @@ def run(*args, ok=True):
     return r
 
 
-SIM = ["--sources", "cities", "--tilt", "25", "--channels", "64", "--span", "2.2e-6", "--period", "20h",
+SIM = ["--sources", "cities", "--tilt", "25deg", "--channels", "64", "--span", "2.2e-6", "--period", "20h",
        "--snr", "15", "--seed", "4"]
 
 

@@ -25,22 +25,17 @@ SIDEREAL_DAY_H = 23.9344696
 def _to_unit(unit: str):
     def convert(value: Any) -> Any:
         if isinstance(value, str):
-            import astropy.units as u
+            from workers.units import to_value
 
             text = value.strip()
             try:
                 return float(text)
             except ValueError:
                 pass
-            try:
-                q = u.Quantity(text)
-            except (TypeError, ValueError):
-                raise ValueError(f"{value!r} is not a quantity (e.g. '1 {unit}')") from None
-            try:
-                return float(q.to_value(unit))
-            except u.UnitConversionError:
-                raise ValueError(f"{value!r} has units of {q.unit.physical_type}, expected "
-                                 f"{u.Unit(unit).physical_type} ({unit})") from None
+            try:  # astropy, with "ly" as an alias of "lyr" (workers.units)
+                return to_value(text, unit)
+            except ValueError as exc:
+                raise ValueError(f"{exc} (e.g. '1 {unit}')") from None
         if isinstance(value, bool):
             raise ValueError("expected a number or a quantity string")
         return value

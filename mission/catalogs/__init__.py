@@ -121,7 +121,9 @@ def _to_value(key: str, value: Any, unit: u.UnitBase) -> float:
         if isinstance(value, u.Quantity):
             x = value.to_value(unit)
         elif isinstance(value, str):
-            q = u.Quantity(value)
+            from workers.units import parse_quantity  # "ly" is an alias of "lyr"
+
+            q = parse_quantity(value)
             x = q.value if q.unit == u.dimensionless_unscaled else q.to_value(unit)
         else:
             x = float(value)

@@ -16,42 +16,10 @@ from mission.catalogs import Telescope, UnknownNameError, get_telescope, targets
 from mission.catalogs import telescopes as catalog_telescopes
 from workers import linkbudget as lb
 
-
-class QuantityType(click.ParamType):
-    """A click parameter parsed by ``astropy.units.Quantity`` and converted to ``unit``.
-
-    The value must carry units convertible to ``unit`` (a bare number is rejected) and be
-    finite and strictly positive.
-    """
-
-    def __init__(self, unit: u.UnitBase, kind: str, example: str):
-        self.unit = u.Unit(unit)
-        self.kind = kind
-        self.example = example
-        self.name = kind.upper().replace(" ", "_")
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, u.Quantity):
-            q = value
-        else:
-            try:
-                q = u.Quantity(str(value).strip())
-            except (TypeError, ValueError):
-                self.fail(f"expected a {self.kind} with units, e.g. {self.example}, got {value!r}", param, ctx)
-        try:
-            q = q.to(self.unit)
-        except u.UnitsError:
-            got = "no units" if q.unit == u.dimensionless_unscaled else f"units of {q.unit.physical_type}"
-            self.fail(f"expected a {self.kind} (e.g. {self.example}), got {value!r} with {got}", param, ctx)
-        if q.isscalar is False:
-            self.fail(f"expected a single {self.kind}, got {value!r}", param, ctx)
-        if not (math.isfinite(q.value) and q.value > 0):
-            self.fail(f"must be a positive finite {self.kind}, got {value!r}", param, ctx)
-        return q
-
+from .params import QuantityType
 
 POWER = QuantityType(u.W, "power", "1e10W")
-LENGTH = QuantityType(u.m, "distance", "10lyr or 3pc")
+LENGTH = QuantityType(u.m, "distance", "10ly or 3pc")
 FLUXDENSITY = QuantityType(u.Jy, "flux density", "1.7Jy")
 TIME = QuantityType(u.s, "time", "300s")
 FREQ = QuantityType(u.Hz, "frequency", "10Hz")

@@ -17,11 +17,13 @@ import os
 
 import click
 
-from .params import QuantityType, friendly_errors
+from .params import AZIMUTH, DEC, RA, TILT, MJDType, QuantityType, friendly_errors
+
+_F0 = QuantityType("Hz", "frequency", "1.42GHz")
 
 #: product attribute → (header quantity, CLI option) of the observation metadata
-_OBS_FIELDS = {"obs_start_mjd": ("tstart", "--tstart MJD"), "source_name": ("source_name", "--source-name"),
-               "ra_deg": ("src_raj", "--ra DEG"), "dec_deg": ("src_dej", "--dec DEG")}
+_OBS_FIELDS = {"obs_start_mjd": ("tstart", "--tstart '60310.25 MJD'"), "source_name": ("source_name", "--source-name"),
+               "ra_deg": ("src_raj", "--ra 150.5deg"), "dec_deg": ("src_dej", "--dec -12.5deg")}
 
 
 def _note(msg):
@@ -69,20 +71,24 @@ def _pointing(telescope, ra_deg, dec_deg, tstart_mjd):
                    "named OUT_0000.h5, OUT_0001.h5, ...")
 @click.option("--format", "fmt", type=click.Choice(["fbh5", "fil"]),
               help="File format; default from the --out suffix (.h5/.hdf5 → fbh5, .fil → fil).")
-@click.option("--f0", type=QuantityType("Hz"), help="Rest frequency, e.g. 1.42GHz (default: the product's f0_hz).")
+@click.option("--f0", type=_F0, help="Rest frequency, e.g. 1.42GHz (default: the product's f0_hz).")
 @click.option("--order", type=click.Choice(["descending", "ascending"]), default="descending",
               show_default=True, help="Channel order: descending (foff < 0, the usual filterbank order) or ascending.")
 @click.option("--compression", type=click.Choice(["none", "bitshuffle"]), default="none", show_default=True,
               help="FBH5 compression (bitshuffle needs `pip install hdf5plugin`).")
 @click.option("--variable", type=click.Choice(["power", "signal"]), default="power", show_default=True,
               help="Which product variable to export (signal = noise-free, when present).")
-@click.option("--tstart", type=float, help="MJD (UTC) of the first bin's start, if the product has no obs_start_mjd.")
+@click.option("--tstart", type=MJDType(),
+              help="Start of the first bin, as an MJD (UTC) with its tag ('60310.25 MJD') or an ISO time, "
+                   "if the product has no obs_start_mjd.")
 @click.option("--source-name", help="Target name, if the product has no source_name.")
-@click.option("--ra", type=click.FloatRange(0, 360), help="Target RA J2000 [deg], if the product has no ra_deg.")
-@click.option("--dec", type=click.FloatRange(-90, 90), help="Target Dec J2000 [deg], if the product has no dec_deg.")
+@click.option("--ra", type=RA, help="Target RA J2000 with angle units (150.5deg, 10.03hourangle), "
+                                    "if the product has no ra_deg.")
+@click.option("--dec", type=DEC, help="Target Dec J2000 with angle units (-12.5deg), if the product has no dec_deg.")
 @click.option("--telescope", help="Telescope name (sigproc telescope_id), if the product has no telescope.")
-@click.option("--split-seconds", type=click.FloatRange(0, min_open=True),
-              help="Split into files of at most this duration [s] (power-of-two spectra each, for turboSETI).")
+@click.option("--split-seconds", type=QuantityType("s", "time", "600s"),
+              help="Split into files of at most this duration, with time units (e.g. 600s or 10min; "
+                   "power-of-two spectra each, for turboSETI).")
 @click.option("--split", "split_n", type=click.IntRange(1),
               help="Split into files of N spectra each (N a power of two).")
 @friendly_errors
@@ -124,8 +130,8 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
         raise click.UsageError("f0: the product has no 'f0_hz' attribute; pass --f0 (e.g. 1.42GHz)")
     tstart_mjd = float(_resolve(a, "obs_start_mjd", tstart))
     name = str(_resolve(a, "source_name", source_name))
-    ra_deg = float(_resolve(a, "ra_deg", ra))
-    dec_deg = float(_resolve(a, "dec_deg", dec))
+    ra_deg = float(_resolve(a, "ra_deg", None if ra is None else ra.to_value("deg")))
+    dec_deg = float(_resolve(a, "dec_deg", None if dec is None else dec.to_value("deg")))
     scope = telescope if telescope is not None else a.get("telescope")
     tid, known = fb.telescope_id(scope)
     if not known:
@@ -148,7 +154,7 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
     if split_seconds is None and split_n is None:
         pieces = [(0, times.n, out)]
     else:
-        per = split_n if split_n is not None else fb.power_of_two_floor(split_seconds / times.step)
+        per = split_n if split_n is not None else fb.power_of_two_floor(split_seconds.to_value("s") / times.step)
         bounds = fb.split_bounds(times.n, per)
         stem, ext = os.path.splitext(out)
         ext = ext or (".h5" if fmt == "fbh5" else ".fil")
@@ -178,16 +184,17 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
 @click.command("import")
 @click.argument("file", type=click.Path())
 @click.option("--out", required=True, type=click.Path(), help="Output zarr v3 spectrogram product.")
-@click.option("--f0", type=QuantityType("Hz"),
+@click.option("--f0", type=_F0,
               help="Reference frequency (default: the file's technomap f0, else the band centre).")
-@click.option("--rotation-period", type=QuantityType("h"), default="23.9344696h", show_default=True,
+@click.option("--rotation-period", type=QuantityType("h", "time", "24.84h"), default="23.9344696h", show_default=True,
               help="Sidereal rotation period of the observed planet.")
-@click.option("--radius", type=QuantityType("km"), default="6371km", show_default=True, help="Planet radius.")
-@click.option("--tilt", type=click.FloatRange(0, 180), default=0.0, show_default=True,
-              help="Axis polar angle θ [deg].")
-@click.option("--azimuth", type=float, default=0.0, show_default=True, help="Axis azimuth φ [deg].")
-@click.option("--phase-origin", type=float,
-              help="MJD at which the prime meridian faced the observer (sets the time axis); "
+@click.option("--radius", type=QuantityType("km", "length", "6371km"), default="6371km", show_default=True, help="Planet radius.")
+@click.option("--tilt", type=TILT, default="0deg", show_default=True,
+              help="Axis polar angle θ with angle units (e.g. 20deg); range [0, 180] deg.")
+@click.option("--azimuth", type=AZIMUTH, default="0deg", show_default=True,
+              help="Axis azimuth φ with angle units; range [-360, 360] deg.")
+@click.option("--phase-origin", type=MJDType(),
+              help="MJD (UTC, e.g. '60310.25 MJD') or ISO time at which the prime meridian faced the observer (sets the time axis); "
                    "default: the file's technomap value, else the file start (t = 0).")
 @friendly_errors
 def import_(file, out, f0, rotation_period, radius, tilt, azimuth, phase_origin):
@@ -224,7 +231,7 @@ def import_(file, out, f0, rotation_period, radius, tilt, azimuth, phase_origin)
         t0 = 0.0
         _note("time axis starts at 0 s (file start); pass --phase-origin MJD to align it with the rotation")
     power, times, freqs, f0_used = fb.spectrogram_from_file(header, data, f0_hz, time_start_s=t0, extra=extra)
-    planet = Planet(radius.to_value("m"), rotation_period.to_value("s"), math.radians(tilt), math.radians(azimuth))
+    planet = Planet(radius.to_value("m"), rotation_period.to_value("s"), tilt.to_value("rad"), azimuth.to_value("rad"))
     obs = {"f0_hz": f0_used, "import_format": kind, "import_file": os.path.basename(file)}
     if "tstart" in header:
         obs["obs_start_mjd"] = header["tstart"]
@@ -252,7 +259,7 @@ def import_(file, out, f0, rotation_period, radius, tilt, azimuth, phase_origin)
 @click.command()
 @click.argument("spectrogram", type=click.Path())
 @click.option("--out", required=True, type=click.Path(), help="Output CSV, one row per limb crossing.")
-@click.option("--f0", type=QuantityType("Hz"), help="Rest frequency for the Hz columns (default: the product's f0_hz).")
+@click.option("--f0", type=_F0, help="Rest frequency for the Hz columns (default: the product's f0_hz).")
 @friendly_errors
 def truth(spectrogram, out, f0):
     """List every limb crossing of every transmitter in SPECTROGRAM's truth group (CSV).

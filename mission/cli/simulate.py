@@ -1,13 +1,11 @@
 """``technomap simulate``: one spectrogram of a rotating planet's transmitters."""
 from __future__ import annotations
 
-import math
-
 import click
 
-from .params import QuantityType, friendly_errors
+from .params import AZIMUTH, TILT, QuantityType, check_band, friendly_errors
 
-_DEG = click.FloatRange(0.0, 180.0)
+_BEAM = QuantityType("deg", "angle", "2.9deg", lo=0, hi=90)
 
 
 @click.command()
@@ -20,11 +18,13 @@ _DEG = click.FloatRange(0.0, 180.0)
               help="City threshold (people); power = population.")
 @click.option("--model", type=click.Choice(["horizon", "gaussian", "delta"]), default="horizon",
               show_default=True, help="Emission model (horizon = physically honest default).")
-@click.option("--tilt", default=0.0, show_default=True, type=_DEG,
-              help="Axis polar angle θ [deg], 0 = perpendicular to the line of sight; range [0, 180].")
-@click.option("--azimuth", default=0.0, show_default=True, type=float, help="Axis azimuth φ [deg].")
-@click.option("--beam-width", default=2.9, show_default=True, type=click.FloatRange(0, 90, min_open=True),
-              help="Vertical beam width γ [deg], range (0, 90].")
+@click.option("--tilt", default="0deg", show_default=True, type=TILT,
+              help="Axis polar angle θ with angle units (e.g. 20deg), 0 = perpendicular to the line of "
+                   "sight; range [0, 180] deg.")
+@click.option("--azimuth", default="0deg", show_default=True, type=AZIMUTH,
+              help="Axis azimuth φ with angle units (e.g. 0deg); range [-360, 360] deg.")
+@click.option("--beam-width", default="2.9deg", show_default=True, type=_BEAM,
+              help="Vertical beam width γ with angle units; range (0, 90] deg.")
 @click.option("--beam-profile", type=click.Choice(["box", "gaussian"]), default="box", show_default=True,
               help="Horizon beam: box in elevation, or Gaussian truncated at the horizon.")
 @click.option("--line-width", default=0.0, show_default=True, type=click.FloatRange(0.0),
@@ -36,21 +36,23 @@ _DEG = click.FloatRange(0.0, 180.0)
 @click.option("--channels", default=600, show_default=True, type=click.IntRange(2),
               help="Frequency channels (>= 2).")
 @click.option("--span", default=2e-6, show_default=True, type=click.FloatRange(0, min_open=True),
-              help="Half-span of the band as a fractional offset (band = ±span).")
-@click.option("--f0", type=QuantityType("Hz"), help="Rest frequency (e.g. 1.42GHz); enables --channel-width.")
-@click.option("--channel-width", type=QuantityType("Hz"),
+              help="Half-span of the band as a fractional offset Δf/f0 (band = ±span); must be < 1.")
+@click.option("--f0", type=QuantityType("Hz", "frequency", "1.42GHz"),
+              help="Rest frequency with units (e.g. 1.42GHz); enables --channel-width.")
+@click.option("--channel-width", type=QuantityType("Hz", "frequency", "10Hz"),
               help="Channel width in Hz (needs --f0); overrides --span.")
-@click.option("--radius", type=QuantityType("km"), default="6371km", show_default=True, help="Planet radius.")
-@click.option("--period", type=QuantityType("h"), default="23.9344696h", show_default=True,
+@click.option("--radius", type=QuantityType("km", "length", "6371km"), default="6371km", show_default=True, help="Planet radius.")
+@click.option("--period", type=QuantityType("h", "time", "23.93h"), default="23.9344696h", show_default=True,
               help="Sidereal rotation period.")
 @click.option("--snr", type=click.FloatRange(0, min_open=True),
               help="Add noise so the brightest pixel has this SNR (paper convention).")
 @click.option("--telescope", help="Add link-budget noise for this catalogue telescope (see `technomap telescopes`).")
-@click.option("--sefd", type=QuantityType("Jy"), help="Link-budget noise with an explicit SEFD instead of --telescope.")
-@click.option("--distance", type=QuantityType("lyr"), help="Distance to the planet (link budget), e.g. 10lyr.")
-@click.option("--eirp-per-person", type=QuantityType("W"), help="EIRP per unit source power (link budget), e.g. 1W.")
-@click.option("--eirp-total", type=QuantityType("W"), help="Total EIRP of all transmitters (alternative scale).")
-@click.option("--dnu", type=QuantityType("Hz"), help="Channel width for the link budget (default from --f0 and the grid).")
+@click.option("--sefd", type=QuantityType("Jy", "flux density", "1.7Jy"), help="Link-budget noise with an explicit SEFD instead of --telescope.")
+@click.option("--distance", type=QuantityType("lyr", "distance", "10ly"),
+              help="Distance to the planet (link budget) with units, e.g. 10ly or 3pc.")
+@click.option("--eirp-per-person", type=QuantityType("W", "power", "1W"), help="EIRP per unit source power (link budget), e.g. 1W.")
+@click.option("--eirp-total", type=QuantityType("W", "power", "1e12W"), help="Total EIRP of all transmitters (alternative scale).")
+@click.option("--dnu", type=QuantityType("Hz", "frequency", "10Hz"), help="Channel width for the link budget (default from --f0 and the grid).")
 @click.option("--npol", default=1, show_default=True, type=click.IntRange(1, 2), help="Polarisations summed.")
 @click.option("--noise", "noise_kind", type=click.Choice(["gaussian", "chi2"]), default="gaussian", show_default=True)
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Noise seed (>= 0).")
@@ -72,8 +74,8 @@ def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam
     from workers.simulate import simulate_product
     from workers.transmitters import catalog_from_spec
 
-    planet = Planet(radius.to_value("m"), period.to_value("s"), math.radians(tilt), math.radians(azimuth))
-    kw = {"beam_width": math.radians(beam_width), "line_sigma": line_width}
+    planet = Planet(radius.to_value("m"), period.to_value("s"), tilt.to_value("rad"), azimuth.to_value("rad"))
+    kw = {"beam_width": beam_width.to_value("rad"), "line_sigma": line_width}
     if model == "horizon":
         kw["profile"] = beam_profile
     emission = make_model(model, **kw)
@@ -85,6 +87,7 @@ def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam
         freqs = FrequencyGrid(-channels * step / 2, step, channels)
     else:
         freqs = FrequencyGrid.symmetric(span, channels)
+    check_band(freqs, planet.doppler_span, note=lambda m: click.echo(f"note: {m}", err=True))
     tx = catalog_from_spec(sources, min_population)
     from mission.cli.noise_options import make_noise
 
