@@ -17,7 +17,9 @@ import math
 import numpy as np
 import xarray as xr
 
+from . import cf
 from .harmonics import lm_arrays
+from .units import parse_unit, unit_string
 
 CONVENTIONS = ("Y_lm as paper Eq. 11 with the Condon-Shortley phase (= scipy.special.sph_harm_y(l, m, "
                "pi/2 - lat, lon)); map = sum a_lm Y_lm in power units per steradian; a_{l,-m} = "
@@ -58,24 +60,32 @@ def map_dataset(result, *, n_lat: int = 181, n_lon: int = 360, freqs=None, tilt:
         s2 = np.where(np.isfinite(result.alm_sigma), result.alm_sigma, 0.0) ** 2
         lam = legendre_rings(lmax, lat_r)  # |Y_lm| depends on latitude only
         sigma = np.broadcast_to(np.sqrt((s2[:, None] * lam ** 2).sum(0))[:, None], (n_lat, n_lon)).copy()
-    alm_units = f"{power_unit} sr-1"
+    pu = parse_unit(power_unit)  # astropy units throughout (workers.units: "population" is a def_unit)
+    alm_units, ps_units = unit_string(pu / parse_unit("sr")), unit_string(pu ** 2)
     harm = np.asarray(result.harmonics)
     ps_freq = freqs.centers if freqs is not None else np.arange(result.power_spectrum.shape[1], dtype=float)
     ds = xr.Dataset(
-        {"alm": (("l", "m"), _lm_grid(result.alm, lmax, np.nan + 0j, complex), {"units": alm_units}),
-         "alm_sigma": (("l", "m"), _lm_grid(result.alm_sigma, lmax), {"units": alm_units}),
+        {"alm": (("l", "m"), _lm_grid(result.alm, lmax, np.nan + 0j, complex),
+                 {"units": alm_units, "long_name": "spherical-harmonic coefficient a_lm (paper Eq. 11)"}),
+         "alm_sigma": (("l", "m"), _lm_grid(result.alm_sigma, lmax),
+                       {"units": alm_units, "long_name": "1-sigma uncertainty of a_lm"}),
          "constrained": (("l", "m"), _lm_grid(result.constrained.astype(np.int8), lmax, -1, np.int8),
                          {"units": "1", "long_name": "1 constrained, 0 null space, -1 |m| > l"}),
-         "intensity": (("lat", "lon"), the_map, {"units": alm_units}),
-         "intensity_sigma": (("lat", "lon"), sigma, {"units": alm_units}),
+         "intensity": (("lat", "lon"), the_map,
+                       {"units": alm_units, "long_name": f"transmitter intensity map (sum of a_lm Y_lm, l <= {lmax})"}),
+         "intensity_sigma": (("lat", "lon"), sigma,
+                             {"units": alm_units, "long_name": "1-sigma uncertainty of the intensity map",
+                              "comment": "in null-space directions the posterior sigma is the prior's "
+                                         "(prior-dominated): see the null_space attribute"}),
          "power_spectrum": (("harmonic", "frequency"), np.asarray(result.power_spectrum, float),
-                            {"units": f"({power_unit})2", "long_name": "|P~(m Omega, df)|^2"})},
-        coords={"l": ("l", np.arange(lmax + 1), {"units": "1"}),
-                "m": ("m", np.arange(-lmax, lmax + 1), {"units": "1"}),
-                "lat": ("lat", lat, {"units": "deg"}), "lon": ("lon", lon, {"units": "deg"}),
+                            {"units": ps_units, "long_name": "|P~(m Omega, df)|^2 (paper Fig. 5)"})},
+        coords={"l": ("l", np.arange(lmax + 1), {"units": "1", "long_name": "spherical-harmonic degree l"}),
+                "m": ("m", np.arange(-lmax, lmax + 1), {"units": "1", "long_name": "spherical-harmonic order m"}),
+                "lat": ("lat", lat, dict(cf.LAT)), "lon": ("lon", lon, dict(cf.LON)),
                 "harmonic": ("harmonic", harm, {"units": "1", "long_name": "m (multiple of the rotation rate)"}),
-                "frequency": ("frequency", ps_freq, {"units": "1"})},
-        attrs={"technomap_product": "map", "product_version": 1, "method": result.method, "lmax": lmax,
+                "frequency": ("frequency", ps_freq, {"units": "1", "long_name": "fractional frequency offset df/f0"})},
+        attrs={**cf.global_attrs(f"technomap {result.method} map of transmitter intensity, l <= {lmax}"),
+               "technomap_product": "map", "product_version": 1, "method": result.method, "lmax": lmax,
                "regularization": float(result.regularization), "regularization_name": result.regularization_name,
                "conventions": CONVENTIONS, "null_space": null_space_description(tilt, result.method),
                "n_constrained": int(np.count_nonzero(result.constrained)), **(attrs or {})})

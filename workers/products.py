@@ -27,6 +27,7 @@ from importlib.metadata import PackageNotFoundError, version
 import numpy as np
 import xarray as xr
 
+from . import cf
 from .emission import make_model
 from .geometry import Planet
 from .grids import FrequencyGrid, TimeGrid
@@ -83,7 +84,7 @@ def spectrogram_dataset(power, times: TimeGrid, freqs: FrequencyGrid, *, planet:
         raise ValueError(f"power: expected shape {(times.n, freqs.n)}, got {power.shape}")
     coords = {
         "time": ("time", times.centers, {"units": "s", "long_name": "time since the phase origin (bin centre)",
-                                         "bin_width": times.step}),
+                                         "axis": "T", "bin_width": times.step}),
         "frequency": ("frequency", freqs.centers, {"units": "1", "long_name": "fractional frequency offset Δf/f0 (positive = blueshift)",
                                                    "bin_width": freqs.step}),
     }
@@ -92,7 +93,9 @@ def spectrogram_dataset(power, times: TimeGrid, freqs: FrequencyGrid, *, planet:
     if signal is not None:
         data["signal"] = (("time", "frequency"), np.asarray(signal, float),
                           {**pattrs, "long_name": "noise-free power per pixel"})
-    attrs = {"technomap_product": "spectrogram", "product_version": PRODUCT_VERSION,
+    attrs = {**cf.global_attrs("technomap spectrogram P(t, df) of a rotating planet's transmitters",
+                               history=(extra or {}).get("history")),
+             "technomap_product": "spectrogram", "product_version": PRODUCT_VERSION,
              "software": "technomap", "software_version": software_version(),
              "time_start_s": times.start, "time_step_s": times.step, "n_time": times.n,
              "frequency_start": freqs.start, "channel_width": freqs.step, "n_channels": freqs.n,
@@ -105,15 +108,20 @@ def spectrogram_dataset(power, times: TimeGrid, freqs: FrequencyGrid, *, planet:
 
 def truth_dataset(tx) -> xr.Dataset:
     """The transmitters used (for injection–recovery): lat, lon [deg], power."""
-    data = {"lat": ("source", np.degrees(tx.lat), {"units": "deg"}),
-            "lon": ("source", np.degrees(tx.lon), {"units": "deg"}),
-            "power": ("source", np.asarray(tx.power, float), {"units": tx.power_unit})}
+    no_axis = {k: v for k, v in cf.LAT.items() if k != "axis"}
+    data = {"lat": ("source", np.degrees(tx.lat), {**no_axis, "long_name": "transmitter latitude"}),
+            "lon": ("source", np.degrees(tx.lon), {**{k: v for k, v in cf.LON.items() if k != "axis"},
+                                                   "long_name": "transmitter longitude (east positive)"}),
+            "power": ("source", np.asarray(tx.power, float), {"units": tx.power_unit,
+                                                              "long_name": "transmitter source power"})}
     if tx.names is not None:
-        data["name"] = ("source", np.asarray(tx.names, dtype=object), {"units": "1"})
+        data["name"] = ("source", np.asarray(tx.names, dtype=object), {"units": "1", "long_name": "transmitter name"})
     attrs = _clean_attrs({f"catalog_{k}": v for k, v in tx.provenance.items()})
     if tx.grid is not None:
         attrs.update({"grid_n_lat": tx.grid.n_lat, "grid_n_lon": tx.grid.n_lon})
-    return xr.Dataset(data, attrs=attrs)
+    attrs.update(cf.global_attrs("technomap truth: the transmitters of the simulation"))
+    return xr.Dataset(data, coords={"source": ("source", np.arange(len(tx.lat)),
+                                               {"units": "1", "long_name": "transmitter index"})}, attrs=attrs)
 
 
 def decode_grids(ds: xr.Dataset):
@@ -157,7 +165,8 @@ def write_product(ds: xr.Dataset, path, groups: dict | None = None) -> str:
     """Write ``ds`` (and named sub-group datasets) as a zarr v3 store, atomically.
 
     Returns the final path. On any error the temporary store is removed and nothing is left
-    at ``path`` (or the previous product stays intact).
+    at ``path`` (or the previous product stays intact). The metadata is consolidated once,
+    after the last group, so ``xr.open_zarr``/``open_datatree`` open it without a warning.
     """
     path = os.fspath(path).rstrip("/")
     parent = os.path.dirname(os.path.abspath(path))
@@ -168,6 +177,7 @@ def write_product(ds: xr.Dataset, path, groups: dict | None = None) -> str:
         ds.to_zarr(tmp, mode="w", zarr_format=3, consolidated=False)
         for name, gds in (groups or {}).items():
             gds.to_zarr(tmp, group=name, mode="a", zarr_format=3, consolidated=False)
+        cf.consolidate(tmp)
         _replace_dir(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -10,13 +10,16 @@ Additions to astropy's registry (enabled only inside :func:`enabled`, never glob
   unit of transmitted power (paper Sec. 2, "power = population"). It is an irreducible
   custom unit made with ``u.def_unit``, so ``population sr-1`` (map intensity) and
   ``population2`` (power spectrum) are ordinary astropy units.
-* ``ly`` — an alias of astropy's ``lyr`` (the paper writes "ly").
+* ``ly`` — an alias of astropy's ``lyr`` (the paper writes "ly");
+* ``degrees_north``, ``degrees_east`` — CF's latitude and longitude units (CF section 4.1),
+  aliases of ``deg``.
 
 Outside technomap a reader enables them with::
 
     import astropy.units as u
     population = u.def_unit("population")
-    with u.add_enabled_units([population]), u.add_enabled_aliases({"ly": u.lyr}):
+    aliases = {"ly": u.lyr, "degrees_north": u.deg, "degrees_east": u.deg}
+    with u.add_enabled_units([population]), u.add_enabled_aliases(aliases):
         u.Unit(ds["intensity"].attrs["units"])
 """
 from __future__ import annotations
@@ -28,12 +31,12 @@ import astropy.units as u
 #: one person = one unit of source power (city catalogue); see the module docstring
 population = u.def_unit("population", doc="source power of one person (technomap city catalogue)")
 
-ALIASES = {"ly": u.lyr}
+ALIASES = {"ly": u.lyr, "degrees_north": u.deg, "degrees_east": u.deg}
 
 
 @contextlib.contextmanager
 def enabled():
-    """Context in which astropy parses ``population`` and ``ly`` (restored on exit)."""
+    """Context in which astropy parses ``population``, ``ly`` and the CF degrees (restored on exit)."""
     with u.add_enabled_units([population]), u.add_enabled_aliases(ALIASES):
         yield
 

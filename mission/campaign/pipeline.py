@@ -12,6 +12,7 @@ import threading
 from dataclasses import dataclass, field
 
 from workers.campaign_store import normalize_store
+from workers.cf import consolidate, unconsolidate
 
 from .blocks import CampaignCancelled, RunResult, run_blocks
 from .mapping import invert_to_store
@@ -37,7 +38,9 @@ def finish_products(plan: CampaignPlan, store: str, plots: bool = True, client=N
     equations on the workers; without one the stack is inverted.
     """
     store = normalize_store(store)
+    unconsolidate(store)  # the map group is rewritten: stale consolidated metadata would hide it
     lines = invert_to_store(plan, store, client)
+    consolidate(store)  # once, after the last write (facts.md)
     if plots:
         lines += write_plots(plan, store)
     where = store if "://" in store else os.path.abspath(store)
@@ -62,6 +65,7 @@ def run_campaign(plan: CampaignPlan, store: str, client, *, plots: bool = True, 
             on_phase(name)
 
     store = normalize_store(store)
+    unconsolidate(store)  # a resumed store is written again; finish_products consolidates at the end
     enter("blocks")
     res = run_blocks(plan, store, client, on_progress=on_progress, cancel=cancel, batch=batch)
     enter("stack")

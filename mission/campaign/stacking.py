@@ -69,6 +69,7 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
     import xarray as xr
 
     from workers.stacking import finish
+    from workers.units import parse_unit, unit_string
 
     store = cs.normalize_store(store)
     if n_phase is None:
@@ -85,9 +86,10 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
         stack, weight, coverage = finish(total[group])
         ds = xr.Dataset(
             {"folded_power": (("phase", "frequency"), stack, {"units": unit, "long_name": "phase-folded stack"}),
-             "weight": (("phase",), weight, {"units": f"({unit})^-2", "long_name": "sum of inverse noise variances"}),
+             "weight": (("phase",), weight, {"units": unit_string(parse_unit(unit) ** -2),
+                                             "long_name": "sum of inverse noise variances"}),
              "coverage": (("phase",), coverage, {"units": "1", "long_name": "rows stacked per phase bin"})},
-            coords={"phase": ("phase", phase, {"units": "rad"}),
+            coords={"phase": ("phase", phase, {"units": "rad", "long_name": "rotation phase (bin centre)"}),
                     "frequency": ("frequency", plan.rest.centers, {"units": "1", "long_name": "rest-frame fractional offset"})},
             attrs={"doppler_corrected": int(group == "stack"), "n_blocks": plan.n_blocks,
                    "fold_period_s": plan.fold_period_s})

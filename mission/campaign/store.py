@@ -33,16 +33,24 @@ def template_dataset(plan: CampaignPlan):
     import dask.array as da
     import xarray as xr
 
+    from workers import cf
     from workers.products import planet_attrs, software_version
 
     nb, nt, nc = plan.n_blocks, plan.n_time, plan.n_chan
     per_sample = {}
-    for name, units, attr in (("time", "s", "time_s"), ("mjd", "d", "mjd"), ("beta", "1", "beta"),
-                              ("v_bary", "m/s", "v_bary"), ("v_orbit", "m/s", "v_orbit"), ("v_moon", "m/s", "v_moon"),
-                              ("psi", "rad", "psi"), ("tilt", "rad", "tilt"), ("azimuth", "rad", "azimuth"),
-                              ("fold_phase", "rad", "fold_phase")):
+    for name, units, attr, long_name in (
+            ("time", "s", "time_s", "time since the campaign start (sample centre)"),
+            ("mjd", "d", "mjd", "modified Julian date (UTC) of the sample centre"),
+            ("beta", "1", "beta", "total Doppler term beta, f_obs = f_emit (1 + beta)"),
+            ("v_bary", "m/s", "v_bary", "observer barycentric velocity (receding positive)"),
+            ("v_orbit", "m/s", "v_orbit", "planet Keplerian velocity (receding positive)"),
+            ("v_moon", "m/s", "v_moon", "Earth-Moon velocity (receding positive)"),
+            ("psi", "rad", "psi", "rotation phase of the prime meridian"),
+            ("tilt", "rad", "tilt", "axis polar angle theta seen by the observer"),
+            ("azimuth", "rad", "azimuth", "axis azimuth phi seen by the observer"),
+            ("fold_phase", "rad", "fold_phase", "phase of the fold period")):
         arr = np.stack([_pad(getattr(b, attr), nt) for b in plan.blocks])
-        per_sample[name] = (("block", "sample"), arr, {"units": units})
+        per_sample[name] = (("block", "sample"), arr, {"units": units, "long_name": long_name})
     freq = np.stack([b.freq_start + plan.rest.step * (np.arange(nc) + 0.5) for b in plan.blocks])
     spec = plan.spec
     unit = "population" if spec.transmitters.catalog == "cities" else "1"
@@ -50,16 +58,24 @@ def template_dataset(plan: CampaignPlan):
         "power": (("block", "sample", "channel"), da.full((nb, nt, nc), np.nan, dtype=np.float32, chunks=(1, nt, nc)),
                   {"units": unit, "long_name": "observed power per pixel (carries the orbital drift)"}),
         "done": (("block",), np.zeros(nb, np.int8), {"units": "1", "long_name": "1 when the block is written"}),
-        "noise_sigma": (("block",), np.array([b.noise_sigma for b in plan.blocks]), {"units": unit}),
-        "start_mjd": (("block",), np.array([b.start_mjd for b in plan.blocks]), {"units": "d"}),
-        "freq_start": (("block",), np.array([b.freq_start for b in plan.blocks]), {"units": "1"}),
-        "n_valid": (("block",), np.array([b.n_time for b in plan.blocks], np.int64), {"units": "1"}),
+        "noise_sigma": (("block",), np.array([b.noise_sigma for b in plan.blocks]),
+                        {"units": unit, "long_name": "per-pixel noise sigma of the block"}),
+        "start_mjd": (("block",), np.array([b.start_mjd for b in plan.blocks]),
+                      {"units": "d", "long_name": "modified Julian date (UTC) of the block start"}),
+        "freq_start": (("block",), np.array([b.freq_start for b in plan.blocks]),
+                       {"units": "1", "long_name": "observed fractional offset of the first channel edge"}),
+        "n_valid": (("block",), np.array([b.n_time for b in plan.blocks], np.int64),
+                    {"units": "1", "long_name": "valid samples in the block (the rest is NaN padding)"}),
         **{k: v for k, v in per_sample.items() if k != "time"},
     }
-    coords = {"time": per_sample["time"],
+    coords = {"block": ("block", np.arange(nb), {"units": "1", "long_name": "block (observing window) index"}),
+              "sample": ("sample", np.arange(nt), {"units": "1", "long_name": "sample index within the block"}),
+              "channel": ("channel", np.arange(nc), {"units": "1", "long_name": "channel index"}),
+              "time": per_sample["time"],
               "frequency": (("block", "channel"), freq, {"units": "1", "long_name": "observed fractional offset"})}
     model_params = plan.model.params()
     attrs = {
+        **cf.global_attrs(f"technomap campaign {spec.name}: block spectrograms, stacks and map"),
         "technomap_product": cs.PRODUCT, "product_version": 1, "software_version": software_version(),
         "spec": json.dumps(spec.model_dump(mode="json")), "spec_hash": plan.spec_hash, "name": spec.name,
         "observer": spec.observer.kind, "source_name": plan.target_name, "telescope": plan.telescope or "",

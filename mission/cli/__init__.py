@@ -48,6 +48,16 @@ class LazyGroup(click.Group):
                 out.append(name)
         return out
 
+    def main(self, args=None, *a, **kw):
+        """Run the command with its command line recorded for the products' CF ``history``."""
+        import sys
+
+        from workers.cf import running_command
+
+        argv = list(sys.argv[1:] if args is None else args)
+        with running_command(["technomap", *map(str, argv)]):
+            return super().main(args, *a, **kw)
+
     def get_command(self, ctx, cmd_name):
         if cmd_name in self.lazy_subcommands and cmd_name in self._available():
             modname, attr = self.lazy_subcommands[cmd_name].split(":")

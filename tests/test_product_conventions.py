@@ -1,0 +1,145 @@
+"""Every product kind opens cleanly in xarray and follows the CF basics (issue 17 "Products").
+
+Product kinds: a simulated spectrogram (with its truth group), an imported spectrogram, a
+map, and a campaign store (blocks, stack groups, map group). Each is opened with
+``xr.open_zarr`` and ``xr.open_datatree`` under ``warnings.simplefilter("error")``; every
+``units`` attribute is parsed by astropy with the custom unit defined *here* from the
+documentation (not imported from technomap); cf_xarray must find the map's axes.
+"""
+import json
+import warnings
+
+import astropy.units as u
+import numpy as np
+import pytest
+import xarray as xr
+import yaml
+from click.testing import CliRunner
+
+from mission.cli import main
+
+SMALL = ["--times", "64", "--channels", "40", "--min-population", "2000000"]
+
+
+def run(*args):
+    r = CliRunner().invoke(main, [str(a) for a in args])
+    assert r.exit_code == 0, r.output
+    return r
+
+
+@pytest.fixture(scope="module")
+def products(tmp_path_factory):
+    d = tmp_path_factory.mktemp("kinds")
+    run("simulate", "--out", d / "s.zarr", "--f0", "1.42GHz", "--tilt", "20deg", "--snr", "20", *SMALL)
+    run("export", d / "s.zarr", "--out", d / "s.fil", "--tstart", "60310 MJD", "--source-name", "X",
+        "--ra", "10deg", "--dec", "5deg")
+    run("import", d / "s.fil", "--out", d / "imp.zarr", "--f0", "1.42GHz")
+    run("invert", d / "s.zarr", "--lmax", "4", "--out", d / "m.zarr", "--grid", "19x36")
+    spec = yaml.safe_load(CliRunner().invoke(main, ["campaign", "example", "--observer", "distant"]).output)
+    spec["observation"].update(nights=2, channels=40, time_step="1436.068176 s")
+    spec["inversion"]["lmax"] = 3
+    spec["transmitters"]["min_population"] = 2000000
+    (d / "c.yaml").write_text(yaml.safe_dump(spec))
+    run("campaign", "run", d / "c.yaml", "--out", d / "c.zarr", "--workers", "1", "--no-plots")
+    return {"spectrogram": d / "s.zarr", "imported": d / "imp.zarr", "map": d / "m.zarr", "campaign": d / "c.zarr"}
+
+
+KINDS = ["spectrogram", "imported", "map", "campaign"]
+
+
+def _tree(path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return xr.open_datatree(path, engine="zarr")
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_opens_without_warnings(products, kind):
+    path = products[kind]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = xr.open_zarr(path)
+        tree = xr.open_datatree(path, engine="zarr")
+    assert ds.attrs["technomap_product"] == ("spectrogram" if kind == "imported" else kind)
+    if kind == "campaign":
+        assert {"stack", "stack_uncorrected", "map"} <= set(tree.children)
+    if kind == "spectrogram":
+        assert "truth" in tree.children
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_units_attribute_parses_with_astropy(products, kind):
+    population = u.def_unit("population")  # as the workers/units.py docstring tells a reader
+    seen = []
+    aliases = {"ly": u.lyr, "degrees_north": u.deg, "degrees_east": u.deg}
+    with u.add_enabled_units([population]), u.add_enabled_aliases(aliases):
+        for node in _tree(products[kind]).subtree:
+            for name, var in node.variables.items():
+                assert "units" in var.attrs, f"{node.path}/{name} has no units"
+                u.Unit(var.attrs["units"])  # raises ValueError when astropy cannot parse it
+                seen.append(var.attrs["units"])
+    if kind in ("map", "campaign"):
+        assert any("population" in s and "sr" in s for s in seen)
+        assert any("population2" in s or "population(2)" in s for s in seen)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_no_variable_hides_a_dataset_attribute(products, kind):
+    reserved = set(dir(xr.Dataset))
+    for node in _tree(products[kind]).subtree:
+        clash = set(map(str, node.variables)) & reserved
+        assert not clash, f"{node.path}: {sorted(clash)} hide xr.Dataset attributes"
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_cf_basics(products, kind):
+    tree = _tree(products[kind])
+    root = tree.attrs
+    assert root["Conventions"].startswith("CF-")
+    assert root["title"] and "technomap" in root["title"]
+    assert "technomap" in root["history"] and len(root["history"]) > 20
+    for node in tree.subtree:
+        missing = [k for k, v in node.variables.items() if not v.attrs.get("long_name")]
+        assert not missing, f"{node.path}: no long_name on {missing}"
+
+
+def test_history_is_the_command_line(products):
+    h = _tree(products["spectrogram"]).attrs["history"]
+    assert "simulate --out" in h and "--tilt 20deg" in h
+
+
+def test_map_axes_found_by_cf_xarray(products):
+    cf_xarray = pytest.importorskip("cf_xarray")  # noqa: F841 - registers the .cf accessor
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for path, group in ((products["map"], None), (products["campaign"], "map")):
+            m = xr.open_zarr(path, group=group)
+            assert m["lat"].attrs["units"] == "degrees_north" and m["lon"].attrs["units"] == "degrees_east"
+            assert m.cf["X"].name == "lon" and m.cf["Y"].name == "lat"
+            assert m.cf["latitude"].name == "lat" and m.cf["longitude"].name == "lon"
+            assert isinstance(m.intensity, xr.DataArray)  # not Dataset.map
+
+
+def test_campaign_store_has_index_coordinates(products):
+    ds = xr.open_zarr(products["campaign"])
+    for dim in ("block", "sample", "channel"):
+        assert dim in ds.indexes, f"no index coordinate on {dim}"
+        np.testing.assert_array_equal(ds[dim].values, np.arange(ds.sizes[dim]))
+    assert ds.sel(block=1)["start_mjd"].values.item() == pytest.approx(float(ds["start_mjd"].values[1]))
+
+
+def test_consolidated_metadata_is_dropped_before_a_rewrite(products, tmp_path):
+    """`campaign invert` rewrites the map group: the consolidated metadata must follow it."""
+    import shutil
+
+    store = tmp_path / "c.zarr"
+    shutil.copytree(products["campaign"], store)
+    root = json.loads((store / "zarr.json").read_text())
+    assert "consolidated_metadata" in root
+    from workers.cf import unconsolidate
+
+    unconsolidate(store)
+    assert "consolidated_metadata" not in json.loads((store / "zarr.json").read_text())
+    xr.Dataset({"extra": ("x", np.arange(3.0), {"units": "1", "long_name": "x"})}).to_zarr(
+        store, group="added", mode="w", zarr_format=3, consolidated=False)
+    assert "added" in xr.open_datatree(store, engine="zarr", consolidated=False).children
