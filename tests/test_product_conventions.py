@@ -143,3 +143,46 @@ def test_consolidated_metadata_is_dropped_before_a_rewrite(products, tmp_path):
     xr.Dataset({"extra": ("x", np.arange(3.0), {"units": "1", "long_name": "x"})}).to_zarr(
         store, group="added", mode="w", zarr_format=3, consolidated=False)
     assert "added" in xr.open_datatree(store, engine="zarr", consolidated=False).children
+
+
+# --- netCDF4 downloads and provenance ------------------------------------------------------------------
+
+def test_service_netcdf_download_is_netcdf4_with_complex_and_provenance(products, tmp_path):
+    """The service's map.nc: netCDF4 (HDF5 signature, read by xr.open_dataset), a_lm intact, provenance."""
+    import h5py
+
+    from mission.service.app import group_netcdf
+    from workers.netcdf import decode_complex
+
+    dest = group_netcdf(products["campaign"], "map", tmp_path / "map.nc")
+    assert dest.read_bytes()[:8] == b"\x89HDF\r\n\x1a\n"  # netCDF4/HDF5, not netCDF3 ("CDF\x01")
+    with h5py.File(dest) as fh:  # an HDF5 reader that knows nothing of xarray
+        assert "_NCProperties" in fh.attrs  # the netCDF4 marker netCDF-C looks for
+        assert fh["alm_real"].dtype.kind == "f" and fh["alm_imag"].dtype.kind == "f"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        nc = xr.open_dataset(dest, engine="h5netcdf")
+    zarr_map = xr.open_zarr(products["campaign"], group="map")
+    np.testing.assert_array_equal(decode_complex(nc)["alm"].values, zarr_map["alm"].values)
+    np.testing.assert_array_equal(nc["alm_real"].values + 1j * nc["alm_imag"].values, zarr_map["alm"].values)
+    spec = json.loads(nc.attrs["spec"])
+    assert spec["name"] == "distant-earth-twin" and nc.attrs["seed"] == spec["seed"] == 0
+    assert nc.attrs["software_version"] and nc.attrs["Conventions"].startswith("CF-")
+
+
+def test_map_product_provenance_and_relative_source(products):
+    import hashlib
+
+    m = xr.open_zarr(products["map"])
+    assert m.attrs["software_version"]
+    assert m.attrs["source_product"] == "s.zarr"  # relative to the map product's directory
+    power = xr.open_zarr(products["spectrogram"])["power"].values
+    assert m.attrs["source_power_sha256"] == hashlib.sha256(np.ascontiguousarray(power, "<f8").tobytes()).hexdigest()
+    assert m.attrs["seed"] == 0
+    src = json.loads(m.attrs["source_attrs"])
+    assert src["tilt_deg"] == pytest.approx(20.0) and src["noise_snr"] == 20
+    from workers.netcdf import write_netcdf4
+
+    write_netcdf4(m.load(), products["map"].parent / "m.nc")
+    back = xr.open_dataset(products["map"].parent / "m.nc", engine="h5netcdf")
+    assert back.attrs["source_product"] == "s.zarr"

@@ -54,11 +54,11 @@ def test_submit_poll_download(service, http):
     for name in ("stack.nc", "stack_uncorrected.nc"):
         r = http.get(products[name]["url"])
         assert r.status_code == 200 and r.headers["content-type"] == "application/x-netcdf"
-        nc = xr.open_dataset(io.BytesIO(r.content), engine="scipy")
+        nc = xr.open_dataset(io.BytesIO(r.content), engine="h5netcdf")  # netCDF4
         np.testing.assert_array_equal(nc["folded_power"].values, read_group(store, products[name]["group"], "folded_power"))
         assert nc["folded_power"].attrs["units"] == "population"
     if "map.nc" in products:  # the inversion is built in this checkout
-        nc = xr.open_dataset(io.BytesIO(http.get(products["map.nc"]["url"]).content), engine="scipy")
+        nc = xr.open_dataset(io.BytesIO(http.get(products["map.nc"]["url"]).content), engine="h5netcdf")
         assert "intensity" in nc and not any(np.iscomplexobj(v.values) for v in nc.variables.values())
     r = http.get(products["campaign_stack.png"]["url"])
     assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n"

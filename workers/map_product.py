@@ -19,6 +19,7 @@ import xarray as xr
 
 from . import cf
 from .harmonics import lm_arrays
+from .products import software_version
 from .units import parse_unit, unit_string
 
 CONVENTIONS = ("Y_lm as paper Eq. 11 with the Condon-Shortley phase (= scipy.special.sph_harm_y(l, m, "
@@ -85,7 +86,8 @@ def map_dataset(result, *, n_lat: int = 181, n_lon: int = 360, freqs=None, tilt:
                 "harmonic": ("harmonic", harm, {"units": "1", "long_name": "m (multiple of the rotation rate)"}),
                 "frequency": ("frequency", ps_freq, {"units": "1", "long_name": "fractional frequency offset df/f0"})},
         attrs={**cf.global_attrs(f"technomap {result.method} map of transmitter intensity, l <= {lmax}"),
-               "technomap_product": "map", "product_version": 1, "method": result.method, "lmax": lmax,
+               "technomap_product": "map", "product_version": 1, "software_version": software_version(),
+               "method": result.method, "lmax": lmax,
                "regularization": float(result.regularization), "regularization_name": result.regularization_name,
                "conventions": CONVENTIONS, "null_space": null_space_description(tilt, result.method),
                "n_constrained": int(np.count_nonzero(result.constrained)), **(attrs or {})})

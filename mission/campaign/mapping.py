@@ -119,7 +119,8 @@ def invert_to_store(plan, store, client=None) -> list[str]:
         result = invert(power, times, freqs, planet, plan.model, lmax, method=method, phase0=phase0)
     mds = map_dataset(result, freqs=freqs, tilt=planet.tilt,
                       power_unit="population" if plan.spec.transmitters.catalog == "cities" else "1",
-                      attrs={"tilt_deg": math.degrees(planet.tilt), "n_blocks": plan.n_blocks})
+                      attrs={"tilt_deg": math.degrees(planet.tilt), "n_blocks": plan.n_blocks,
+                             "seed": plan.spec.seed, "spec_hash": plan.spec_hash})  # provenance; spec: root attrs
     source = "per-block normal equations" if method.endswith("geometry)") else "the stack"
     lines = [f"map: {method} inversion of {source}, lmax {lmax}, {mds.attrs['n_constrained']} constrained modes, "
              f"null space: {mds.attrs['null_space']}"]

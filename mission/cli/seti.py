@@ -12,7 +12,6 @@ geometry in :mod:`workers.truth`.
 from __future__ import annotations
 
 import csv
-import math
 import os
 
 import click

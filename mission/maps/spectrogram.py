@@ -9,6 +9,20 @@ import numpy as np
 from .report import draw_map_products, truth_metrics
 
 
+def source_provenance(ds, path, out) -> dict:
+    """Where a map came from: the source product's path relative to the map's directory, a
+    SHA-256 of its ``power`` (little-endian float64, C order), its seed and its attributes."""
+    import hashlib
+    import json
+
+    rel = os.path.relpath(os.path.abspath(path), os.path.dirname(os.path.abspath(out)))
+    digest = hashlib.sha256(np.ascontiguousarray(ds["power"].values, "<f8").tobytes()).hexdigest()
+    seed = ds.attrs.get("noise_seed", ds.attrs.get("seed"))
+    keep = {k: v for k, v in ds.attrs.items() if k not in ("Conventions", "title", "history")}
+    return {"source_product": rel, "source_power_sha256": digest, "seed": seed,
+            "source_attrs": json.dumps(keep, default=str)}
+
+
 def invert_spectrogram_product(path, *, lmax=20, method="regularized", out="map.zarr", plot=None,
                                spectrum_plot=None, n_lat=181, n_lon=360) -> list[str]:
     """Invert a spectrogram product into a map product; return report lines."""
@@ -28,7 +42,7 @@ def invert_spectrogram_product(path, *, lmax=20, method="regularized", out="map.
     result = invert(power, times, freqs, planet, model, lmax, method=method, **kw)
     lines = [f"{method} inversion, lmax {lmax}: {int(np.count_nonzero(result.constrained))} constrained modes, "
              f"regularization {result.regularization:.4g} ({result.regularization_name})"]
-    attrs = {"source_product": os.path.abspath(path), "tilt_deg": math.degrees(planet.tilt)}
+    attrs = {**source_provenance(ds, path, out), "tilt_deg": math.degrees(planet.tilt)}
     truth_metrics(result, path, lines, attrs)
     mds = map_dataset(result, n_lat=n_lat, n_lon=n_lon, freqs=freqs, tilt=planet.tilt,
                       power_unit=ds["power"].attrs.get("units", "1"), attrs=attrs)

@@ -12,11 +12,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import contextvars
-import importlib.util
 import json
 import logging
-import os
-import uuid
 from pathlib import Path
 from typing import Any, Literal
 
@@ -81,45 +78,15 @@ class Health(BaseModel):
 
 # -- products ---------------------------------------------------------------------------------------
 def netcdf_engine() -> str:
-    """The best installed netCDF writer: netCDF4, h5netcdf, else scipy (netCDF3)."""
-    for module, engine in (("netCDF4", "netcdf4"), ("h5netcdf", "h5netcdf")):
-        if importlib.util.find_spec(module) is not None:
-            return engine
-    return "scipy"
+    """The downloads' netCDF writer: netCDF4 through h5netcdf (a dependency; see workers.netcdf)."""
+    return "h5netcdf"
 
 
-def _netcdf_safe(ds):
-    """A copy every netCDF engine can write: complex split into ``_real``/``_imag``, plain attrs."""
-    import numpy as np
+def _netcdf_safe(ds, provenance: dict | None = None):
+    """A copy every netCDF4 reader accepts: complex split into ``_real``/``_imag``, plain attrs."""
+    from workers.netcdf import netcdf_dataset
 
-    def attrs(a: dict) -> dict:
-        out = {}
-        for k, v in a.items():
-            if v is None:
-                continue
-            if isinstance(v, (bool, np.bool_)):
-                v = int(v)
-            elif isinstance(v, (dict, list, tuple)) and not (isinstance(v, (list, tuple)) and v and
-                                                              all(isinstance(x, (int, float)) for x in v)):
-                v = json.dumps(v)
-            out[k] = v
-        return out
-
-    ds = ds.copy()
-    for name in list(ds.variables):
-        var = ds[name]
-        if np.iscomplexobj(var.values):
-            if name in ds.coords:
-                ds = ds.drop_vars(name)
-                continue
-            ds[f"{name}_real"] = var.real.assign_attrs(attrs(var.attrs))
-            ds[f"{name}_imag"] = var.imag.assign_attrs(attrs(var.attrs))
-            ds = ds.drop_vars(name)
-    for name in ds.variables:
-        ds[name].attrs = attrs(ds[name].attrs)
-        ds[name].encoding = {}
-    ds.attrs = attrs(ds.attrs)
-    return ds
+    return netcdf_dataset(ds, provenance)
 
 
 def group_netcdf(store: Path, group: str, dest: Path) -> Path:
@@ -130,15 +97,17 @@ def group_netcdf(store: Path, group: str, dest: Path) -> Path:
     if dest.exists() and dest.stat().st_mtime_ns >= meta.stat().st_mtime_ns:
         return dest
     dest.parent.mkdir(exist_ok=True)
+    from workers.netcdf import write_netcdf4
+
     with xr.open_zarr(store, group=group, consolidated=False) as src:
-        ds = _netcdf_safe(src.load())
-    tmp = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.tmp")
-    engine = netcdf_engine()
-    try:
-        ds.to_netcdf(tmp, engine=engine, format="NETCDF3_64BIT" if engine == "scipy" else None)
-        os.replace(tmp, dest)
-    finally:
-        tmp.unlink(missing_ok=True)
+        ds = src.load()
+    root = xr.open_zarr(store, consolidated=False).attrs  # provenance: software version, spec, seed
+    prov = {k: root[k] for k in ("Conventions", "title", "history", "software_version", "spec", "spec_hash")
+            if k in root}
+    if "spec" in root:
+        prov["seed"] = json.loads(root["spec"]).get("seed")
+    prov["source_group"] = group
+    write_netcdf4(ds, dest, prov)
     return dest
 
 
