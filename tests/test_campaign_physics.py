@@ -5,6 +5,7 @@ time scales with astropy ``Time``, topocentric elevations with astropy ``AltAz``
 """
 import math
 
+import astropy.units as u
 import numpy as np
 import pytest
 import xarray as xr
@@ -187,3 +188,123 @@ def test_proper_motion_without_coordinates_is_refused():
 
     with pytest.raises(SpecError, match="target.pm_ra_cosdec: needs explicit 'ra' and 'dec'"):
         parse_spec({"target": {"name": "Proxima Cen b", "pm_ra_cosdec": 1.0, "pm_dec": 1.0}})
+
+
+# --- Moon parallax and per-sample geometry (defects 3 and 4), reference: astropy topocentric AltAz ---
+TWO_TX = [(8.0, -20.0, 1.0), (-41.0, 75.0, 2.0)]  # lat, lon [deg], power
+
+
+def _moon_elevation_deg(lat_deg, lon_deg, times):
+    """Elevation of the Moon's centre from a site on a spherical Earth (R = 6371 km), astropy directly.
+
+    Topocentric: astropy's apparent Moon seen from the site (``get_body`` with the site's
+    location), in topocentric ITRS, measured against the spherical Earth's vertical (the
+    geocentric radius, as in the model; AltAz would use the WGS84 geodetic vertical).
+    """
+    import astropy.units as u
+    from astropy.coordinates import ITRS, EarthLocation, get_body, solar_system_ephemeris
+
+    la, lo = math.radians(lat_deg), math.radians(lon_deg)
+    up = np.array([math.cos(la) * math.cos(lo), math.cos(la) * math.sin(lo), math.sin(la)])
+    site = EarthLocation.from_geocentric(*(6371e3 * up), unit=u.m)
+    with solar_system_ephemeris.set("builtin"):
+        moon = get_body("moon", times, location=site)
+    d = moon.transform_to(ITRS(obstime=times, location=site)).cartesian.xyz.to_value(u.m).T
+    return np.degrees(np.arcsin((d / np.linalg.norm(d, axis=1, keepdims=True)) @ up))
+
+
+def test_moon_elevation_reference_agrees_with_altaz_on_the_equator():
+    """The reference itself: at a site on the equator (geodetic = geocentric vertical) it is astropy's AltAz."""
+    import astropy.units as u
+    from astropy.coordinates import AltAz, EarthLocation, get_body, solar_system_ephemeris
+    from astropy.time import Time
+
+    t = Time("2027-01-15T00:00:00", scale="utc") + np.linspace(0, 1, 7) * u.day
+    site = EarthLocation.from_geocentric(6371e3, 0.0, 0.0, unit=u.m)
+    with solar_system_ephemeris.set("builtin"):
+        alt = get_body("moon", t, location=site).transform_to(AltAz(obstime=t, location=site, pressure=0)).alt.deg
+    np.testing.assert_allclose(_moon_elevation_deg(0.0, 0.0, t), alt, atol=2e-3)
+
+
+def _moon_plan(tmp_path, model="horizon", hours=14.0):
+    path = tmp_path / "two.csv"
+    path.write_text("lat,lon,power\n" + "".join(f"{a},{o},{p}\n" for a, o, p in TWO_TX))
+    return plan_campaign(CampaignSpec.model_validate({
+        "target": {"orbit": "none"}, "transmitters": {"catalog": "csv", "csv_path": str(path)},
+        "emission": {"model": model}, "observer": {"kind": "moon"},
+        "observation": {"start": "2027-01-15T00:00:00", "nights": 1, "block_duration": hours, "time_step": 144.0,
+                        "channels": 200}}))
+
+
+def test_moon_row_power_matches_astropy_topocentric(tmp_path):
+    """Defects 3 and 4: each row's in-beam power (two transmitters, noise-free) within 0.05 of a row of astropy's.
+
+    Reference: the fraction of each 144-s bin during which the Moon's topocentric elevation
+    from each site (astropy, above) lies in the 2.9° box beam, at the emission time (the row's
+    time minus the Earth–Moon light-time, from astropy's distance), weighted by the powers.
+    """
+    from astropy.coordinates import get_body, solar_system_ephemeris
+    from astropy.time import Time
+
+    from mission.campaign.blocks import block_payload
+    from workers.blocks import block_signal
+
+    plan = _moon_plan(tmp_path)
+    b = plan.blocks[0]
+    rows = np.nansum(block_signal(block_payload(plan, b))[:b.n_time], axis=1)
+    start = Time(plan.spec.observation.start, scale="utc")
+    fine = b.t0 + np.arange(0.0, b.n_time * plan.time_step + 60.0, 60.0)  # astropy every 60 s, linear in between
+    tf = start + fine / 86400.0 * u.day
+    with solar_system_ephemeris.set("builtin"):
+        light = get_body("moon", tf).distance.to_value("m") / 299792458.0
+    sub = b.t0 + (np.arange(b.n_time * 144) + 0.5)  # 1-s sub-samples of every bin
+    expect = np.zeros(b.n_time)
+    for lat, lon, p in TWO_TX:
+        el = _moon_elevation_deg(lat, lon, tf - light * u.s)
+        inside = (np.interp(sub, fine, el) >= 0.0) & (np.interp(sub, fine, el) <= 2.9)
+        expect += p * inside.reshape(b.n_time, 144).mean(axis=1)
+    assert expect.max() > 0.9 and np.count_nonzero(expect) >= 10  # both transmitters cross the beam
+    err = np.abs(rows - expect) / max(p for *_, p in TWO_TX)
+    print(f"largest row error {err.max():.4f} of a row")
+    assert err.max() <= 0.05, f"row power off astropy by up to {err.max():.2f} of a row (rows {np.flatnonzero(err > 0.05)})"
+
+
+def test_per_row_normal_equations_match_explicit_per_row_design_matrices():
+    """Defect 4, inversion: the Moon's normal equations follow the geometry row by row.
+
+    Reference: the explicit design matrix of every row, each from a kernel built exactly for
+    that row's (θ, φ, ψ, Moon distance); interpolation between 1-h nodes stays within 5e-3.
+    The old 3-h segments are far off (one kernel per segment)."""
+    from workers.emission import at_distance
+    from workers.geometry import Planet
+    from workers.grids import TimeGrid
+    from workers.inversion import response_kernel
+    from workers.inversion.kernels import design_matrix
+    from workers.varying_geometry import varying_normal_equations
+
+    plan = plan_campaign(CampaignSpec.model_validate({
+        "target": {"orbit": "none"}, "observer": {"kind": "moon"},
+        "observation": {"start": "2027-01-15T00:00:00", "nights": 1, "block_duration": 4.0, "time_step": 300.0,
+                        "channels": 100}}))
+    b, lmax = plan.blocks[0], 4
+    rows = np.random.default_rng(0).normal(size=(b.n_time, plan.rest.n))
+    rho = plan.planet.radius / b.distance_m
+    H, r = 0.0, 0.0
+    for i in range(b.n_time):
+        k = response_kernel(lmax, Planet(plan.planet.radius, plan.planet.period, b.tilt[i], b.azimuth[i]),
+                            at_distance(plan.model, rho[i]), plan.rest, phase0=b.psi[i] - plan.planet.omega * b.time_s[i])
+        A = design_matrix(k, TimeGrid(b.time_s[i] - plan.time_step / 2, plan.time_step, 1))
+        H, r = H + A.T @ A, r + A.T @ rows[i]
+    ne = varying_normal_equations(rows, b.time_s, plan.time_step, lmax, plan.model, plan.rest, b.psi, b.tilt,
+                                  b.azimuth, rho, plan.planet.radius, plan.planet.period, 1.0)
+    assert np.abs(ne.H - H).max() <= 5e-3 * np.abs(H).max()
+    assert np.abs(ne.rhs - r).max() <= 1e-2 * np.abs(r).max()
+
+
+def test_delta_model_is_refused_for_a_moon_observer():
+    from mission.campaign.planner import PlanError
+
+    with pytest.raises(PlanError, match="'delta' is the distant-observer limit"):
+        plan_campaign(CampaignSpec.model_validate({
+            "target": {"orbit": "none"}, "emission": {"model": "delta"}, "observer": {"kind": "moon"},
+            "observation": {"nights": 1, "block_duration": 1.0, "time_step": 600.0, "channels": 64}}))

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from .emission import make_model
-from .geometry import Planet
+from .emission import at_distance, make_model
+from .geometry import Planet, geometry_segments
 from .grids import FrequencyGrid, TimeGrid
 from .spectrogram import Drift, synthesize
 from .transmitters import catalog_from_spec
@@ -26,12 +26,22 @@ def cached_catalog(spec: str, min_population: int):
     return catalog_from_spec(spec, min_population)
 
 
-def _segments(tilt: np.ndarray, azimuth: np.ndarray, max_len: int):
-    """Split sample indices into runs of at most ``max_len`` (fixed geometry per run)."""
-    n = tilt.size
-    if np.ptp(tilt) < 1e-9 and np.ptp(azimuth) < 1e-9:
-        return [slice(0, n)]
-    return [slice(i, min(n, i + max_len)) for i in range(0, n, max_len)]
+def block_geometry(p: dict, centers: np.ndarray) -> list:
+    """The block's fixed-geometry runs: (slice, Planet, ρ = R/D) each (:func:`workers.geometry.geometry_segments`).
+
+    ``p`` holds per-sample ``psi``, ``tilt``, ``azimuth`` [rad] and, optionally,
+    ``distance`` [m] (the observer's distance from the planet's centre; absent or inf: far).
+    Within a run the geometry is held at the middle of its range, so every surface point is
+    within 2e-4 rad of its true direction (beam entries within 2.7 s for Earth); Earth seen
+    from the Moon gets one run per sample.
+    """
+    psi, tilt, az = (np.asarray(p[k], float) for k in ("psi", "tilt", "azimuth"))
+    omega = 2 * math.pi / p["period"]
+    dist = np.asarray(p.get("distance", np.full(psi.size, np.inf)), float)
+    rho = np.where(np.isfinite(dist), p["radius"] / dist, 0.0)
+    offset = np.unwrap(psi - omega * centers)
+    return [(sl, Planet(p["radius"], p["period"], th, ph), off, r)
+            for sl, (th, ph, off, r) in geometry_segments(tilt, az, offset, rho)]
 
 
 def block_signal(p: dict) -> np.ndarray:
@@ -48,17 +58,12 @@ def block_signal(p: dict) -> np.ndarray:
     out = np.full((p["n_time_max"], p["n_chan"]), np.nan)
     t0 = p["t0"]
     centers = t0 + step * (np.arange(n) + 0.5)
-    psi, tilt, az, beta = (np.asarray(p[k], float) for k in ("psi", "tilt", "azimuth", "beta"))
-    omega = 2 * math.pi / p["period"]
-    seg_len = max(1, int(p.get("segment_s", 1800.0) // step))
-    for sl in _segments(tilt, az, seg_len):
-        idx = np.arange(sl.start, sl.stop)
-        mid = idx[idx.size // 2]
-        planet = Planet(p["radius"], p["period"], float(tilt[mid]), float(az[mid]))
-        phase0 = float(psi[mid] - omega * centers[mid])
-        times = TimeGrid(t0 + step * sl.start, step, idx.size)
-        drift = Drift(centers[idx], beta[idx]) if np.any(beta[idx]) else None
-        out[sl] = synthesize(tx.lat, tx.lon, tx.power, model, planet, times, freqs, phase0=phase0, drift=drift)
+    beta = np.asarray(p["beta"], float)
+    for sl, planet, phase0, rho in block_geometry(p, centers):
+        times = TimeGrid(t0 + step * sl.start, step, sl.stop - sl.start)
+        drift = Drift(centers[sl], beta[sl]) if np.any(beta[sl]) else None
+        out[sl] = synthesize(tx.lat, tx.lon, tx.power, at_distance(model, rho), planet, times, freqs, phase0=phase0,
+                             drift=drift)
     return out
 
 

@@ -199,6 +199,84 @@ class DeltaModel:
                 "line_sigma": self.line_sigma, "beam_equivalent_width": self.equivalent_width}
 
 
+@dataclass(frozen=True)
+class FiniteDistanceBeam:
+    """A beam model seen by an observer at a finite distance D (ρ = R/D): its gain in ξ.
+
+    The wrapped model's gain is a function of the observer's elevation e seen from the
+    transmitter; for a distant observer sin e = ξ, at a finite distance
+    sin e = (ξ − ρ)/√(1 − 2ρξ + ρ²) (:func:`workers.geometry.elevation_sine`). This wrapper
+    exposes the same interface in ξ, so the synthesizer and the inversion kernels need no
+    change: ``support`` is the base support mapped with
+    :func:`workers.geometry.los_for_elevation`, ``gain(ξ) = base.gain(sin e(ξ))``.
+
+    The line-of-sight Doppler factor also changes, u = u_∞ / √(1 − 2ρξ + ρ²), by at most ρ²/2
+    near the limb (1.4e-4 of B/f0 ≈ 2e-10 for the Moon, 1/50 of a 1e-8 channel); it is
+    neglected.
+    """
+
+    base: object
+    distance_ratio: float
+    line_sigma: float = 0.0
+
+    @property
+    def name(self) -> str:
+        return self.base.name
+
+    @property
+    def support(self):
+        from .geometry import los_for_elevation
+
+        lo, hi = self.base.support
+        return float(los_for_elevation(lo, self.distance_ratio)), float(los_for_elevation(hi, self.distance_ratio))
+
+    def gain(self, xi):
+        from .geometry import elevation_sine
+
+        return self.base.gain(elevation_sine(xi, self.distance_ratio))
+
+    @property
+    def equivalent_width(self) -> float:
+        lo, hi = self.support
+        if not np.isfinite(self.resolution):
+            return hi - lo
+        from scipy.integrate import quad
+
+        return quad(lambda x: float(self.gain(x)), lo, hi, limit=200)[0]
+
+    @property
+    def resolution(self) -> float:
+        return self.base.resolution
+
+    def params(self) -> dict:
+        return {**self.base.params(), "line_sigma": self.line_sigma, "observer_distance_ratio": self.distance_ratio}
+
+
+#: below this ρ = R/D the elevation differs from asin ξ by less than ρ rad (< 2e-4″): not modelled
+NEGLIGIBLE_DISTANCE_RATIO = 1e-9
+
+
+def at_distance(model, distance_ratio: float):
+    """``model`` as seen from an observer at ρ = R/D (:class:`FiniteDistanceBeam`), or itself when ρ is negligible.
+
+    Raises
+    ------
+    ValueError
+        For the delta model at a finite distance: its closed form (paper Eq. 10) is the
+        distant-observer limit.
+    """
+    if not (np.isfinite(distance_ratio) and 0.0 <= distance_ratio < 1.0):
+        raise ValueError(f"distance_ratio: must be in [0, 1) (planet radius / observer distance), got {distance_ratio!r}")
+    if distance_ratio < NEGLIGIBLE_DISTANCE_RATIO:
+        return model
+    if isinstance(model, DeltaModel):
+        raise ValueError("emission.model: 'delta' is the distant-observer limit (paper Eq. 10); an observer at "
+                         f"{1 / distance_ratio:.1f} planet radii needs 'horizon' or 'gaussian'")
+    if isinstance(model, FiniteDistanceBeam):
+        model = model.base
+    return FiniteDistanceBeam(model, float(distance_ratio), model.line_sigma)
+
+
 MODELS = {"horizon": HorizonBeam, "gaussian": GaussianModel, "delta": DeltaModel}
 
 

@@ -75,9 +75,48 @@ def surface_velocity(lat, lon, phase, tilt=0.0, azimuth=0.0):
 def los_coordinate(lat, lon, phase, tilt=0.0, azimuth=0.0):
     """ξ = x/R, the line-of-sight coordinate in planet radii (x component of paper Eq. 1).
 
-    ξ ≥ 0 means the observer is above the transmitter's local horizon, at elevation asin ξ.
+    For an infinitely distant observer, ξ ≥ 0 means the observer is above the transmitter's
+    local horizon, at elevation asin ξ; at a finite distance use :func:`elevation_sine`.
     """
     return surface_position(lat, lon, phase, tilt, azimuth)[0]
+
+
+def elevation_sine(xi, distance_ratio):
+    """Sine of the observer's elevation seen from a transmitter, for an observer at finite distance.
+
+    Parameters
+    ----------
+    xi : array_like
+        ξ = x/R of the transmitter (:func:`los_coordinate`), the observer along +x.
+    distance_ratio : float
+        ρ = R/D, planet radius over the centre-to-observer distance (0: infinitely far;
+        1/60.3 for Earth seen from the Moon).
+
+    Returns
+    -------
+    ndarray
+        sin e = (ξ − ρ)/√(1 − 2ρξ + ρ²), dimensionless.
+
+    Notes
+    -----
+    The observer sits at D x̂; from the transmitter at R r̂ the observer's direction is
+    (D x̂ − R r̂)/|D x̂ − R r̂|, and sin e is its component along the local vertical r̂:
+    (D ξ − R)/√(D² − 2DRξ + R²). The map is increasing in ξ and takes [−1, 1] onto itself;
+    the horizon (e = 0) lies at ξ = ρ, so for the Moon every elevation is lower than asin ξ
+    by about 0.95° (topocentric parallax). For ρ → 0 it is the README's sin e = ξ.
+    """
+    xi = np.asarray(xi, float)
+    return (xi - distance_ratio) / np.sqrt(1.0 - 2.0 * distance_ratio * xi + distance_ratio ** 2)
+
+
+def los_for_elevation(sine, distance_ratio):
+    """Inverse of :func:`elevation_sine`: the ξ at which the observer is at elevation asin(``sine``).
+
+    ξ = sin(e + asin(ρ cos e)) with e = asin(sine): the geocentric angle between the
+    transmitter and the observer is the zenith distance minus the parallax asin(ρ cos e).
+    """
+    e = np.arcsin(np.clip(np.asarray(sine, float), -1.0, 1.0))
+    return np.sin(e + np.arcsin(distance_ratio * np.cos(e)))
 
 
 def fractional_offset(lat, lon, phase, tilt, azimuth, doppler_span):
@@ -104,6 +143,44 @@ def doppler_span(radius, period):
 def sub_observer_latitude(tilt, azimuth):
     """Latitude of the sub-observer point, asin(sin θ cos φ) [rad]."""
     return np.arcsin(np.sin(tilt) * np.cos(azimuth))
+
+
+def geometry_segments(tilt, azimuth, phase_offset, distance_ratio, tol: float = 1e-4) -> list:
+    """Runs of samples over which the viewing geometry may be held fixed, within ``tol``.
+
+    Parameters
+    ----------
+    tilt, azimuth, phase_offset, distance_ratio : ndarray, shape (n,)
+        θ, φ [rad], ψ − Ω t [rad] (the part of the rotation angle a fixed planet cannot
+        follow) and ρ = R/D per sample.
+    tol : float
+        Largest spread [rad] of each of the four within a run (ρ counts as an angle: the
+        horizon moves by Δρ rad of elevation).
+
+    Returns
+    -------
+    list of (slice, tuple)
+        Consecutive runs covering 0..n, each with the middle of its range of (θ, φ, ψ − Ω t,
+        ρ), the values to hold it at. Held there, every angle
+        is within tol/2 of its sample value, so a surface point is within 2·tol of its true
+        direction: with tol = 1e-4 rad, a beam entry is off by at most 2.7 s of Earth's
+        rotation (0.02 of a 144-s bin). Samples whose own step exceeds ``tol`` (Earth from
+        the Moon: φ moves 3.8e-4 rad per 144 s) get a run each: per-sample geometry.
+    """
+    cols = np.stack([np.asarray(a, float) for a in (tilt, azimuth, phase_offset, distance_ratio)])
+    n = cols.shape[1]
+    out, i = [], 0
+    while i < n:
+        lo = hi = cols[:, i]
+        j = i + 1
+        while j < n:
+            lo2, hi2 = np.minimum(lo, cols[:, j]), np.maximum(hi, cols[:, j])
+            if np.any(hi2 - lo2 > tol):
+                break
+            lo, hi, j = lo2, hi2, j + 1
+        out.append((slice(i, j), tuple(float(v) for v in 0.5 * (lo + hi))))
+        i = j
+    return out
 
 
 def rotation_phase(t, period, phase0=0.0):

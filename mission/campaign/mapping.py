@@ -30,42 +30,35 @@ def varying_geometry(plan) -> bool:
 
 
 def normal_equations_partial(store: str, block: int, lmax: int, rest_args: tuple, model_spec: tuple,
-                             planet_args: tuple, segment_s: float, noise_known: bool):
+                             planet_args: tuple, distance: list, noise_known: bool):
     """Dask task: the normal equations AᵀWA, AᵀWd of one Doppler-corrected block.
 
-    The block is cut into segments of at most ``segment_s`` with their own axis (θ, φ) and
-    rotation phase, so a geometry that changes through the campaign (Earth seen from the
-    Moon) is modelled sample by sample rather than averaged into a stack.
+    Every row gets its own kernel (:func:`workers.varying_geometry.varying_normal_equations`):
+    the axis (θ, φ), rotation phase and observer distance ``distance`` [m per sample] of that
+    row, the phase exactly and the rest interpolated from exact kernels an hour apart, so a
+    geometry that changes through the campaign (Earth seen from the Moon) is modelled
+    sample by sample rather than averaged into a stack (3-h segments were off by up to one
+    row of power).
     """
     from workers.emission import make_model
-    from workers.geometry import Planet
-    from workers.grids import FrequencyGrid, TimeGrid
-    from workers.inversion import NormalEquations, response_kernel
+    from workers.grids import FrequencyGrid
     from workers.stacking import correct_rows
+    from workers.varying_geometry import varying_normal_equations
 
     rest = FrequencyGrid(*rest_args)
     model = make_model(model_spec[0], **model_spec[1])
     radius, period = planet_args
-    omega = 2 * math.pi / period
     blk = cs.read_block(store, block)
     rows = correct_rows(blk["power"], blk["freq_start"], rest.step, blk["beta"], rest)
     t = blk["time"]
     step = float(t[1] - t[0]) if t.size > 1 else period / 1200
-    n_seg = max(1, int(segment_s // step))
-    ne = NormalEquations(lmax)
-    for i in range(0, t.size, n_seg):
-        sl = slice(i, min(t.size, i + n_seg))
-        mid = (sl.start + sl.stop - 1) // 2
-        planet = Planet(radius, period, float(blk["tilt"][mid]), float(blk["azimuth"][mid]))
-        phase0 = float(blk["psi"][mid] - omega * t[mid])
-        kernel = response_kernel(lmax, planet, model, rest, phase0=phase0)
-        times = TimeGrid(float(t[sl.start] - step / 2), step, sl.stop - sl.start)
-        sigma = blk["noise_sigma"] if noise_known else None
-        ne.add_block(rows[sl], times, kernel, noise_sigma=sigma)
-    return ne
+    dist = np.asarray(distance, float)[:t.size]
+    rho = np.where(np.isfinite(dist), radius / dist, 0.0)
+    return varying_normal_equations(rows, t, step, lmax, model, rest, blk["psi"], blk["tilt"], blk["azimuth"], rho,
+                                    radius, period, blk["noise_sigma"] if noise_known else None)
 
 
-def reduce_normal_equations(plan: CampaignPlan, store: str, client, segment_s: float = 3 * 3600.0):
+def reduce_normal_equations(plan: CampaignPlan, store: str, client):
     """Sum the per-block normal equations on Dask (pairwise on the workers)."""
     spec = plan.spec
     em = spec.emission
@@ -75,7 +68,7 @@ def reduce_normal_equations(plan: CampaignPlan, store: str, client, segment_s: f
     rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)
     known = plan.noise_convention != "none"
     futs = [client.submit(normal_equations_partial, store, b.index, spec.inversion.lmax, rest_args, (em.model, kw),
-                          (plan.planet.radius, plan.planet.period), segment_s, known, pure=False)
+                          (plan.planet.radius, plan.planet.period), b.distance_m.tolist(), known, pure=False)
             for b in plan.blocks]
     return tree_reduce(client, futs, operator.add)
 

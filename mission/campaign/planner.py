@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from workers.emission import make_model
+from workers.emission import at_distance, make_model
 from workers.geometry import Planet
 from workers.grids import FrequencyGrid
 from workers.orbit import C_M_S, kepler_radial_velocity, k_planet_from_star
@@ -43,8 +43,6 @@ from .spec import CampaignSpec
 
 #: largest block × time × channel count one campaign may have (service limit too)
 MAX_PIXELS = 2_000_000_000
-#: Moon blocks are synthesized in segments of at most this many seconds of fixed geometry
-MOON_SEGMENT_S = 1800.0
 
 
 class PlanError(ValueError):
@@ -71,6 +69,7 @@ class Block:
     v_moon: np.ndarray
     freq_start: float  # observed-frame fractional offset of the lower edge of channel 0
     noise_sigma: float = 0.0
+    distance_m: np.ndarray | None = None  # observer's distance from the planet's centre (inf: far)
     t_emit: np.ndarray | None = None
     bjd_tdb: np.ndarray | None = None
     light_time_s: np.ndarray | None = None
@@ -313,7 +312,13 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
         t_emit = tdb_s - (light - light[0])
         v_moon = view.radial_velocity_ms
         v_orbit, gamma = np.zeros(all_mjd.size), 0.0
+        distance = view.distance_m  # Earth's centre to the Moon's (the observer at the Moon's centre)
+        try:
+            at_distance(model, planet.radius / float(distance.min()))
+        except ValueError as exc:
+            raise PlanError(str(exc)) from None
     else:
+        distance = np.full(all_mjd.size, dist if dist is not None else np.inf)
         psi = planet.omega * t_emit + math.radians(p.phase_at_start)
         tilt = np.full(all_mjd.size, planet.tilt)
         azim = np.full(all_mjd.size, planet.azimuth)
@@ -337,7 +342,7 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
         v_src = C_M_S * ((1 + v_orbit[sl] / C_M_S) * (1 + gamma / C_M_S) - 1)
         blk = Block(j, float(start_mjd), float(t0), n, centers, mjd, psi[sl], tilt[sl], azim[sl], fold[sl], bb,
                     v_bary[sl], v_src, v_moon[sl], lo_edges[-1])
-        blk.t_emit, blk.bjd_tdb, blk.light_time_s = t_emit[sl], bjd[sl], light[sl]
+        blk.t_emit, blk.bjd_tdb, blk.light_time_s, blk.distance_m = t_emit[sl], bjd[sl], light[sl], distance[sl]
         if kind == "moon":
             blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
         plan.blocks.append(blk)
@@ -387,7 +392,8 @@ def reference_peak(plan: CampaignPlan) -> float:
     planet = Planet(plan.planet.radius, plan.planet.period, float(np.mean(b.tilt)), float(np.mean(b.azimuth)))
     tx = cached_catalog(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population)
     n = max(8, int(round(planet.period / plan.time_step)))
-    sig = synthesize_catalog(tx, plan.model, planet, TimeGrid.rotations(planet.period, n), plan.rest)
+    model = at_distance(plan.model, plan.planet.radius / float(np.mean(b.distance_m)))
+    sig = synthesize_catalog(tx, model, planet, TimeGrid.rotations(planet.period, n), plan.rest)
     return float(sig.max())
 
 
