@@ -31,11 +31,20 @@ def _lm_grid(values, lmax, fill=np.nan, dtype=float):
     return out
 
 
-def null_space_description(tilt_rad: float, method: str) -> str:
-    """The modes this configuration cannot constrain (paper Sec. 3; facts.md null space)."""
-    if method == "analytic" or abs(math.sin(tilt_rad)) < 1e-9:
-        return "all odd l+m (axis perpendicular to the line of sight: north-south degeneracy)"
-    return "m = 0 with odd l (the equal-Doppler limb points are related by a half-turn)"
+def null_space_description(tilt_rad: float, method: str, info: dict | None = None) -> str:
+    """The modes this configuration cannot constrain, in words (paper Sec. 3; facts.md null
+    space; :func:`workers.inversion.conditioning.null_space_text`). ``info``: the result's
+    info (azimuth, effective rank, condition number, phase coverage) when known."""
+    from .inversion.conditioning import null_space_text
+
+    info = info or {}
+    cond = info if "effective_rank" in info else None
+    if cond is not None:
+        cond = {**cond, "n_modes": cond["effective_rank"] + cond["n_near_null"]}
+    return null_space_text(tilt_rad, float(info.get("azimuth", 0.0)), method, cond, info.get("phase_coverage"))
+
+
+GEOMETRY_ATTRS = ("effective_rank", "n_near_null", "n_exact_null", "condition_number", "phase_coverage")
 
 
 def map_dataset(result, *, n_lat: int = 181, n_lon: int = 360, freqs=None, tilt: float = 0.0,
@@ -77,8 +86,11 @@ def map_dataset(result, *, n_lat: int = 181, n_lon: int = 360, freqs=None, tilt:
                 "frequency": ("frequency", ps_freq, {"units": "1"})},
         attrs={"technomap_product": "map", "product_version": 1, "method": result.method, "lmax": lmax,
                "regularization": float(result.regularization), "regularization_name": result.regularization_name,
-               "conventions": CONVENTIONS, "null_space": null_space_description(tilt, result.method),
-               "n_constrained": int(np.count_nonzero(result.constrained)), **(attrs or {})})
+               "conventions": CONVENTIONS, "null_space": null_space_description(tilt, result.method, result.info),
+               "n_constrained": int(np.count_nonzero(result.constrained)),
+               **{k: (int(v) if isinstance(v, (int, np.integer)) else float(v))
+                  for k, v in (result.info or {}).items() if k in GEOMETRY_ATTRS},
+               **(attrs or {})})
     return ds
 
 

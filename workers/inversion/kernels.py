@@ -57,7 +57,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
 from scipy.special import ndtr, roots_legendre
 
 from ..emission import DeltaModel
@@ -244,6 +243,21 @@ def _eta_nodes(edges, b_rho, sign, hmax):
     return eta, wt, np.repeat(jj[piece], x.size)
 
 
+def _deposit(K, vals, cells):
+    """K[:, c] += Σ_{nodes in cell c} vals[:, node]. The nodes come in runs of one cell and the
+    runs in monotonic cell order (:func:`_eta_nodes`): sum the runs (``reduceat``), then add
+    each strictly monotonic stretch of run cells at once (no duplicate indices in a stretch)."""
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(cells)) + 1])
+    R = np.add.reduceat(vals, starts, axis=1)
+    c = cells[starts]
+    d = np.sign(np.diff(c))
+    breaks = np.concatenate([[0], np.flatnonzero(d[1:] != d[:-1]) + 2, [c.size]]) if c.size > 2 \
+        else np.array([0, c.size])
+    for a, b in zip(breaks[:-1], breaks[1:]):
+        if b > a:
+            K[:, c[a:b]] += R[:, a:b]
+
+
 def response_kernel(lmax: int, planet: Planet, model, freqs: FrequencyGrid, *,
                     phase0: float = 0.0, n_beam: int | None = None) -> ResponseKernel:
     """Build K_lm,j for every packed (l, m) ≤ lmax (module notes; exact thin-beam quadrature).
@@ -298,11 +312,12 @@ def response_kernel(lmax: int, planet: Planet, model, freqs: FrequencyGrid, *,
                 z = (x0 - s * sa) - 1j * sign * rho * np.cos(e_)
                 z = z / np.where(np.abs(z) > 0, np.abs(z), 1.0)  # = e^{iχ_c}; |z| = A analytically
                 lam = legendre_table(lmax, sa, negative_m=False)[rows]
-                zp = z[None, :] ** np.arange(lmax + 1)[:, None]
-                vals = lam * zp[mr] * w_[None, :]
-                S = sparse.csr_matrix((np.ones(j_.size), (np.arange(j_.size), j_)),
-                                      shape=(j_.size, ncell))
-                K += (S.T @ vals.T).T
+                zp = np.empty((lmax + 1, z.size), complex)  # z^m by repeated products (no complex pow)
+                zp[0] = w_
+                for k in range(1, lmax + 1):
+                    np.multiply(zp[k - 1], z, out=zp[k])
+                vals = lam * zp[mr]
+                _deposit(K, vals, j_)
     K *= np.exp(-1j * mr * (beta + phase0))[:, None]
     if M is not None:
         K = K @ M

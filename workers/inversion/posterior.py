@@ -75,22 +75,32 @@ class Posterior:
                          self.fit_lmax if self.fit_lmax is not None else self.lmax)
 
 
-def solve_one(ne, p, blocks, ratio_cut, fit_noise=False):
-    """Evidence-optimal posterior of :class:`~.regularized.NormalEquations` ``ne`` for prior
-    slope ``p``; ``blocks`` from :func:`coupling_blocks`; ``fit_noise``: profile the noise
-    scale (β = N/Q) instead of trusting W."""
-    l, _ = lm_arrays(ne.lmax)
-    _, m = lm_arrays(ne.lmax)
+def _whitened_eigen(ne, p, blocks):
+    """Per-block eigen-decomposition of F^{1/2} H F^{1/2} for prior slope p (module notes)."""
+    l, m = lm_arrays(ne.lmax)
     f = (l + 1.0) ** (-p) * np.where(m == 0, 1.0, 0.5)
     sf = np.sqrt(f)
     Hp = ne.H * sf[:, None] * sf[None, :]
-    rp = ne.rhs * sf
-    es, Us, idx = [], [], []
+    es, Us = [], []
     for g in blocks:
         e, U = np.linalg.eigh(Hp[np.ix_(g, g)])
         es.append(np.maximum(e, 0.0))
         Us.append(U)
-        idx.append(g)
+    return f, sf, es, Us
+
+
+def solve_one(ne, p, blocks, ratio_cut, fit_noise=False, evidence_only=False, cache=None):
+    """Evidence-optimal posterior of :class:`~.regularized.NormalEquations` ``ne`` for prior
+    slope ``p``; ``blocks`` from :func:`coupling_blocks`; ``fit_noise``: profile the noise
+    scale (β = N/Q) instead of trusting W. ``evidence_only``: return just the maximal log
+    evidence (the cheap part: the model comparison never needs the covariance). ``cache``: a
+    dict reused across calls on the same ``ne`` (keeps the eigen-decompositions per p)."""
+    cache = {} if cache is None else cache
+    if p not in cache:
+        cache[p] = _whitened_eigen(ne, p, blocks)
+    f, sf, es, Us = cache[p]
+    rp = ne.rhs * sf
+    idx = list(blocks)
     e_all = np.concatenate(es)
     c_all = np.concatenate([U.T @ rp[g] for U, g in zip(Us, idx)])
     emax = float(e_all.max()) if e_all.size else 0.0
@@ -113,6 +123,8 @@ def solve_one(ne, p, blocks, ratio_cut, fit_noise=False):
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
     res = minimize_scalar(neg_log_ev, bounds=(a, b), method="bounded", options={"xatol": 1e-4})
     loglam = float(res.x) if res.fun <= vals[i] else float(grid[i])
+    if evidence_only:
+        return -float(neg_log_ev(loglam))
     lam = math.exp(loglam)
     Q = max(ne.dWd - float(np.sum(c_all ** 2 / (e_all + lam))), 1e-15 * ne.dWd, 1e-300)
     beta = N / Q if fit_noise else 1.0

@@ -60,6 +60,10 @@ __all__ = ["NormalEquations", "Posterior", "invert_regularized", "default_fit_lm
 #: prior slopes p tried by ``prior_slope="auto"``
 PRIOR_SLOPES = (0.0, 1.0, 2.0, 3.0)
 CONSTRAINED_RATIO = 0.5
+#: internal degree / reported degree. Measured on the city map (tilt 30°, lmax 20, SNR 50,
+#: 4 seeds): 2.0 leaves 66% / 86% of the components within 1σ / 2σ; 2.4 gives 74% / 92%
+#: (tilt 0: 73% / 97%), and the truth correlation then no longer falls from SNR 50 to 200
+FIT_LMAX_FACTOR = 2.4
 #: largest internal degree :func:`default_fit_lmax` picks (cost grows as fit_lmax⁴ in memory
 #: of the covariance and ~fit_lmax³ in the kernel build)
 FIT_LMAX_CAP = 48
@@ -255,15 +259,16 @@ class NormalEquations:
         else:
             modes = {None: ("known",), "known": ("known",), "fit": ("fit",), "auto": ("known", "fit")}[noise_scale]
         blocks = coupling_blocks(self.H, self.lmax)
-        best = {}
+        best, cache = {}, {}  # mode -> (log evidence, slope); eigen-decompositions per slope
         for mode in modes:
             for p in slopes:
-                post = solve_one(self, p, blocks, constrained_ratio, mode == "fit")
-                if mode not in best or post.log_evidence > best[mode].log_evidence:
-                    best[mode] = post
-        if len(best) == 2 and best["fit"].log_evidence - best["known"].log_evidence <= 0.5 * math.log(self.n_data):
-            return best["known"]
-        return best[modes[-1]]
+                z = solve_one(self, p, blocks, constrained_ratio, mode == "fit", evidence_only=True, cache=cache)
+                if mode not in best or z > best[mode][0]:
+                    best[mode] = (z, p)
+        mode = modes[-1]
+        if len(best) == 2 and best["fit"][0] - best["known"][0] <= 0.5 * math.log(self.n_data):
+            mode = "known"
+        return solve_one(self, best[mode][1], blocks, constrained_ratio, mode == "fit", cache=cache)
 
 
 def _representatives(lmax, key):
@@ -307,7 +312,7 @@ def _check_regularized_input(power, times, freqs, planet, lmax):
 
 
 def default_fit_lmax(lmax: int, times: TimeGrid, freqs: FrequencyGrid, planet: Planet) -> int:
-    """Internal degree the map is fitted at: 2·lmax, capped at :data:`FIT_LMAX_CAP` (cost) and
+    """Internal degree the map is fitted at: ⌈2.4·lmax⌉ (:data:`FIT_LMAX_FACTOR`), capped at :data:`FIT_LMAX_CAP` (cost) and
     by what the grids resolve (Nyquist in time, channels inside ±B), never below ``lmax``.
 
     Why: a real map (a city catalogue) has power at every l. Fitted at l ≤ lmax only, that
@@ -319,7 +324,7 @@ def default_fit_lmax(lmax: int, times: TimeGrid, freqs: FrequencyGrid, planet: P
     """
     nyq = int(math.floor(planet.period / (2 * times.step) - 1e-9))
     n_in = int(np.sum(np.abs(freqs.centers) < planet.doppler_span))
-    return max(lmax, min(2 * lmax, FIT_LMAX_CAP, nyq, n_in - 1))
+    return max(lmax, min(math.ceil(FIT_LMAX_FACTOR * lmax), FIT_LMAX_CAP, nyq, n_in - 1))
 
 
 def sub_kernel(kernel: ResponseKernel, lmax: int) -> ResponseKernel:
@@ -334,7 +339,7 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
                        noise_scale: str = "auto") -> InversionResult:
     """Bayesian (evidence-regularized) least-squares map for any beam, axis and time coverage.
 
-    The map is fitted at ``fit_lmax`` (default :func:`default_fit_lmax`, 2·lmax) and the
+    The map is fitted at ``fit_lmax`` (default :func:`default_fit_lmax`, ≈2.4·lmax) and the
     modes l ≤ ``lmax`` are reported with the higher ones integrated out, so structure above
     lmax neither biases the reported modes nor is missing from their σ.
 
@@ -430,6 +435,14 @@ def result_from_posterior(post: Posterior, kernel: ResponseKernel, power=None, t
             sel = m == mm
             Pt[mm] = alm[sel] @ kernel.values[sel]
         spec = np.abs(Pt / (W * kernel.freqs.step)) ** 2
+    geometry = {}
+    if post.fisher is not None:
+        from .conditioning import conditioning, phase_coverage
+
+        cond = conditioning(post.fisher)
+        geometry = {k: cond[k] for k in ("effective_rank", "n_near_null", "n_exact_null", "condition_number")}
+        if times is not None:
+            geometry["phase_coverage"] = phase_coverage(times, kernel.period, mask)
     return InversionResult(
         method="regularized", lmax=lmax, alm=alm, alm_sigma=np.sqrt(vtot), constrained=constrained,
         variance_ratio=post.variance_ratio, regularization=post.tau2,
@@ -439,4 +452,4 @@ def result_from_posterior(post: Posterior, kernel: ResponseKernel, power=None, t
               "noise_scale": post.noise_scale, "null_dim": post.null_dim,
               "fit_lmax": post.fit_lmax if post.fit_lmax is not None else lmax,
               "power_spectrum_source": src,
-              "kernel_model": kernel.model, "tilt": kernel.tilt, "azimuth": kernel.azimuth})
+              "kernel_model": kernel.model, "tilt": kernel.tilt, "azimuth": kernel.azimuth, **geometry})
