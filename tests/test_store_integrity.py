@@ -143,13 +143,13 @@ def test_cli_rerun_on_damaged_store_recomputes_and_reproduces_the_map(tmp_path):
     env.pop("DASK_SCHEDULER_ADDRESS", None)
     cmd = [sys.executable, "-c", "from mission.cli import main; main()", "campaign", "run", str(spec),
            "--out", "c.zarr", "--workers", "1", "--no-plots"]
-    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    r = subprocess.run(cmd, check=False, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     store = str(tmp_path / "c.zarr")
     ref_map = zarr.open_group(store, mode="r")["map"]["intensity"][:]
     ref_power = power(store)
     damage(store)
-    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    r = subprocess.run(cmd, check=False, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     assert "4 damaged done block(s) failed verification and were recomputed: 1-4" in r.stderr
     assert "4 computed, 2 already done" in r.stdout

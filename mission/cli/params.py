@@ -54,14 +54,24 @@ def range_float(lo: float, hi: float, name: str = "float", closed: bool = True):
 
 
 def friendly_errors(func):
-    """Turn ValueError/KeyError raised below a command into a one-line click error."""
+    """Turn bad input and damaged files raised below a command into a one-line click error.
+
+    ValueError/KeyError (bad values; damaged campaign blocks are a ValueError), OSError (a
+    file that cannot be read or written), UnicodeError and RecursionError (a file that is not
+    UTF-8 text, or is nested too deeply to parse) — never a traceback.
+    """
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
             return func(*args, **kwargs)
-        except (ValueError, KeyError) as exc:
-            msg = exc.args[0] if exc.args else str(exc)
+        except RecursionError:
+            raise click.ClickException("input nested too deeply to read (recursion limit)") from None
+        except (ValueError, KeyError, OSError) as exc:  # UnicodeError is a ValueError
+            if isinstance(exc, OSError) and exc.strerror:
+                msg = f"{exc.filename or ''}: {exc.strerror}".lstrip(": ")
+            else:
+                msg = exc.args[0] if exc.args else str(exc)
             raise click.ClickException(str(msg).splitlines()[0] if msg else type(exc).__name__) from None
 
     return wrapper
@@ -69,7 +79,8 @@ def friendly_errors(func):
 
 def load_or_exit(loader, path):
     """``loader(path)``; a :class:`mission.campaign.spec.SpecError` prints one ``path: field: message``
-    line per error on stderr and exits with status 2 (no traceback)."""
+    line per error on stderr and exits with status 2 (no traceback). So do a file that is not
+    UTF-8 (e.g. UTF-16) and one nested too deeply for the YAML parser."""
     from mission.campaign.spec import SpecError
 
     try:
@@ -77,7 +88,14 @@ def load_or_exit(loader, path):
     except SpecError as exc:
         for line in exc.lines:
             click.echo(f"{path}: {line}", err=True)
-        raise click.exceptions.Exit(2)
+        raise click.exceptions.Exit(2) from None
+    except UnicodeError as exc:
+        where = f" at byte {exc.start}" if isinstance(exc, UnicodeDecodeError) else ""
+        click.echo(f"{path}: <file>: not UTF-8 text{where}; save the spec as UTF-8 YAML or JSON", err=True)
+        raise click.exceptions.Exit(2) from None
+    except RecursionError:
+        click.echo(f"{path}: <file>: nested too deeply to parse; a campaign spec is a few levels deep", err=True)
+        raise click.exceptions.Exit(2) from None
 
 
 @contextlib.contextmanager

@@ -25,11 +25,23 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 from pydantic import BaseModel, Field
 
 from .jobs import Job, JobStore, State
 from .queue import STORE_NAME, JobQueue
-from .security import BodySizeLimit, Rejected, check_job_id, job_dir, require_token, under_root
+from .security import (
+    BodySizeLimit,
+    Rejected,
+    SecurityHeaders,
+    check_job_id,
+    job_dir,
+    plain_tree_under,
+    regular_file_under,
+    require_token,
+    token_ok,
+    under_root,
+)
 from .settings import Settings
 
 log = logging.getLogger("technomap.service")
@@ -72,11 +84,15 @@ class Product(BaseModel):
 
 
 class Health(BaseModel):
+    """Liveness for anyone; the details only for a caller the API would accept (the token)."""
+
     status: Literal["ok", "degraded"]
     version: str
-    dask: dict[str, Any]
-    jobs: dict[str, int]
-    running: list[str]
+    dask: dict[str, Any] | None = None
+    job_store: dict[str, Any] | None = Field(None, description="the job database: ok, unwritable or missing, and why")
+    jobs: dict[str, int] | None = None
+    running: list[str] | None = None
+    unrecorded: dict[str, str] | None = Field(None, description="jobs whose final state the job store has not taken yet")
 
 
 # -- products ---------------------------------------------------------------------------------------
@@ -127,9 +143,12 @@ def group_netcdf(store: Path, group: str, dest: Path) -> Path:
     import xarray as xr
 
     meta = store / group / "zarr.json"
-    if dest.exists() and dest.stat().st_mtime_ns >= meta.stat().st_mtime_ns:
-        return dest
-    dest.parent.mkdir(exist_ok=True)
+    if (dest.exists() and not dest.is_symlink() and dest.is_file()
+            and dest.stat().st_mtime_ns >= meta.stat().st_mtime_ns):
+        return dest  # a planted link is never served: os.replace below replaces the link itself
+    dest.parent.mkdir(mode=0o700, exist_ok=True)
+    if dest.parent.is_symlink() or not dest.parent.is_dir():
+        raise OSError(f"{dest.parent} is not a plain directory")
     with xr.open_zarr(store, group=group, consolidated=False) as src:
         ds = _netcdf_safe(src.load())
     tmp = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.tmp")
@@ -151,6 +170,8 @@ def list_products(root: Path, job_id: str) -> list[Product]:
             out.append(Product(name=f"{group}.nc", kind="netcdf", group=group, media_type="application/x-netcdf",
                                url=f"/jobs/{job_id}/products/{group}.nc"))
     for png in sorted(folder.glob("campaign_*.png")):
+        if png.is_symlink() or not png.is_file():  # only regular files are offered (no planted links)
+            continue
         out.append(Product(name=png.name, kind="png", media_type="image/png", url=f"/jobs/{job_id}/products/{png.name}"))
     return out
 
@@ -160,9 +181,14 @@ public = APIRouter()
 api = APIRouter(dependencies=[Depends(require_token)])
 
 
-@public.get("/health", response_model=Health, tags=["service"])
-def health(request: Request, store: JobStore = Depends(get_store), queue: JobQueue = Depends(get_queue)):
-    """Liveness and a summary: Dask scheduler and workers, jobs per state."""
+@public.get("/health", response_model=Health, response_model_exclude_none=True, tags=["service"])
+def health(request: Request, store: JobStore = Depends(get_store), queue: JobQueue = Depends(get_queue),
+           authorized: bool = Depends(token_ok)):
+    """Liveness (``ok``/``degraded``); with the token also the Dask cluster, the job store and jobs per state.
+
+    ``degraded`` when the scheduler has no workers or is unreachable, the job store is
+    unwritable or was deleted, or a job's final state is still waiting for the job store.
+    """
     from importlib.metadata import version
 
     client = request.app.state.client
@@ -172,7 +198,18 @@ def health(request: Request, store: JobStore = Depends(get_store), queue: JobQue
         status = "ok" if dask["workers"] else "degraded"
     except Exception as exc:  # noqa: BLE001
         dask, status = {"status": "unreachable", "error": f"{type(exc).__name__}: {exc}"}, "degraded"
-    return Health(status=status, version=version("technomap"), dask=dask, jobs=store.counts(), running=queue.running())
+    db = store.health()
+    unrecorded = queue.unrecorded()
+    if db["status"] != "ok" or unrecorded:
+        status = "degraded"
+    if not authorized:
+        return Health(status=status, version=version("technomap"))
+    try:
+        counts = store.counts()
+    except Exception:  # noqa: BLE001 - a read may fail too when the file is gone
+        counts = None
+    return Health(status=status, version=version("technomap"), dask=dask, job_store=db, jobs=counts,
+                  running=queue.running(), unrecorded=unrecorded)
 
 
 @public.get("/", include_in_schema=False)
@@ -219,7 +256,7 @@ def cancel_job(job_id: str, store: JobStore = Depends(get_store), queue: JobQueu
     job = _job_or_404(store, job_id)
     if job.state in ("done", "failed"):
         raise HTTPException(409, f"job already {job.state}")
-    return queue.cancel(job_id)
+    return queue.cancel(job_id)  # persisted before this returns: a crash right after does not lose it
 
 
 @api.get("/jobs/{job_id}/products", response_model=list[Product], tags=["products"],
@@ -243,13 +280,16 @@ def download_product(job_id: str, name: str, settings: Settings = Depends(get_se
     if product is None:
         raise HTTPException(404, "no such product")
     if product.kind == "png":
-        return FileResponse(under_root(root, "jobs", job_id, name), media_type=product.media_type)
+        return FileResponse(regular_file_under(root, "jobs", job_id, name), media_type=product.media_type)
+    store_path = plain_tree_under(root, "jobs", job_id, STORE_NAME, product.group).parent
+    regular_file_under(root, "jobs", job_id, STORE_NAME, "zarr.json")
     dest = under_root(root, "jobs", job_id, "products", name)
     try:
-        group_netcdf(under_root(root, "jobs", job_id, STORE_NAME), product.group, dest)
+        group_netcdf(store_path, product.group, dest)
     except (OSError, ValueError, KeyError) as exc:
         raise HTTPException(409, f"product {name} is being written; retry ({type(exc).__name__})") from None
-    return FileResponse(dest, media_type=product.media_type, filename=f"{job_id}_{name}")
+    return FileResponse(regular_file_under(root, "jobs", job_id, "products", name), media_type=product.media_type,
+                        filename=f"{job_id}_{name}")
 
 
 @api.get("/telescopes", tags=["catalogs"])
@@ -276,7 +316,8 @@ async def lifespan(app: FastAPI):
 
     settings: Settings = app.state.settings
     root = settings.data_root
-    (root / "jobs").mkdir(parents=True, exist_ok=True)
+    root.mkdir(mode=0o700, parents=True, exist_ok=True)
+    (root / "jobs").mkdir(mode=0o700, exist_ok=True)
     store = JobStore(root / "jobs.sqlite")
     stack = contextlib.ExitStack()
     # the client's context manager sets a context variable: enter and exit it in one Context
@@ -286,7 +327,8 @@ async def lifespan(app: FastAPI):
         return asyncio.get_running_loop().run_in_executor(None, ctx.run, fn, *args)
 
     try:
-        client = await in_ctx(stack.enter_context, dask_client(settings.scheduler, settings.n_workers))
+        client = await in_ctx(stack.enter_context, dask_client(settings.scheduler, settings.n_workers,
+                                                                 tls=settings.tls))
         queue = JobQueue(store, root, client, settings)
         app.state.store, app.state.client, app.state.queue = store, client, queue
         await asyncio.to_thread(queue.start)
@@ -341,6 +383,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "products. Send `Authorization: Bearer <token>` when the service has a token.")
     app.state.settings = settings
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_request_bytes)
+    app.add_middleware(SecurityHeaders)
+    app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.trusted_hosts)  # outermost: DNS rebinding
     app.add_exception_handler(Rejected, _rejected)
     app.add_exception_handler(RequestValidationError, _invalid_request)
     app.include_router(public)

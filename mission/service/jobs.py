@@ -11,10 +11,18 @@ the same table, ``seq`` becomes a ``BIGSERIAL``, and :meth:`JobStore.claim` beco
 ``UPDATE jobs SET state='running' WHERE id = (SELECT id FROM jobs WHERE state='queued'
 ORDER BY priority DESC, seq LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING *`` so that replicas
 never claim the same job. Nothing else changes.
+
+Failure of the store itself is noticed, never swallowed: every write that SQLite refuses
+(disk full, read-only or immutable file, I/O error) raises :class:`JobStoreError` and leaves
+the reason in :meth:`JobStore.health`; a database file deleted or replaced under the running
+service is detected by its inode (:meth:`JobStore.health` says ``missing``), because SQLite
+would go on writing to the unlinked file and every record would be gone at the next start.
+The file is created 0600 in a 0700 directory (it holds every spec).
 """
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import threading
 import time
@@ -82,6 +90,10 @@ class Job(BaseModel):
         return cls(**d)
 
 
+class JobStoreError(RuntimeError):
+    """The job database refused a write or has gone; the message says why (one line)."""
+
+
 class JobStore:
     """Thread-safe job records in one SQLite file (WAL mode).
 
@@ -93,9 +105,17 @@ class JobStore:
 
     def __init__(self, path):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         self._lock = threading.Lock()
-        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30)
+        self._write_error: str | None = None
+        old = os.umask(0o077)  # the db and its -wal/-shm files: owner only
+        try:
+            self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30)
+            self._db.execute("PRAGMA user_version").fetchone()  # create the file now, under this umask
+        finally:
+            os.umask(old)
+        os.chmod(self.path, 0o600)
+        self._inode = self._file_id()
         self._db.row_factory = sqlite3.Row
         mode = self._db.execute("PRAGMA journal_mode=WAL").fetchone()[0]
         if mode.lower() != "wal":
@@ -107,10 +127,45 @@ class JobStore:
         with self._lock:
             self._db.close()
 
-    def _exec(self, sql: str, args=()) -> sqlite3.Cursor:
-        with self._lock:
-            return self._db.execute(sql, args)
+    def _file_id(self):
+        try:
+            st = os.stat(self.path)
+        except OSError:
+            return None
+        return (st.st_dev, st.st_ino)
 
+    def _exec(self, sql: str, args=()) -> sqlite3.Cursor:
+        """One write; a refused write raises :class:`JobStoreError` and is remembered for health."""
+        with self._lock:
+            if self._file_id() != self._inode:
+                self._write_error = f"{self.path} was deleted or replaced while the service ran"
+                raise JobStoreError(f"job store: {self._write_error}")
+            try:
+                cur = self._db.execute(sql, args)
+            except sqlite3.Error as exc:
+                self._write_error = f"{type(exc).__name__}: {exc}"
+                raise JobStoreError(f"job store: cannot write {self.path}: {self._write_error}") from None
+            self._write_error = None
+            return cur
+
+    def health(self) -> dict:
+        """``{"status": "ok" | "unwritable" | "missing", "error": ...}`` of the database.
+
+        ``missing``: the file was deleted or replaced under the running service (its records
+        are rebuilt from the job folders at the next start). ``unwritable``: the last write
+        failed (a probe write is tried again here, so the state clears once the disk is back).
+        """
+        if self._file_id() != self._inode:
+            return {"status": "missing", "error": f"{self.path} was deleted or replaced while the service ran; "
+                                                  "restart the service to rebuild the job records from the job folders"}
+        if self._write_error is not None:
+            try:  # a no-op write: succeeds again once the file/disk is writable
+                self._exec("UPDATE jobs SET seq=seq WHERE 0")
+                self._exec("CREATE TABLE IF NOT EXISTS probe (x INTEGER)")
+                self._exec("DROP TABLE probe")
+            except JobStoreError:
+                return {"status": "unwritable", "error": self._write_error}
+        return {"status": "ok", "error": None}
     def _one(self, sql: str, args=()) -> Job | None:
         with self._lock:
             row = self._db.execute(sql, args).fetchone()
@@ -129,12 +184,11 @@ class JobStore:
         with self._lock:
             row = self._db.execute("SELECT id FROM jobs WHERE state='queued' ORDER BY priority DESC, seq LIMIT 1"
                                    ).fetchone()
-            if row is None:
-                return None
-            self._db.execute("UPDATE jobs SET state='running', phase='starting', attempts=attempts+1, started_at=?, "
-                             "finished_at=NULL, error=NULL WHERE id=?", (time.time(), row["id"]))
-            row = self._db.execute("SELECT * FROM jobs WHERE id=?", (row["id"],)).fetchone()
-        return Job.from_row(row)
+        if row is None:
+            return None
+        cur = self._exec("UPDATE jobs SET state='running', phase='starting', attempts=attempts+1, started_at=?, "
+                         "finished_at=NULL, error=NULL WHERE id=? AND state='queued'", (time.time(), row["id"]))
+        return self.get(row["id"]) if cur.rowcount == 1 else None
 
     def progress(self, job_id: str, done: int, total: int, computed: int | None = None,
                  resumed: int | None = None) -> None:
@@ -149,9 +203,13 @@ class JobStore:
     def set_phase(self, job_id: str, phase: str) -> None:
         self._exec("UPDATE jobs SET phase=? WHERE id=?", (phase, job_id))
 
-    def finish(self, job_id: str, state: State, error: str | None = None) -> None:
-        self._exec("UPDATE jobs SET state=?, phase='', error=?, finished_at=? WHERE id=?",
-                   (state, error, time.time(), job_id))
+    def finish(self, job_id: str, state: State, error: str | None = None, progress: dict | None = None) -> None:
+        """Record a final state; ``progress`` (``done_blocks``, ``computed_blocks``, ...) in the same write."""
+        cols = {k: v for k, v in (progress or {}).items()
+                if k in ("done_blocks", "total_blocks", "computed_blocks", "resumed_blocks")}
+        sets = "".join(f", {k}=?" for k in cols)
+        self._exec(f"UPDATE jobs SET state=?, phase='', error=?, finished_at=?{sets} WHERE id=?",
+                   (state, error, time.time(), *cols.values(), job_id))
 
     def cancel_queued(self, job_id: str) -> bool:
         """Cancel a job that has not started; False if it is no longer queued."""
@@ -171,8 +229,20 @@ class JobStore:
         """
         with self._lock:
             rows = self._db.execute("SELECT id FROM jobs WHERE state='running'").fetchall()
-            self._db.execute("UPDATE jobs SET state='queued', phase='' WHERE state='running'")
+        self._exec("UPDATE jobs SET state='queued', phase='' WHERE state='running'")
         return [r["id"] for r in rows]
+
+    def ids(self) -> set[str]:
+        with self._lock:
+            return {r["id"] for r in self._db.execute("SELECT id FROM jobs").fetchall()}
+
+    def restore(self, job_id: str, name: str, spec: dict, spec_hash: str, pixels: int, total_blocks: int,
+                state: State, done_blocks: int, submitted_at: float, error: str | None = None) -> None:
+        """Re-create a lost record (rebuilt from a job folder at startup)."""
+        self._exec("INSERT OR IGNORE INTO jobs (id, name, state, spec, spec_hash, pixels, done_blocks, total_blocks, "
+                   "submitted_at, finished_at, error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                   (job_id, name, state, json.dumps(spec), spec_hash, pixels, done_blocks, total_blocks, submitted_at,
+                    time.time() if state in TERMINAL else None, error))
 
     # -- reads ------------------------------------------------------------------------------
     def get(self, job_id: str) -> Job | None:

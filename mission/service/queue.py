@@ -9,19 +9,29 @@
   ``ThreadPoolExecutor``: :func:`mission.campaign.pipeline.run_campaign` (one Dask task per
   missing block, at most ``batch`` in flight, then stack, map and plots). Nothing here runs on
   the event loop.
-* **Cancellation**: sets the runner's cancel event and cancels every future the job has on
-  the scheduler (``client.cancel``), so pending tasks are dropped at once; a queued job is
-  cancelled without running.
-* **Restart**: at start, jobs a killed service left ``running`` go back to ``queued`` (in
-  their old order) and run again; the runner skips every block whose ``done`` flag is set,
-  so only missing blocks are resubmitted. A graceful shutdown requeues running jobs too.
+* **Cancellation**: first persisted (a ``cancel_requested`` file in the job folder, fsynced,
+  before the 200), then, under the same lock the dispatcher claims with, either the queued
+  job is cancelled or the running one's cancel event is set and every future it has on the
+  scheduler is cancelled (``client.cancel``). A claimed job whose folder holds the file is
+  cancelled before it runs, so neither a crash nor a concurrent claim loses a cancel.
+* **Restart**: at start, records lost with a deleted ``jobs.sqlite`` are rebuilt from the job
+  folders (:meth:`JobQueue.rebuild`: each holds its ``spec.json`` and store); jobs a killed
+  service left ``running`` go back to ``queued`` (in their old order) and run again, unless
+  a cancel was requested; the runner skips every verified done block, so only missing or
+  damaged blocks are resubmitted. A graceful shutdown requeues running jobs too.
 * **Failure**: a job that raises is marked ``failed`` with its error; the service goes on.
+  If the job store itself refuses the write (disk full, read-only), the final state is kept
+  and written again by the dispatcher until the store takes it (``/health`` says
+  ``degraded`` meanwhile, naming the job store's error and the unrecorded jobs); new
+  submissions get 503 while the store is not writable.
 
 The Dask client is passed in (the app's lifespan builds it); the queue never creates one.
 """
 from __future__ import annotations
 
+import errno
 import logging
+import shutil
 import threading
 import traceback
 import weakref
@@ -30,17 +40,19 @@ from pathlib import Path
 
 from mission.campaign.spec import SpecError, parse_spec
 
-from .jobs import Job, JobStore
+from .jobs import Job, JobStore, JobStoreError
+from .recovery import (
+    STORE_NAME,
+    cancel_requested,
+    job_store_path,
+    persist_cancel,
+    rebuild_records,
+)
 from .security import Rejected, check_size, check_spec_policy, estimate_size, new_job_id
 
 log = logging.getLogger("technomap.service")
 
-STORE_NAME = "campaign.zarr"
-
-
-def job_store_path(root: Path, job_id: str) -> Path:
-    """Where a job's campaign store lives: ``<data>/jobs/<id>/campaign.zarr``."""
-    return Path(root) / "jobs" / job_id / STORE_NAME
+__all__ = ["STORE_NAME", "JobQueue", "admit", "job_store_path"]
 
 
 def admit(data, settings):
@@ -118,13 +130,23 @@ class JobQueue:
         self._cond = threading.Condition()
         self._running: dict[str, tuple[threading.Event, TrackingClient]] = {}
         self._stopping = False
+        self._unrecorded: dict[str, tuple] = {}  # final states the store refused
         self._pool = ThreadPoolExecutor(max_workers=settings.max_jobs, thread_name_prefix="technomap-job")
         self._plot_lock = threading.Lock()  # matplotlib's pyplot is not thread-safe
         self._dispatcher = threading.Thread(target=self._dispatch, name="technomap-dispatch", daemon=True)
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> list[str]:
-        """Reconcile jobs left running by a killed service, then start dispatching; return their ids."""
+        """Rebuild lost records, reconcile jobs left running by a killed service, start dispatching.
+
+        Returns the ids of the jobs that will resume.
+        """
+        rebuilt = self.rebuild()
+        if rebuilt:
+            log.warning("job store: rebuilt %d lost record(s) from the job folders: %s", len(rebuilt), ", ".join(rebuilt))
+        for job in self.store.list("queued", limit=10**6) + self.store.list("running", limit=10**6):
+            if self._cancel_requested(job.id):
+                self.store.finish(job.id, "cancelled", "cancelled on request (honoured at restart)")
         resumed = self.store.reconcile()
         if resumed:
             log.info("resuming %d job(s) left running: %s", len(resumed), ", ".join(resumed))
@@ -146,36 +168,101 @@ class JobQueue:
         self._pool.shutdown(wait=True, cancel_futures=True)
         self._dispatcher.join(timeout)
 
+    def rebuild(self) -> list[str]:
+        """Re-create the records the database lost from the job folders (see :mod:`.recovery`)."""
+        return rebuild_records(self.store, self.root)
+
+    def _cancel_requested(self, job_id: str) -> bool:
+        return cancel_requested(self.root, job_id)
+
+    def _persist_cancel(self, job_id: str) -> None:
+        persist_cancel(self.root, job_id)
+
+    def _check_store_writable(self) -> None:
+        health = self.store.health()
+        if health["status"] != "ok":
+            raise Rejected(503, [(f"job store: {health['status']}: {health['error']}; new work is refused until "
+                                  "it is writable again")])
+
     # -- requests -------------------------------------------------------------------------------
     def submit(self, data, priority: int = 0) -> Job:
-        """Admit a spec (see :func:`admit`) and queue it; raise :class:`Rejected` (422/413/429)."""
+        """Admit a spec (see :func:`admit`) and queue it; raise :class:`Rejected` (422/413/429/503/507).
+
+        Nothing is left behind by a refused submission: a job folder whose spec or record
+        cannot be written (disk full: 507; job store unwritable: 503) is removed.
+        """
+        self._check_store_writable()
         spec, plan = admit(data, self.settings)
         if self.store.counts()["queued"] >= self.settings.max_queued:
             raise Rejected(429, [f"queue: {self.settings.max_queued} jobs are already waiting; retry later"])
         job_id = new_job_id()
         folder = job_store_path(self.root, job_id).parent
-        folder.mkdir(parents=True)
         from mission.campaign.spec import dump_spec
 
-        (folder / "spec.json").write_text(dump_spec(spec, "json"))
-        job = self.store.add(job_id, spec.name, spec.model_dump(mode="json"), plan.spec_hash, plan.pixels,
-                             plan.n_blocks, priority)
+        try:
+            folder.mkdir(mode=0o700, parents=True)
+            (folder / "spec.json").write_text(dump_spec(spec, "json"))
+            job = self.store.add(job_id, spec.name, spec.model_dump(mode="json"), plan.spec_hash, plan.pixels,
+                                 plan.n_blocks, priority)
+        except (OSError, JobStoreError) as exc:
+            shutil.rmtree(folder, ignore_errors=True)
+            full = isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)
+            if full or "full" in str(exc).lower():
+                raise Rejected(507, [f"storage: the data root is full ({exc}); free space and retry"]) from None
+            raise Rejected(503, [f"job store: cannot record the job ({exc}); retry later"]) from None
         with self._cond:
             self._cond.notify_all()
         return job
 
     def cancel(self, job_id: str) -> Job | None:
-        """Cancel a queued or running job (no-op for a finished one); return the record."""
+        """Cancel a queued or running job (no-op for a finished one); return the record.
+
+        The request is persisted first, and the running/queued decision is taken under the
+        dispatcher's lock, so a job claimed at the same moment still sees it.
+        """
+        job = self.store.get(job_id)
+        if job is None or job.state in ("done", "failed", "cancelled"):
+            return job
+        try:
+            self._persist_cancel(job_id)
+        except OSError as exc:
+            raise Rejected(503, [f"cancel: cannot record the cancel request ({exc}); retry"]) from None
         with self._cond:
             entry = self._running.get(job_id)
             if entry is not None:
                 entry[0].set()
+            else:
+                self.store.cancel_queued(job_id)
         if entry is not None:
-            self.store.set_phase(job_id, "cancelling")
+            with _logged(f"job {job_id}: recording the cancelling phase"):
+                self.store.set_phase(job_id, "cancelling")
             entry[1].cancel_all()
-        else:
-            self.store.cancel_queued(job_id)
         return self.store.get(job_id)
+
+    def unrecorded(self) -> dict[str, str]:
+        """Jobs whose final state the job store has not yet accepted (``{id: state}``)."""
+        with self._cond:
+            return {k: v[0] for k, v in self._unrecorded.items()}
+
+    def _record_final(self, job_id: str, state: str, error: str | None = None, progress: dict | None = None) -> None:
+        try:
+            self.store.finish(job_id, state, error, progress)
+        except JobStoreError as exc:
+            log.error("job %s ended %s but the job store refused the record (%s); retrying", job_id, state, exc)
+            with self._cond:
+                self._unrecorded[job_id] = (state, error, progress)
+
+    def _flush_unrecorded(self) -> None:
+        with self._cond:
+            pending = dict(self._unrecorded)
+        for job_id, (state, error, progress) in pending.items():
+            try:
+                self.store.finish(job_id, state, error, progress)
+            except JobStoreError:
+                return
+            log.info("job %s: final state %s recorded after the job store recovered", job_id, state)
+            with self._cond:
+                self._unrecorded.pop(job_id, None)
 
     def running(self) -> list[str]:
         with self._cond:
@@ -184,14 +271,27 @@ class JobQueue:
     # -- workers --------------------------------------------------------------------------------
     def _dispatch(self) -> None:
         while True:
+            if self._unrecorded:
+                self._flush_unrecorded()
             with self._cond:
                 while not self._stopping and len(self._running) >= self.settings.max_jobs:
-                    self._cond.wait()
+                    self._cond.wait(timeout=2.0)
+                    if self._unrecorded:
+                        break
                 if self._stopping:
                     return
-                job = self.store.claim()
+                if len(self._running) >= self.settings.max_jobs:
+                    continue
+                try:
+                    job = self.store.claim()
+                except JobStoreError as exc:
+                    log.error("dispatcher: %s", exc)
+                    job = None
                 if job is None:
                     self._cond.wait(timeout=2.0)
+                    continue
+                if self._cancel_requested(job.id):  # cancelled while it was being claimed
+                    self._record_final(job.id, "cancelled")
                     continue
                 event, tracker = threading.Event(), TrackingClient(self.client)
                 self._running[job.id] = (event, tracker)
@@ -210,31 +310,53 @@ class JobQueue:
         store = str(job_store_path(self.root, job.id))
         base = job.computed_blocks
         first: dict[str, int] = {}
+        last: dict[str, int] = {}  # the latest progress, written again with the final state
 
-        def progress(done: int, total: int) -> None:
+        def progress(done: int, total: int) -> None:  # a refused progress write does not stop the job
             if "resumed" not in first:
                 first["resumed"] = done
-                self.store.progress(job.id, done, total, computed=base, resumed=done)
-            else:
-                self.store.progress(job.id, done, total, computed=base + done - first["resumed"])
+            last.update(done_blocks=done, total_blocks=total, computed_blocks=base + done - first["resumed"],
+                        resumed_blocks=first["resumed"])
+            with _logged(f"job {job.id}: recording progress"):
+                self.store.progress(job.id, done, total, computed=last["computed_blocks"],
+                                    resumed=first["resumed"] if done == first["resumed"] else None)
 
         def phase(name: str) -> None:  # the job record keeps one "products" phase for map + plots
-            self.store.set_phase(job.id, "products" if name in ("map", "plots") else name)
+            with _logged(f"job {job.id}: recording phase {name}"):
+                self.store.set_phase(job.id, "products" if name in ("map", "plots") else name)
 
         try:
             plan = plan_campaign(parse_spec(self.store.spec(job.id), f"job {job.id}"))
             run_campaign(plan, store, client, on_phase=phase, on_progress=progress, cancel=cancel,
                          batch=self.settings.batch, products_lock=self._plot_lock)
-            self.store.finish(job.id, "done")
+            self._record_final(job.id, "cancelled" if self._cancel_requested(job.id) else "done", progress=last)
         except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
-            if self._stopping:
-                self.store.requeue(job.id)
-            elif cancel.is_set():
-                self.store.finish(job.id, "cancelled")
+            if self._stopping and not self._cancel_requested(job.id):
+                with _logged(f"job {job.id}: requeueing"):
+                    self.store.requeue(job.id)
+            elif cancel.is_set() or self._cancel_requested(job.id):
+                self._record_final(job.id, "cancelled", progress=last)
             else:
                 log.error("job %s failed:\n%s", job.id, traceback.format_exc())
-                self.store.finish(job.id, "failed", f"{type(exc).__name__}: {exc}")
+                reason = str(exc).splitlines()[0] if str(exc) else ""
+                self._record_final(job.id, "failed", f"{type(exc).__name__}: {reason}", progress=last)
         finally:
             with self._cond:
                 self._running.pop(job.id, None)
                 self._cond.notify_all()
+
+
+class _logged:
+    """Context manager: a :class:`JobStoreError` is logged, not raised (progress bookkeeping)."""
+
+    def __init__(self, what: str):
+        self.what = what
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if kind is not None and issubclass(kind, JobStoreError):
+            log.error("%s: %s", self.what, exc)
+            return True
+        return False

@@ -3,10 +3,17 @@
 * **Token.** When the settings hold a token (always, if the service binds anything but
   loopback; see :mod:`.settings`), every API route except ``/health``, ``/docs`` and the
   dashboard's static files needs ``Authorization: Bearer <token>``; otherwise 401.
+  ``/health`` without the token says only ``ok``/``degraded`` and the version (no job ids,
+  no scheduler address).
 * **Ids.** Job ids are ``uuid4().hex``; anything else is 404 before any lookup.
 * **Paths.** A product name must be one the listing offers (a fixed set of names built by the
   service) and its file must resolve under the data root; anything else is 404. No path
-  from a request is ever joined to the filesystem unchecked.
+  from a request is ever joined to the filesystem unchecked. Symlinks are never followed:
+  every component from the data root down is checked with ``lstat``
+  (:func:`regular_file_under`), a served file must be a regular file, and a zarr group the
+  netCDF export reads must be a tree of plain directories and regular files
+  (:func:`plain_tree_under`), so a link planted inside the root cannot expose the job
+  database, another job's files or anything outside.
 * **Sizes.** Request bodies above ``max_request_bytes`` get 413 (checked on the declared
   ``Content-Length`` and while streaming). Campaigns above ``max_blocks`` blocks or
   ``max_pixels`` pixels get 413, first from an estimate before planning (so huge specs do not
@@ -19,7 +26,9 @@ from __future__ import annotations
 
 import hmac
 import math
+import os
 import re
+import stat
 import uuid
 from pathlib import Path
 
@@ -52,6 +61,15 @@ def require_token(request: Request, credentials: HTTPAuthorizationCredentials | 
         raise HTTPException(401, "wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
 
 
+def token_ok(request: Request, credentials: HTTPAuthorizationCredentials | None = Depends(_bearer)) -> bool:
+    """FastAPI dependency: would :func:`require_token` accept this request? (never raises)."""
+    try:
+        require_token(request, credentials)
+    except HTTPException:
+        return False
+    return True
+
+
 # -- ids and paths ----------------------------------------------------------------------------
 def new_job_id() -> str:
     """An opaque, unguessable job id (uuid4, 32 hex digits)."""
@@ -75,6 +93,45 @@ def under_root(root: Path, *parts: str) -> Path:
     path = root.joinpath(*parts).resolve()
     if not path.is_relative_to(root) or path == root:
         raise HTTPException(404, "no such product")
+    return path
+
+
+def _lstat_walk(root: Path, parts: tuple[str, ...]) -> tuple[Path, os.stat_result]:
+    """``root/parts`` reached one component at a time without following any symlink, else 404."""
+    cur = Path(root).resolve()
+    st = os.lstat(cur)
+    for part in parts:
+        if part in ("", ".", "..") or "/" in part or "\0" in part or not stat.S_ISDIR(st.st_mode):
+            raise HTTPException(404, "no such product")
+        cur = cur / part
+        try:
+            st = os.lstat(cur)
+        except OSError:
+            raise HTTPException(404, "no such product") from None
+        if stat.S_ISLNK(st.st_mode):
+            raise HTTPException(404, "no such product")
+    return cur, st
+
+
+def regular_file_under(root: Path, *parts: str) -> Path:
+    """``root/parts...`` if it is a regular file reached through no symlink; else 404."""
+    path, st = _lstat_walk(root, parts)
+    if not stat.S_ISREG(st.st_mode):
+        raise HTTPException(404, "no such product")
+    return path
+
+
+def plain_tree_under(root: Path, *parts: str) -> Path:
+    """``root/parts...`` if it is a directory whose whole tree holds only directories and
+    regular files (no symlink anywhere, none followed on the way down); else 404."""
+    path, st = _lstat_walk(root, parts)
+    if not stat.S_ISDIR(st.st_mode):
+        raise HTTPException(404, "no such product")
+    for dirpath, dirnames, filenames in os.walk(path, followlinks=False):
+        for name in dirnames + filenames:
+            mode = os.lstat(os.path.join(dirpath, name)).st_mode
+            if not (stat.S_ISDIR(mode) or stat.S_ISREG(mode)):
+                raise HTTPException(404, "no such product")
     return path
 
 
@@ -129,6 +186,37 @@ class BodySizeLimit:
 
 class _TooLarge(Exception):
     pass
+
+
+#: the dashboard's pages load only their own scripts and styles (the token lives in this origin)
+CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
+       "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'; form-action 'self'")
+#: FastAPI's stock /docs and /redoc pages use an inline bootstrap script and CDN assets
+DOCS_CSP = ("default-src 'self'; script-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; "
+            "style-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; img-src 'self' data: https://fastapi.tiangolo.com; "
+            "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'")
+
+
+class SecurityHeaders:
+    """ASGI middleware: a Content-Security-Policy and no-sniff/no-frame headers on every response."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        csp = DOCS_CSP if scope.get("path", "") in ("/docs", "/redoc", "/docs/oauth2-redirect") else CSP
+
+        async def with_headers(msg):
+            if msg["type"] == "http.response.start":
+                headers = list(msg.get("headers", []))
+                headers += [(b"content-security-policy", csp.encode()), (b"x-content-type-options", b"nosniff"),
+                            (b"x-frame-options", b"DENY"), (b"referrer-policy", b"no-referrer")]
+                msg = {**msg, "headers": headers}
+            await send(msg)
+
+        await self.app(scope, receive, with_headers)
 
 
 # -- spec policy and campaign size ----------------------------------------------------------------

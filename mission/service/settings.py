@@ -2,11 +2,19 @@
 
 The bearer token comes from ``TECHNOMAP_TOKEN`` or from the file named by
 ``TECHNOMAP_TOKEN_FILE`` (e.g. a Docker or Kubernetes secret). Binding anything but a loopback
-address without a token is refused: constructing :class:`Settings` raises.
+address without a token is refused: constructing :class:`Settings` raises. A token file that
+others may write is refused; one that group or others may read is accepted with a warning
+(Docker and Kubernetes secrets are often 0644 — mount them 0400).
+
+``allowed_hosts`` is the ``Host`` header allow-list (DNS rebinding): by default only the
+loopback names when the service binds loopback, any host otherwise (then the token guards).
 """
 from __future__ import annotations
 
 import ipaddress
+import logging
+import os
+import stat
 from pathlib import Path
 
 from pydantic import Field, SecretStr, model_validator
@@ -44,10 +52,16 @@ class Settings(BaseSettings):
     max_request_bytes: int = Field(1_000_000, ge=1024, description="largest request body [bytes]; more get 413")
     max_pixels: int = Field(500_000_000, ge=1, description="largest campaign, blocks x samples x channels; more get 413")
     max_blocks: int = Field(2000, ge=1, description="most blocks (nights) per campaign; more get 413")
+    tls_ca_file: Path | None = Field(None, description="CA certificate of the Dask cluster's TLS (env TECHNOMAP_TLS_CA_FILE)")
+    tls_cert: Path | None = Field(None, description="this client's certificate for the Dask scheduler (TECHNOMAP_TLS_CERT)")
+    tls_key: Path | None = Field(None, description="this client's private key for the Dask scheduler (TECHNOMAP_TLS_KEY)")
+    allowed_hosts: str | None = Field(None, description="comma-separated Host header allow-list (default: the "
+                                                        "loopback names when binding loopback, else any)")
 
     @model_validator(mode="after")
     def _token(self):
         if self.token is None and self.token_file is not None:
+            _check_token_file(Path(self.token_file))
             try:
                 text = Path(self.token_file).read_text().strip()
             except OSError as exc:
@@ -64,6 +78,21 @@ class Settings(BaseSettings):
         return self
 
     @property
+    def tls(self) -> tuple | None:
+        """``(ca, cert, key)`` for :func:`mission.cluster.dask_client`, or None (not configured)."""
+        files = (self.tls_ca_file, self.tls_cert, self.tls_key)
+        return tuple(str(f) if f else None for f in files) if any(files) else None
+
+    @property
+    def trusted_hosts(self) -> list[str]:
+        """The Host header allow-list (names without port)."""
+        if self.allowed_hosts:
+            return [h.strip() for h in self.allowed_hosts.split(",") if h.strip()]
+        if is_loopback(self.host):
+            return ["127.0.0.1", "localhost", "::1", "[::1]", self.host]
+        return ["*"]
+
+    @property
     def token_value(self) -> str | None:
         return self.token.get_secret_value() if self.token is not None else None
 
@@ -71,3 +100,17 @@ class Settings(BaseSettings):
     def data_root(self) -> Path:
         """The data root as an absolute, resolved path (every download must stay under it)."""
         return Path(self.data).expanduser().resolve()
+
+
+def _check_token_file(path: Path) -> None:
+    """Refuse a token file others may write; warn when group or others may read it."""
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return  # the read below reports it
+    if mode & 0o022:
+        raise ValueError(f"token_file: {path} is writable by group or others (mode {mode:04o}); "
+                         f"run `chmod 600 {path}`")
+    if mode & 0o044:
+        logging.getLogger("technomap.service").warning(
+            "token_file: %s is readable by group or others (mode %04o); run `chmod 600 %s`", path, mode, path)

@@ -1,0 +1,117 @@
+"""Hardening: Host allow-list, liveness-only /health without the token, CSP, token-file modes,
+private data files, and CLI specs that are not UTF-8 or are nested too deeply."""
+from __future__ import annotations
+
+import logging
+import os
+import stat
+import subprocess
+import sys
+
+import pytest
+from click.testing import CliRunner
+from fastapi.testclient import TestClient
+
+from mission.cli import main
+from mission.service.app import create_app
+from mission.service.jobs import JobStore
+from mission.service.settings import Settings
+
+TOKEN = "t0ken-for-tests-only-0123456789"
+
+
+class _FakeQueue:
+    def running(self):
+        return ["f" * 32]
+
+    def unrecorded(self):
+        return {}
+
+
+class _FakeClient:
+    status = "running"
+
+    def scheduler_info(self, n_workers=-1):
+        return {"address": "tcp://10.0.0.5:8786", "workers": {"w": {}}}
+
+
+def _app(tmp_path, **kw):
+    app = create_app(Settings(data=tmp_path / "data", **kw))
+    app.state.store = JobStore(tmp_path / "data" / "jobs.sqlite")
+    app.state.queue, app.state.client = _FakeQueue(), _FakeClient()
+    return app
+
+
+def test_host_header_allow_list_blocks_dns_rebinding(tmp_path):
+    c = TestClient(_app(tmp_path), base_url="http://127.0.0.1:8000")
+    assert c.get("/").status_code == 200
+    assert c.get("/", headers={"host": "localhost:8000"}).status_code == 200
+    r = c.get("/health", headers={"host": "attacker.example:8000"})
+    assert r.status_code == 400, r.text  # before: 200 with job ids and the scheduler address
+
+
+def test_health_without_token_is_liveness_only(tmp_path):
+    c = TestClient(_app(tmp_path, token=TOKEN), base_url="http://127.0.0.1:8000")
+    anon = c.get("/health").json()
+    assert set(anon) == {"status", "version"}, anon  # before: dask address and running job ids
+    full = c.get("/health", headers={"Authorization": f"Bearer {TOKEN}"}).json()
+    assert full["dask"]["scheduler"] == "tcp://10.0.0.5:8786" and full["running"] == ["f" * 32]
+    assert full["job_store"]["status"] == "ok"
+
+
+def test_pages_carry_a_content_security_policy(tmp_path):
+    c = TestClient(_app(tmp_path), base_url="http://127.0.0.1:8000")
+    csp = c.get("/").headers["content-security-policy"]
+    directives = dict(d.strip().split(" ", 1) for d in csp.split(";"))
+    assert directives["script-src"] == "'self'" and directives["frame-ancestors"] == "'none'"
+    assert c.get("/static/app.js").headers["x-content-type-options"] == "nosniff"
+
+
+@pytest.mark.parametrize("mode, outcome", [(0o600, "ok"), (0o640, "warn"), (0o644, "warn"), (0o666, "refuse")])
+def test_token_file_modes(tmp_path, caplog, mode, outcome):
+    path = tmp_path / "token"
+    path.write_text(TOKEN)
+    os.chmod(path, mode)
+    with caplog.at_level(logging.WARNING, logger="technomap.service"):
+        if outcome == "refuse":
+            with pytest.raises(ValueError, match="writable by group or others"):
+                Settings(token_file=path)
+            return
+        s = Settings(token_file=path)
+    assert s.token_value == TOKEN
+    assert ("readable by group or others" in caplog.text) == (outcome == "warn")
+
+
+def test_job_database_is_private(tmp_path):
+    store = JobStore(tmp_path / "data" / "jobs.sqlite")
+    store.add("a" * 32, "x", {}, "h", 1, 1)
+    for name in ("jobs.sqlite", "jobs.sqlite-wal"):
+        assert stat.S_IMODE(os.stat(tmp_path / "data" / name).st_mode) == 0o600, name  # before: 0644
+    assert stat.S_IMODE(os.stat(tmp_path / "data").st_mode) == 0o700
+
+
+SPECS = {
+    "utf16.yaml": "name: x\n".encode("utf-16"),
+    "latin1.yaml": "name: café\n".encode("latin-1"),
+    "deep.yaml": b"a: " + b"[" * 4000 + b"]" * 4000 + b"\n",
+    "deep.json": b'{"a": ' + b"[" * 5000 + b"]" * 5000 + b"}",
+}
+
+
+@pytest.mark.parametrize("name", sorted(SPECS))
+def test_cli_bad_spec_files_give_one_line(tmp_path, name):
+    path = tmp_path / name
+    path.write_bytes(SPECS[name])
+    r = CliRunner().invoke(main, ["campaign", "validate", str(path)])
+    assert r.exit_code == 2 and "Traceback" not in r.output, r.output  # before: UnicodeDecodeError / RecursionError
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{path}: <file>: "), lines
+
+
+def test_cli_bad_spec_real_process(tmp_path):
+    path = tmp_path / "utf16.yaml"
+    path.write_bytes(SPECS["utf16.yaml"])
+    r = subprocess.run([sys.executable, "-c", "from mission.cli import main; main()", "campaign", "run", str(path)],
+                       capture_output=True, text=True, timeout=120, check=False)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "not UTF-8 text at byte 0" in r.stderr
