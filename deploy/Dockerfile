@@ -7,10 +7,12 @@ WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY mission ./mission
 COPY workers ./workers
-RUN pip install --no-cache-dir -e .
-RUN useradd --create-home --uid 1000 technomap && mkdir -p /data && chown technomap /data
+COPY deploy/make_certs.py ./deploy/make_certs.py
+RUN pip install --no-cache-dir -e .[tls]
+RUN useradd --create-home --uid 1000 technomap && mkdir -p /data /certs && chown technomap /data /certs && chmod 0700 /data /certs
 USER technomap
 VOLUME /data
 EXPOSE 8000 8786
 # the api; compose/Kubernetes override the command for the scheduler and the workers
-CMD ["technomap", "serve", "--host", "0.0.0.0", "--port", "8000", "--data", "/data", "--scheduler", "tcp://scheduler:8786"]
+# (TLS: the scheduler is tls://; TECHNOMAP_TLS_CA_FILE/_CERT/_KEY name the client certificate)
+CMD ["technomap", "serve", "--host", "0.0.0.0", "--port", "8000", "--data", "/data", "--scheduler", "tls://scheduler:8786"]

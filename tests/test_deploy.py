@@ -13,11 +13,13 @@ import yaml
 from test_service_support import API_CMD, SCHEDULER_CMD, WORKER_CMD
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
-SCHED = SCHEDULER_CMD.format(host="0.0.0.0", port=8786).split()
+TLS = ["--tls-ca-file", "/certs/ca.pem", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem"]
+#: the scheduler speaks TLS only (issue 15: an untokened client ran code on the workers)
+SCHED = SCHEDULER_CMD.format(host="0.0.0.0", port=8786).split() + ["--protocol", "tls"] + TLS
 
 
 def worker(address, name):
-    return WORKER_CMD.format(scheduler=address, name=name).split()
+    return WORKER_CMD.format(scheduler=address, name=name).split() + TLS
 
 
 def api(address):
@@ -46,7 +48,7 @@ def test_dockerfile():
     expose = [l for l in instructions if l.startswith("EXPOSE")][0].split()[1:]
     assert set(expose) == {"8000", "8786"}
     cmd = json.loads([l for l in instructions if l.startswith("CMD")][0][3:])
-    assert cmd == api("tcp://scheduler:8786")
+    assert cmd == api("tls://scheduler:8786")
     assert "USER technomap" in instructions  # not root
 
 
@@ -57,10 +59,17 @@ def test_compose_commands_and_shared_volume():
     workers = [n for n in svc if n.startswith("worker")]
     assert len(workers) == 2
     for n in workers:
-        assert shlex.split(svc[n]["command"]) == worker("tcp://scheduler:8786", n)
-    assert shlex.split(svc["api"]["command"]) == api("tcp://scheduler:8786")
+        assert shlex.split(svc[n]["command"]) == worker("tls://scheduler:8786", n)
+    assert shlex.split(svc["api"]["command"]) == api("tls://scheduler:8786")
     for n in workers + ["api"]:
         assert "data:/data" in svc[n]["volumes"]
+    for n in workers + ["api", "scheduler"]:
+        assert "certs:/certs:ro" in svc[n]["volumes"]
+        assert svc[n]["environment"]["DASK_DISTRIBUTED__COMM__REQUIRE_ENCRYPTION"] == "True"
+    assert shlex.split(svc["certs"]["command"])[:3] == ["python", "deploy/make_certs.py", "/certs"]
+    assert svc["scheduler"]["depends_on"]["certs"]["condition"] == "service_completed_successfully"
+    env = svc["api"]["environment"]
+    assert (env["TECHNOMAP_TLS_CA_FILE"], env["TECHNOMAP_TLS_CERT"], env["TECHNOMAP_TLS_KEY"]) == tuple(TLS[1::2])
     assert "data" in doc["volumes"]
     assert svc["api"]["environment"]["TECHNOMAP_TOKEN_FILE"].startswith("/run/secrets/")
     assert all(p.startswith("127.0.0.1:") for p in svc["api"]["ports"])  # published on loopback only
@@ -71,7 +80,7 @@ def test_kubernetes_daskcluster_and_api():
     (cluster,) = _yaml("kubernetes/daskcluster.yaml")
     assert cluster["apiVersion"] == "kubernetes.dask.org/v1" and cluster["kind"] == "DaskCluster"
     name = cluster["metadata"]["name"]
-    address = f"tcp://{name}-scheduler:8786"  # the Service the operator creates
+    address = f"tls://{name}-scheduler:8786"  # the Service the operator creates
     sched = cluster["spec"]["scheduler"]
     assert sched["spec"]["containers"][0]["args"] == SCHED
     assert {p["port"] for p in sched["service"]["ports"]} == {8786}
@@ -85,6 +94,11 @@ def test_kubernetes_daskcluster_and_api():
     assert pod["containers"][0]["args"] == api(address)
     assert dep["spec"]["replicas"] == 1 and dep["spec"]["strategy"]["type"] == "Recreate"
     assert kinds["Service"]["spec"]["selector"] == dep["spec"]["selector"]["matchLabels"]
+    for container in (sched["spec"]["containers"][0], wk["spec"]["containers"][0]):
+        assert {"name": "DASK_DISTRIBUTED__COMM__REQUIRE_ENCRYPTION", "value": "True"} in container["env"]
+        assert {"name": "tls", "mountPath": "/certs", "readOnly": True} in container["volumeMounts"]
+    api_env = {e["name"]: e["value"] for e in pod["containers"][0]["env"]}
+    assert (api_env["TECHNOMAP_TLS_CA_FILE"], api_env["TECHNOMAP_TLS_CERT"], api_env["TECHNOMAP_TLS_KEY"]) == tuple(TLS[1::2])
     claim = kinds["PersistentVolumeClaim"]["metadata"]["name"]
     for spec in (pod, wk["spec"]):
         assert {"name": "data", "persistentVolumeClaim": {"claimName": claim}} in spec["volumes"]
@@ -102,6 +116,7 @@ def test_slurm_example():
     assert ast.literal_eval(kw["cores"]) == 1 and ast.literal_eval(kw["processes"]) == 1  # --nthreads 1
     opts = ast.literal_eval(kw["scheduler_options"])
     assert opts == {"host": SCHED[3], "port": int(SCHED[5])}
+    assert ast.literal_eval(kw["protocol"]) == "tls://" and kw["security"].id == "security"
 
 
 def test_slurm_job_script_runs_a_single_threaded_worker():

@@ -28,9 +28,12 @@ spec:
         - name: api
           image: technomap:latest
           imagePullPolicy: IfNotPresent
-          args: ["technomap", "serve", "--host", "0.0.0.0", "--port", "8000", "--data", "/data", "--scheduler", "tcp://technomap-scheduler:8786"]
+          args: ["technomap", "serve", "--host", "0.0.0.0", "--port", "8000", "--data", "/data", "--scheduler", "tls://technomap-scheduler:8786"]
           env:
             - {name: TECHNOMAP_TOKEN_FILE, value: /run/secrets/technomap/token}
+            - {name: TECHNOMAP_TLS_CA_FILE, value: /certs/ca.pem}
+            - {name: TECHNOMAP_TLS_CERT, value: /certs/cert.pem}
+            - {name: TECHNOMAP_TLS_KEY, value: /certs/key.pem}
           ports:
             - {name: http, containerPort: 8000}
           readinessProbe:
@@ -43,11 +46,14 @@ spec:
           volumeMounts:
             - {name: data, mountPath: /data}
             - {name: token, mountPath: /run/secrets/technomap, readOnly: true}
+            - {name: tls, mountPath: /certs, readOnly: true}
       volumes:
         - name: data
           persistentVolumeClaim: {claimName: technomap-data}
         - name: token
-          secret: {secretName: technomap-token}
+          secret: {secretName: technomap-token, defaultMode: 0400}
+        - name: tls
+          secret: {secretName: technomap-dask-tls, defaultMode: 0400}
 ---
 apiVersion: v1
 kind: Service

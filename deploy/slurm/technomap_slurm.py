@@ -10,11 +10,17 @@ filesystem that the compute nodes mount at the same path:
 The scheduler runs in this process (``dask scheduler --host 0.0.0.0 --port 8786``, as in the
 other deployments); each SLURM job runs one single-threaded worker (``--nthreads 1``,
 dask-jobqueue writes that command line into the job script: print it with ``--dry-run``).
+The cluster speaks TLS only: ``--certs DIR`` (default ``~/.technomap-certs``, created with
+``deploy/make_certs.py`` if missing) holds the CA and the certificate the scheduler, the
+workers and the api present; nothing else on the network can submit work to the workers.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
+import sys
+from pathlib import Path
 
 #: the same command line as deploy/docker-compose.yml and the tests (tests/test_service_support.py)
 API_CMD = "technomap serve --host {host} --port {port} --data {data} --scheduler {scheduler}"
@@ -29,10 +35,22 @@ def main(argv=None) -> int:
     p.add_argument("--walltime", default="08:00:00")
     p.add_argument("--memory", default="4GB")
     p.add_argument("--port", type=int, default=8000, help="api port")
+    p.add_argument("--certs", type=Path, default=Path.home() / ".technomap-certs", help="TLS files (ca/cert/key.pem)")
     p.add_argument("--dry-run", action="store_true", help="print the worker job script and the api command")
     args = p.parse_args(argv)
 
     from dask_jobqueue import SLURMCluster
+    from distributed.security import Security
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from make_certs import make_certs  # deploy/make_certs.py
+
+    if not (args.certs / "key.pem").is_file():
+        make_certs(args.certs)
+    tls = {"ca": str(args.certs / "ca.pem"), "cert": str(args.certs / "cert.pem"), "key": str(args.certs / "key.pem")}
+    security = Security(tls_ca_file=tls["ca"], tls_scheduler_cert=tls["cert"], tls_scheduler_key=tls["key"],
+                        tls_worker_cert=tls["cert"], tls_worker_key=tls["key"], tls_client_cert=tls["cert"],
+                        tls_client_key=tls["key"], require_encryption=True)
 
     cluster = SLURMCluster(
         cores=1, processes=1,  # one process with one thread per job: dask worker ... --nthreads 1
@@ -40,6 +58,7 @@ def main(argv=None) -> int:
         scheduler_options={"host": "0.0.0.0", "port": 8786},  # dask scheduler --host 0.0.0.0 --port 8786
         job_extra_directives=["--output=technomap-worker-%j.log"],
         job_script_prologue=["export MPLBACKEND=Agg"],
+        protocol="tls://", security=security,  # TLS only; workers present the same certificate
     )
     api = API_CMD.format(host="0.0.0.0", port=args.port, data=args.data, scheduler=cluster.scheduler_address)
     if args.dry_run:
@@ -49,7 +68,9 @@ def main(argv=None) -> int:
         return 0
     cluster.scale(jobs=args.jobs)
     try:
-        return subprocess.call(api.split())
+        env = {**os.environ, "TECHNOMAP_TLS_CA_FILE": tls["ca"], "TECHNOMAP_TLS_CERT": tls["cert"],
+               "TECHNOMAP_TLS_KEY": tls["key"]}
+        return subprocess.call(api.split(), env=env)
     finally:
         cluster.close()
 

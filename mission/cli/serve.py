@@ -12,7 +12,11 @@ import click
 @click.option("--scheduler", default=None, help="Dask scheduler tcp://HOST:8786 [default: an embedded LocalCluster].")
 @click.option("--workers", "n_workers", default=None, type=click.IntRange(1, 64), help="Embedded LocalCluster workers.")
 @click.option("--max-jobs", default=None, type=click.IntRange(1, 64), help="Jobs running at once [default: 2].")
-def serve(host, port, data, scheduler, n_workers, max_jobs):
+@click.option("--tls-ca-file", default=None, type=click.Path(dir_okay=False), help="CA of the Dask cluster's TLS "
+              "(with --tls-cert/--tls-key; the scheduler address is then tls://HOST:8786).")
+@click.option("--tls-cert", default=None, type=click.Path(dir_okay=False), help="Client certificate for the scheduler.")
+@click.option("--tls-key", default=None, type=click.Path(dir_okay=False), help="Client private key for the scheduler.")
+def serve(host, port, data, scheduler, n_workers, max_jobs, tls_ca_file, tls_cert, tls_key):
     """Serve the HTTP API, the job queue and the dashboard at http://HOST:PORT/ (API docs at /docs).
 
     Every option also reads TECHNOMAP_<OPTION> from the environment (e.g. TECHNOMAP_DATA);
@@ -22,12 +26,12 @@ def serve(host, port, data, scheduler, n_workers, max_jobs):
     import uvicorn
     from pydantic import ValidationError
 
+    from mission.campaign.spec import format_errors
     from mission.service.app import create_app
     from mission.service.settings import Settings
-    from mission.campaign.spec import format_errors
 
     given = {"host": host, "port": port, "data": data, "scheduler": scheduler, "n_workers": n_workers,
-             "max_jobs": max_jobs}
+             "max_jobs": max_jobs, "tls_ca_file": tls_ca_file, "tls_cert": tls_cert, "tls_key": tls_key}
     try:
         settings = Settings(**{k: v for k, v in given.items() if v is not None})
     except ValidationError as exc:
