@@ -3,7 +3,6 @@ cluster (``dask scheduler`` + two ``dask worker`` processes). Submit, poll, down
 failures; priorities; SIGKILL and restart; limits; path traversal; auth."""
 from __future__ import annotations
 
-import concurrent.futures
 import io
 import signal
 import time
@@ -11,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from test_service_support import DaskProcesses, Service, read_group, small_spec, wait_job
+from test_service_support import DaskProcesses, Service, read_group, small_spec, submit_concurrently, wait_job
 
 pytestmark = [pytest.mark.cluster, pytest.mark.timeout(600)]
 TOKEN = "t0ken-for-tests-only-0123456789"
@@ -245,14 +244,7 @@ def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_p
 
 
 def test_twenty_concurrent_submissions_all_finish(service):
-    def submit(i):
-        with service.http() as h:
-            r = h.post("/campaigns", json=small_spec(nights=2, channels=60, seed=100 + i))
-            assert r.status_code == 201, r.text
-            return r.json()["id"]
-
-    with concurrent.futures.ThreadPoolExecutor(20) as pool:
-        ids = list(pool.map(submit, range(20)))
+    ids = submit_concurrently(service, 20, 20, 100, nights=2, channels=60)
     assert len(set(ids)) == 20
     with service.http() as h:
         jobs = [wait_job(h, i, timeout=600) for i in ids]

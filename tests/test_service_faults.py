@@ -20,10 +20,11 @@ from test_service_support import (
     Service,
     read_group,
     small_spec,
+    submit_concurrently,
     wait_job,
 )
 
-pytestmark = [pytest.mark.cluster, pytest.mark.timeout(600)]
+pytestmark = [pytest.mark.cluster, pytest.mark.timeout(1200)]
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +63,7 @@ def frozen(cluster):
         cluster.signal_workers(signal.SIGCONT)
 
 
+@pytest.mark.slow
 def test_unwritable_job_store_is_reported_and_the_final_state_lands_when_it_recovers(cluster, tmp_path):
     """Before: the job stayed ``running`` forever and /health said ``ok``."""
     if not _can_chattr(tmp_path):
@@ -99,6 +101,7 @@ def test_unwritable_job_store_is_reported_and_the_final_state_lands_when_it_reco
         svc.stop()
 
 
+@pytest.mark.slow
 def test_deleted_job_database_is_detected_and_rebuilt_from_the_job_folders(cluster, tmp_path):
     """Before: new work was accepted, and after a restart 0 of 4 records remained (products 404)."""
     svc = Service(tmp_path / "data", cluster.address).start()
@@ -132,7 +135,7 @@ def test_deleted_job_database_is_detected_and_rebuilt_from_the_job_folders(clust
         svc.stop()
 
 
-@pytest.mark.parametrize("run", range(3))
+@pytest.mark.parametrize("run", [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)])
 def test_cancel_acknowledged_then_sigkill_is_honoured_after_restart(cluster, tmp_path, run):
     """Before: after the restart the job finished ``done`` in 4 of 5 runs."""
     svc = Service(tmp_path / "data", cluster.address).start()
@@ -189,6 +192,7 @@ def _mount_tmpfs(path: Path, size: str) -> bool:
     return r.returncode == 0
 
 
+@pytest.mark.slow
 def test_full_data_root_refuses_with_507_and_leaves_nothing(cluster, tmp_path):
     """Before: 500 and a job folder left behind."""
     data = tmp_path / "data"
@@ -223,6 +227,7 @@ def test_full_data_root_refuses_with_507_and_leaves_nothing(cluster, tmp_path):
         subprocess.run(["umount", "-l", str(data)], capture_output=True, check=False)
 
 
+@pytest.mark.slow
 def test_resumed_job_recomputes_a_damaged_block_before_serving_its_map(cluster, tmp_path):
     """Kill the service mid-job, damage a finished block's chunk, restart: the map served equals a clean run's."""
     spec = small_spec(nights=6, channels=80, seed=70)
@@ -284,5 +289,21 @@ def test_symlinks_inside_the_data_root_are_never_followed(cluster, tmp_path):
                 r = h.get(f"/jobs/{a['id']}/products/{name}")
                 assert r.status_code == 404, (name, r.status_code, r.content[:80])
             assert h.get(f"/jobs/{b['id']}/products/stack.nc").status_code == 200  # untouched job still served
+    finally:
+        svc.stop()
+
+
+@pytest.mark.slow
+def test_fifty_concurrent_jobs_all_finish_once(cluster, tmp_path):
+    """50 submissions from 10 threads: 50 distinct jobs, all done, none lost or duplicated."""
+    svc = Service(tmp_path / "data", cluster.address, env={"TECHNOMAP_MAX_JOBS": "4"}).start()
+    try:
+        ids = submit_concurrently(svc, 50, 10, 200, nights=1, channels=40)
+        assert len(set(ids)) == 50
+        with svc.http() as h:
+            states = [wait_job(h, j, timeout=900)["state"] for j in ids]
+            assert states == ["done"] * 50
+            assert len(h.get("/jobs", params={"limit": 1000}).json()) == 50
+        assert sorted(p.name for p in (svc.data / "jobs").iterdir()) == sorted(ids)
     finally:
         svc.stop()

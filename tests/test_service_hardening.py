@@ -115,3 +115,36 @@ def test_cli_bad_spec_real_process(tmp_path):
                        capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert "not UTF-8 text at byte 0" in r.stderr
+
+
+def test_oversize_bodies_get_413_with_a_detail_list_declared_or_chunked(tmp_path):
+    c = TestClient(_app(tmp_path, token=TOKEN), base_url="http://127.0.0.1:8000")
+    big = b"{" + b" " * 1_100_000 + b"}"
+
+    def chunks():
+        for i in range(0, len(big), 65536):
+            yield big[i:i + 65536]
+
+    for kw in ({"content": big}, {"content": chunks()}):  # Content-Length, then Transfer-Encoding: chunked
+        r = c.post("/campaigns", headers={"content-type": "application/json"}, **kw)
+        assert r.status_code == 413, (r.status_code, r.text)  # before: 400 for the chunked body
+        assert r.json()["detail"] == ["<body>: request body larger than 1000000 bytes"]  # before: a plain string
+
+
+@pytest.mark.parametrize("section, field, value, expected", [
+    ("observation", "nights", True, "observation: nights: expected a number or string, got the boolean true"),
+    ("noise", "snr", float("inf"), "noise.snr: Input should be a finite number"),
+    ("noise", "snr", float("nan"), "noise.snr: Input should be a finite number"),
+])
+def test_spec_numbers_are_strict(section, field, value, expected):
+    import json
+
+    from mission.campaign.spec import SpecError, dump_spec, example_spec, parse_spec
+
+    spec = json.loads(dump_spec(example_spec("distant"), "json"))
+    spec[section][field] = value
+    if section == "noise":
+        spec["noise"]["kind"] = "snr"
+    with pytest.raises(SpecError) as err:  # before: accepted (nights=1; noise silently off)
+        parse_spec(json.loads(json.dumps(spec)), "request")
+    assert expected in err.value.lines

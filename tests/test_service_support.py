@@ -172,6 +172,20 @@ def small_spec(nights: int = 3, channels: int = 100, seed: int = 0, **observatio
     return spec
 
 
+def submit_concurrently(service: "Service", n: int, threads: int, seed0: int, **spec) -> list[str]:
+    """``n`` POST /campaigns from ``threads`` threads (each its own connection); the job ids."""
+    import concurrent.futures
+
+    def submit(i):
+        with service.http() as h:
+            r = h.post("/campaigns", json=small_spec(seed=seed0 + i, **spec))
+            assert r.status_code == 201, r.text
+            return r.json()["id"]
+
+    with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+        return list(pool.map(submit, range(n)))
+
+
 def wait_job(http: httpx.Client, job_id: str, states=("done", "failed", "cancelled"), timeout: float = 180) -> dict:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -66,7 +66,29 @@ def Q(unit: str, description: str, **bounds):
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True)
+    """Base of every spec model: unknown keys, NaN/±inf and booleans given for numbers are refused.
+
+    (pydantic's lax mode would read ``"nights": true`` as 1 and accept JSON ``Infinity``,
+    which switched noise off silently.)
+    """
+
+    model_config = ConfigDict(extra="forbid", validate_default=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_booleans_for_numbers(cls, data):
+        if isinstance(data, dict):
+            for name, field in cls.model_fields.items():
+                value = data.get(field.alias or name)
+                if isinstance(value, bool) and not _takes_bool(field.annotation):
+                    raise ValueError(f"{name}: expected a number or string, got the boolean {str(value).lower()}")
+        return data
+
+
+def _takes_bool(annotation) -> bool:
+    import typing
+
+    return annotation is bool or bool in typing.get_args(annotation)
 
 
 class PlanetSpec(_Model):

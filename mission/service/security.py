@@ -137,7 +137,12 @@ def plain_tree_under(root: Path, *parts: str) -> Path:
 
 # -- request size -----------------------------------------------------------------------------
 class BodySizeLimit:
-    """ASGI middleware: 413 for bodies larger than ``max_bytes`` (declared or streamed)."""
+    """ASGI middleware: 413 for bodies larger than ``max_bytes`` (declared or streamed).
+
+    A body without ``Content-Length`` (chunked) is read here, up to ``max_bytes``, before the
+    app sees it: an over-size one gets 413 at once (the app's body parser would turn an error
+    raised mid-stream into a 400). The 413 body is the usual ``{"detail": ["path: message"]}``.
+    """
 
     def __init__(self, app, max_bytes: int):
         self.app, self.max_bytes = app, max_bytes
@@ -145,14 +150,35 @@ class BodySizeLimit:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
+        declared = None
         for key, value in scope.get("headers", ()):
             if key == b"content-length":
                 try:
                     declared = int(value)
                 except ValueError:
-                    return await self._reject(scope, receive, send, 400, "bad Content-Length")
+                    return await self._reject(scope, receive, send, 400, "<body>: bad Content-Length header")
                 if declared > self.max_bytes:
                     return await self._reject(scope, receive, send, 413, self._message())
+        if declared is None and scope.get("method") in ("POST", "PUT", "PATCH"):
+            body, more = b"", True
+            while more:
+                msg = await receive()
+                if msg["type"] != "http.request":
+                    return None  # client went away
+                body += msg.get("body", b"")
+                more = msg.get("more_body", False)
+                if len(body) > self.max_bytes:
+                    return await self._reject(scope, receive, send, 413, self._message())
+            replayed = False
+
+            async def replay():
+                nonlocal replayed
+                if not replayed:
+                    replayed = True
+                    return {"type": "http.request", "body": body, "more_body": False}
+                return await receive()
+
+            return await self.app(scope, replay, send)
         seen = 0
         started = False
 
@@ -161,7 +187,7 @@ class BodySizeLimit:
             msg = await receive()
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
-                if seen > self.max_bytes:
+                if seen > self.max_bytes:  # more than declared: refuse
                     raise _TooLarge()
             return msg
 
@@ -175,13 +201,13 @@ class BodySizeLimit:
             await self.app(scope, counting_receive, tracking_send)
         except _TooLarge:
             if not started:
-                await JSONResponse({"detail": self._message()}, 413)(scope, receive, send)
+                await JSONResponse({"detail": [self._message()]}, 413)(scope, receive, send)
 
     def _message(self) -> str:
-        return f"request body larger than {self.max_bytes} bytes"
+        return f"<body>: request body larger than {self.max_bytes} bytes"
 
     async def _reject(self, scope, receive, send, status, detail):
-        await JSONResponse({"detail": detail}, status)(scope, receive, send)
+        await JSONResponse({"detail": [detail]}, status)(scope, receive, send)
 
 
 class _TooLarge(Exception):
