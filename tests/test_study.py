@@ -611,3 +611,44 @@ def test_ground_example_observing_hours_match_astropy_altaz_windows():
         hours[name] = sum(windows) / 3 / 3600
     # real sites differ: FAST's 50 deg limit gives the shortest nights, GBT's 6 deg the longest
     assert hours["FAST"] < 5 < hours["SKA1-Mid"] < hours["GBT"] < 12
+
+
+def _req_key(req) -> float:
+    """A requirement as a number to order: ≤ x → x, ≈ v → v, not met → inf."""
+    return {"at_most": lambda: req["hi"]["x"], "interpolated": lambda: req["value"]}.get(
+        req["bound"], lambda: math.inf)()
+
+
+@pytest.mark.slow
+@pytest.mark.cluster
+def test_example_is_monotone_beyond_replicate_scatter(client, tmp_path):
+    """On the (SEFD-only) example: more nights never need more EIRP, a lower SEFD never needs more
+    nights, and quality never falls with nights or sensitivity by more than the replicate scatter."""
+    from mission.study import answer
+
+    s = example_study()
+    store = str(tmp_path / "example.zarr")
+    run_study(s, store, client, batch=16)
+    ds = open_study(store)
+    q, sd = ds["map_correlation_mean"], ds["map_correlation_std"].fillna(0)
+    tol = lambda a, b: 3 * np.hypot(a, b) + 2e-3  # noqa: E731
+    for k in range(ds.sizes["nights"] - 1):
+        a, b = q.isel(nights=k), q.isel(nights=k + 1)
+        assert (b >= a - tol(sd.isel(nights=k), sd.isel(nights=k + 1))).all(), "quality fell with more nights"
+    order = np.argsort(ds["sefd"].values)
+    for k in range(len(order) - 1):
+        a, b = q.isel(telescope=order[k]), q.isel(telescope=order[k + 1])  # a: the more sensitive
+        assert (a >= b - tol(sd.isel(telescope=order[k]), sd.isel(telescope=order[k + 1]))).all(), \
+            "a more sensitive telescope did worse"
+    ans = answer(ds, "map_correlation", 0.9, store)
+    by = {(g["labels"]["telescope"], g["labels"]["distance"]): g for g in ans["groups"]}
+    for g in ans["groups"]:
+        keys = [_req_key(r["requirement"]) for r in g["min_eirp"]]  # in nights order
+        assert all(b <= a * 1.02 for a, b in zip(keys, keys[1:])), (g["labels"], keys)
+    sefd = dict(zip(ds["telescope"].values, ds["sefd"].values))
+    tels = sorted(sefd, key=sefd.get)
+    for d in {k[1] for k in by}:
+        for lo, hi in zip(tels, tels[1:]):  # lo: lower SEFD
+            for ra, rb in zip(by[lo, d]["min_nights"], by[hi, d]["min_nights"]):
+                assert _req_key(ra["requirement"]) <= _req_key(rb["requirement"]) * 1.02, (lo, hi, d, ra, rb)
+    assert ans["groups"][0]["ceiling"] == pytest.approx(0.948, abs=0.01)  # the README's figure

@@ -31,6 +31,7 @@ from .jobs import Job, JobStore, State
 from .queue import STORE_NAME, JobQueue
 from .security import BodySizeLimit, Rejected, check_job_id, job_dir, require_token, under_root
 from .settings import Settings
+from .studies import StudyQueue, router as studies_router
 
 log = logging.getLogger("technomap.service")
 STATIC = Path(__file__).parent / "static"
@@ -289,9 +290,12 @@ async def lifespan(app: FastAPI):
         client = await in_ctx(stack.enter_context, dask_client(settings.scheduler, settings.n_workers))
         queue = JobQueue(store, root, client, settings)
         app.state.store, app.state.client, app.state.queue = store, client, queue
+        app.state.studies = StudyQueue(root, client, settings)  # trade studies: mission/service/studies.py
         await asyncio.to_thread(queue.start)
+        await asyncio.to_thread(app.state.studies.start)
         log.info("technomap service: data %s, dask %s", root, client.scheduler.address)
         yield
+        await asyncio.to_thread(app.state.studies.stop)
         await asyncio.to_thread(queue.stop)
     finally:
         await in_ctx(stack.close)
@@ -345,6 +349,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RequestValidationError, _invalid_request)
     app.include_router(public)
     app.include_router(api)
+    app.include_router(studies_router, dependencies=[Depends(require_token)])
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     app.openapi = lambda: _openapi(app)
     return app

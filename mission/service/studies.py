@@ -1,0 +1,420 @@
+"""Trade studies in the service: ``POST /studies``, progress over grid points, answer and plots.
+
+* **Admission** (:func:`admit_study`): the body is validated by the same model as ``technomap
+  study`` (:class:`mission.study.StudySpec`, 422 with field paths), the base campaign by the
+  same policy as ``POST /campaigns`` (:func:`.security.check_spec_policy`), every night count
+  of the grid by the same size limits (:func:`.security.check_size`), the grid by
+  :data:`MAX_POINTS`, and every point is planned (:func:`mission.study.plan_study`) before a
+  study is recorded. Routes sit on the token-protected router of :mod:`.app`, so the token
+  rules are the campaigns'.
+* **Records**: ``<data>/studies.sqlite`` (WAL), one row per study: state, progress over grid
+  points (done/total, computed by this service, found done at the last start), attempts.
+  The study store is ``<data>/studies/<id>/study.zarr``.
+* **Running**: one study at a time on the shared Dask client (a study already keeps many
+  points in flight: :func:`mission.study.run_study`'s bounded window), through a
+  :class:`.queue.TrackingClient`, so cancelling drops the study's tasks and no one else's.
+* **Cancel and restart**: cancelling sets the run's cancel event and cancels its futures;
+  finished points are flushed first. At start, studies a killed service left ``running`` are
+  queued again and resume from the store's ``done`` flags and stored forward products.
+* **Products**: when a study finishes, ``quality_vs_nights.png`` and ``requirements.png``
+  (:mod:`mission.study.plots`); ``GET /studies/{id}/report`` gives the per-point rows and the
+  requirements (:func:`mission.study.answer`) as JSON at any time, from the finished points.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import sqlite3
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request
+from fastapi.responses import FileResponse
+from pydantic import BaseModel, Field
+
+from .security import Rejected, check_job_id, check_size, check_spec_policy, estimate_size, new_job_id, under_root
+
+log = logging.getLogger("technomap.service")
+
+STUDY_STORE = "study.zarr"
+#: most grid points a study submitted to the service may have (the CLI allows mission.study.MAX_POINTS)
+MAX_POINTS = 5000
+#: the plots a finished study offers
+PLOTS = ("quality_vs_nights.png", "requirements.png")
+FLUSH_EVERY = 4  # points: a cancelled or killed run loses at most this many
+
+StudyState = Literal["queued", "running", "done", "failed", "cancelled"]
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS studies (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQUE, name TEXT NOT NULL, state TEXT NOT NULL,
+    spec TEXT NOT NULL, spec_hash TEXT NOT NULL, done_points INTEGER NOT NULL DEFAULT 0,
+    total_points INTEGER NOT NULL, computed_points INTEGER NOT NULL DEFAULT 0,
+    resumed_points INTEGER NOT NULL DEFAULT 0, forward_products INTEGER NOT NULL,
+    attempts INTEGER NOT NULL DEFAULT 0, submitted_at REAL NOT NULL, started_at REAL, finished_at REAL, error TEXT
+);
+"""
+
+
+class StudyJob(BaseModel):
+    """One study as the API shows it (times are Unix seconds, UTC)."""
+
+    id: str = Field(description="opaque study id (32 hex digits)")
+    name: str
+    state: StudyState
+    spec_hash: str
+    done_points: int = Field(description="grid points whose metrics are in the store")
+    total_points: int
+    computed_points: int = Field(0, description="points computed by this service (all runs)")
+    resumed_points: int = Field(0, description="points found done when the last run started")
+    forward_products: int = Field(description="noise-free forward products the points share")
+    attempts: int = 0
+    submitted_at: float
+    started_at: float | None = None
+    finished_at: float | None = None
+    error: str | None = None
+    progress: float = Field(0.0, description="done_points / total_points")
+
+    @classmethod
+    def from_row(cls, row) -> "StudyJob":
+        d = {k: row[k] for k in row.keys() if k not in ("seq", "spec")}
+        d["progress"] = d["done_points"] / d["total_points"] if d["total_points"] else 0.0
+        return cls(**d)
+
+
+class StudyRecords:
+    """Study rows in ``<data>/studies.sqlite`` (thread-safe; WAL, durable across a kill)."""
+
+    def __init__(self, path: Path):
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(path, check_same_thread=False, isolation_level=None, timeout=30)
+        self._db.row_factory = sqlite3.Row
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.executescript(_SCHEMA)
+
+    def _exec(self, sql, args=()):
+        with self._lock:
+            return self._db.execute(sql, args).fetchall()
+
+    def close(self):
+        with self._lock:
+            self._db.close()
+
+    def add(self, study_id, spec, total, n_forward) -> StudyJob:
+        self._exec("INSERT INTO studies (id, name, state, spec, spec_hash, total_points, forward_products, "
+                   "submitted_at) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?)",
+                   (study_id, spec.name, json.dumps(spec.model_dump(mode="json")), spec.spec_hash(), total,
+                    n_forward, time.time()))
+        return self.get(study_id)
+
+    def get(self, study_id) -> StudyJob | None:
+        rows = self._exec("SELECT * FROM studies WHERE id=?", (study_id,))
+        return StudyJob.from_row(rows[0]) if rows else None
+
+    def spec(self, study_id) -> dict:
+        return json.loads(self._exec("SELECT spec FROM studies WHERE id=?", (study_id,))[0]["spec"])
+
+    def list(self, limit=100, offset=0) -> list[StudyJob]:
+        return [StudyJob.from_row(r) for r in
+                self._exec("SELECT * FROM studies ORDER BY seq DESC LIMIT ? OFFSET ?", (limit, offset))]
+
+    def claim(self) -> StudyJob | None:
+        with self._lock:
+            row = self._db.execute("SELECT id FROM studies WHERE state='queued' ORDER BY seq LIMIT 1").fetchone()
+            if row is None:
+                return None
+            self._db.execute("UPDATE studies SET state='running', attempts=attempts+1, started_at=?, finished_at=NULL, "
+                             "error=NULL WHERE id=?", (time.time(), row["id"]))
+        return self.get(row["id"])
+
+    def progress(self, study_id, done, computed=None, resumed=None):
+        sets, args = ["done_points=?"], [done]
+        for col, val in (("computed_points", computed), ("resumed_points", resumed)):
+            if val is not None:
+                sets.append(f"{col}=?")
+                args.append(val)
+        self._exec(f"UPDATE studies SET {', '.join(sets)} WHERE id=?", (*args, study_id))
+
+    def finish(self, study_id, state, error=None):
+        self._exec("UPDATE studies SET state=?, error=?, finished_at=? WHERE id=?", (state, error, time.time(), study_id))
+
+    def cancel_queued(self, study_id) -> None:
+        self._exec("UPDATE studies SET state='cancelled', finished_at=? WHERE id=? AND state='queued'",
+                   (time.time(), study_id))
+
+    def requeue(self, study_id) -> None:
+        """A study interrupted by a graceful shutdown goes back to the queue (it resumes at the next start)."""
+        self._exec("UPDATE studies SET state='queued' WHERE id=? AND state='running'", (study_id,))
+
+    def requeue_running(self) -> list[str]:
+        """Studies left ``running`` (by a killed service) back to ``queued``; return their ids."""
+        with self._lock:
+            ids = [r["id"] for r in self._db.execute("SELECT id FROM studies WHERE state='running'").fetchall()]
+            self._db.execute("UPDATE studies SET state='queued' WHERE state='running'")
+        if ids:
+            log.info("resuming %d study(ies) left running: %s", len(ids), ", ".join(ids))
+        return ids
+
+
+def _as_422(where: str, fn, *args, **kwargs):
+    """``fn(*args)``, with a spec or plan error (or any error of a validator) turned into a 422."""
+    from mission.campaign.planner import PlanError
+    from mission.campaign.spec import SpecError
+
+    try:
+        return fn(*args, **kwargs)
+    except SpecError as exc:
+        raise Rejected(422, exc.lines) from None
+    except PlanError as exc:
+        raise Rejected(422, [str(exc)]) from None
+    except Exception as exc:  # noqa: BLE001 - whatever a validator or the planner raised, it is bad input
+        log.warning("study %s failed unexpectedly:\n%s", where, traceback.format_exc())
+        raise Rejected(422, [f"{where}: {type(exc).__name__}: {exc}"]) from None
+
+
+def admit_study(data, settings):
+    """Validate, police, size-check and plan a submitted study; return ``(spec, plan)`` or raise :class:`Rejected`."""
+    from mission.campaign.spec import parse_spec
+    from mission.study import StudySpec, plan_study
+
+    if not isinstance(data, dict):
+        raise Rejected(422, ["<root>: the study spec must be a JSON object"])
+    spec = _as_422("<root>", parse_spec, data, "request", model=StudySpec)
+    check_spec_policy(spec.base)
+    if spec.n_points > MAX_POINTS:
+        raise Rejected(413, [f"axes: the study has {spec.n_points} grid points, more than this service's limit of "
+                             f"{MAX_POINTS}; sweep fewer values or split it (the CLI runs larger studies)"])
+    obs = spec.base.observation
+    for nights in sorted(set(spec.axes.nights or [obs.nights])):  # the campaigns' limits, at every night count
+        point = spec.base.model_copy(update={"observation": obs.model_copy(update={"nights": nights})})
+        check_size(*estimate_size(point), settings, estimated=True)
+    plan = _as_422("plan", plan_study, spec)
+    for g in plan.geometries.values():
+        check_size(g.n_blocks, 0, settings, estimated=False)
+    return spec, plan
+
+
+@dataclass
+class _Running:
+    """A running study's cancel event and the client that tracks its futures."""
+
+    cancel: threading.Event
+    client: Any
+
+    def interrupt(self) -> None:
+        self.cancel.set()
+        self.client.cancel_all()
+
+
+class StudyQueue:
+    """Runs recorded studies one at a time on the shared Dask client (module notes)."""
+
+    def __init__(self, root: Path, client, settings):
+        self.root, self.client, self.settings = Path(root), client, settings
+        (self.root / "studies").mkdir(parents=True, exist_ok=True)
+        self.records = StudyRecords(self.root / "studies.sqlite")
+        self._cond = threading.Condition()
+        self._running: dict[str, _Running] = {}
+        self._stopping = False
+        self._thread = threading.Thread(target=self._loop, name="technomap-studies", daemon=True)
+
+    def folder(self, study_id: str) -> Path:
+        return under_root(self.root, "studies", check_job_id(study_id))
+
+    def start(self) -> list[str]:
+        """Queue again the studies a killed service left running (they resume), then start; return their ids."""
+        resumed = self.records.requeue_running()
+        self._thread.start()
+        return resumed
+
+    def stop(self, timeout: float = 30.0) -> None:
+        """Stop: interrupt the running study (it goes back to the queue and resumes at the next start)."""
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+            ids = list(self._running)
+        for study_id in ids:
+            try:
+                self.cancel(study_id)
+            except Exception:  # noqa: BLE001 - the scheduler may already be gone
+                log.warning("study %s: could not cancel its tasks at shutdown", study_id)
+        self._thread.join(timeout)
+        self.records.close()
+
+    def submit(self, data) -> StudyJob:
+        spec, plan = admit_study(data, self.settings)
+        study_id = new_job_id()
+        folder = self.root / "studies" / study_id
+        folder.mkdir(parents=True)
+        (folder / "spec.json").write_text(json.dumps(spec.model_dump(mode="json"), indent=1))
+        self._wake()
+        return self.records.add(study_id, spec, plan.n_points, len(plan.geometries))
+
+    def _wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+    def cancel(self, study_id: str) -> StudyJob | None:
+        """Cancel a queued or running study (the running one: its event, then its Dask tasks); return it."""
+        run = self._running.get(study_id)
+        if run is None:
+            self.records.cancel_queued(study_id)
+        else:
+            run.interrupt()
+        return self.records.get(study_id)
+
+    def _loop(self) -> None:
+        from .queue import TrackingClient
+
+        while True:
+            with self._cond:
+                if self._stopping:
+                    return
+                job = self.records.claim()
+                if job is None:
+                    self._cond.wait(timeout=2.0)
+                    continue
+                run = _Running(threading.Event(), TrackingClient(self.client))
+                self._running[job.id] = run
+            try:
+                self._run(job, run.cancel, run.client)
+            finally:
+                with self._cond:
+                    self._running.pop(job.id, None)
+
+    def _run(self, job: StudyJob, cancel: threading.Event, client) -> None:
+        from mission.study import StudyCancelled, StudySpec, answer, open_study, run_study
+        from mission.study.plots import plot_quality_vs_nights, plot_requirements
+
+        folder = self.folder(job.id)
+        store = str(folder / STUDY_STORE)
+        base, first = job.computed_points, {}
+
+        def progress(done: int, total: int) -> None:
+            if "resumed" not in first:
+                first["resumed"] = done
+                self.records.progress(job.id, done, computed=base, resumed=done)
+            else:
+                self.records.progress(job.id, done, computed=base + done - first["resumed"])
+
+        try:
+            spec = StudySpec.model_validate(self.records.spec(job.id))
+            run_study(spec, store, client, cancel=cancel, on_progress=progress, batch=self.settings.batch,
+                      flush_every=FLUSH_EVERY, flush_seconds=2.0)
+            ds = open_study(store)
+            if "nights" in ds.dims:
+                plot_quality_vs_nights(ds, str(folder / PLOTS[0]), "map_correlation", 0.9)
+                ans = answer(ds, "map_correlation", 0.9, store)
+                if ans["eirp_axis"]:
+                    plot_requirements(ans, str(folder / PLOTS[1]))
+            self.records.finish(job.id, "done")
+        except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
+            if self._stopping:
+                self.records.requeue(job.id)
+            elif cancel.is_set() or isinstance(exc, StudyCancelled):
+                self.records.finish(job.id, "cancelled")
+            else:
+                log.error("study %s failed:\n%s", job.id, traceback.format_exc())
+                self.records.finish(job.id, "failed", f"{type(exc).__name__}: {exc}")
+
+
+# -- routes (registered on the token-protected router by app.py) --------------------------------------
+router = APIRouter(tags=["studies"])
+
+
+def get_studies(request: Request) -> StudyQueue:
+    return request.app.state.studies
+
+
+def _study_or_404(q: StudyQueue, study_id: str) -> StudyJob:
+    job = q.records.get(check_job_id(study_id))
+    if job is None:
+        raise HTTPException(404, "no such study")
+    return job
+
+
+@router.post("/studies", response_model=StudyJob, status_code=201,
+             responses={413: {"description": "study or request too large"},
+                        422: {"description": "invalid spec: one 'field.path: message' per error"}})
+def submit_study(spec: dict[str, Any] = Body(..., description="a study spec (see `technomap study example`)"),
+                 q: StudyQueue = Depends(get_studies)):
+    """Validate, plan and queue a trade study; return it (poll ``/studies/{id}``)."""
+    return q.submit(spec)
+
+
+@router.get("/studies/example")
+def example_study_spec(observer: Literal["distant", "ground"] = "distant") -> dict[str, Any]:
+    """A small valid study spec (the same as ``technomap study example --format json``)."""
+    from mission.campaign.spec import dump_spec
+    from mission.study import example_study
+
+    return json.loads(dump_spec(example_study(observer), "json"))
+
+
+@router.get("/studies", response_model=list[StudyJob])
+def list_studies(limit: int = Query(100, ge=1, le=1000), offset: int = Query(0, ge=0, le=10**9),
+                 q: StudyQueue = Depends(get_studies)):
+    """Studies, newest first."""
+    return q.records.list(limit, offset)
+
+
+@router.get("/studies/{study_id}", response_model=StudyJob, responses={404: {"description": "no such study"}})
+def get_study(study_id: str, q: StudyQueue = Depends(get_studies)):
+    """State and progress over grid points (done / total, computed here, resumed at the last start)."""
+    return _study_or_404(q, study_id)
+
+
+@router.post("/studies/{study_id}/cancel", response_model=StudyJob,
+             responses={404: {"description": "no such study"}, 409: {"description": "the study already finished"}})
+def cancel_study(study_id: str, q: StudyQueue = Depends(get_studies)):
+    """Cancel a queued or running study: finished points stay in the store, pending tasks are dropped."""
+    job = _study_or_404(q, study_id)
+    if job.state in ("done", "failed", "cancelled"):
+        raise HTTPException(409, f"study already {job.state}")
+    return q.cancel(study_id)
+
+
+@router.get("/studies/{study_id}/report", responses={404: {"description": "no such study"},
+                                                     409: {"description": "no point finished yet"}})
+def study_report(study_id: str, metric: Literal["map_correlation", "peaks_recovered"] = "map_correlation",
+                 threshold: float = Query(0.9, ge=-1, le=1), q: StudyQueue = Depends(get_studies)) -> dict[str, Any]:
+    """Per-point rows (replicate mean ± std) and the requirements (``technomap study answer --format json``)."""
+    import math
+
+    from mission.study import answer, open_study, summary_rows
+
+    job = _study_or_404(q, study_id)
+    store = q.folder(study_id) / STUDY_STORE
+    if job.done_points == 0 or not (store / "zarr.json").is_file():
+        raise HTTPException(409, "no grid point has finished yet; retry")
+    ds = open_study(str(store))
+
+    def clean(v):
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+
+    rows = [{k: clean(v) for k, v in r.items()} for r in summary_rows(ds)]
+    return {"study": job.model_dump(), "rows": rows, "requirements": answer(ds, metric, threshold, str(store))}
+
+
+@router.get("/studies/{study_id}/products", responses={404: {"description": "no such study"}})
+def study_products(study_id: str, q: StudyQueue = Depends(get_studies)) -> list[dict[str, str]]:
+    """The plots written so far (PNG)."""
+    _study_or_404(q, study_id)
+    folder = q.folder(study_id)
+    return [{"name": n, "kind": "png", "media_type": "image/png", "url": f"/studies/{study_id}/products/{n}"}
+            for n in PLOTS if (folder / n).is_file()]
+
+
+@router.get("/studies/{study_id}/products/{name}", responses={200: {"content": {"image/png": {}}},
+                                                              404: {"description": "no such study or product"}})
+def study_product(study_id: str, name: str, q: StudyQueue = Depends(get_studies)):
+    """Download one plot listed by ``/studies/{id}/products`` (any other name is 404)."""
+    _study_or_404(q, study_id)
+    if name not in PLOTS or not (q.folder(study_id) / name).is_file():
+        raise HTTPException(404, "no such product")
+    return FileResponse(q.folder(study_id) / name, media_type="image/png")
