@@ -104,6 +104,7 @@ def _spec_observer(ds) -> str:
 def plot_requirements(ans: dict, path):
     """Nights needed vs EIRP per telescope (one panel per other group), bounds marked as bounds."""
     from matplotlib.lines import Line2D
+    from matplotlib.ticker import FuncFormatter
 
     panels: dict[str, list] = {}
     for g in ans["groups"]:
@@ -146,6 +147,8 @@ def plot_requirements(ans: dict, path):
             ax.plot(xs, ys, color=color, lw=1.2)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))  # nights read as numbers, not 2x10^0
+        ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}" if v in (2, 3, 5, 20, 30, 50) else ""))
         ax.set_xlabel(f"{ans['eirp_axis']} [{ans['eirp_unit']}]")
         ax.set_ylabel(f"nights needed [{ans['nights_unit']}]")
         ax.set_title(key or ans["study"], fontsize=8)
