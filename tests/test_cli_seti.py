@@ -36,7 +36,7 @@ def make_product(path, extra=OBS, n_t=100, n_f=64, t0=0.0):
 @pytest.mark.parametrize("order", ["descending", "ascending"])
 def test_fbh5_round_trip_exact_and_header(tmp_path, order):
     power, times, freqs = make_product(tmp_path / "p.zarr", t0=300.0)
-    r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "p.h5", "--order", order)
+    r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "p.h5", "--order", order, "--baseline", "none")
     assert r.exit_code == 0, r.output
     with h5py.File(tmp_path / "p.h5", "r") as f:
         assert f.attrs["CLASS"] == "FILTERBANK" and f.attrs["VERSION"] == "1.0"
@@ -68,7 +68,7 @@ def test_fbh5_round_trip_exact_and_header(tmp_path, order):
 @pytest.mark.parametrize("order", ["descending", "ascending"])
 def test_fil_round_trip_exact(tmp_path, order):
     power, times, freqs = make_product(tmp_path / "p.zarr")
-    r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "p.fil", "--order", order)
+    r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "p.fil", "--order", order, "--baseline", "none")
     assert r.exit_code == 0, r.output
     from workers.filterbank import SIGPROC_KEYWORDS, decode_sigproc_header
 

@@ -112,7 +112,7 @@ def test_export_times_and_angles_with_units(tmp_path, product):
     out = tmp_path / "e.h5"
     iso = "2024-01-01T06:00:00"
     r = run("export", product, "--out", out, "--tstart", iso, "--source-name", "X",
-            "--ra", "10.5hourangle", "--dec", "-5deg")
+            "--ra", "10.5hourangle", "--dec", "-5deg", "--telescope", "GBT")
     assert r.exit_code == 0, r.output
     with h5py.File(out) as fh:
         a = fh["data"].attrs
@@ -120,7 +120,7 @@ def test_export_times_and_angles_with_units(tmp_path, product):
         assert float(a["src_raj"]) == pytest.approx(10.5, abs=1e-9)  # sigproc RA in hours
         assert float(a["src_dej"]) == pytest.approx(-5.0)
     r = run("export", product, "--out", tmp_path / "f.h5", "--tstart", "60310.25 MJD", "--source-name", "X",
-            "--ra", "10deg", "--dec", "-5deg")
+            "--ra", "10deg", "--dec", "-5deg", "--telescope", "GBT")
     assert r.exit_code == 0, r.output
     with h5py.File(tmp_path / "f.h5") as fh:
         assert float(fh["data"].attrs["tstart"]) == pytest.approx(60310.25)

@@ -168,12 +168,12 @@ def test_band_centre_is_default_f0():
 
 # --------------------------------------------------------------------------- bad input
 
-def _h5(path, attrs, shape=(4, 1, 8), root=True):
+def _h5(path, attrs, shape=(4, 1, 8), root=True, dtype=np.float32):
     with h5py.File(path, "w") as f:
         if root:
             f.attrs["CLASS"] = "FILTERBANK"
             f.attrs["VERSION"] = "1.0"
-        d = f.create_dataset("data", data=np.zeros(shape, np.float32))
+        d = f.create_dataset("data", data=np.zeros(shape, dtype))
         for k, v in attrs.items():
             d.attrs[k] = v
 
@@ -186,13 +186,15 @@ GOOD = {"fch1": 1400.0, "foff": -1e-5, "nchans": 8, "nifs": 1, "nbits": 32, "tsa
     ({"nchans": 600}, (4, 1, 8), "nchans: header says 600 but data has 8 channels"),
     ({"foff": 0.0}, (4, 1, 8), "foff"),
     ({"nifs": 2}, (4, 2, 8), "nifs"),
-    ({"nbits": 8}, (4, 1, 8), "nbits"),
+    ({"nbits": 8, "dtype": np.int16}, (4, 1, 8), "nbits"),  # integer data must match nbits (floats need not)
     ({"tsamp": -1.0}, (4, 1, 8), "tsamp"),
     ({"fch1": None}, (4, 1, 8), "fch1: missing"),
 ])
 def test_bad_fbh5_headers_name_the_field(tmp_path, change, shape, field):
+    change = dict(change)
+    dtype = change.pop("dtype", np.float32)
     attrs = {k: v for k, v in {**GOOD, **change}.items() if v is not None}
-    _h5(tmp_path / "b.h5", attrs, shape)
+    _h5(tmp_path / "b.h5", attrs, shape, dtype=dtype)
     with pytest.raises(ValueError, match=field):
         fb.read_fbh5(tmp_path / "b.h5")
 

@@ -32,7 +32,7 @@ def products(tmp_path_factory):
     d = tmp_path_factory.mktemp("kinds")
     run("simulate", "--out", d / "s.zarr", "--f0", "1.42GHz", "--tilt", "20deg", "--snr", "20", *SMALL)
     run("export", d / "s.zarr", "--out", d / "s.fil", "--tstart", "60310 MJD", "--source-name", "X",
-        "--ra", "10deg", "--dec", "5deg")
+        "--ra", "10deg", "--dec", "5deg", "--telescope", "GBT")
     run("import", d / "s.fil", "--out", d / "imp.zarr", "--f0", "1.42GHz")
     run("invert", d / "s.zarr", "--lmax", "4", "--out", d / "m.zarr", "--grid", "19x36")
     spec = yaml.safe_load(CliRunner().invoke(main, ["campaign", "example", "--observer", "distant"]).output)

@@ -16,51 +16,13 @@ import os
 
 import click
 
+from .observation import pointing, resolve, site_of
 from .params import AZIMUTH, DEC, RA, TILT, MJDType, QuantityType, friendly_errors
 
 _F0 = QuantityType("Hz", "frequency", "1.42GHz")
 
-#: product attribute → (header quantity, CLI option) of the observation metadata
-_OBS_FIELDS = {"obs_start_mjd": ("tstart", "--tstart '60310.25 MJD'"), "source_name": ("source_name", "--source-name"),
-               "ra_deg": ("src_raj", "--ra 150.5deg"), "dec_deg": ("src_dej", "--dec -12.5deg")}
-
-
 def _note(msg):
     click.echo(f"note: {msg}", err=True)
-
-
-def _resolve(attrs, key, option_value):
-    """The option if given, else the product attribute, else a one-line error naming both."""
-    if option_value is not None:
-        return option_value
-    if key in attrs:
-        return attrs[key]
-    field, opt = _OBS_FIELDS[key]
-    raise click.UsageError(f"{field}: the product has no '{key}' attribute; pass {opt} "
-                           f"(real observation values only, no placeholders)")
-
-
-def _pointing(telescope, ra_deg, dec_deg, tstart_mjd):
-    """(az, za) [deg] of the target from a catalogue telescope at tstart, or None."""
-    if not telescope:
-        return None
-    from mission.catalogs import get_telescope
-
-    try:
-        site = get_telescope(telescope)
-    except KeyError:
-        return None
-    import astropy.units as u
-    from astropy.coordinates import AltAz, EarthLocation, SkyCoord
-    from astropy.time import Time
-
-    from mission.campaign.ephemeris import configure_offline
-
-    configure_offline()
-    loc = EarthLocation.from_geodetic(site.lon, site.lat, site.height)
-    t = Time(tstart_mjd, format="mjd", scale="utc")
-    aa = SkyCoord(ra_deg * u.deg, dec_deg * u.deg, frame="icrs").transform_to(AltAz(obstime=t, location=loc))
-    return float(aa.az.to_value(u.deg)), 90.0 - float(aa.alt.to_value(u.deg))
 
 
 @click.command()
@@ -84,7 +46,13 @@ def _pointing(telescope, ra_deg, dec_deg, tstart_mjd):
 @click.option("--ra", type=RA, help="Target RA J2000 with angle units (150.5deg, 10.03hourangle), "
                                     "if the product has no ra_deg.")
 @click.option("--dec", type=DEC, help="Target Dec J2000 with angle units (-12.5deg), if the product has no dec_deg.")
-@click.option("--telescope", help="Telescope name (sigproc telescope_id), if the product has no telescope.")
+@click.option("--telescope", help="Telescope name (sigproc telescope_id; its catalogue site gives each file's "
+                                   "az/za), if the product has no telescope; 'fake' writes sigproc's id 0.")
+@click.option("--baseline", type=click.Choice(["auto", "radiometer", "floor", "none"]), default="auto",
+              show_default=True,
+              help="Constant added to every sample so SETI plotting tools (log10) show the data: radiometer = "
+                   "the system-noise level sigma*sqrt(npol*dnu*dt) of the product's noise; floor = just "
+                   "above the minimum; auto = radiometer when the noise is known, else floor; none = exact values.")
 @click.option("--split-seconds", type=QuantityType("s", "time", "600s"),
               help="Split into files of at most this duration, with time units (e.g. 600s or 10min; "
                    "power-of-two spectra each, for turboSETI).")
@@ -92,7 +60,7 @@ def _pointing(telescope, ra_deg, dec_deg, tstart_mjd):
               help="Split into files of N spectra each (N a power of two).")
 @friendly_errors
 def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, source_name, ra, dec,
-           telescope, split_seconds, split_n):
+           telescope, baseline, split_seconds, split_n):
     """Export SPECTROGRAM (a technomap zarr product) as FBH5 or sigproc filterbank.
 
     Channel j is written at f0 (1 + u_j), u the product's fractional offsets. tstart, the
@@ -127,28 +95,29 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
         f0_hz = float(a["f0_hz"])
     else:
         raise click.UsageError("f0: the product has no 'f0_hz' attribute; pass --f0 (e.g. 1.42GHz)")
-    tstart_mjd = float(_resolve(a, "obs_start_mjd", tstart))
-    name = str(_resolve(a, "source_name", source_name))
-    ra_deg = float(_resolve(a, "ra_deg", None if ra is None else ra.to_value("deg")))
-    dec_deg = float(_resolve(a, "dec_deg", None if dec is None else dec.to_value("deg")))
-    scope = telescope if telescope is not None else a.get("telescope")
-    tid, known = fb.telescope_id(scope)
-    if not known:
-        _note(f"telescope {scope!r} has no sigproc telescope_id; writing telescope_id = 0 (fake)"
-              if scope else "no telescope given (--telescope); writing telescope_id = 0 (fake)")
-    if "az_start_deg" in a and "za_start_deg" in a:
-        az, za = float(a["az_start_deg"]), float(a["za_start_deg"])
-    else:
-        pt = _pointing(scope, ra_deg, dec_deg, tstart_mjd)
-        if pt is None:
-            az = za = 0.0
-            _note("az_start/za_start unknown (telescope site not in the catalogue); writing 0")
-        else:
-            az, za = pt
+    obs = resolve(a, {"obs_start_mjd": tstart, "source_name": source_name,
+                      "ra_deg": None if ra is None else ra.to_value("deg"),
+                      "dec_deg": None if dec is None else dec.to_value("deg"), "telescope": telescope})
+    tstart_mjd, name, ra_deg, dec_deg = obs.tstart_mjd, obs.source_name, obs.ra_deg, obs.dec_deg
+    tid, known = fb.telescope_id(obs.telescope)
+    if obs.telescope is None:
+        _note("--telescope fake: writing sigproc's telescope_id = 0 (Fake) as asked")
+    elif not known:
+        _note(f"telescope {obs.telescope!r} has no sigproc telescope_id; writing telescope_id = 0 (sigproc's Fake id), "
+              f"the name goes in the FBH5 root attribute technomap_telescope")
+    site = site_of(obs.telescope)
     times, freqs = decode_grids(ds)
     power = np.asarray(ds[variable].values, dtype=float)
+    dnu_hz = float(a.get("noise_dnu_hz") or abs(freqs.step) * f0_hz)
+    base, base_kind = fb.export_baseline(baseline, power, noise_sigma=a.get("noise_sigma"),
+                                         npol=int(a.get("noise_npol", 1) or 1), dnu_hz=dnu_hz, dt_s=times.step)
+    if base:
+        _note(f"baseline {base_kind}: adding {base:.6g} {ds[variable].attrs.get('units', '')} to every sample "
+              f"(SETI plotting tools take log10; --baseline none exports the product's values)")
     descending = order == "descending"
-    block = fb.to_file_order(power, descending)
+    block = fb.to_file_order(power + base, descending)
+    if base and np.any(block <= 0):
+        _note(f"{np.count_nonzero(block <= 0)} samples are still <= 0 after the baseline")
 
     if split_seconds is None and split_n is None:
         pieces = [(0, times.n, out)]
@@ -160,17 +129,24 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
         pieces = [(i0, i1, f"{stem}_{k:04d}{ext}") for k, (i0, i1) in enumerate(bounds)]
         left = times.n - bounds[-1][1]
         if left:
-            _note(f"{left} spectra after the last whole file of {per} are not exported")
+            _note(f"writing {len(pieces)} files of {per} spectra; the last {left} spectra "
+                  f"({left * times.step:.6g} s) do not fill a file and are not exported "
+                  f"(use --split with a smaller power of two to keep more)")
+    if site is None:
+        _note("az_start/za_start unknown (no catalogue site for the telescope); writing 0")
     for i0, i1, path in pieces:
         sub = TimeGrid(times.start + i0 * times.step, times.step, i1 - i0)
-        hdr = fb.make_header(f0_hz, freqs, sub, tstart_mjd=tstart_mjd + i0 * times.step / 86400.0,
+        t_file = tstart_mjd + i0 * times.step / 86400.0
+        az, za = pointing(site, ra_deg, dec_deg, t_file) if site is not None else (0.0, 0.0)  # per file
+        hdr = fb.make_header(f0_hz, freqs, sub, tstart_mjd=t_file,
                              source_name=name, ra_deg=ra_deg, dec_deg=dec_deg, telescope_id=tid,
                              descending=descending, nfpc=a.get("nfpc"), az_deg=az, za_deg=za,
                              rawdatafile=os.path.basename(os.path.normpath(spectrogram)))
         if fmt == "fbh5":
             extra = {"technomap_f0_hz": f0_hz, "technomap_frequency_start": freqs.start,
                      "technomap_channel_width": freqs.step, "technomap_time_start_s": sub.start,
-                     "technomap_variable": variable}
+                     "technomap_variable": variable, "technomap_baseline": base,
+                     "technomap_baseline_kind": base_kind, "technomap_telescope": obs.telescope or "fake"}
             fb.write_fbh5(path, hdr, block[i0:i1], compression=None if compression == "none" else compression,
                           extra=extra)
         else:
@@ -204,6 +180,7 @@ def import_(file, out, f0, rotation_period, radius, tilt, azimuth, phase_origin)
     emission model is recorded as "observed".
     """
     import h5py
+    import numpy as np
 
     from workers import filterbank as fb
     from workers.geometry import Planet
@@ -212,8 +189,15 @@ def import_(file, out, f0, rotation_period, radius, tilt, azimuth, phase_origin)
     if not os.path.isfile(file):
         raise click.BadParameter(f"{file} does not exist", param_hint="FILE")
     if h5py.is_hdf5(file):
-        header, data, extra = fb.read_fbh5(file)
+        notes = []
+        header, data, extra = fb.read_fbh5(file, notes=notes)
+        for n in notes:
+            _note(n)
         kind = "fbh5"
+        base = float(extra.get("technomap_baseline", 0.0) or 0.0)
+        if base:  # our own export: undo its baseline (see `export --baseline`)
+            data = np.asarray(data, float) - base
+            _note(f"subtracting the export baseline {base:.6g} ({extra.get('technomap_baseline_kind')})")
     else:
         header, data = fb.read_fil(file)
         extra, kind = {}, "fil"

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .params import AZIMUTH, TILT, QuantityType, check_band, friendly_errors
+from .params import AZIMUTH, TILT, MJDType, QuantityType, check_band, friendly_errors
 
 _BEAM = QuantityType("deg", "angle", "2.9deg", lo=0, hi=90)
 
@@ -56,10 +56,14 @@ _BEAM = QuantityType("deg", "angle", "2.9deg", lo=0, hi=90)
 @click.option("--npol", default=1, show_default=True, type=click.IntRange(1, 2), help="Polarisations summed.")
 @click.option("--noise", "noise_kind", type=click.Choice(["gaussian", "chi2"]), default="gaussian", show_default=True)
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Noise seed (>= 0).")
+@click.option("--target", help="Record the observation's target: a catalogue name (see `technomap targets`), "
+                               "giving source_name, RA and Dec for `technomap export`.")
+@click.option("--start", type=MJDType(), help="Record the observation's start: an ISO time (2027-01-15T00:00) "
+                                               "or an MJD ('60310.25 MJD'), for `technomap export`.")
 @friendly_errors
 def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam_width, beam_profile,
              line_width, n_times, rotations, channels, span, f0, channel_width, radius, period, snr,
-             telescope, sefd, distance, eirp_per_person, eirp_total, dnu, npol, noise_kind, seed):
+             telescope, sefd, distance, eirp_per_person, eirp_total, dnu, npol, noise_kind, seed, target, start):
     """Simulate the time-resolved spectrum P(t, Δf) of a rotating planet (paper Section 2).
 
     Defaults reproduce the paper's Fig. 3: Earth with its axis perpendicular to the line of
@@ -95,7 +99,7 @@ def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam
                        eirp_per_unit=eirp_per_person, eirp_total=eirp_total, dnu=dnu, f0=f0,
                        freqs=freqs, times=times, total_power=tx.total_power, npol=npol,
                        kind=noise_kind, seed=seed)
-    extra = {"seed": seed}
+    extra = {"seed": seed, **_observation(target, start, telescope)}
     if f0 is not None:
         extra["f0_hz"] = f0.to_value("Hz")
     ds, truth = simulate_product(tx, emission, planet, times, freqs, noise=noise, extra=extra)
@@ -107,3 +111,18 @@ def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam
 
         plot_spectrogram(ds, plot_path)
         click.echo(f"wrote {plot_path}")
+
+
+def _observation(target, start, telescope) -> dict:
+    """The observation ``technomap export`` needs, as product attributes (catalogue values only)."""
+    out = {}
+    if target is not None:
+        from mission.catalogs import get_target
+
+        t = get_target(target)
+        out.update(source_name=t.name, ra_deg=float(t.ra.to_value("deg")), dec_deg=float(t.dec.to_value("deg")))
+    if start is not None:
+        out["obs_start_mjd"] = float(start)
+    if telescope is not None:
+        out["telescope"] = telescope
+    return out

@@ -30,7 +30,7 @@ References
 .. [3] Lebofsky et al. 2019, PASP 131, 124505, "The Breakthrough Listen search for
        intelligent life: public data, formats, reduction and archiving".
 """
-from .conversion import (ObservedModel, power_of_two_floor, spectrogram_from_file, split_bounds,
+from .conversion import (BASELINES, ObservedModel, export_baseline, power_of_two_floor, spectrogram_from_file, split_bounds,
                          to_file_order)
 from .fbh5 import read_fbh5, write_fbh5
 from .fil import read_fil, write_fil

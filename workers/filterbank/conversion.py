@@ -121,3 +121,48 @@ class ObservedModel:
 
     def params(self) -> dict:
         return {"model": self.name}
+
+
+BASELINES = ("auto", "radiometer", "floor", "none")
+
+
+def export_baseline(kind: str, power, *, noise_sigma: float | None = None, npol: int = 1,
+                    dnu_hz: float | None = None, dt_s: float | None = None) -> tuple[float, str]:
+    """The constant level added to an exported spectrogram, and the kind used (pure).
+
+    technomap products are background-subtracted (zero-mean noise about the signal), but
+    SETI plotting tools take log10 of the data (blimpy ``plot_waterfall``, plotSETI), so
+    samples ≤ 0 draw blank pictures. Kinds:
+
+    ``radiometer``
+        The system-noise level S_sys that the noise σ implies through the radiometer
+        equation σ = S_sys / √(n_pol Δν Δt) (the radiometer equation behind paper Eq. 17): B = σ √(n_pol Δν Δt).
+        Needs σ, Δν [Hz] and Δt [s].
+    ``floor``
+        The smallest level that makes every sample positive:
+        B = max(0, −min P) + 10⁻³ max |P| (1 for an all-zero array).
+    ``auto``
+        ``radiometer`` when σ > 0 is known, else ``floor``.
+    ``none``
+        0 (the product's values, exactly).
+
+    Returns ``(B, kind)`` with B in the power's units.
+    """
+    p = np.asarray(power, float)
+    if kind not in BASELINES:
+        raise ValueError(f"baseline: must be one of {', '.join(BASELINES)}, got {kind!r}")
+    known = noise_sigma is not None and math.isfinite(noise_sigma) and noise_sigma > 0
+    if kind == "auto":
+        kind = "radiometer" if known and dnu_hz and dt_s else "floor"
+    if kind == "none":
+        return 0.0, kind
+    if kind == "radiometer":
+        if not known:
+            raise ValueError("baseline: radiometer needs the product's noise sigma (simulate with --snr or a "
+                             "link budget), or use --baseline floor")
+        if not (dnu_hz and dnu_hz > 0 and dt_s and dt_s > 0):
+            raise ValueError("baseline: radiometer needs the channel width in Hz (give --f0) and the time step")
+        return float(noise_sigma) * math.sqrt(npol * dnu_hz * dt_s), kind
+    peak = float(np.nanmax(np.abs(p))) if p.size else 0.0
+    low = float(np.nanmin(p)) if p.size else 0.0
+    return (max(0.0, -low) + 1e-3 * peak) if peak > 0 else 1.0, kind

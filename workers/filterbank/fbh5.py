@@ -93,17 +93,21 @@ def write_fbh5(path, header: dict, data, *, compression: str | None = None,
     return atomic_write(path, write)
 
 
-def read_fbh5(path):
+def read_fbh5(path, notes: list | None = None):
     """Read an FBH5 file → (header dict, data (nsamps, 1, nchans), root ``technomap_*`` attrs).
 
     The header is checked (:func:`check_header`) against the data shape before the data
-    are read; a truncated or corrupt file raises a one-line ValueError.
+    are read; a truncated or corrupt file raises a one-line ValueError. Float data are read
+    whatever ``nbits`` says (setigen's default ``.h5`` holds float64 under ``nbits = 32``;
+    blimpy reads it the same way), and a line saying so is appended to ``notes``; integer
+    data must match ``nbits``. Bitshuffle-compressed files (Breakthrough Listen, setigen,
+    fil2h5) decode through ``hdf5plugin``, a dependency.
     """
     import h5py
 
     try:
-        import hdf5plugin  # noqa: F401 - registers compression filters when available
-    except ImportError:
+        import hdf5plugin  # noqa: F401 - registers the bitshuffle filter
+    except ImportError:  # pragma: no cover - hdf5plugin is a dependency
         pass
     path = os.fspath(path)
     if not os.path.isfile(path):
@@ -128,14 +132,17 @@ def read_fbh5(path):
         ds = f["data"]
         header = check_header(dict(ds.attrs), ds.shape, fmt="fbh5")
         nbits = ds.dtype.itemsize * 8
-        if header["nbits"] != nbits or ds.dtype.kind not in "fiu":
+        if ds.dtype.kind not in "fiu" or (ds.dtype.kind != "f" and header["nbits"] != nbits):
             raise ValueError(f"nbits: header says {header['nbits']} but data are {ds.dtype}")
+        if header["nbits"] != nbits and notes is not None:
+            notes.append(f"nbits: header says {header['nbits']} but data are {ds.dtype}; reading the "
+                         f"{ds.dtype} values as stored (as blimpy does)")
         try:
             data = ds[()]
         except OSError as exc:
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise ValueError(f"data: cannot read the data of {path} (truncated or corrupt, or "
-                             f"a compression filter is missing: {reason})") from None
+                             f"a compression filter is missing: `pip install hdf5plugin`; {reason})") from None
         extra = {k: (v.item() if isinstance(v, np.generic) else v)
                  for k, v in f.attrs.items() if k.startswith("technomap_")}
     return header, data, extra
