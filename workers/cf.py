@@ -89,6 +89,6 @@ def unconsolidate(store) -> None:
 
     try:
         g = zarr.open_group(store, mode="r+", use_consolidated=False, zarr_format=3)
-    except (FileNotFoundError, zarr.errors.GroupNotFoundError):
+    except Exception:  # noqa: BLE001 - absent or not a zarr group: nothing to drop; the store check reports it
         return
     g.update_attributes({})  # rewrites zarr.json from the non-consolidated view

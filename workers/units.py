@@ -101,3 +101,13 @@ def to_value(value, unit: str, *, what: str = "value", allow_bare: bool = False,
             raise ValueError(f"{value!r} has units of {q.unit.physical_type}, expected "
                              f"{target.physical_type} ({unit})") from None
     return x
+
+
+def unit_label(text: str) -> str:
+    """A unit string as plot-label text in astropy's unicode format (``population sr⁻¹``),
+    the form the paper's figures use; text astropy cannot parse is returned unchanged."""
+    try:
+        un = parse_unit(text)
+    except (ValueError, TypeError):
+        return str(text)
+    return un.to_string("unicode") or str(text)

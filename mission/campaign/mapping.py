@@ -138,5 +138,5 @@ def invert_to_store(plan, store, client=None) -> list[str]:
         pass
     mds.to_zarr(store, group="map", mode="w", zarr_format=3, consolidated=False)
     base = plot_base(store)
-    draw_map_products(mds, f"{base}_map.png", None, lines, f"{plan.spec.name}: {method} map, l <= {lmax}")
+    draw_map_products(mds, f"{base}_map.png", None, lines, f"{plan.spec.name}: {method} map, ℓ ≤ {lmax}")
     return lines

@@ -20,6 +20,9 @@ def plot_coverage(plan, path, n_phase: int = 72):
         ax.plot(ph, np.full(ph.size, b.index), ".", ms=1.5)
     ax.set_xlabel("rotation phase [deg]")
     ax.set_ylabel("block")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # blocks are whole numbers
     cov = plan.coverage(n_phase)
     ax.set_title(f"{plan.spec.name}: {np.count_nonzero(cov) / cov.size:.0%} of phase covered")
     ax.set_xlim(0, 360)
@@ -54,9 +57,11 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
                       attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
     path = f"{base}_spectrogram.png"
     drift = "with its Doppler drift" if np.any(blk["beta"]) else "no orbital drift for this observer"
+    noiseless = plan.noise_convention == "none"
     plot_spectrogram(view, path, title=f"{plan.spec.name}: block 0 as observed ({drift})",
-                     log=plan.noise_convention == "none")
+                     norm="log" if noiseless else "asinh", noise_sigma=blk["noise_sigma"])
     out.append(f"wrote {path}")
+    no_doppler = all(not np.any(b.beta) for b in plan.blocks)
     for group in ("stack", "stack_uncorrected"):
         ds = xr.open_zarr(store, group=group, consolidated=False).load()
         hours = ds.phase.values / plan.planet.omega / 3600.0
@@ -65,7 +70,10 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
                           coords={"time": hours * 3600.0, "frequency": ds.frequency.values},
                           attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
         path = f"{base}_{group}.png"
-        plot_spectrogram(view, path, title=f"{plan.spec.name}: {group.replace('_', ' ')} of {plan.n_blocks} blocks",
-                         log=plan.noise_convention == "none")
-        out.append(f"wrote {path}")
+        title = f"{plan.spec.name}: {group.replace('_', ' ')} of {plan.n_blocks} blocks"
+        if no_doppler:
+            title += " (identical: this observer has no Doppler terms, β = 0, so nothing is corrected)"
+        plot_spectrogram(view, path, title=title, norm="log" if noiseless else "asinh")
+        out.append(f"wrote {path}" + (" (same as the stack: β = 0 for this observer)"
+                                      if no_doppler and group == "stack_uncorrected" else ""))
     return out

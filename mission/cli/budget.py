@@ -250,7 +250,7 @@ def _plot_grid(path, eirps, tels, dmax, tgts, dists, snrs, visible, snr_d, targe
     ax2.set_xticks(x, [t.name for t in tgts], rotation=60, ha="right", fontsize=7)
     ax2.set_ylabel("brightest-pixel SNR")
     ax2.set_title(f"EIRP {target_eirp:.3g} W per pixel (visible targets)")
-    ax2.axhline(5, color="k", ls=":", lw=0.8, label="SNR 5")
+    ax2.axhline(snr_d, color="k", ls=":", lw=0.8, label=f"SNR {snr_d:g} (the d_max threshold)")
     ax2.legend(fontsize=6, ncol=2)
     fig.savefig(path, dpi=120)
 

@@ -38,7 +38,7 @@ def infer(store, as_json, plot_prefix, period, lmax, seed):
     result, inp = infer_product(store, period_s=period_s, lmax=lmax, seed=seed)
     doc = result_json(result, inp, store)
     if plot_prefix:
-        doc["plots"] = plot_inference(result, plot_prefix)
+        doc["plots"] = plot_inference(result, plot_prefix, truth=inp.truth)
     if as_json:
         click.echo(json.dumps(doc, indent=2))
         return

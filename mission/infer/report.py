@@ -101,8 +101,12 @@ def report_lines(doc: dict) -> list[str]:
     return lines
 
 
-def plot_inference(result, prefix) -> list[str]:
-    """``PREFIX_periodogram.png`` and ``PREFIX_likelihood.png``; returns the paths written."""
+def plot_inference(result, prefix, truth: dict | None = None) -> list[str]:
+    """``PREFIX_periodogram.png`` and ``PREFIX_likelihood.png``; returns the paths written.
+
+    ``truth`` (the values the CLI prints, in the report's units: h, fractional, deg) is
+    marked on each likelihood panel and on the periodogram when given.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -115,9 +119,16 @@ def plot_inference(result, prefix) -> list[str]:
         fig, ax = plt.subplots(figsize=(7, 3.5))
         ax.plot(pg.period_grid / 3600.0, pg.statistic, lw=0.8)
         ax.axvline(pg.period / 3600.0, color="C3", ls="--", lw=1, label=f"P = {pg.period / 3600:.5g} h")
+        if truth and "rotation_period" in truth:
+            ax.axvline(truth["rotation_period"], color="k", ls=":", lw=1,
+                       label=f"truth {truth['rotation_period']:.5g} h")
         ax.set_xscale("log")
-        from matplotlib.ticker import NullFormatter, ScalarFormatter
+        from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
+        # enough labelled ticks per decade that a range within one decade still reads (not only "10")
+        decades = math.log10(float(pg.period_grid.max()) / float(pg.period_grid.min()))
+        subs = (1.0, 2.0, 5.0) if decades > 1.5 else (1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
+        ax.xaxis.set_major_locator(LogLocator(base=10, subs=subs))
         ax.xaxis.set_major_formatter(ScalarFormatter())
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("trial period [h]")
@@ -142,6 +153,9 @@ def plot_inference(result, prefix) -> list[str]:
         ax.axvspan(est.interval95[0] * f, est.interval95[1] * f, color="C0", alpha=0.12, label="95%")
         ax.axvspan(est.interval68[0] * f, est.interval68[1] * f, color="C0", alpha=0.25, label="68%")
         ax.axvline(est.value * f, color="C3", lw=1)
+        if truth and name in truth:
+            scale = {"edge_offset": 1e6}.get(name, 1.0)  # truth is in h, fractional, deg
+            ax.axvline(truth[name] * scale, color="k", ls=":", lw=1.2, label=f"truth {truth[name] * scale:.4g}")
         ax.set_xlabel(label)
         ax.set_ylabel(f"Δ log evidence ({c.kind})")
         ax.set_ylim(max(-20.0, float(np.min(c.log_evidence))) - 1, 1)

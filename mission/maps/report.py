@@ -32,7 +32,9 @@ def draw_map_products(ds, plot, spectrum_plot, lines, title):
 
         sig = ds["intensity_sigma"].values
         plot_map(ds.lat.values, ds.lon.values, ds["intensity"].values, plot, title=title,
-                 units=ds["intensity"].attrs["units"], sigma=sig if np.nanmax(sig) > 0 else None)
+                 units=ds["intensity"].attrs["units"], sigma=sig if np.nanmax(sig) > 0 else None,
+                 sigma_note=f"σ is prior-dominated in the null space ({ds.attrs.get('null_space', 'unconstrained modes')}): "
+                            f"there it is the prior's σ, not a measurement")
         lines.append(f"wrote {plot}")
     if spectrum_plot:
         from workers.plots.power_spectrum import plot_power_spectrum

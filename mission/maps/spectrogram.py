@@ -48,5 +48,5 @@ def invert_spectrogram_product(path, *, lmax=20, method="regularized", out="map.
                       power_unit=ds["power"].attrs.get("units", "1"), attrs=attrs)
     write_product(mds, out)
     lines.append(f"wrote {out}")
-    draw_map_products(mds, plot, spectrum_plot, lines, f"{method} map, l <= {lmax}")
+    draw_map_products(mds, plot, spectrum_plot, lines, f"{method} map, ℓ ≤ {lmax}")
     return lines

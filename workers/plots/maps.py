@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..units import unit_label
 from . import _pyplot
 from .coastlines import coastline_segments
 
@@ -59,13 +60,22 @@ def _grid(lat_deg, lon_deg, values2d, name):
     return lat[io], lon[jo], v[np.ix_(io, jo)]
 
 
-def _mesh(ax, lat, lon, v, *, cmap, vmin, vmax, units, label, coast_color):
+def _mesh(ax, lat, lon, v, *, cmap, vmin, vmax, units, label, coast_color, norm=None):
+    kw = {"norm": norm} if norm is not None else {"vmin": vmin, "vmax": vmax}
     im = ax.pcolormesh(_edges(lon, -180, 180), _edges(lat, -90, 90), v, cmap=cmap,
-                       vmin=vmin, vmax=vmax, shading="flat", zorder=1, rasterized=True)
+                       shading="flat", zorder=1, rasterized=True, **kw)
     add_coastlines(ax, color=coast_color, lw=0.7)
     cb = ax.figure.colorbar(im, ax=ax, shrink=0.82, pad=0.02)
+    units = unit_label(units) if units else units
     cb.set_label(f"{label} [{units}]" if units else label)
     return im
+
+
+def is_signed(*maps, tol: float = 0.05) -> bool:
+    """True when a map has negative values beyond ``tol`` of its largest |value| (a signed
+    quantity, e.g. odd-mode maps, drawn with a diverging colour map centred on 0)."""
+    peak = max(float(np.nanmax(np.abs(m))) for m in maps)
+    return peak > 0 and min(float(np.nanmin(m)) for m in maps) < -tol * peak
 
 
 def plot_city_map(lat_deg, lon_deg, population, path, *, title=None, min_population=None,
@@ -122,9 +132,13 @@ def plot_city_map(lat_deg, lon_deg, population, path, *, title=None, min_populat
     return path
 
 
+SIGMA_NOTE = ("σ includes the prior: in null-space directions (modes the data cannot see) it is "
+              "the prior's σ, not a measurement")
+
+
 def plot_map(lat_deg, lon_deg, values2d, path, *, title, units, sigma=None, cmap="inferno",
              sigma_cmap="viridis", vmin=None, vmax=None, label="intensity",
-             coast_color="white"):
+             coast_color="white", sigma_note=None):
     """A reconstructed (or any) map on a lat–lon grid with coastlines (paper Fig. 7).
 
     Parameters
@@ -151,6 +165,9 @@ def plot_map(lat_deg, lon_deg, values2d, path, *, title, units, sigma=None, cmap
         Quantity name for the colour bar.
     coast_color : str
         Coastline colour (white reads well on dark colour maps).
+    sigma_note : str, optional
+        Caption under the σ panel (default :data:`SIGMA_NOTE`: σ is prior-dominated in the
+        null space, paper Sec. 3).
 
     Returns
     -------
@@ -170,6 +187,8 @@ def plot_map(lat_deg, lon_deg, values2d, path, *, title, units, sigma=None, cmap
         _mesh(ax, lat, lon, s, cmap=sigma_cmap, vmin=0.0 if np.nanmin(s) >= 0 else None,
               vmax=None, units=units, label=f"σ({label})", coast_color=coast_color)
         _lonlat_axes(ax, f"uncertainty (posterior standard deviation) of: {title}")
+        ax.text(0.5, -0.16, sigma_note or SIGMA_NOTE, transform=ax.transAxes, ha="center", va="top",
+                fontsize=8, wrap=True)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -206,6 +225,9 @@ def plot_map_comparison(truth2d, recovered2d, lat_deg, lon_deg, path, *, units,
         Panel titles.
     same_scale : bool
         One colour range for both panels (the union of their ranges).
+    cmap : str
+        Colour map of unsigned maps; signed maps (:func:`is_signed`) are drawn with the
+        diverging ``RdBu_r`` centred on 0 (symmetric limits).
     suptitle : str, optional
         Default: the map-space correlation r (:func:`map_correlation`).
 
@@ -217,10 +239,17 @@ def plot_map_comparison(truth2d, recovered2d, lat_deg, lon_deg, path, *, units,
     lat, lon, t = _grid(lat_deg, lon_deg, truth2d, "truth2d")
     _, _, r = _grid(lat_deg, lon_deg, recovered2d, "recovered2d")
     lims = (min(np.nanmin(t), np.nanmin(r)), max(np.nanmax(t), np.nanmax(r))) if same_scale else (None, None)
+    signed = is_signed(t, r)
     fig, axes = plt.subplots(1, 2, figsize=(16, 4.3), dpi=110)
     for ax, v, ttl in zip(axes, (t, r), titles):
-        _mesh(ax, lat, lon, v, cmap=cmap, vmin=lims[0], vmax=lims[1], units=units, label=label,
-              coast_color=coast_color)
+        norm = None
+        if signed:
+            from matplotlib.colors import CenteredNorm
+
+            half = max(abs(lims[0]), abs(lims[1])) if same_scale else float(np.nanmax(np.abs(v)))
+            norm = CenteredNorm(vcenter=0.0, halfrange=half or 1.0)
+        _mesh(ax, lat, lon, v, cmap="RdBu_r" if signed else cmap, vmin=lims[0], vmax=lims[1], units=units,
+              label=label, coast_color="k" if signed else coast_color, norm=norm)
         _lonlat_axes(ax, ttl)
     fig.suptitle(suptitle or f"area-weighted map correlation r = {map_correlation(t, r, lat):.3f}",
                  fontsize=11)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..units import unit_label
 from . import _pyplot
 
 
@@ -94,9 +95,12 @@ def plot_power_spectrum(power_spectrum2d, harmonics, frequency, path, *, log=Tru
     ax.set_xlabel(f"fractional frequency offset Δf/f0{scale_txt} (positive = blueshift)")
     ax.set_ylabel("harmonic m of the rotation frequency (frequency mΩ)")
     ax.set_ylim(m_edges[0], m_edges[-1])
+    from matplotlib.ticker import MaxNLocator
+
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # harmonics m are integers
     ax.set_title(title or "Power spectrum |P̃(mΩ, Δf)|²")
     cb = fig.colorbar(im, ax=ax)
-    cb.set_label(f"|P̃(mΩ, Δf)|²  [{units}]" + ("  (log scale)" if log else ""))
+    cb.set_label(f"|P̃(mΩ, Δf)|²  [{unit_label(units)}]" + ("  (log scale)" if log else ""))
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
