@@ -9,6 +9,7 @@ import zarr
 from click.testing import CliRunner
 
 from cluster import wait_until_settled
+from references import catalogue_alm
 from mission.cli import main
 from mission.campaign.spec import SpecError, dump_spec, parse_spec
 from mission.study import (StudyCancelled, StudySpec, complete_forward_keys, example_study, forward_key, forward_spec,
@@ -122,6 +123,8 @@ def test_shared_forward_product_matches_each_points_own_campaign_plan():
     # σ ∝ SEFD: the link budget is the only place the telescope enters
     sig = {s.labels(p.index)["telescope"]: p.sigma for p in plan.points}
     assert sig["GBT"] / sig["SKA1-Mid"] == pytest.approx(SEFD["GBT"] / SEFD["SKA1-Mid"], rel=1e-12)
+    for tel, sefd in SEFD.items():  # and σ is Eq. 17 computed by hand
+        assert sig[tel] == pytest.approx(link_budget_sigma(sefd, s.base), rel=1e-9)
 
 
 def test_snr_convention_sigma_matches_the_planner():
@@ -215,18 +218,51 @@ def test_small_kernels():
     assert w[0] == 1.0 and np.all(np.diff(w) <= 0)
 
 
-def test_study_point_equals_its_standalone_campaign(tmp_path):
-    """With the radiometer σ taken as known, a grid point is the campaign's stacked, inverted map."""
+def best_rotation(got, ref, lmax, step_deg=0.05):
+    """The longitude rotation δ [deg] that best maps ``ref`` onto ``got`` (a_lm → a_lm e^{−imδ})."""
+    from workers.harmonics import lm_arrays
+
+    _, m = lm_arrays(lmax)
+    deltas = np.radians(np.arange(-180.0, 180.0, step_deg))
+    score = [np.real(np.sum(got * np.conj(ref * np.exp(-1j * m * d)))) for d in deltas]
+    return math.degrees(deltas[int(np.argmax(score))])
+
+
+START_PHASE_DEFECT = pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "issue 13, start phase: stacks are folded in psi (phase_at_start included) and then inverted with "
+    "phase0 = phase_at_start again, so the map comes out rotated by phase_at_start"))
+
+
+@pytest.mark.parametrize("phase_deg", [0.0, pytest.param(40.0, marks=START_PHASE_DEFECT)])
+def test_study_point_equals_its_standalone_campaign(tmp_path, phase_deg):
+    """With the radiometer σ taken as known, a grid point is the campaign's map.
+
+    Outside reference (it shares neither ``stack_inputs`` nor the planner's phase0): the stack
+    is built here with numpy from the campaign store's raw rows, folded on the rotation
+    phase Ω t (t since the campaign start, Ω from the spec's period), each row weighted by the
+    link-budget σ of Eq. 17 computed by hand, and inverted with the spec's phase_at_start as
+    ψ₀ (README time origin: ψ = Ω t + phase_at_start). The study point must be that map, up to
+    a rotation of at most half a phase bin (the folds may bin in ψ, not in Ω t); at phase 0
+    the two coincide to the store's float32. The reference is itself checked against the
+    catalogue truth (sph_harm_y): its best-fit rotation is within 3° of none. The campaign's
+    own stack must be the numpy one, and the study point the campaign's own inversion.
+    """
+    import zarr
     from distributed import Client, LocalCluster
 
-    from mission.campaign.stacking import stack_inputs
     from mission.campaign.planner import plan_campaign
     from mission.campaign.blocks import run_blocks
-    from mission.campaign.stacking import stack_store
+    from mission.campaign.stacking import stack_inputs, stack_store
     from mission.study.run import _submit_forward
+    from workers.emission import HorizonBeam
+    from workers.geometry import Planet
+    from workers.grids import FrequencyGrid, TimeGrid
     from workers.inversion import invert
+    from workers.transmitters import cities
 
-    s = small_study(axes={"nights": [2]}, replicates=1, noise_scale="known", outputs={})
+    base = small_study().base.model_dump(mode="json")
+    base["target"]["planet"]["phase_at_start"] = phase_deg
+    s = small_study(base=base, axes={"nights": [2]}, replicates=1, noise_scale="known", outputs={})
     spec = s.point_spec((0, 0))
     cplan = plan_campaign(spec)
     out = str(tmp_path / "campaign.zarr")
@@ -236,16 +272,46 @@ def test_study_point_equals_its_standalone_campaign(tmp_path):
         stack_store(cplan, out, client)
         splan = plan_study(s)
         fp = _submit_forward(client, splan, splan.forward_keys[0], None, "t")[0].result()
-    power, times, freqs, planet, sigma, phase0 = stack_inputs(cplan, out)
-    good = np.all(np.isfinite(power), axis=1)
-    ref = invert(np.where(good[:, None], power, np.nan), times, freqs, planet, cplan.model, spec.inversion.lmax,
-                 noise_sigma=np.where(good, sigma, 1.0)[:, None] * np.ones_like(power), mask=good, phase0=phase0)
-    got, signal, count = solve_point(fp, splan.points[0].sigma, spec.seed, known_noise=True)
+    got, _, count = solve_point(fp, splan.points[0].sigma, spec.seed, known_noise=True)
     np.testing.assert_array_equal(count, 2)
-    # the campaign store keeps float32 spectra; the study stays in float64
-    scale = np.abs(ref.alm).max()
-    np.testing.assert_allclose(got.alm, ref.alm, atol=1e-4 * scale)
-    np.testing.assert_allclose(got.alm_sigma, ref.alm_sigma, rtol=1e-3)
+
+    # the reference, from the spec and the raw rows only
+    g = zarr.open_group(out, mode="r")
+    raw, t = np.asarray(g["power"][...], float), np.asarray(g["time"][...], float)
+    o, pl = spec.observation, spec.target.planet
+    rest = FrequencyGrid.symmetric(o.span, o.channels)
+    np.testing.assert_allclose(g["frequency"][...], np.broadcast_to(rest.centers, g["frequency"].shape), rtol=1e-12)
+    assert not np.any(g["beta"][...])  # a distant observer without an orbit: no Doppler term to undo
+    period = pl.rotation_period * 3600
+    n_phase = int(round(period / o.time_step))
+    k = np.floor((2 * np.pi * t / period) % (2 * np.pi) / (2 * np.pi / n_phase)).astype(int) % n_phase
+    n = np.bincount(k.ravel(), minlength=n_phase)
+    stack = np.stack([np.bincount(k.ravel(), raw[..., j].ravel(), minlength=n_phase) for j in range(rest.n)], 1)
+    np.testing.assert_array_equal(n, 2)  # two whole rotations, one row per bin each
+    sigma = link_budget_sigma(SEFD["SKA1-Mid"], spec) / np.sqrt(n)
+    planet = Planet(pl.radius * 1e3, period, math.radians(pl.tilt), math.radians(pl.azimuth))
+    ref = invert(stack / n[:, None], TimeGrid(0.0, period / n_phase, n_phase), rest, planet,
+                 HorizonBeam(math.radians(spec.emission.beam_width)), spec.inversion.lmax,
+                 noise_sigma=sigma[:, None] * np.ones((1, rest.n)), phase0=math.radians(phase_deg))
+    # the campaign's own stack is these rows (folded in ψ: rolled by the start phase in whole bins)
+    c_power, c_times, c_freqs, c_planet, c_sigma, c_phase0 = stack_inputs(cplan, out)
+    roll = int(np.floor(math.radians(phase_deg) / (2 * np.pi / n_phase) + 0.5))
+    np.testing.assert_allclose(c_power, np.roll(stack / n[:, None], roll, axis=0), rtol=1e-6,
+                               atol=1e-6 * np.abs(stack).max())
+    lmax, scale = spec.inversion.lmax, np.abs(ref.alm).max()
+    # the reference itself sits on the catalogue truth (sph_harm_y), not rotated (l ≤ 8 resolves ~20°)
+    truth = np.where(ref.constrained, catalogue_alm(cities(), lmax), 0.0)
+    assert abs(best_rotation(np.where(ref.constrained, ref.alm, 0.0), truth, lmax)) <= 3.0  # measured 0.3, -0.9
+    delta = best_rotation(got.alm, ref.alm, lmax)
+    assert abs(delta) <= 0.5 * 360.0 / n_phase, f"study map rotated by {delta:.2f} deg against the reference"
+    if phase_deg == 0.0:  # the same rows in the same bins: equal but for the store's float32
+        np.testing.assert_allclose(got.alm, ref.alm, atol=1e-4 * scale)
+        np.testing.assert_allclose(got.alm_sigma, ref.alm_sigma, rtol=1e-3)
+    # and the study point is the campaign's stacked, inverted map (both paths, whatever they assume)
+    own = invert(c_power, c_times, c_freqs, c_planet, cplan.model, lmax,
+                 noise_sigma=c_sigma[:, None] * np.ones_like(c_power), phase0=c_phase0)
+    np.testing.assert_allclose(got.alm, own.alm, atol=1e-4 * np.abs(own.alm).max())
+    np.testing.assert_allclose(got.alm_sigma, own.alm_sigma, rtol=1e-3)
 
 
 # --- runs on a real multi-process cluster -------------------------------------------------------------
@@ -281,14 +347,39 @@ def test_cache_is_hit_and_every_point_is_done(study_run):
     assert maps.shape == (2, 2, 2, 12, 24) and np.isfinite(maps).all()
 
 
+def link_budget_sigma(sefd_jy, spec):
+    """Paper Eq. 17's radiometer σ of one pixel, by hand: SEFD √(Δν/(n_pol Δt)) · 4π d² / EIRP per person."""
+    o, pc = spec.observation, 3.0856775814913673e16
+    dnu = 2 * o.span / o.channels * o.f0 * 1e9
+    return sefd_jy * 1e-26 * math.sqrt(dnu / (spec.noise.npol * o.time_step)) * 4 * math.pi \
+        * (spec.target.distance * pc) ** 2 / spec.noise.eirp_per_person
+
+
 @pytest.mark.cluster
 def test_reported_snr_scales_with_sefd_and_sqrt_nights(study_run):
-    """Bookkeeping across the grid: each point got its telescope's σ and its night count.
+    """Each point got its telescope's σ and its night count, and the values are the link budget.
 
+    Outside reference: σ from Eq. 17 typed in here (SEFD in Jy, 10 pc, 1000 W per person, the
+    spec's channel and time step) and the brightest pixel of one rotation simulated here from
+    the city catalogue: one night's stack has one row per phase bin, so SNR = max S / σ.
     (The measured growth of the stack's SNR as √N is tested on real noise in test_stacking.)
     """
-    _, store, _ = study_run
+    from workers.emission import HorizonBeam
+    from workers.geometry import Planet
+    from workers.grids import FrequencyGrid, TimeGrid
+    from workers.spectrogram import synthesize_catalog
+    from workers.transmitters import cities
+
+    s, store, _ = study_run
+    spec, o = s.base, s.base.observation
+    period = spec.target.planet.rotation_period * 3600
+    n_phase = int(round(period / o.time_step))
+    peak = synthesize_catalog(cities(), HorizonBeam(math.radians(spec.emission.beam_width)),
+                              Planet(spec.target.planet.radius * 1e3, period, math.radians(spec.target.planet.tilt)),
+                              TimeGrid.rotations(period, n_phase), FrequencyGrid.symmetric(o.span, o.channels)).max()
     snr = open_study(store)["snr_peak_mean"]
+    for tel, sefd in SEFD.items():
+        np.testing.assert_allclose(snr.sel(telescope=tel, nights=1), peak / link_budget_sigma(sefd, spec), rtol=1e-6)
     ska, gbt = snr.sel(telescope="SKA1-Mid"), snr.sel(telescope="GBT")
     np.testing.assert_allclose(ska / gbt, SEFD["GBT"] / SEFD["SKA1-Mid"], rtol=1e-9)  # σ ∝ SEFD
     n1, n4 = snr.sel(nights=1), snr.sel(nights=4)
