@@ -37,3 +37,19 @@ def catalogue_alm(tx, lmax: int) -> np.ndarray:
     polar = np.pi / 2 - np.asarray(tx.lat, float)
     return np.array([np.sum(tx.power * np.conj(sph_harm_y(l, m, polar, tx.lon)))
                      for l in range(lmax + 1) for m in range(-l, l + 1)])
+
+
+def correlation(a, t) -> float:
+    """Re Σ a t* / √(Σ|a|² Σ|t|²) of two coefficient vectors (select the modes before calling)."""
+    a, t = np.asarray(a, complex), np.asarray(t, complex)
+    return float(np.real(np.sum(a * np.conj(t))) / np.sqrt(np.sum(np.abs(a) ** 2) * np.sum(np.abs(t) ** 2)))
+
+
+def best_rotation(got, ref, lmax: int, step_deg: float = 0.05) -> float:
+    """The longitude rotation δ [deg] that best maps ``ref`` onto ``got`` (a_lm → a_lm e^{−imδ}),
+    by a scan of the correlation over δ ∈ [−180°, 180°)."""
+    m = np.array([m for l in range(lmax + 1) for m in range(-l, l + 1)])
+    deltas = np.radians(np.arange(-180.0, 180.0, step_deg))
+    got, ref = np.asarray(got, complex), np.asarray(ref, complex)
+    score = [np.real(np.sum(got * np.conj(ref * np.exp(-1j * m * d)))) for d in deltas]
+    return float(np.degrees(deltas[int(np.argmax(score))]))

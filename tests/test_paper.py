@@ -186,7 +186,7 @@ def test_accuracy_rows(run, quick_products):
     reported σ (mean |â − a|²/σ² in [0.4, 2]; the single-seed spread of the analytic recipe is
     1.00 ± 0.25 over 10 seeds) and a correlation within 0.1 of the radiometer limit √(S/(S+N)),
     S = Σ|a|² and N = Σσ² of the analytic recipe over l ≥ 1 (measured 0.80 against 0.85)."""
-    from references import catalogue_alm
+    from references import catalogue_alm, correlation
     from workers.harmonics import lm_arrays
 
     _, report, _ = run
@@ -202,8 +202,7 @@ def test_accuracy_rows(run, quick_products):
 
     def corr(alm, sel):
         sel = sel & (l >= 1) & np.isfinite(alm)
-        a, t = alm[sel], truth[sel]
-        return float(np.real(np.sum(a * np.conj(t))) / np.sqrt(np.sum(np.abs(a) ** 2) * np.sum(np.abs(t) ** 2)))
+        return correlation(alm[sel], truth[sel])
 
     def rms(alm, sel):
         return float(np.sqrt(np.sum(np.abs(alm[sel] - truth[sel]) ** 2) / np.sum(np.abs(truth[sel]) ** 2)))

@@ -9,7 +9,7 @@ import zarr
 from click.testing import CliRunner
 
 from cluster import wait_until_settled
-from references import catalogue_alm
+from references import best_rotation, catalogue_alm
 from mission.cli import main
 from mission.campaign.spec import SpecError, dump_spec, parse_spec
 from mission.study import (StudyCancelled, StudySpec, complete_forward_keys, example_study, forward_key, forward_spec,
@@ -216,16 +216,6 @@ def test_small_kernels():
     assert math.isnan(sm.min_value_for_quality(x, [0.1, 0.2, np.nan], 0.9))
     w = sm.gaussian_window(8, math.pi / 8)
     assert w[0] == 1.0 and np.all(np.diff(w) <= 0)
-
-
-def best_rotation(got, ref, lmax, step_deg=0.05):
-    """The longitude rotation δ [deg] that best maps ``ref`` onto ``got`` (a_lm → a_lm e^{−imδ})."""
-    from workers.harmonics import lm_arrays
-
-    _, m = lm_arrays(lmax)
-    deltas = np.radians(np.arange(-180.0, 180.0, step_deg))
-    score = [np.real(np.sum(got * np.conj(ref * np.exp(-1j * m * d)))) for d in deltas]
-    return math.degrees(deltas[int(np.argmax(score))])
 
 
 START_PHASE_DEFECT = pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
