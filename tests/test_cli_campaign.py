@@ -2,13 +2,21 @@
 import os
 
 import numpy as np
+import pytest
 import xarray as xr
 from click.testing import CliRunner
 
 from mission.cli import main
+from references import best_rotation, catalogue_alm, correlation
+from workers.harmonics import lm_arrays
+from workers.map_product import alm_from_dataset
+from workers.transmitters import cities
 
 
 def test_run_prints_products_and_resumes(tmp_path, monkeypatch):
+    """The README's example campaign end to end. Outside reference for its map: the catalogue
+    a_lm computed with ``scipy.special.sph_harm_y`` (tests/references.py), not the pipeline's
+    own truth: correlation > 0.9 and no longitude rotation beyond 3°."""
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
     r = CliRunner().invoke(main, ["campaign", "run", "--out", "c.zarr", "--workers", "1"], catch_exceptions=False)
@@ -19,6 +27,15 @@ def test_run_prints_products_and_resumes(tmp_path, monkeypatch):
         assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
     m = xr.open_zarr("c.zarr", group="map", consolidated=False)
     assert m.attrs["truth_mode_correlation"] > 0.8
+    # outside reference: the catalogue a_lm from sph_harm_y; the map correlates as reported
+    # (measured 0.923), on the right longitudes (measured rotation 0.55°; l ≤ 10 resolves ~18°)
+    L = int(m.attrs["lmax"])
+    l, mm = lm_arrays(L)
+    alm, c = alm_from_dataset(m), np.asarray(m["constrained"].values)[l, mm + L].astype(bool)
+    truth = catalogue_alm(cities(), L)
+    corr = correlation(alm[c & (l >= 1)], truth[c & (l >= 1)])
+    assert corr == pytest.approx(m.attrs["truth_mode_correlation"], rel=1e-6) and corr > 0.9
+    assert abs(best_rotation(np.where(c, alm, 0), np.where(c, truth, 0), L)) <= 3.0
     s = xr.open_zarr("c.zarr", group="stack", consolidated=False)
     assert np.all(s.coverage.values == 6)  # six rotations folded
     r = CliRunner().invoke(main, ["campaign", "status", "c.zarr"])
