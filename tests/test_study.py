@@ -223,7 +223,8 @@ START_PHASE_DEFECT = pytest.mark.xfail(strict=True, raises=AssertionError, reaso
     "phase0 = phase_at_start again, so the map comes out rotated by phase_at_start"))
 
 
-@pytest.mark.parametrize("phase_deg", [0.0, pytest.param(40.0, marks=START_PHASE_DEFECT)])
+@pytest.mark.parametrize("phase_deg", [0.0, pytest.param(40.0, marks=START_PHASE_DEFECT),
+                                       pytest.param(170.0, marks=START_PHASE_DEFECT)])
 def test_study_point_equals_its_standalone_campaign(tmp_path, phase_deg):
     """With the radiometer σ taken as known, a grid point is the campaign's map.
 
