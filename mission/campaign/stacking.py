@@ -4,6 +4,10 @@ Each block is corrected to the rest frame with its per-sample β and folded on t
 phase (:mod:`workers.stacking`); the partial sums are reduced pairwise in a fixed tree
 (:func:`tree_reduce`), so stacks are bitwise reproducible. The uncorrected stack is written
 beside the corrected one to show the smearing that correction removes.
+
+Every block is verified as it is read (:func:`workers.campaign_store.read_block`); a damaged
+block stops the stage with :class:`workers.campaign_store.DamagedBlocks` naming every
+damaged block, so no stack is ever written from one.
 """
 from __future__ import annotations
 
@@ -69,6 +73,7 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
     import xarray as xr
 
     from workers.stacking import finish
+    from workers.units import parse_unit, unit_string
 
     store = cs.normalize_store(store)
     if n_phase is None:
@@ -76,8 +81,12 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
     rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)
     # no reference to the leaves is kept here: each is released once merged (worker memory
     # stays flat in the number of blocks)
-    total = tree_reduce(client, [client.submit(stack_partial, store, b.index, n_phase, rest_args, pure=False)
-                                 for b in plan.blocks], add_stack_partials)
+    try:
+        total = tree_reduce(client, [client.submit(stack_partial, store, b.index, n_phase, rest_args, pure=False)
+                                     for b in plan.blocks], add_stack_partials)
+    except cs.DamagedBlocks:  # name them all, not just the first a worker hit
+        damaged = cs.verify_blocks(store, np.ones(plan.n_blocks, bool))
+        raise cs.DamagedBlocks(store, damaged or {-1: "damaged while stacking"}) from None
     out = {}
     unit = "population" if plan.spec.transmitters.catalog == "cities" else "1"
     phase = (np.arange(n_phase) + 0.5) * 2 * np.pi / n_phase
@@ -85,9 +94,10 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
         stack, weight, coverage = finish(total[group])
         ds = xr.Dataset(
             {"folded_power": (("phase", "frequency"), stack, {"units": unit, "long_name": "phase-folded stack"}),
-             "weight": (("phase",), weight, {"units": f"({unit})^-2", "long_name": "sum of inverse noise variances"}),
+             "weight": (("phase",), weight, {"units": unit_string(parse_unit(unit) ** -2),
+                                             "long_name": "sum of inverse noise variances"}),
              "coverage": (("phase",), coverage, {"units": "1", "long_name": "rows stacked per phase bin"})},
-            coords={"phase": ("phase", phase, {"units": "rad"}),
+            coords={"phase": ("phase", phase, {"units": "rad", "long_name": "rotation phase (bin centre)"}),
                     "frequency": ("frequency", plan.rest.centers, {"units": "1", "long_name": "rest-frame fractional offset"})},
             attrs={"doppler_corrected": int(group == "stack"), "n_blocks": plan.n_blocks,
                    "fold_period_s": plan.fold_period_s})
@@ -97,7 +107,13 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
 
 
 def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
-    """The stack as a one-rotation spectrogram: (power, TimeGrid, FrequencyGrid, planet, σ per row)."""
+    """The stack as a one-rotation spectrogram: (power, TimeGrid, FrequencyGrid, planet, σ per row, phase0).
+
+    The stack is folded on ``fold_phase``, which already holds the start phase (the
+    prime meridian's rotation angle ψ, ``planet.phase_at_start`` included), so row k of the
+    stack is at ψ = Ω t_k exactly and ``phase0`` is 0: adding the start phase again would
+    rotate the map by −phase_at_start (issue 13, defect 1).
+    """
     import xarray as xr
 
     from workers.geometry import Planet
@@ -108,7 +124,6 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
     weight = np.asarray(ds.weight.values, float)
     n_phase = stack.shape[0]
     times = TimeGrid(0.0, plan.planet.period / n_phase, n_phase)
-    b0 = plan.blocks[0]
     tilt = float(np.mean(np.concatenate([b.tilt for b in plan.blocks])))
     az = float(np.mean(np.concatenate([b.azimuth for b in plan.blocks])))
     planet = Planet(plan.planet.radius, plan.planet.period, tilt, az)
@@ -116,5 +131,4 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
         sigma = np.where(weight > 0, 1.0 / np.sqrt(weight), np.inf)
     if plan.noise_convention == "none":
         sigma = np.where(weight > 0, 1.0, np.inf)
-    phase0 = float(b0.psi[0] - plan.planet.omega * b0.time_s[0]) if plan.spec.observer.kind != "moon" else 0.0
-    return stack, times, plan.rest, planet, sigma, phase0
+    return stack, times, plan.rest, planet, sigma, 0.0

@@ -1,9 +1,11 @@
-"""The campaign store: its template, the spec-hash check on resume, and the ``done`` count.
+"""The campaign store: its template, the spec-hash and integrity checks on resume, and status.
 
 One zarr v3 store per campaign (layout in :mod:`workers.campaign_store`): ``power`` has one
 aligned chunk per block, the per-sample geometry (ψ, θ, φ, β) is stored eagerly beside it, and
 units are on every variable and coordinate. A store from another campaign (different spec
-hash) is refused, never overwritten.
+hash) is refused, never overwritten. On resume every done block is verified (its chunk's
+CRC32C and its recorded content digest, :func:`workers.campaign_store.verify_blocks`); a
+damaged block counts as not done, so it is recomputed rather than stacked.
 """
 from __future__ import annotations
 
@@ -33,16 +35,24 @@ def template_dataset(plan: CampaignPlan):
     import dask.array as da
     import xarray as xr
 
+    from workers import cf
     from workers.products import planet_attrs, software_version
 
     nb, nt, nc = plan.n_blocks, plan.n_time, plan.n_chan
     per_sample = {}
-    for name, units, attr in (("time", "s", "time_s"), ("mjd", "d", "mjd"), ("beta", "1", "beta"),
-                              ("v_bary", "m/s", "v_bary"), ("v_orbit", "m/s", "v_orbit"), ("v_moon", "m/s", "v_moon"),
-                              ("psi", "rad", "psi"), ("tilt", "rad", "tilt"), ("azimuth", "rad", "azimuth"),
-                              ("fold_phase", "rad", "fold_phase")):
+    for name, units, attr, long_name in (
+            ("time", "s", "time_s", "time since the campaign start (sample centre)"),
+            ("mjd", "d", "mjd", "modified Julian date (UTC) of the sample centre"),
+            ("beta", "1", "beta", "total Doppler term beta, f_obs = f_emit (1 + beta)"),
+            ("v_bary", "m/s", "v_bary", "observer barycentric velocity (receding positive)"),
+            ("v_orbit", "m/s", "v_orbit", "planet Keplerian velocity (receding positive)"),
+            ("v_moon", "m/s", "v_moon", "Earth-Moon velocity (receding positive)"),
+            ("psi", "rad", "psi", "rotation phase of the prime meridian"),
+            ("tilt", "rad", "tilt", "axis polar angle theta seen by the observer"),
+            ("azimuth", "rad", "azimuth", "axis azimuth phi seen by the observer"),
+            ("fold_phase", "rad", "fold_phase", "phase of the fold period")):
         arr = np.stack([_pad(getattr(b, attr), nt) for b in plan.blocks])
-        per_sample[name] = (("block", "sample"), arr, {"units": units})
+        per_sample[name] = (("block", "sample"), arr, {"units": units, "long_name": long_name})
     freq = np.stack([b.freq_start + plan.rest.step * (np.arange(nc) + 0.5) for b in plan.blocks])
     spec = plan.spec
     unit = "population" if spec.transmitters.catalog == "cities" else "1"
@@ -50,17 +60,27 @@ def template_dataset(plan: CampaignPlan):
         "power": (("block", "sample", "channel"), da.full((nb, nt, nc), np.nan, dtype=np.float32, chunks=(1, nt, nc)),
                   {"units": unit, "long_name": "observed power per pixel (carries the orbital drift)"}),
         "done": (("block",), np.zeros(nb, np.int8), {"units": "1", "long_name": "1 when the block is written"}),
-        "noise_sigma": (("block",), np.array([b.noise_sigma for b in plan.blocks]), {"units": unit}),
-        "start_mjd": (("block",), np.array([b.start_mjd for b in plan.blocks]), {"units": "d"}),
-        "freq_start": (("block",), np.array([b.freq_start for b in plan.blocks]), {"units": "1"}),
-        "n_valid": (("block",), np.array([b.n_time for b in plan.blocks], np.int64), {"units": "1"}),
+        "digest": (("block",), np.zeros(nb, np.uint64),
+                   {"units": "1", "long_name": "BLAKE2b-64 digest of the block's float32 power chunk (0: none)"}),
+        "noise_sigma": (("block",), np.array([b.noise_sigma for b in plan.blocks]),
+                        {"units": unit, "long_name": "per-pixel noise sigma of the block"}),
+        "start_mjd": (("block",), np.array([b.start_mjd for b in plan.blocks]),
+                      {"units": "d", "long_name": "modified Julian date (UTC) of the block start"}),
+        "freq_start": (("block",), np.array([b.freq_start for b in plan.blocks]),
+                       {"units": "1", "long_name": "observed fractional offset of the first channel edge"}),
+        "n_valid": (("block",), np.array([b.n_time for b in plan.blocks], np.int64),
+                    {"units": "1", "long_name": "valid samples in the block (the rest is NaN padding)"}),
         **{k: v for k, v in per_sample.items() if k != "time"},
     }
-    coords = {"time": per_sample["time"],
+    coords = {"block": ("block", np.arange(nb), {"units": "1", "long_name": "block (observing window) index"}),
+              "sample": ("sample", np.arange(nt), {"units": "1", "long_name": "sample index within the block"}),
+              "channel": ("channel", np.arange(nc), {"units": "1", "long_name": "channel index"}),
+              "time": per_sample["time"],
               "frequency": (("block", "channel"), freq, {"units": "1", "long_name": "observed fractional offset"})}
     model_params = plan.model.params()
     attrs = {
-        "technomap_product": cs.PRODUCT, "product_version": 1, "software_version": software_version(),
+        **cf.global_attrs(f"technomap campaign {spec.name}: block spectrograms, stacks and map"),
+        "technomap_product": cs.PRODUCT, "product_version": 2, "software_version": software_version(),
         "spec": json.dumps(spec.model_dump(mode="json")), "spec_hash": plan.spec_hash, "name": spec.name,
         "observer": spec.observer.kind, "source_name": plan.target_name, "telescope": plan.telescope or "",
         "f0_hz": plan.f0_hz, "time_step_s": plan.time_step, "frequency_start": plan.rest.start,
@@ -75,8 +95,12 @@ def template_dataset(plan: CampaignPlan):
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def prepare_store(plan: CampaignPlan, store: str) -> np.ndarray:
-    """Create the template or check an existing store; return the ``done`` flags."""
+def prepare_store(plan: CampaignPlan, store: str) -> tuple[np.ndarray, dict]:
+    """Create the template or check an existing store.
+
+    Returns ``(done, damaged)``: the flags of the blocks that are done *and verified*, and
+    ``{block: reason}`` for done blocks that failed verification (to be recomputed).
+    """
     store = cs.normalize_store(os.fspath(store))
     if os.path.exists(store) or ("://" in store and _remote_exists(store)):
         try:
@@ -89,9 +113,12 @@ def prepare_store(plan: CampaignPlan, store: str) -> np.ndarray:
             raise StoreMismatch(f"store: {store} holds campaign {attrs.get('name')!r} with spec hash "
                                 f"{str(attrs.get('spec_hash'))[:12]}, not {plan.spec_hash[:12]}; refusing to overwrite "
                                 "(choose another --out or delete it)")
-        return cs.read_done(store)
+        done = cs.read_done(store)
+        damaged = cs.verify_blocks(store, done)
+        done[list(damaged)] = False
+        return done, damaged
     cs.create_template(store, template_dataset(plan), plan.n_time, plan.n_chan)
-    return np.zeros(plan.n_blocks, bool)
+    return np.zeros(plan.n_blocks, bool), {}
 
 
 def _remote_exists(url: str) -> bool:
@@ -102,12 +129,22 @@ def _remote_exists(url: str) -> bool:
 
 
 def store_status(store: str) -> tuple[int, int]:
-    """(blocks done, blocks total) of a campaign store."""
-    attrs = cs.store_attrs(store)
+    """(blocks done and verified, blocks total) of a campaign store."""
+    done, total, _ = store_report(store)
+    return done, total
+
+
+def store_report(store: str) -> tuple[int, int, dict]:
+    """(blocks done and verified, blocks total, ``{block: reason}`` of damaged done blocks)."""
+    try:
+        attrs = cs.store_attrs(store)
+    except Exception:  # noqa: BLE001 - unreadable metadata: not a store we can report on
+        raise ValueError(f"store: {store} is not a readable campaign store") from None
     if attrs.get("technomap_product") != cs.PRODUCT:
         raise ValueError(f"store: {store} is not a campaign store")
     done = cs.read_done(store)
-    return int(done.sum()), int(done.size)
+    damaged = cs.verify_blocks(store, done)
+    return int(done.sum()) - len(damaged), int(done.size), damaged
 
 
 def plan_from_store(store: str) -> CampaignPlan:
