@@ -308,3 +308,52 @@ def test_delta_model_is_refused_for_a_moon_observer():
         plan_campaign(CampaignSpec.model_validate({
             "target": {"orbit": "none"}, "emission": {"model": "delta"}, "observer": {"kind": "moon"},
             "observation": {"nights": 1, "block_duration": 1.0, "time_step": 600.0, "channels": 64}}))
+
+
+# --- drift inside a time bin (defect 2) -------------------------------------------------------------
+def _tone_width(client, tmp_path, orbit):
+    """rms width [channels] of a single equatorial tone in the Doppler-corrected stack (power-weighted)."""
+    path = tmp_path / "one.csv"
+    path.write_text("lat,lon,power\n0.0,0.0,1.0\n")
+    plan = plan_campaign(CampaignSpec.model_validate({
+        "target": {"name": "Proxima Cen b", "orbit": orbit}, "transmitters": {"catalog": "csv", "csv_path": str(path)},
+        "observer": {"kind": "ground", "telescope": "SKA1-Mid"},
+        "observation": {"start": "2027-03-01T00:00:00", "nights": 2, "time_step": 144.0, "channels": 400, "f0": 1.42}}))
+    store = str(tmp_path / f"{orbit}.zarr")
+    run_blocks(plan, store, client)
+    stack_store(plan, store, client)
+    p = np.nan_to_num(xr.open_zarr(store, group="stack", consolidated=False)["folded_power"].values)
+    tot = p.sum(axis=1)
+    lit = tot > 0.2 * tot.max()
+    j = np.arange(p.shape[1])
+    mean = (p[lit] @ j) / tot[lit]
+    return float(np.mean(np.sqrt((p[lit] @ j ** 2) / tot[lit] - mean ** 2))), plan
+
+
+def test_single_tone_stack_is_as_narrow_as_without_an_orbit(client, tmp_path):
+    """Defect 2: with Proxima b's orbit (13.6 channels of drift per 144-s bin) the corrected tone is no wider
+    than the same campaign with no orbit, within 1 channel rms (it was 14-15 channels wide)."""
+    with_orbit, plan = _tone_width(client, tmp_path, "catalog")
+    without, _ = _tone_width(client, tmp_path, "none")
+    assert without < 5
+    assert abs(with_orbit - without) <= 1.0, f"tone {with_orbit:.1f} channels rms wide, {without:.1f} without orbit"
+
+
+def test_planner_reports_the_in_bin_drift_and_names_a_time_step():
+    """Defect 2, planner: the ground example drifts by > 1 channel per 144-s bin; the warning names a time step.
+
+    Closed-form bound: |dv/dt| ≤ K_p·2π/P (Proxima b, circular, K_p = 47 km/s at P = 11.184 d)
+    + 183 m/s·Ω⊕ (diurnal) + 29.8 km/s·2π/yr (annual), over c·Δu per channel."""
+    from mission.campaign.planner import describe
+    from mission.campaign.spec import example_spec
+
+    plan = plan_campaign(example_spec("ground"))
+    bound = (47.2e3 * 2 * np.pi / (11.18427 * 86400) + 183 * 7.292e-5 + 29.8e3 * 2 * np.pi / 3.156e7) * 144.0
+    bound /= 299792458.0 * plan.rest.step
+    assert 5.0 < plan.max_bin_drift_channels <= bound
+    text = "\n".join(describe(plan))
+    ok = 144.0 / plan.max_bin_drift_channels
+    assert "warning: observation.time_step" in text
+    named = float(text.split("time_step <= ")[1].split(" s")[0])
+    assert 0.9 * ok <= named <= ok
+    assert "receding positive" in text and "v_total" not in text

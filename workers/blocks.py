@@ -49,7 +49,9 @@ def block_signal(p: dict) -> np.ndarray:
 
     Rows beyond the block's valid samples are NaN. The tones carry the block's Doppler
     factor β(t) (paper Section 2: orbital and observer motion), so each row is in the
-    observer's frame on the block's channel lattice starting at ``freq_start``.
+    observer's frame on the block's channel lattice starting at ``freq_start``, at the β of
+    its bin centre: the drift within a bin is removed before binning, as a pipeline does
+    with native-resolution data (:class:`workers.spectrogram.Drift`, ``per_bin``).
     """
     tx = cached_catalog(p["catalog"], p["min_population"])
     model = make_model(p["model"], **p["model_kwargs"])
@@ -61,7 +63,7 @@ def block_signal(p: dict) -> np.ndarray:
     beta = np.asarray(p["beta"], float)
     for sl, planet, phase0, rho in block_geometry(p, centers):
         times = TimeGrid(t0 + step * sl.start, step, sl.stop - sl.start)
-        drift = Drift(centers[sl], beta[sl]) if np.any(beta[sl]) else None
+        drift = Drift(centers[sl], beta[sl], per_bin=True) if np.any(beta[sl]) else None
         out[sl] = synthesize(tx.lat, tx.lon, tx.power, at_distance(model, rho), planet, times, freqs, phase0=phase0,
                              drift=drift)
     return out

@@ -45,20 +45,35 @@ class Drift:
     β(t) (fractional, positive = blueshift) is linearly interpolated between samples
     (``times`` [s], ``beta``); ``max_rate`` bounds |dβ/dt| so the synthesizer can keep every
     tone segment within a channel.
+
+    ``per_bin=True`` (``times`` = the centres of the synthesized TimeGrid's bins) holds β at
+    its bin-centre value inside each bin instead: the rows are then what a pipeline writes
+    after removing the drift *within* each integration from native-resolution data
+    (de-drifting every sub-bin spectrum to the bin centre's β before summing), so a single
+    β per row corrects them exactly (issue 13: a 144-s bin of the ground example drifts by up
+    to 13.6 channels).
     """
 
-    def __init__(self, times, beta):
+    def __init__(self, times, beta, per_bin: bool = False):
         self.times = np.asarray(times, float)
         self.beta = np.asarray(beta, float)
+        self.per_bin = bool(per_bin)
         if self.times.shape != self.beta.shape or self.times.size < 1:
             raise ValueError("drift: times and beta must be equal-length 1-D arrays")
-        if self.times.size > 1:
+        if self.times.size > 1 and not self.per_bin:
             self.max_rate = float(np.max(np.abs(np.diff(self.beta) / np.diff(self.times))))
         else:
             self.max_rate = 0.0
 
     def apply(self, t, u):
         beta = np.interp(t, self.times, self.beta)
+        return (1.0 + beta) * u + beta
+
+    def shift(self, k, t, u):
+        """u in the observer's frame for deposits in time bins ``k`` at times ``t`` [s]."""
+        if not self.per_bin:
+            return self.apply(t, u)
+        beta = self.beta[np.clip(np.asarray(k), 0, self.beta.size - 1)]
         return (1.0 + beta) * u + beta
 
 
@@ -124,7 +139,8 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="o
     if pole.size:
         ps, kk = np.repeat(pole, times.n), np.tile(np.arange(times.n), pole.size)
         zero = np.zeros(kk.size)
-        parts.append(_deposit_tone(kk, zero, zero, (power * model.gain(C))[ps], ps, freqs,
+        u0 = zero if drift is None else drift.shift(kk, times.start + (kk + 0.5) * times.step, zero)
+        parts.append(_deposit_tone(kk, u0, u0, (power * model.gain(C))[ps], ps, freqs,
                                    model.line_sigma, deposit))
     # visibility arcs in χ: cos χ ∈ [(lo−C)/A, (hi−C)/A]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -185,7 +201,8 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="o
     ua, ub = -bA * np.sin(ca), -bA * np.sin(ca + h)
     if drift is not None:
         ta = pa[piece] + within * (h / omega)
-        ua, ub = drift.apply(ta, ua), drift.apply(ta + h / omega, ub)
+        kp = k[piece]
+        ua, ub = drift.shift(kp, ta, ua), drift.shift(kp, ta + h / omega, ub)
     parts.append(_deposit_tone(k[piece], ua, ub, w, s_i, freqs, model.line_sigma, deposit))
     return tuple(np.concatenate(x) for x in zip(*parts))
 
@@ -213,7 +230,7 @@ def _delta_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="
     w = power[s] * model.equivalent_width / (omega * A[s] * np.abs(sin_c)) / times.step
     u = -b * A[s] * sin_c
     if drift is not None:
-        u = drift.apply(t, u)
+        u = drift.shift(k, t, u)
     return _deposit_tone(k, u, u, w, s, freqs, model.line_sigma, deposit)
 
 

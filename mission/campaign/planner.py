@@ -98,6 +98,8 @@ class CampaignPlan:
     noise_convention: str = "none"
     eirp_per_unit_w: float | None = None
     fold_period_s: float = 0.0
+    max_bin_drift_channels: float = 0.0  # largest change of β within one time bin, in rest channels
+    warnings: list = field(default_factory=list)
 
     @property
     def n_blocks(self) -> int:
@@ -346,6 +348,7 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
         if kind == "moon":
             blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
         plan.blocks.append(blk)
+    _bin_drift(plan, step)
     plan.n_time = n_max
     plan.n_chan = max(int(math.ceil((h - l) / rest.step - 1e-9)) for l, h in zip(lo_edges, hi_edges))
     if plan.pixels > MAX_PIXELS:
@@ -353,6 +356,27 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
                         "drift widens every block's band: reduce nights or use coarser channels")
     _assign_noise(plan, telescope)
     return plan
+
+
+def _bin_drift(plan: CampaignPlan, step: float):
+    """The worst Doppler drift within one time bin, in channels, and a warning when it exceeds one.
+
+    The drift is |dβ/dt|·Δt/Δu from adjacent samples. The blocks remove it within each bin
+    before binning (``workers.spectrogram.Drift``, ``per_bin``), as a pipeline does with
+    native-resolution data; data integrated without that would smear by this much.
+    """
+    worst = 0.0
+    for b in plan.blocks:
+        if b.beta.size > 1:
+            worst = max(worst, float(np.max(np.abs(np.diff(b.beta)))) * step / float(np.min(np.diff(b.time_s))))
+    plan.max_bin_drift_channels = worst / plan.rest.step
+    if plan.max_bin_drift_channels > 1.0:
+        ok = step / plan.max_bin_drift_channels
+        plan.warnings.append(
+            f"observation.time_step: the Doppler drift within one {step:g}-s bin reaches "
+            f"{plan.max_bin_drift_channels:.1f} channels; the simulated blocks remove it before binning (as a "
+            f"pipeline de-drifts native-resolution data), but data integrated without that smear: time_step "
+            f"<= {math.floor(ok * 10) / 10:g} s would not")
 
 
 def _assign_noise(plan: CampaignPlan, telescope):
@@ -403,11 +427,13 @@ def describe(plan: CampaignPlan) -> list[str]:
     lines = [f"campaign {plan.spec.name!r} ({plan.spec.observer.kind}), spec hash {plan.spec_hash[:12]}",
              f"target {plan.target_name}, {plan.n_blocks} blocks x {plan.n_time} samples of {plan.time_step:g} s, "
              f"{plan.n_chan} observed channels ({plan.rest.n} rest), B/f0 = {plan.planet.doppler_span:.4g}"]
+    lines.append(f"velocities: receding positive (v_r = -c*beta, beta > 0 = blueshift); worst drift within one "
+                 f"time bin {plan.max_bin_drift_channels:.2f} channels")
     for b in plan.blocks:
         ph = np.degrees(b.fold_phase % (2 * np.pi))
-        v = b.beta * c
+        v = -b.beta * c
         line = (f"  block {b.index:3d}: MJD {b.start_mjd:.4f}  {b.n_time * plan.time_step / 3600:6.2f} h  "
-                f"phase {ph[0]:6.1f}..{ph[-1]:6.1f} deg  v_total {v.min() / 1e3:+.3f}..{v.max() / 1e3:+.3f} km/s  "
+                f"phase {ph[0]:6.1f}..{ph[-1]:6.1f} deg  v_r {v.min() / 1e3:+.3f}..{v.max() / 1e3:+.3f} km/s  "
                 f"noise sigma {b.noise_sigma:.3g}")
         if b.paper_tilt is not None:
             line += (f"  theta {np.degrees(b.tilt.mean()):.2f} deg (paper {np.degrees(b.paper_tilt.mean()):.2f}), "
@@ -415,4 +441,5 @@ def describe(plan: CampaignPlan) -> list[str]:
         lines.append(line)
     cov = plan.coverage()
     lines.append(f"rotational-phase coverage: {np.count_nonzero(cov) / cov.size:.0%} of 5-degree bins")
+    lines += [f"warning: {w}" for w in plan.warnings]
     return lines
