@@ -357,3 +357,22 @@ def test_planner_reports_the_in_bin_drift_and_names_a_time_step():
     named = float(text.split("time_step <= ")[1].split(" s")[0])
     assert 0.9 * ok <= named <= ok
     assert "receding positive" in text and "v_total" not in text
+
+
+def test_moon_link_budget_uses_each_blocks_distance():
+    """Also: the Moon's noise σ ∝ d² per block, d the Earth–Moon distance from astropy (not a fixed 384,400 km)."""
+    from astropy.coordinates import get_body, solar_system_ephemeris
+    from astropy.time import Time
+
+    plan = plan_campaign(CampaignSpec.model_validate({
+        "target": {"orbit": "none"}, "transmitters": {"min_population": 3_000_000},
+        "observer": {"kind": "moon", "sefd": 10.0},
+        "noise": {"kind": "link_budget", "eirp_per_person": 1e5},
+        "observation": {"start": "2027-01-26T00:00:00", "nights": 3, "block_duration": 24.0, "time_step": 1800.0,
+                        "channels": 64}}))
+    with solar_system_ephemeris.set("builtin"):
+        d = np.array([get_body("moon", Time(b.mjd, format="mjd", scale="utc")).distance.to_value("m").mean()
+                      for b in plan.blocks])
+    sigma = np.array([b.noise_sigma for b in plan.blocks])
+    assert np.ptp(d) / d.mean() > 0.01
+    np.testing.assert_allclose(sigma / d ** 2, sigma[0] / d[0] ** 2, rtol=2e-3)

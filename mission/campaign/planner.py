@@ -402,7 +402,8 @@ def _assign_noise(plan: CampaignPlan, telescope):
     plan.eirp_per_unit_w = unit_w
     dnu = plan.rest.step * plan.f0_hz
     for b in plan.blocks:
-        dist = plan.distance_m if plan.spec.observer.kind != "moon" else 3.844e8
+        # the Moon: this block's mean Earth–Moon distance (357,000–406,000 km: ±12% in σ)
+        dist = plan.distance_m if plan.spec.observer.kind != "moon" else float(np.mean(b.distance_m))
         b.noise_sigma = float(pixel_noise_sigma(plan.sefd_jy, dist, unit_w, dnu, plan.time_step, n.npol))
 
 
