@@ -148,3 +148,40 @@ def test_spec_numbers_are_strict(section, field, value, expected):
     with pytest.raises(SpecError) as err:  # before: accepted (nights=1; noise silently off)
         parse_spec(json.loads(json.dumps(spec)), "request")
     assert expected in err.value.lines
+
+
+def test_idempotency_key_returns_the_first_job(tmp_path):
+    """Before: a client retry created a duplicate job (the header was ignored)."""
+    from mission.service.queue import JobQueue
+    from test_service_support import small_spec
+
+    app = _app(tmp_path)
+    app.state.queue = JobQueue(app.state.store, tmp_path / "data", None, app.state.settings)  # not started
+    c = TestClient(app, base_url="http://127.0.0.1:8000")
+    first = c.post("/campaigns", json=small_spec(nights=1), headers={"Idempotency-Key": "retry-1"})
+    again = c.post("/campaigns", json=small_spec(nights=1), headers={"Idempotency-Key": "retry-1"})
+    assert (first.status_code, again.status_code) == (201, 200), (first.text, again.text)
+    assert again.json()["id"] == first.json()["id"] and again.json()["existing"] is True
+    other = c.post("/campaigns", json=small_spec(nights=2), headers={"Idempotency-Key": "retry-1"})
+    assert other.status_code == 422 and other.json()["detail"][0].startswith("Idempotency-Key: 'retry-1' was used")
+    fresh = c.post("/campaigns", json=small_spec(nights=1))
+    assert fresh.status_code == 201 and fresh.json()["id"] != first.json()["id"]
+    assert len(list((tmp_path / "data" / "jobs").iterdir())) == 2
+
+
+@pytest.mark.parametrize("ylm, expected", [
+    ("+".join(["2,1"] * 65), "transmitters: ylm: more than 64 terms"),
+    ("95,3", "transmitters: ylm: degree L = 95 is above the limit of 90"),
+    ("1,0," + "1" * 41_000, "transmitters.ylm: String should have at most 2000 characters"),
+])
+def test_ylm_catalogue_strings_are_bounded(ylm, expected):
+    """Before: a 41 KB ylm string was accepted and took 14 s to admit."""
+    import json
+
+    from mission.campaign.spec import SpecError, dump_spec, example_spec, parse_spec
+
+    spec = json.loads(dump_spec(example_spec("distant"), "json"))
+    spec["transmitters"] = {"catalog": "ylm", "ylm": ylm}
+    with pytest.raises(SpecError) as err:
+        parse_spec(spec, "request")
+    assert any(line.startswith(expected) for line in err.value.lines), err.value.lines

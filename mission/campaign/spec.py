@@ -65,6 +65,10 @@ def Q(unit: str, description: str, **bounds):
                      WithJsonSchema(schema)]
 
 
+#: bounds on a ``ylm`` catalogue string (admission work grows with terms x pixels)
+YLM_MAX_TERMS, YLM_MAX_DEGREE, YLM_MAX_CHARS = 64, 90, 2000
+
+
 class _Model(BaseModel):
     """Base of every spec model: unknown keys, NaN/±inf and booleans given for numbers are refused.
 
@@ -141,7 +145,9 @@ class TransmitterSpec(_Model):
 
     catalog: Literal["cities", "ylm", "csv"] = "cities"
     min_population: int = Field(100_000, ge=15_000, description="city threshold [people]; power = population")
-    ylm: str | None = Field(None, description="for catalog 'ylm': terms 'L,M[,re|im][,coeff]' joined by '+'")
+    ylm: str | None = Field(None, max_length=YLM_MAX_CHARS,
+                            description=f"for catalog 'ylm': terms 'L,M[,re|im][,coeff]' joined by '+' (at most "
+                                        f"{YLM_MAX_TERMS} terms, degree L <= {YLM_MAX_DEGREE})")
     csv_path: str | None = Field(None, description="for catalog 'csv': file with columns lat, lon, power (deg)")
 
     @model_validator(mode="after")
@@ -151,7 +157,12 @@ class TransmitterSpec(_Model):
                 raise ValueError("catalog 'ylm' needs the field 'ylm', e.g. '2,1,re'")
             from workers.transmitters import parse_ylm_terms
 
-            parse_ylm_terms(self.ylm)
+            if self.ylm.count("+") >= YLM_MAX_TERMS:  # bound the work before parsing
+                raise ValueError(f"ylm: more than {YLM_MAX_TERMS} terms; the map is evaluated once per term per pixel")
+            terms = parse_ylm_terms(self.ylm)
+            top = max(t[0] for t in terms)
+            if top > YLM_MAX_DEGREE:
+                raise ValueError(f"ylm: degree L = {top} is above the limit of {YLM_MAX_DEGREE}")
         if self.catalog == "csv" and not self.csv_path:
             raise ValueError("catalog 'csv' needs the field 'csv_path'")
         return self

@@ -20,7 +20,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Literal
 
-from fastapi import APIRouter, Body, Depends, FastAPI, HTTPException, Query, Request
+from fastapi import APIRouter, Body, Depends, FastAPI, Header, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse, JSONResponse
@@ -223,9 +223,15 @@ def dashboard():
                      429: {"description": "queue full"}})
 def submit_campaign(spec: dict[str, Any] = Body(..., description="a campaign spec (see the CampaignSpec schema)"),
                     priority: int = Query(0, ge=-100, le=100, description="higher runs first; FIFO within a priority"),
+                    idempotency_key: str | None = Header(None, alias="Idempotency-Key", min_length=1, max_length=200,
+                                                         description="a retry with the same key returns the first "
+                                                                     "job (200) instead of queueing a duplicate"),
                     queue: JobQueue = Depends(get_queue)):
     """Validate, plan and queue a campaign; return the job (poll ``/jobs/{id}``)."""
-    return queue.submit(spec, priority)
+    job = queue.submit(spec, priority, idempotency_key)
+    if job.existing:
+        return JSONResponse(job.model_dump(mode="json"), status_code=200)
+    return job
 
 
 @api.get("/campaigns/example", tags=["jobs"])

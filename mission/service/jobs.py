@@ -56,6 +56,11 @@ CREATE TABLE IF NOT EXISTS jobs (
     error TEXT
 );
 CREATE INDEX IF NOT EXISTS jobs_queue ON jobs (state, priority DESC, seq);
+CREATE TABLE IF NOT EXISTS idempotency (
+    key TEXT PRIMARY KEY,
+    job_id TEXT NOT NULL,
+    spec_hash TEXT NOT NULL
+);
 """
 
 
@@ -80,6 +85,7 @@ class Job(BaseModel):
     error: str | None = None
     progress: float = Field(0.0, description="done_blocks / total_blocks")
     seconds: float | None = Field(None, description="finished_at - started_at of the last run")
+    existing: bool = Field(False, description="true when a retried POST with the same Idempotency-Key got this job back")
 
     @classmethod
     def from_row(cls, row: sqlite3.Row) -> "Job":
@@ -178,6 +184,16 @@ class JobStore:
                    "VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
                    (job_id, name, priority, json.dumps(spec), spec_hash, pixels, total_blocks, time.time()))
         return self.get(job_id)
+
+    def remember_key(self, key: str, job_id: str, spec_hash: str) -> None:
+        """Record the ``Idempotency-Key`` a job was submitted with."""
+        self._exec("INSERT OR IGNORE INTO idempotency (key, job_id, spec_hash) VALUES (?, ?, ?)", (key, job_id, spec_hash))
+
+    def job_for_key(self, key: str) -> tuple[str, str] | None:
+        """``(job_id, spec_hash)`` of the job first submitted with ``key``, or None."""
+        with self._lock:
+            row = self._db.execute("SELECT job_id, spec_hash FROM idempotency WHERE key=?", (key,)).fetchone()
+        return (row["job_id"], row["spec_hash"]) if row is not None else None
 
     def claim(self) -> Job | None:
         """Mark the next queued job (highest priority, then oldest) running and return it."""

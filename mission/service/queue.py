@@ -130,7 +130,8 @@ class JobQueue:
         self._cond = threading.Condition()
         self._running: dict[str, tuple[threading.Event, TrackingClient]] = {}
         self._stopping = False
-        self._unrecorded: dict[str, tuple] = {}  # final states the store refused
+        self._unrecorded: dict[str, tuple] = {}
+        self._submit_lock = threading.Lock()  # final states the store refused
         self._pool = ThreadPoolExecutor(max_workers=settings.max_jobs, thread_name_prefix="technomap-job")
         self._plot_lock = threading.Lock()  # matplotlib's pyplot is not thread-safe
         self._dispatcher = threading.Thread(target=self._dispatch, name="technomap-dispatch", daemon=True)
@@ -185,14 +186,38 @@ class JobQueue:
                                   "it is writable again")])
 
     # -- requests -------------------------------------------------------------------------------
-    def submit(self, data, priority: int = 0) -> Job:
+    def submit(self, data, priority: int = 0, key: str | None = None) -> Job:
         """Admit a spec (see :func:`admit`) and queue it; raise :class:`Rejected` (422/413/429/503/507).
 
         Nothing is left behind by a refused submission: a job folder whose spec or record
-        cannot be written (disk full: 507; job store unwritable: 503) is removed.
+        cannot be written (disk full: 507; job store unwritable: 503) is removed. A retried
+        request with the same ``key`` (the ``Idempotency-Key`` header) gets the first job back
+        instead of a duplicate (``job.existing`` is then True); the same key with another spec
+        is 422.
         """
         self._check_store_writable()
         spec, plan = admit(data, self.settings)
+        if key is not None:
+            with self._submit_lock:  # one keyed submission at a time from check to record
+                seen = self.store.job_for_key(key)
+                if seen is not None:
+                    return self._same_key(key, seen, plan.spec_hash)
+                job = self._record_new(spec, plan, priority)
+                self.store.remember_key(key, job.id, plan.spec_hash)
+                return job
+        return self._record_new(spec, plan, priority)
+
+    def _same_key(self, key: str, seen: tuple[str, str], spec_hash: str) -> Job:
+        job_id, first_hash = seen
+        if first_hash != spec_hash:
+            raise Rejected(422, [f"Idempotency-Key: {key!r} was used for another campaign (job {job_id}); "
+                                 "use a new key for a new campaign"])
+        job = self.store.get(job_id)
+        if job is None:
+            raise Rejected(422, [f"Idempotency-Key: {key!r} names job {job_id}, which no longer exists; use a new key"])
+        return job.model_copy(update={"existing": True})
+
+    def _record_new(self, spec, plan, priority: int) -> Job:
         if self.store.counts()["queued"] >= self.settings.max_queued:
             raise Rejected(429, [f"queue: {self.settings.max_queued} jobs are already waiting; retry later"])
         job_id = new_job_id()
