@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from test_service_e2e import cluster  # noqa: F401 - the same module-scoped scheduler + two workers
+from test_service_e2e import cluster as _dask_processes  # noqa: F401 - fixture "cluster": scheduler + two workers
 from test_service_support import Service, read_group
 
 pytestmark = [pytest.mark.cluster, pytest.mark.timeout(600)]

@@ -652,3 +652,16 @@ def test_example_is_monotone_beyond_replicate_scatter(client, tmp_path):
             for ra, rb in zip(by[lo, d]["min_nights"], by[hi, d]["min_nights"]):
                 assert _req_key(ra["requirement"]) <= _req_key(rb["requirement"]) * 1.02, (lo, hi, d, ra, rb)
     assert ans["groups"][0]["ceiling"] == pytest.approx(0.948, abs=0.01)  # the README's figure
+
+
+def test_a_ceiling_that_noisy_points_beat_is_not_called_a_bound():
+    """Ground sites (poor phase coverage): the inversion got worse with SNR, GBT 0.60 at 300 W vs 0.04 noise-free."""
+    import xarray as xr
+
+    from mission.study.answer import _ceiling_is_bound
+
+    dims = ("nights", "eirp_per_person")
+    std = xr.DataArray(np.full((2, 3), 0.01), dims=dims)
+    ceil = xr.DataArray(np.full((2, 3), 0.041), dims=dims)
+    assert not _ceiling_is_bound(xr.DataArray([[0.60, 0.52, 0.0], [0.66, 0.0, 0.03]], dims=dims), std, ceil)
+    assert _ceiling_is_bound(xr.DataArray([[0.03, 0.04, 0.05], [0.02, 0.04, 0.041]], dims=dims), std, ceil)

@@ -152,6 +152,19 @@ def _group_label(ds, dims, sel) -> dict:
     return out
 
 
+def _ceiling_is_bound(mean, std, ceil) -> bool:
+    """False when a noisy point beats its own noise-free value beyond 3 replicate σ + 0.01.
+
+    Noise should only lower the quality; when it does not (the regularized inversion of poor
+    phase coverage overfits at high SNR, issue 14), the noise-free value bounds nothing and
+    the answer says so instead of claiming "no EIRP reaches it".
+    """
+    if ceil is None:
+        return True
+    excess = (mean - ceil - 3 * std.fillna(0.0)).values
+    return not bool(np.nanmax(excess, initial=-np.inf) > 0.01)
+
+
 def _along(mean, std, ceil, sel: dict, dim: str):
     """(mean, std) along ``dim`` at ``sel``, and the highest ceiling there (NaN without one)."""
     m, sd = mean.isel(sel).transpose(dim).values, std.isel(sel).transpose(dim).values
@@ -192,8 +205,12 @@ def answer(ds, metric: str = "map_correlation", threshold: float = 0.9, store: s
             else float("nan")
         fid = np.unique(ds["forward_id"].isel(sel).values)
         diag = [diag_by_key.get(keys[i], {}) for i in fid if i >= 0]
+        bound = _ceiling_is_bound(g_mean, g_std, g_ceil)
         entry = {"labels": _group_label(ds, groups, sel), "ceiling": c_val if np.isfinite(c_val) else None,
-                 "lift": lift_advice(threshold, c_val, diag, lmax), "min_nights": [], "min_eirp": []}
+                 "lift": lift_advice(threshold, c_val, diag, lmax) if bound else [], "min_nights": [],
+                 "min_eirp": [], "ceiling_is_bound": bound}
+        if not bound:
+            g_ceil = None  # a value noise beats is no ceiling: requirements fall back to "not met on the grid"
         if n_dim:
             x_n = ds[n_dim].values.astype(float)
             for j in (range(ds.sizes[e_dim]) if e_dim else [None]):
@@ -236,6 +253,9 @@ def answer_lines(ans: dict) -> list[str]:
         head = ", ".join(f"{k}={v}" for k, v in g["labels"].items()) or "all points"
         c = g["ceiling"]
         lines.append(f"{head}: ceiling {ans['metric']} = {c:.3f} (noise-free)" if c is not None else f"{head}:")
+        if not g["ceiling_is_bound"]:
+            lines.append("  WARNING: noisy points beat this noise-free value beyond their scatter: the inversion is not "
+                         "monotone in SNR here (poor phase coverage), so the ceiling is not a bound")
         if g["lift"]:
             lines.append(f"  threshold {ans['threshold']:g} is ABOVE the ceiling: no EIRP, SEFD or distance reaches "
                          "it. What would lift the ceiling:")

@@ -238,9 +238,11 @@ def truth_of(catalog: str, min_population: int, lmax: int) -> np.ndarray:
 def noise_free_ceiling(free_result, signal, count, modes, info: dict) -> dict:
     """The quality ceiling: the metrics of the noise-free inversion, and what limits them.
 
-    Noise only lowers a map's quality, so the noise-free value of each metric in
+    Noise should only lower a map's quality, so the noise-free value of each metric in
     :data:`CEILING_METRICS` is the most any EIRP, SEFD or distance can reach with this
-    geometry, coverage and lmax. Besides the values it returns the diagnosis a planner needs
+    geometry, coverage and lmax — when the inversion is monotone in SNR. With poor phase
+    coverage (a ground site on an Earth twin) it is not: noisy points can beat it, and
+    :func:`mission.study.answer.answer` then says the ceiling is no bound. Besides the values it returns the diagnosis a planner needs
     to lift it: ``mirror`` (observer in the equatorial plane: odd l + m unconstrained, a tilt
     lifts it), ``unconstrained_power`` (fraction of the band-limited truth's l ≥ 1 power in
     modes the geometry leaves unconstrained: more phase coverage, i.e. nights or longer
