@@ -554,8 +554,15 @@ def test_answer_brackets_ceiling_and_units_from_the_cli(answer_run):
     assert r.exit_code == 0, r.output
     assert "ABOVE the ceiling" in r.output and "never (threshold 0.99 > noise-free ceiling" in r.output
     assert "axes.lmax" in r.output and "SEFD only, continuous tracking" in r.output
-    r = CliRunner().invoke(main, ["study", "report", store, "--plots"])
+    csv_path = store.removesuffix(".zarr") + ".csv"
+    r = CliRunner().invoke(main, ["study", "report", store, "--plots", "--csv", csv_path])
     assert r.exit_code == 0, r.output
+    import csv
+
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
+    assert {float(x["distance [lyr]"]) for x in rows} == {10.0} and "map_correlation_mean [1]" in rows[0]
+    assert {float(x["eirp_per_person [W]"]) for x in rows} == {300.0, 3000.0} and "sefd [Jy]" in rows[0]
     assert "distance [lyr]" in r.output and " 10 " in r.output and "3.066" not in r.output
     assert "eirp_per_person [W]" in r.output and "map corr [1]" in r.output and "mode corr" not in r.output
     import os

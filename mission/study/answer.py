@@ -30,27 +30,12 @@ import numpy as np
 from workers.study_metrics import bracket_for_quality
 
 from .forward import forward_ceilings
-from .report import eirp_axis
-from .spec import StudySpec
+from .report import _spec, axis_display, eirp_axis
 
 #: axes of a requirement (nights, EIRP); every other swept axis makes a group
 _REQ_AXES = ("nights", "eirp_per_person", "eirp_total")
 _BOUND_TEXT = {"at_most": "met at the lowest grid value", "more_than": "not met on the grid",
                "above_ceiling": "threshold above the noise-free ceiling"}
-
-
-def _spec(ds) -> StudySpec:
-    return StudySpec.model_validate(json.loads(ds.attrs["study"]))
-
-
-def axis_display(ds, dim: str) -> tuple[str, float]:
-    """(unit, factor) of axis ``dim`` as the spec wrote it: printed value = stored value × factor."""
-    spec = _spec(ds)
-    if dim in ("distance", "eirp_per_person", "eirp_total", "tilt"):
-        return spec.axes.display(dim)
-    if dim == "nights":
-        return ("nights" if spec.base.observer.kind == "ground" else "blocks"), 1.0
-    return ds[dim].attrs.get("units", "1") if dim in ds else "1", 1.0
 
 
 def fmt_value(v: float, unit: str = "") -> str:

@@ -48,15 +48,51 @@ def summary_rows(ds) -> list[dict]:
     return rows
 
 
+def _spec(ds):
+    from .spec import StudySpec
+
+    return StudySpec.model_validate(json.loads(ds.attrs["study"]))
+
+
+def axis_display(ds, dim: str) -> tuple[str, float]:
+    """(unit, factor) of axis ``dim`` as the spec wrote it: printed value = stored value × factor."""
+    spec = _spec(ds)
+    if dim in ("distance", "eirp_per_person", "eirp_total", "tilt"):
+        return spec.axes.display(dim)
+    if dim == "nights":
+        return ("nights" if spec.base.observer.kind == "ground" else "blocks"), 1.0
+    return (ds[dim].attrs.get("units", "1") if dim in ds else "1"), 1.0
+
+
+def _csv_column(ds, key: str, disp: dict) -> str:
+    if key in ("telescope", "target", "emission"):
+        return key
+    if key in disp:
+        return f"{key} [{disp[key][0]}]"
+    if key == "sefd_jy":
+        return "sefd [Jy]"
+    if key == "n_done":
+        return "n_done [replicates]"
+    name = key.removesuffix("_mean").removesuffix("_std")
+    return f"{key} [{ds[name].attrs.get('units', '1') if name in ds else '1'}]"
+
+
 def write_csv(ds, path) -> int:
-    """Write :func:`summary_rows` as CSV; return the number of rows."""
+    """Write :func:`summary_rows` as CSV, a unit in every header and axis values in the spec's
+    units (``distance [lyr]``); return the number of rows."""
     import csv
 
     rows = summary_rows(ds)
+    dims = json.loads(ds.attrs["dims"])[:-1]
+    disp = {d: axis_display(ds, d) for d in dims}
+    keys = list(rows[0]) if rows else ["n_done"]
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["n_done"])
-        w.writeheader()
-        w.writerows(rows)
+        w = csv.writer(f)
+        w.writerow([_csv_column(ds, k, disp) for k in keys])
+        for r in rows:
+            # 12 digits: "10 lyr" stored in pc comes back as 10, not 9.999999999999998
+            w.writerow([float(f"{r[k] * disp[k][1]:.12g}") if k in disp and isinstance(r[k], float) else r[k]
+                        for k in keys])
     return len(rows)
 
 
