@@ -640,8 +640,15 @@ def test_answer_brackets_ceiling_and_units_from_the_cli(answer_run):
     assert r.exit_code == 0, r.output
     assert "ABOVE the ceiling" in r.output and "never (threshold 0.99 > noise-free ceiling" in r.output
     assert "axes.lmax" in r.output and "SEFD only, continuous tracking" in r.output
-    r = CliRunner().invoke(main, ["study", "report", store, "--plots"])
+    csv_path = store.removesuffix(".zarr") + ".csv"
+    r = CliRunner().invoke(main, ["study", "report", store, "--plots", "--csv", csv_path])
     assert r.exit_code == 0, r.output
+    import csv
+
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
+    assert {float(x["distance [lyr]"]) for x in rows} == {10.0} and "map_correlation_mean [1]" in rows[0]
+    assert {float(x["eirp_per_person [W]"]) for x in rows} == {300.0, 3000.0} and "sefd [Jy]" in rows[0]
     assert "distance [lyr]" in r.output and " 10 " in r.output and "3.066" not in r.output
     assert "eirp_per_person [W]" in r.output and "map corr [1]" in r.output and "mode corr" not in r.output
     import os
@@ -738,3 +745,16 @@ def test_example_is_monotone_beyond_replicate_scatter(client, tmp_path):
             for ra, rb in zip(by[lo, d]["min_nights"], by[hi, d]["min_nights"]):
                 assert _req_key(ra["requirement"]) <= _req_key(rb["requirement"]) * 1.02, (lo, hi, d, ra, rb)
     assert ans["groups"][0]["ceiling"] == pytest.approx(0.948, abs=0.01)  # the README's figure
+
+
+def test_a_ceiling_that_noisy_points_beat_is_not_called_a_bound():
+    """Ground sites (poor phase coverage): the inversion got worse with SNR, GBT 0.60 at 300 W vs 0.04 noise-free."""
+    import xarray as xr
+
+    from mission.study.answer import _ceiling_is_bound
+
+    dims = ("nights", "eirp_per_person")
+    std = xr.DataArray(np.full((2, 3), 0.01), dims=dims)
+    ceil = xr.DataArray(np.full((2, 3), 0.041), dims=dims)
+    assert not _ceiling_is_bound(xr.DataArray([[0.60, 0.52, 0.0], [0.66, 0.0, 0.03]], dims=dims), std, ceil)
+    assert _ceiling_is_bound(xr.DataArray([[0.03, 0.04, 0.05], [0.02, 0.04, 0.041]], dims=dims), std, ceil)
