@@ -59,8 +59,9 @@ def test_campaign_pngs_use_asinh_and_are_not_mostly_black(campaign, figures):
         assert isinstance(im.norm, AsinhNorm)
         data = np.ma.masked_invalid(im.get_array())
         levels = im.norm(data)
-        # linear scaling put > 90% of these pixels in the bottom tenth of the colour map (black)
-        assert np.mean(levels < 0.1) < 0.5, np.mean(levels < 0.1)
+        # measured on the distant example: linear scaling put 100% of the stack's pixels in the
+        # darkest quarter of the colour map (asinh: 24%)
+        assert np.mean(levels < 0.25) < 0.5, np.mean(levels < 0.25)
         title = fig.axes[0].title
         tb = title.get_window_extent()
         assert fig.bbox.x0 <= tb.x0 and tb.x1 <= fig.bbox.x1 and tb.y1 <= fig.bbox.y1  # not clipped
