@@ -67,7 +67,10 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
     source name and coordinates must be real values: they come from the product
     (obs_start_mjd, source_name, ra_deg, dec_deg, telescope, f0_hz) or from the options.
     turboSETI searches straight drifts over a whole file, while a limb crossing lasts
-    γ/Ω (≈ 12 min for Earth): split long products with --split-seconds.
+    γ/Ω (≈ 12 min for Earth): split long products with --split-seconds; each file's az/za is
+    computed for its own start. Products are background-subtracted, so a positive baseline is
+    added by default (--baseline) for SETI plotting tools, which take log10; FBH5 files record
+    it and `technomap import` subtracts it again.
     """
     import numpy as np
 
@@ -116,6 +119,9 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
               f"(SETI plotting tools take log10; --baseline none exports the product's values)")
     descending = order == "descending"
     block = fb.to_file_order(power + base, descending)
+    if base and fmt == "fil":
+        _note("a .fil has no field for the baseline: `technomap import` of it keeps the baseline "
+              "(export with --baseline none for the product's exact values)")
     if base and np.any(block <= 0):
         _note(f"{np.count_nonzero(block <= 0)} samples are still <= 0 after the baseline")
 
