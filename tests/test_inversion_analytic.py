@@ -187,3 +187,26 @@ def test_power_spectrum_rows_m_gt_0_match_closed_form():
     expect = np.abs(a * k_lm_channels(3, 2, planet.doppler_span, freqs, W)) ** 2 / (W * freqs.step) ** 2
     np.testing.assert_allclose(ps[2], expect, rtol=1e-8, atol=1e-12 * expect.max())
     assert np.all(ps[[0, 1, 3, 4]] < 1e-20 * expect.max())
+
+
+@pytest.mark.parametrize("snr, lo, hi", [(0.01, 0.0, 0.1), (1e3, 0.7, 1.0)])
+def test_constrained_flags_follow_measured_snr(snr, lo, hi):
+    """Issue 14: every even l + m mode was flagged constrained at any SNR, even 0.01. Now
+    a mode is flagged when its measured |â|/σ ≥ MIN_MODE_SNR; the reference is the
+    closed-form (paper Eq. 12) spectrogram of random a_lm and the noise σ we add."""
+    min_snr = 3.0  # the stated threshold (workers.inversion.analytic.MIN_MODE_SNR)
+    lmax = 8
+    planet = Planet(azimuth=0.4)
+    freqs, times = FrequencyGrid.symmetric(2e-6, 200), TimeGrid.rotations(planet.period, 48)
+    alm = random_alm(lmax, seed=5)
+    d = eq12_spectrogram(alm, lmax, planet, DeltaModel().equivalent_width, times, freqs)
+    sig = np.abs(d).max() / snr
+    dn = d + np.random.default_rng(1).normal(size=d.shape) * sig
+    r = invert_analytic(dn, times, freqs, planet, DeltaModel(), lmax, noise_sigma=sig)
+    l, m = lm_arrays(lmax)
+    even = (l + m) % 2 == 0
+    assert not np.any(r.constrained & ~even)
+    frac = np.count_nonzero(r.constrained) / np.count_nonzero(even)
+    assert lo <= frac <= hi, frac
+    snr_true = np.abs(alm) / r.alm_sigma  # with the true a_lm: a flagged mode is really measured
+    assert np.all(snr_true[r.constrained] > min_snr / 2)

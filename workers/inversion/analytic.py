@@ -41,6 +41,13 @@ by Gauss–Legendre (6 nodes) on every spline interval. The whole chain is one r
 Q (modes × channels) per half, applied per m. ``quadrature="midpoint"`` is the naive
 Σ_j c_j 2Λ_lm(x_j) u_j over channel centres, which converges only as √N_chan because the
 integrand ∝ 1/√(b − u) at the band edge.
+
+Constrained
+-----------
+Every even l + m mode reaches the data, but only those measured above the noise are
+flagged ``constrained``: with ``noise_sigma`` given, |â_lm| / σ_lm ≥ :data:`MIN_MODE_SNR`
+(σ_lm propagated from the pixel σ). Mode values are kept either way; the flag says which
+ones the data actually determine (issue 14: the flag used to be l + m even at any SNR).
 """
 from __future__ import annotations
 
@@ -62,6 +69,8 @@ __all__ = ["invert_analytic", "temporal_harmonics", "power_spectrum", "check_ana
 _GL6 = roots_legendre(6)
 SPLINE_ORDER = 7
 QUADRATURES = ("spline", "midpoint")
+#: measured |â_lm| / σ_lm at or above which an analytic mode counts as constrained
+MIN_MODE_SNR = 3.0
 
 
 def check_analytic_input(power, times: TimeGrid, freqs: FrequencyGrid, planet: Planet, lmax: int):
@@ -275,7 +284,9 @@ def invert_analytic(power, times: TimeGrid, freqs: FrequencyGrid, planet: Planet
     Returns
     -------
     InversionResult
-        ``alm`` with NaN on the unobservable odd l + m modes, ``constrained`` = (l + m even),
+        ``alm`` with NaN on the unobservable odd l + m modes, ``constrained`` = (l + m even)
+        and, with ``noise_sigma``, a measured SNR |â_lm|/σ_lm ≥ :data:`MIN_MODE_SNR` (without
+        σ nothing measures the SNR and every even mode is flagged),
         ``power_spectrum`` |P̃(mΩ, u)|² for m ≤ lmax.
 
     Raises
@@ -336,6 +347,10 @@ def invert_analytic(power, times: TimeGrid, freqs: FrequencyGrid, planet: Planet
     alm[neg] = (-1.0) ** np.abs(m[neg]) * np.conj(alm[pos])
     sig[neg] = sig[pos]
     constrained = (l + m) % 2 == 0
+    if sig2 is not None:  # measured: |â_lm| / σ_lm ≥ MIN_MODE_SNR (module notes, "Constrained")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            snr = np.abs(alm) / sig
+        constrained &= np.where(sig > 0, snr >= MIN_MODE_SNR, True)
     spec = np.abs(Pt / freqs.step) ** 2
     return InversionResult(
         method="analytic", lmax=int(lmax), alm=alm, alm_sigma=sig, constrained=constrained,
