@@ -220,15 +220,15 @@ def run(*args, ok=True):
     return r
 
 
-SIM = ["--sources", "cities", "--tilt", "25", "--channels", "64", "--span", "2.2e-6", "--period", "20h",
+SIM = ["--sources", "cities", "--tilt", "25", "--channels", "64", "--span", "2.2e-6", "--rotation-period", "20h",
        "--snr", "15", "--seed", "4"]
 
 
 def test_cli_infers_a_simulate_product(tmp_path):
     path = tmp_path / "s.zarr"
     run("simulate", "--out", path, "--rotations", "4", "--times", "384", *SIM)
-    r = run("infer", path, "--json", "--lmax", "12", "--plot", tmp_path / "p")
-    doc = json.loads(r.output)
+    r = run("infer", path, "--format", "json", "--lmax", "12", "--plot-prefix", tmp_path / "p")
+    doc = json.loads(r.stdout)  # progress goes to stderr
     units = {"rotation_period": "h", "radius": "km", "tilt": "deg", "sub_observer_latitude": "deg",
              "doppler_span": "1", "edge_offset": "1"}
     for name, unit in units.items():
@@ -247,10 +247,10 @@ def test_cli_less_than_two_rotations_asks_for_the_period(tmp_path):
     run("simulate", "--out", path, "--rotations", "1.5", "--times", "144", *SIM)
     r = run("infer", path, ok=False)
     assert r.exit_code != 0
-    msg = r.output.strip()
-    assert len(msg.splitlines()) == 1 and "less than two rotations" in msg and "--period" in msg
-    r = run("infer", path, "--period", "20h", "--lmax", "6", "--json")
-    doc = json.loads(r.output)
+    errors = [line for line in r.output.splitlines() if not line.startswith("[")]  # all else: progress lines
+    assert len(errors) == 1 and "less than two rotations" in errors[0] and "--rotation-period" in errors[0], r.output
+    r = run("infer", path, "--rotation-period", "20h", "--lmax", "6", "--format", "json")
+    doc = json.loads(r.stdout)
     assert doc["rotation_period"]["fixed"] and doc["rotation_period"]["value"] == pytest.approx(20.0)
     assert doc["radius"]["value"] == pytest.approx(6371.0, rel=0.05)
 
@@ -294,7 +294,7 @@ def test_distant_example_out_of_the_box(tmp_path):
     """`technomap campaign run` (distant example, 6 rotations) then `technomap infer` on it."""
     store = tmp_path / "d.zarr"
     run("campaign", "run", "--out", store, "--no-plots")
-    doc = json.loads(run("infer", store, "--json").output)
+    doc = json.loads(run("infer", store, "--format", "json").stdout)
     truth = doc["truth"]
     for name in ("rotation_period", "radius", "tilt", "doppler_span"):
         e = doc[name]
@@ -308,7 +308,7 @@ def test_moon_store_uses_planner_geometry(tmp_path):
     periodogram's apparent 24.8 h becomes the sidereal period and the radius follows."""
     store = tmp_path / "m.zarr"
     run("campaign", "run", "moon", "--out", store, "--no-plots")
-    doc = json.loads(run("infer", store, "--json").output)
+    doc = json.loads(run("infer", store, "--format", "json").stdout)
     assert doc["periodogram"]["period"] == pytest.approx(24.84, rel=0.01)
     assert doc["tilt"]["fixed"] and doc["sub_observer_latitude"]["fixed"]
     P = doc["rotation_period"]

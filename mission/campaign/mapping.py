@@ -80,8 +80,8 @@ def reduce_normal_equations(plan: CampaignPlan, store: str, client, segment_s: f
     return tree_reduce(client, futs, operator.add)
 
 
-def invert_to_store(plan, store, client=None) -> list[str]:
-    """Invert a campaign into the store's ``map`` group (+ PNG).
+def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
+    """Invert a campaign into the store's ``map`` group (+ PNG unless ``plot`` is False).
 
     Fixed geometry: the Doppler-corrected stack is inverted. Varying geometry (Moon): the
     per-block normal equations, each with its own axis and phase, are reduced on Dask
@@ -136,6 +136,7 @@ def invert_to_store(plan, store, client=None) -> list[str]:
     except ValueError:
         pass
     mds.to_zarr(store, group="map", mode="w", zarr_format=3, consolidated=False)
-    base = plot_base(store)
-    draw_map_products(mds, f"{base}_map.png", None, lines, f"{plan.spec.name}: {method} map, l <= {lmax}")
+    if plot:
+        base = plot_base(store)
+        draw_map_products(mds, f"{base}_map.png", None, lines, f"{plan.spec.name}: {method} map, l <= {lmax}")
     return lines

@@ -30,14 +30,17 @@ class CampaignRun:
     lines: list[str] = field(default_factory=list)
 
 
-def finish_products(plan: CampaignPlan, store: str, plots: bool = True, client=None) -> list[str]:
+def finish_products(plan: CampaignPlan, store: str, plots: bool = True, client=None,
+                    map_plot: bool | None = None) -> list[str]:
     """The map and plot stages on a stacked store; report lines.
+
+    ``plots`` draws the stack PNGs, ``map_plot`` (default: ``plots``) the map PNG.
 
     ``client`` lets a campaign whose geometry varies (Moon) reduce per-block normal
     equations on the workers; without one the stack is inverted.
     """
     store = normalize_store(store)
-    lines = invert_to_store(plan, store, client)
+    lines = invert_to_store(plan, store, client, plot=plots if map_plot is None else map_plot)
     if plots:
         lines += write_plots(plan, store)
     where = store if "://" in store else os.path.abspath(store)
@@ -68,7 +71,7 @@ def run_campaign(plan: CampaignPlan, store: str, client, *, plots: bool = True, 
     stack_store(plan, store, client)
     with products_lock if products_lock is not None else contextlib.nullcontext():
         enter("map")
-        lines = finish_products(plan, store, plots=False, client=client)
+        lines = finish_products(plan, store, plots=False, client=client, map_plot=plots)
         if plots:
             enter("plots")
             lines[-1:-1] = write_plots(plan, store)

@@ -274,12 +274,37 @@ class CampaignSpec(_Model):
         return hashlib.sha256(canon.encode()).hexdigest()
 
 
-def format_errors(exc: ValidationError) -> list[str]:
-    """One line per error: ``field.path: message``."""
+def _fields_at(model, loc) -> list[str]:
+    """Field names of the sub-model that holds the field at ``loc`` (``[]`` when unknown)."""
+    import typing
+
+    for part in loc[:-1]:
+        field = getattr(model, "model_fields", {}).get(part) if isinstance(part, str) else None
+        if field is None:
+            return []
+        subs = [t for t in (field.annotation, *typing.get_args(field.annotation))
+                if isinstance(t, type) and issubclass(t, BaseModel)]
+        if not subs:
+            return []
+        model = subs[0]
+    return list(getattr(model, "model_fields", {}))
+
+
+def format_errors(exc: ValidationError, model=None) -> list[str]:
+    """One line per error: ``field.path: message``; an unknown field of ``model`` names the
+    nearest allowed field (a typo such as ``rotaton_period``)."""
+    import difflib
+
     out = []
     for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        parts = [p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-"))]
+        loc = ".".join(str(p) for p in parts)
         msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden" and model is not None and parts:
+            allowed = _fields_at(model, parts)
+            near = difflib.get_close_matches(str(parts[-1]), allowed, n=1, cutoff=0.6)
+            msg = (f"unknown field; did you mean {near[0]!r}?" if near else
+                   f"unknown field; allowed here: {', '.join(allowed)}" if allowed else msg)
         out.append(f"{loc or '<root>'}: {msg}")
     return out
 
@@ -297,7 +322,7 @@ def parse_spec(data: Any, source: str = "spec", model=CampaignSpec):
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise SpecError(format_errors(exc), source) from None
+        raise SpecError(format_errors(exc, model), source) from None
 
 
 def load_spec(path, model=CampaignSpec):

@@ -16,6 +16,8 @@ from mission.catalogs import Telescope, UnknownNameError, get_telescope, targets
 from mission.catalogs import telescopes as catalog_telescopes
 from workers import linkbudget as lb
 
+from .output import AliasedOption, format_option
+
 
 class QuantityType(click.ParamType):
     """A click parameter parsed by ``astropy.units.Quantity`` and converted to ``unit``.
@@ -103,7 +105,8 @@ def _convention_text(convention: str, n_pol: int) -> str:
 @click.option("--snr", type=float, callback=_positive_float,
               help="Required signal-to-noise ratio for d_max or EIRP_min (dimensionless) [default: 10].")
 @click.option("--dt", type=TIME, default="300s", show_default=True, help="Integration time per pixel, time units.")
-@click.option("--dnu", type=FREQ, default="10Hz", show_default=True, help="Channel width, frequency units.")
+@click.option("--channel-width", "dnu", type=FREQ, default="10Hz", show_default=True, cls=AliasedOption,
+              aliases=("--dnu",), help="Channel width dnu, frequency units.")
 @click.option("--convention", type=click.Choice(["paper", "enriquez2017"]), default="paper", show_default=True,
               help="paper: Eq. 17 as written; enriquez2017: radiometer noise SEFD/sqrt(n_pol dnu dt).")
 @click.option("--npol", type=click.IntRange(1, 2), help="Polarisations for --convention enriquez2017 [default: 2].")
@@ -113,9 +116,9 @@ def _convention_text(convention: str, n_pol: int) -> str:
 @click.option("--eirp-max", type=POWER, default="1e14W", show_default=True, help="Highest EIRP of the --grid.")
 @click.option("--plot", type=click.Path(dir_okay=False, writable=True), help="With --grid: draw it to this PNG file.")
 @click.option("--paper-quotes", is_flag=True, help="Recompute the paper's quoted Eq. 17 figures and exit.")
-@click.option("--json", "as_json", is_flag=True, help="Machine-readable JSON output (SI units plus lyr/pc).")
+@format_option
 def budget(eirp, distance, telescope, sefd, snr, dt, dnu, convention, npol, grid, eirp_min, eirp_max, plot,
-           paper_quotes, as_json):
+           paper_quotes, fmt):
     """Narrowband link budget (paper Eq. 17): d_max, minimum EIRP, or SNR.
 
     \b
@@ -124,13 +127,15 @@ def budget(eirp, distance, telescope, sefd, snr, dt, dnu, convention, npol, grid
     dt in s, dnu in Hz; every quantity needs its unit, e.g. --dt 300s.
 
     \b
-    technomap budget --eirp 1e10W --telescope SKA1-Mid --snr 10 --dt 300s --dnu 10Hz
+    technomap budget --eirp 1e10W --telescope SKA1-Mid --snr 10 --dt 300s --channel-width 10Hz
     technomap budget --distance 10lyr --sefd 1.7Jy --snr 5 --dt 72s
     technomap budget --grid --eirp 7e8W --dt 72s --plot grid.png
 
     Note: the paper's printed prefactor (38.0 ly) is 2.245x what Eq. 17 gives (16.9 ly);
-    this command always uses the formula (see --paper-quotes).
+    this command always uses the formula (see --paper-quotes). JSON (--format json) is in SI
+    units plus lyr/pc.
     """
+    as_json = fmt == "json"
     n_pol = _n_pol(convention, npol)
     if paper_quotes:
         _print_quotes(as_json)
@@ -292,12 +297,12 @@ def _stars(value: str, estimate: bool) -> str:
 
 
 @click.command()
-@click.option("--json", "as_json", is_flag=True, help="Machine-readable JSON with per-value sources.")
-def telescopes(as_json):
+@format_option
+def telescopes(fmt):
     """List the telescope catalog (SEFD in Jy at the quoted GHz; site lat/lon in deg, height in m;
     minimum elevation in deg; narrowest SETI channel in Hz). '*' marks estimates."""
     tels = catalog_telescopes()
-    if as_json:
+    if fmt == "json":  # with per-value sources
         click.echo(json.dumps([t.to_dict() for t in tels], indent=2))
         return
     hdr = f"{'name':<12}{'SEFD/Jy':>9}{'f/GHz':>7}{'lat':>10}{'lon':>11}{'h/m':>7}{'el_min':>8}{'chan/Hz':>9}  notes"
@@ -314,16 +319,16 @@ def telescopes(as_json):
             f"{_stars(f'{t.height.to_value(u.m):.0f}', e('height_m')):>7}"
             f"{_stars(f'{t.min_elevation.to_value(u.deg):.3g}', e('min_elevation_deg')):>8}"
             f"{chan:>9}  {'historical; ' if t.historical else ''}{t.notes}")
-    click.echo("* estimate. Sources: technomap telescopes --json")
+    click.echo("* estimate. Sources: technomap telescopes --format json")
 
 
 @click.command()
-@click.option("--json", "as_json", is_flag=True, help="Machine-readable JSON with per-value sources.")
-def targets(as_json):
+@format_option
+def targets(fmt):
     """List the target catalog (ICRS RA/Dec in deg at J2000; distance in pc and lyr; systemic RV in
     km/s; period in d; K in m/s; planet m sin i in Earth masses; a in AU; M* in solar masses). '*' marks estimates."""
     tgts = catalog_targets()
-    if as_json:
+    if fmt == "json":  # with per-value sources
         click.echo(json.dumps([t.to_dict() for t in tgts], indent=2))
         return
 
@@ -339,4 +344,4 @@ def targets(as_json):
             f"{q(t.rv, u.km / u.s, '.1f', 'rv_kms', t):>8}{q(t.period, u.day, '.6g', 'period_d', t):>10}"
             f"{q(t.k, u.m / u.s, '.3g', 'k_ms', t):>7}{q(t.mp, u.earthMass, '.3g', 'mp_mearth', t):>7}"
             f"{q(t.a, u.AU, '.4g', 'a_au', t):>8}{q(t.mstar, u.solMass, '.3g', 'mstar_msun', t):>7}  {t.status}")
-    click.echo("* estimate. Sources: technomap targets --json")
+    click.echo("* estimate. Sources: technomap targets --format json")

@@ -1,10 +1,14 @@
 """``technomap campaign``: example, validate, plan, run, status and invert multi-night campaigns."""
 from __future__ import annotations
 
-
 import click
 
-from .params import friendly_errors, load_or_exit, progress_callback
+from .output import emit, format_option, note
+from .params import friendly_errors, load_or_exit
+from .progress import Progress
+
+#: phases of `campaign run`, in order (the last one only with --plots)
+RUN_PHASES = ("plan", "cluster", "blocks", "stack", "map", "plots")
 
 
 @click.group()
@@ -23,8 +27,10 @@ def _load(spec_path):
 
 
 @campaign.command()
-@click.option("--observer", type=click.Choice(["ground", "moon", "distant"]), default="distant", show_default=True)
-@click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True)
+@click.option("--observer", type=click.Choice(["ground", "moon", "distant"]), default="distant", show_default=True,
+              help="ground: a telescope on Earth, nights; moon: Earth seen from the Moon; distant: an Earth twin far away.")
+@click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True,
+              help="Spec syntax to print (both load with `campaign validate`).")
 def example(observer, fmt):
     """Print a small valid campaign spec of each observer kind."""
     from mission.campaign.spec import dump_spec, example_spec
@@ -34,28 +40,53 @@ def example(observer, fmt):
 
 @campaign.command()
 @click.argument("spec", type=click.Path(dir_okay=False))
-def validate(spec):
+@format_option
+def validate(spec, fmt):
     """Check SPEC (YAML or JSON); print every error with its field path."""
     s = _load(spec)
-    click.echo(f"{spec}: valid campaign {s.name!r} (schema_version {s.schema_version}, hash {s.spec_hash()[:12]})")
+    emit(fmt, {"spec": spec, "valid": True, "name": s.name, "schema_version": s.schema_version,
+               "spec_hash": s.spec_hash()},
+         [f"{spec}: valid campaign {s.name!r} (schema_version {s.schema_version}, hash {s.spec_hash()[:12]})"])
+
+
+def _plan_doc(p) -> dict:
+    """The plan as JSON: what ``describe`` prints, with field names and units."""
+    import numpy as np
+
+    from workers.orbit import C_M_S
+
+    blocks = []
+    for b in p.blocks:
+        ph = np.degrees(b.fold_phase % (2 * np.pi))
+        blocks.append({"index": b.index, "start_mjd": b.start_mjd, "duration_h": b.n_time * p.time_step / 3600,
+                       "phase_start_deg": float(ph[0]), "phase_end_deg": float(ph[-1]),
+                       "v_total_min_kms": float(b.beta.min()) * C_M_S / 1e3,
+                       "v_total_max_kms": float(b.beta.max()) * C_M_S / 1e3, "noise_sigma": b.noise_sigma})
+    cov = p.coverage()
+    return {"name": p.spec.name, "observer": p.spec.observer.kind, "spec_hash": p.spec_hash,
+            "target": p.target_name, "n_blocks": p.n_blocks, "n_time": p.n_time, "time_step_s": p.time_step,
+            "n_chan": p.n_chan, "n_rest_chan": p.rest.n, "doppler_span": p.planet.doppler_span,
+            "phase_coverage": float(np.count_nonzero(cov) / cov.size), "blocks": blocks}
 
 
 @campaign.command()
 @click.argument("spec", required=False)
 @click.option("--plot", "plot_path", type=click.Path(), help="Draw the rotational-phase coverage (PNG).")
+@format_option
 @friendly_errors
-def plan(spec, plot_path):
+def plan(spec, plot_path, fmt):
     """Print the blocks of SPEC (a file, or ground|moon|distant for an example)."""
     from mission.campaign.planner import describe, plan_campaign
 
     p = plan_campaign(_load(spec))
-    for line in describe(p):
-        click.echo(line)
+    doc, lines = _plan_doc(p), describe(p)
     if plot_path:
         from mission.campaign.plots import plot_coverage
 
         plot_coverage(p, plot_path)
-        click.echo(f"wrote {plot_path}")
+        doc["plot"] = plot_path
+        lines.append(f"wrote {plot_path}")
+    emit(fmt, doc, lines)
 
 
 @campaign.command()
@@ -64,8 +95,9 @@ def plan(spec, plot_path):
 @click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", help="tcp://HOST:8786 (default: embedded LocalCluster).")
 @click.option("--workers", "n_workers", default=2, show_default=True, type=click.IntRange(1, 64), help="LocalCluster workers.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write PNGs beside the store.")
+@format_option
 @friendly_errors
-def run(spec, out, scheduler, n_workers, plots):
+def run(spec, out, scheduler, n_workers, plots, fmt):
     """Run SPEC (default: the distant example) end to end: blocks, stack, map, plots.
 
     Re-running on an existing store resumes: done blocks are skipped, never recomputed.
@@ -74,41 +106,50 @@ def run(spec, out, scheduler, n_workers, plots):
     from mission.campaign.planner import plan_campaign
     from mission.cluster import dask_client
 
-    s = _load(spec)
-    p = plan_campaign(s)  # every check happens before anything is submitted
-    click.echo(f"campaign {s.name!r}: {p.n_blocks} blocks x {p.n_time} x {p.n_chan} -> {out}")
-    with dask_client(scheduler, n_workers) as client:
-        click.echo(f"dask dashboard: {client.dashboard_link}")
-        with progress_callback(p.n_blocks, "blocks") as progress:
-            result = run_campaign(p, out, client, plots=plots, on_progress=progress)
-        res = result.blocks
-        click.echo(f"blocks: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s)")
-        for line in result.lines:
-            click.echo(line)
+    with Progress(RUN_PHASES if plots else RUN_PHASES[:-1]) as progress:
+        progress.phase("plan")
+        s = _load(spec)
+        p = plan_campaign(s)  # every check happens before anything is submitted
+        note(fmt, f"campaign {s.name!r}: {p.n_blocks} blocks x {p.n_time} x {p.n_chan} -> {out}")
+        progress.phase("cluster")
+        with dask_client(scheduler, n_workers) as client:
+            note(fmt, f"dask dashboard: {client.dashboard_link}")
+            result = run_campaign(p, out, client, plots=plots, on_phase=progress.phase,
+                                  on_progress=lambda done, total: progress.advance(done, total, "blocks"))
+            dashboard = client.dashboard_link
+    res = result.blocks
+    emit(fmt, {"store": out, "name": s.name, "spec_hash": p.spec_hash, "dask_dashboard": dashboard,
+               "blocks": {"total": p.n_blocks, "computed": len(res.computed), "skipped": len(res.skipped),
+                          "seconds": res.seconds},
+               "phase_seconds": progress.durations, "report": result.lines},
+         [f"blocks: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s)",
+          *result.lines])
 
 
 @campaign.command()
 @click.argument("store", type=click.Path(exists=True, file_okay=False))
+@format_option
 @friendly_errors
-def status(store):
+def status(store, fmt):
     """Blocks done / total of a campaign STORE."""
     from mission.campaign.store import store_status
 
     done, total = store_status(store)
-    click.echo(f"{store}: {done}/{total} blocks done")
+    emit(fmt, {"store": store, "done_blocks": done, "total_blocks": total}, [f"{store}: {done}/{total} blocks done"])
 
 
 @campaign.command("invert")
 @click.argument("store", type=click.Path(exists=True, file_okay=False))
-@click.option("--plots/--no-plots", default=True, show_default=True)
+@click.option("--plots/--no-plots", default=True, show_default=True, help="Write the map PNG beside the store.")
 @click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", help="tcp://HOST:8786 (default: embedded LocalCluster).")
+@format_option
 @friendly_errors
-def invert_cmd(store, plots, scheduler):
+def invert_cmd(store, plots, scheduler, fmt):
     """Invert the stacked products of STORE into its ``map`` group."""
     from mission.campaign.pipeline import finish_products
     from mission.campaign.store import plan_from_store
     from mission.cluster import dask_client
 
     with dask_client(scheduler) as client:
-        for line in finish_products(plan_from_store(store), store, plots=plots, client=client):
-            click.echo(line)
+        lines = finish_products(plan_from_store(store), store, plots=plots, client=client)
+    emit(fmt, {"store": store, "report": lines}, lines)

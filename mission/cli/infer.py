@@ -1,26 +1,26 @@
 """``technomap infer``: host-planet rotation period, Doppler span, inclination and radius (issue 8)."""
 from __future__ import annotations
 
-import json
-
 import click
 
+from .output import AliasedOption, emit, format_option
 from .params import QuantityType, friendly_errors
+from .progress import Progress
 
 
 @click.command()
 @click.argument("store", type=click.Path())
-@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON (spec field names and units).")
-@click.option("--plot", "plot_prefix", type=click.Path(),
+@format_option
+@click.option("--plot-prefix", "plot_prefix", type=click.Path(), cls=AliasedOption, aliases=("--plot",),
               help="Write PREFIX_periodogram.png and PREFIX_likelihood.png.")
-@click.option("--period", type=QuantityType("h"),
+@click.option("--rotation-period", "period", cls=AliasedOption, aliases=("--period",), type=QuantityType("h"),
               help="Rotation period if known (e.g. 23.93h); required when the data span < 2 rotations.")
 @click.option("--lmax", type=click.IntRange(1, 60),
               help="Degree of the marginalised map [default: 20, capped by the sampling].")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0),
               help="Seed of the Monte Carlo draws behind sigma and the intervals.")
 @friendly_errors
-def infer(store, as_json, plot_prefix, period, lmax, seed):
+def infer(store, fmt, plot_prefix, period, lmax, seed):
     """Infer the host planet from STORE: a campaign store, or a `technomap simulate` product
     spanning >= 2 rotations (e.g. `technomap simulate --rotations 6`).
 
@@ -35,14 +35,10 @@ def infer(store, as_json, plot_prefix, period, lmax, seed):
     from mission.infer import infer_product, plot_inference, report_lines, result_json
 
     period_s = period.to_value("s") if period is not None else None
-    result, inp = infer_product(store, period_s=period_s, lmax=lmax, seed=seed)
-    doc = result_json(result, inp, store)
-    if plot_prefix:
-        doc["plots"] = plot_inference(result, plot_prefix)
-    if as_json:
-        click.echo(json.dumps(doc, indent=2))
-        return
-    for line in report_lines(doc):
-        click.echo(line)
-    for path in doc.get("plots", []):
-        click.echo(f"wrote {path}")
+    with Progress(("read", "infer", "plots") if plot_prefix else ("read", "infer")) as progress:
+        result, inp = infer_product(store, period_s=period_s, lmax=lmax, seed=seed, on_phase=progress.phase)
+        doc = result_json(result, inp, store)
+        if plot_prefix:
+            progress.phase("plots")
+            doc["plots"] = plot_inference(result, plot_prefix)
+    emit(fmt, doc, [*report_lines(doc), *(f"wrote {path}" for path in doc.get("plots", []))])

@@ -3,7 +3,18 @@ from __future__ import annotations
 
 import click
 
+from .output import emit, format_option
 from .params import friendly_errors
+
+
+def _product_kind(path) -> str | None:
+    """``technomap_product`` of the zarr store at ``path`` (None when unreadable)."""
+    try:
+        import zarr
+
+        return zarr.open_group(str(path), mode="r").attrs.get("technomap_product")
+    except Exception:  # noqa: BLE001 - unreadable stores get the inversion's own one-line error
+        return None
 
 
 @click.command()
@@ -16,8 +27,9 @@ from .params import friendly_errors
 @click.option("--plot", "plot_path", type=click.Path(), help="Map PNG with coastlines (paper Fig. 7).")
 @click.option("--spectrum-plot", type=click.Path(), help="Power-spectrum PNG |P~(mΩ, Δf)|² (paper Fig. 5).")
 @click.option("--grid", default="181x360", show_default=True, help="Map grid n_lat x n_lon.")
+@format_option
 @friendly_errors
-def invert(spectrogram, lmax, method, out, plot_path, spectrum_plot, grid):
+def invert(spectrogram, lmax, method, out, plot_path, spectrum_plot, grid, fmt):
     """Recover the transmitter map a_lm from SPECTROGRAM (a `technomap simulate` product).
 
     Writes alm(l, m), alm_sigma, constrained, intensity(lat, lon), intensity_sigma and
@@ -27,10 +39,14 @@ def invert(spectrogram, lmax, method, out, plot_path, spectrum_plot, grid):
     """
     from mission.maps import invert_spectrogram_product
 
+    if _product_kind(spectrogram) == "campaign":
+        raise click.UsageError(f"{spectrogram} is a campaign store; invert it with "
+                               f"`technomap campaign invert {spectrogram}`")
     try:
         n_lat, n_lon = (int(x) for x in grid.lower().split("x"))
     except ValueError:
         raise click.BadParameter("must look like 181x360", param_hint="--grid") from None
-    for line in invert_spectrogram_product(spectrogram, lmax=lmax, method=method, out=out, plot=plot_path,
-                                           spectrum_plot=spectrum_plot, n_lat=n_lat, n_lon=n_lon):
-        click.echo(line)
+    lines = invert_spectrogram_product(spectrogram, lmax=lmax, method=method, out=out, plot=plot_path,
+                                       spectrum_plot=spectrum_plot, n_lat=n_lat, n_lon=n_lon)
+    emit(fmt, {"spectrogram": spectrogram, "out": out, "method": method, "lmax": lmax,
+               "plots": [p for p in (plot_path, spectrum_plot) if p], "report": lines}, lines)

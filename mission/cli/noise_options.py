@@ -46,7 +46,7 @@ def make_noise(*, snr=None, telescope=None, sefd=None, distance=None, eirp_per_u
               else eirp_total.to_value("W") / total_power)
     if dnu is None:
         if f0 is None:
-            raise ValueError("dnu: a link budget needs the channel width in Hz: give --dnu or --f0")
+            raise ValueError("channel_width: a link budget needs the channel width in Hz: give --channel-width or --f0")
         dnu_hz = freqs.step * f0.to_value("Hz")
     else:
         dnu_hz = dnu.to_value("Hz")

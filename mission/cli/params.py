@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import sys
 import math
 
 import click
@@ -75,6 +74,11 @@ def load_or_exit(loader, path):
     try:
         return loader(path)
     except SpecError as exc:
+        ctx = click.get_current_context(silent=True)
+        if ctx is not None and (ctx.params.get("fmt") == "json" or ctx.params.get("legacy_json")):
+            from .output import to_json
+
+            click.echo(to_json({"spec": str(path), "valid": False, "errors": exc.lines}))
         for line in exc.lines:
             click.echo(f"{path}: {line}", err=True)
         raise click.exceptions.Exit(2)
@@ -82,12 +86,10 @@ def load_or_exit(loader, path):
 
 @contextlib.contextmanager
 def progress_callback(length: int, label: str):
-    """A click progress bar on stderr, exposed as an ``on_progress(done, total)`` callback."""
-    with click.progressbar(length=length, label=label, file=sys.stderr) as bar:
-        state = {"n": 0}
+    """Progress of one phase ``label`` on stderr (:class:`mission.cli.progress.Progress`: a live
+    line on a terminal, log lines otherwise), exposed as an ``on_progress(done, total)`` callback."""
+    from .progress import Progress
 
-        def on_progress(done, total):
-            bar.update(done - state["n"])
-            state["n"] = done
-
-        yield on_progress
+    with Progress((label,)) as progress:
+        progress.phase(label)
+        yield lambda done, total: progress.advance(done, total, label)

@@ -5,6 +5,7 @@ import math
 
 import click
 
+from .output import AliasedOption, emit, format_option
 from .params import QuantityType, friendly_errors
 
 _DEG = click.FloatRange(0.0, 180.0)
@@ -38,10 +39,12 @@ _DEG = click.FloatRange(0.0, 180.0)
 @click.option("--span", default=2e-6, show_default=True, type=click.FloatRange(0, min_open=True),
               help="Half-span of the band as a fractional offset (band = ±span).")
 @click.option("--f0", type=QuantityType("Hz"), help="Rest frequency (e.g. 1.42GHz); enables --channel-width.")
-@click.option("--channel-width", type=QuantityType("Hz"),
-              help="Channel width in Hz (needs --f0); overrides --span.")
+@click.option("--channel-width", type=QuantityType("Hz"), cls=AliasedOption, aliases=("--dnu",),
+              help="Channel width (e.g. 10Hz). With --f0 it sets the grid (overrides --span); it is also the "
+                   "link budget's channel width [default there: --f0 x the grid's fractional step].")
 @click.option("--radius", type=QuantityType("km"), default="6371km", show_default=True, help="Planet radius.")
-@click.option("--period", type=QuantityType("h"), default="23.9344696h", show_default=True,
+@click.option("--rotation-period", "period", cls=AliasedOption, aliases=("--period",), type=QuantityType("h"),
+              default="23.9344696h", show_default=True,
               help="Sidereal rotation period.")
 @click.option("--snr", type=click.FloatRange(0, min_open=True),
               help="Add noise so the brightest pixel has this SNR (paper convention).")
@@ -50,14 +53,15 @@ _DEG = click.FloatRange(0.0, 180.0)
 @click.option("--distance", type=QuantityType("lyr"), help="Distance to the planet (link budget), e.g. 10lyr.")
 @click.option("--eirp-per-person", type=QuantityType("W"), help="EIRP per unit source power (link budget), e.g. 1W.")
 @click.option("--eirp-total", type=QuantityType("W"), help="Total EIRP of all transmitters (alternative scale).")
-@click.option("--dnu", type=QuantityType("Hz"), help="Channel width for the link budget (default from --f0 and the grid).")
 @click.option("--npol", default=1, show_default=True, type=click.IntRange(1, 2), help="Polarisations summed.")
-@click.option("--noise", "noise_kind", type=click.Choice(["gaussian", "chi2"]), default="gaussian", show_default=True)
+@click.option("--noise", "noise_kind", type=click.Choice(["gaussian", "chi2"]), default="gaussian", show_default=True,
+              help="Noise statistics: gaussian, or chi2 with 2 npol dnu dt degrees of freedom (link budget).")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Noise seed (>= 0).")
+@format_option
 @friendly_errors
 def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam_width, beam_profile,
              line_width, n_times, rotations, channels, span, f0, channel_width, radius, period, snr,
-             telescope, sefd, distance, eirp_per_person, eirp_total, dnu, npol, noise_kind, seed):
+             telescope, sefd, distance, eirp_per_person, eirp_total, npol, noise_kind, seed, fmt):
     """Simulate the time-resolved spectrum P(t, Δf) of a rotating planet (paper Section 2).
 
     Defaults reproduce the paper's Fig. 3: Earth with its axis perpendicular to the line of
@@ -78,9 +82,10 @@ def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam
         kw["profile"] = beam_profile
     emission = make_model(model, **kw)
     times = TimeGrid.rotations(planet.period, n_times, rotations)
-    if channel_width is not None:
-        if f0 is None:
-            raise click.BadParameter("needs --f0 to convert Hz to a fractional offset", param_hint="--channel-width")
+    budget = any(v is not None for v in (telescope, sefd, distance, eirp_per_person, eirp_total))
+    if channel_width is not None and f0 is None and not budget:
+        raise click.BadParameter("needs --f0 to convert Hz to a fractional offset", param_hint="--channel-width")
+    if channel_width is not None and f0 is not None:
         step = (channel_width / f0).decompose().value
         freqs = FrequencyGrid(-channels * step / 2, step, channels)
     else:
@@ -89,7 +94,7 @@ def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam
     from mission.cli.noise_options import make_noise
 
     noise = make_noise(snr=snr, telescope=telescope, sefd=sefd, distance=distance,
-                       eirp_per_unit=eirp_per_person, eirp_total=eirp_total, dnu=dnu, f0=f0,
+                       eirp_per_unit=eirp_per_person, eirp_total=eirp_total, dnu=channel_width, f0=f0,
                        freqs=freqs, times=times, total_power=tx.total_power, npol=npol,
                        kind=noise_kind, seed=seed)
     extra = {"seed": seed}
@@ -97,10 +102,14 @@ def simulate(out, plot_path, sources, min_population, model, tilt, azimuth, beam
         extra["f0_hz"] = f0.to_value("Hz")
     ds, truth = simulate_product(tx, emission, planet, times, freqs, noise=noise, extra=extra)
     path = write_product(ds, out, groups={"truth": truth})
-    click.echo(f"wrote {path}: power(time={times.n}, frequency={freqs.n}), {len(tx)} sources, "
-               f"model={model}, B/f0={planet.doppler_span:.4g}")
+    lines = [f"wrote {path}: power(time={times.n}, frequency={freqs.n}), {len(tx)} sources, "
+             f"model={model}, B/f0={planet.doppler_span:.4g}"]
+    doc = {"out": str(path), "n_time": times.n, "n_frequency": freqs.n, "n_sources": len(tx), "model": model,
+           "doppler_span": planet.doppler_span, "noise": ds.attrs.get("noise_convention")}
     if plot_path:
         from workers.plots.spectrogram import plot_spectrogram
 
         plot_spectrogram(ds, plot_path)
-        click.echo(f"wrote {plot_path}")
+        doc["plot"] = plot_path
+        lines.append(f"wrote {plot_path}")
+    emit(fmt, doc, lines)

@@ -13,6 +13,7 @@ import os
 import click
 import numpy as np
 
+from .output import emit, format_option, note
 from .params import friendly_errors, load_or_exit, progress_callback
 
 #: report table columns: (metric, header, format)
@@ -37,7 +38,8 @@ def _load(spec_path):
 
 
 @study.command()
-@click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True)
+@click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True,
+              help="Spec syntax to print (both load with `study validate`).")
 def example(fmt):
     """Print a small study spec (108 campaigns; a few minutes on a laptop)."""
     from mission.campaign.spec import dump_spec
@@ -48,22 +50,31 @@ def example(fmt):
 
 @study.command()
 @click.argument("spec", type=click.Path(dir_okay=False))
-def validate(spec):
+@format_option
+def validate(spec, fmt):
     """Check SPEC (YAML or JSON); print every error with its field path."""
     s = _load(spec)
     dims = ", ".join(f"{n} ({len(v)})" for n, v in s.dims())
-    click.echo(f"{spec}: valid study {s.name!r}: {s.n_points} campaigns over {dims} (hash {s.spec_hash()[:12]})")
+    emit(fmt, {"spec": spec, "valid": True, "name": s.name, "n_points": s.n_points,
+               "dims": {n: len(v) for n, v in s.dims()}, "spec_hash": s.spec_hash()},
+         [f"{spec}: valid study {s.name!r}: {s.n_points} campaigns over {dims} (hash {s.spec_hash()[:12]})"])
 
 
 @study.command()
 @click.argument("spec", required=False)
+@format_option
 @friendly_errors
-def plan(spec):
+def plan(spec, fmt):
     """Plan every grid point of SPEC (default: the example) and print the shared forward products."""
     from mission.study import plan_study
 
-    for line in plan_study(_load(spec)).describe():
-        click.echo(line)
+    p = plan_study(_load(spec))
+    sig = np.array([q.sigma for q in p.points])
+    emit(fmt, {"name": p.study.name, "study_hash": p.study_hash, "n_points": p.n_points,
+               "dims": {n: len(v) for n, v in p.study.dims()},
+               "forward_products": [{"key": g.key, "n_blocks": g.n_blocks, "n_phase": g.n_phase, "lmax": g.lmax,
+                                     "mirror": bool(g.mirror)} for g in p.geometries.values()],
+               "noise_sigma_min": float(sig.min()), "noise_sigma_max": float(sig.max())}, p.describe())
 
 
 @study.command()
@@ -75,8 +86,9 @@ def plan(spec):
               help="Most grid points in flight (bounds the scheduler's memory).")
 @click.option("--cache/--no-cache", default=True, show_default=True,
               help="Share noise-free forward products between points (--no-cache: every point from scratch).")
+@format_option
 @friendly_errors
-def run(spec, out, scheduler, n_workers, batch, cache):
+def run(spec, out, scheduler, n_workers, batch, cache, fmt):
     """Run SPEC (default: the example) into one zarr store; re-running resumes."""
     from mission.cluster import dask_client
     from mission.study import plan_study, run_study
@@ -84,16 +96,20 @@ def run(spec, out, scheduler, n_workers, batch, cache):
     s = _load(spec)
     p = plan_study(s)  # every point is checked before anything is submitted
     for line in p.describe():
-        click.echo(line)
+        note(fmt, line)
     with dask_client(scheduler, n_workers) as client:
-        click.echo(f"dask dashboard: {client.dashboard_link}")
+        note(fmt, f"dask dashboard: {client.dashboard_link}")
         with progress_callback(p.n_points, "campaigns") as progress:
             res = run_study(p, out, client, batch=batch, cache=cache, on_progress=progress)
-    click.echo(f"points: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s, "
-               f"{res.campaigns_per_minute:.0f} campaigns/min)")
-    click.echo(f"forward products: {res.forward_computed} computed ({res.forward_blocks} block tasks), "
-               f"{res.forward_shared} points shared one computed in this run, {res.forward_loaded} read from the store")
-    click.echo(f"wrote {out}; next: technomap study report {out}")
+    emit(fmt, {"store": out, "computed": len(res.computed), "skipped": len(res.skipped), "seconds": res.seconds,
+               "campaigns_per_minute": res.campaigns_per_minute, "forward_computed": res.forward_computed,
+               "forward_blocks": res.forward_blocks, "forward_shared": res.forward_shared,
+               "forward_loaded": res.forward_loaded},
+         [f"points: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s, "
+          f"{res.campaigns_per_minute:.0f} campaigns/min)",
+          f"forward products: {res.forward_computed} computed ({res.forward_blocks} block tasks), "
+          f"{res.forward_shared} points shared one computed in this run, {res.forward_loaded} read from the store",
+          f"wrote {out}; next: technomap study report {out}"])
 
 
 @study.command()
@@ -104,38 +120,47 @@ def run(spec, out, scheduler, n_workers, batch, cache):
               default="map_correlation", show_default=True, help="Quality metric of the plots and the EIRP table.")
 @click.option("--threshold", type=click.FloatRange(-1, 1), default=0.9, show_default=True,
               help="Quality the minimum-EIRP table asks for.")
+@format_option
 @friendly_errors
-def report(store, csv_path, plots, metric, threshold):
+def report(store, csv_path, plots, metric, threshold, fmt):
     """Print the table of STORE (replicate mean ± std), the minimum EIRP for a quality, and plots."""
     from mission.study import eirp_axis, min_eirp, open_study, summary_rows, write_csv
 
     ds = open_study(store)
     rows = summary_rows(ds)
+    lines, doc = [], {"store": store, "rows": rows, "written": []}
     dims = json.loads(ds.attrs["dims"])[:-1]
-    for line in _table(rows, dims):
-        click.echo(line)
+    lines += _table(rows, dims)
+
+    def written(path, extra=""):
+        doc["written"].append(path)
+        lines.append(f"wrote {path}{extra}")
+
     n_rep = ds.sizes["replicate"]
     done = int(ds["done"].values.sum())
-    click.echo(f"{done}/{ds['done'].size} campaigns done, {n_rep} replicate(s) per point; "
-               f"units: median sigma in {ds['median_sigma'].attrs.get('units')}")
+    lines.append(f"{done}/{ds['done'].size} campaigns done, {n_rep} replicate(s) per point; "
+                 f"units: median sigma in {ds['median_sigma'].attrs.get('units')}")
     base = os.path.splitext(os.path.abspath(store.rstrip("/")))[0]
     if eirp_axis(ds) is not None:
         table = min_eirp(ds, metric, threshold)
-        click.echo(f"minimum {eirp_axis(ds)} [W] for {metric} >= {threshold:g} (nan: not reached on the grid):")
-        for line in _eirp_lines(table):
-            click.echo(line)
+        doc["min_eirp"] = {"metric": metric, "threshold": threshold, "dims": list(table.dims),
+                           "values_w": table.values, "coords": {d: table[d].values for d in table.dims}}
+        lines.append(f"minimum {eirp_axis(ds)} [W] for {metric} >= {threshold:g} (nan: not reached on the grid):")
+        lines += _eirp_lines(table)
     if csv_path:
         n = write_csv(ds, csv_path)
-        click.echo(f"wrote {csv_path} ({n} rows)")
+        written(csv_path, f" ({n} rows)")
     if plots:
         if "nights" in ds.dims:
-            click.echo(f"wrote {_plot_vs_nights(ds, f'{base}_quality_vs_nights.png', metric)}")
+            written(_plot_vs_nights(ds, f"{base}_quality_vs_nights.png", metric))
         else:
-            click.echo("no nights axis: quality-vs-nights plot skipped")
+            lines.append("no nights axis: quality-vs-nights plot skipped")
         if eirp_axis(ds) is not None:
-            click.echo(f"wrote {_plot_min_eirp(ds, f'{base}_min_eirp.png', metric, threshold)}")
+            written(_plot_min_eirp(ds, f"{base}_min_eirp.png", metric, threshold))
         else:
-            click.echo("no EIRP axis: minimum-EIRP plot skipped")
+            lines.append("no EIRP axis: minimum-EIRP plot skipped")
+    doc.update(done=done, total=int(ds["done"].size), replicates=n_rep)
+    emit(fmt, doc, lines)
 
 
 # --- printing -------------------------------------------------------------------------------------

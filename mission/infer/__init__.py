@@ -16,7 +16,8 @@ __all__ = ["DEFAULT_LMAX", "FIELDS", "InferenceInputs", "estimates_dict", "infer
            "plot_inference", "report_lines", "result_json"]
 
 
-def infer_product(path, *, period_s: float | None = None, lmax: int | None = None, seed: int = 0):
+def infer_product(path, *, period_s: float | None = None, lmax: int | None = None, seed: int = 0,
+                  on_phase=None):
     """Infer the host planet from a store: (PlanetInference, InferenceInputs).
 
     ``period_s`` [s] fixes the rotation period (needed for data spanning < 2 rotations);
@@ -25,7 +26,10 @@ def infer_product(path, *, period_s: float | None = None, lmax: int | None = Non
     """
     from workers.inference import infer_planet
 
+    say = on_phase or (lambda name: None)
+    say("read")
     inp = load_inputs(path)
+    say("infer")
     default = DEFAULT_LMAX
     if inp.rows.axis_known and inp.lmax_hint:  # one kernel per geometry node: keep the spec's degree
         default = int(inp.lmax_hint)

@@ -71,8 +71,10 @@ def _map_grid(grid):
     return lat, lon
 
 
-def write_figures(out_dir, products: Products, config: PaperConfig, accuracy: list[dict]) -> dict:
+def write_figures(out_dir, products: Products, config: PaperConfig, accuracy: list[dict], log=None) -> dict:
     """Draw every figure into ``out_dir``; returns {file: {"caption", "seconds"}}.
+
+    ``log`` (optional) is called with one line per figure as it is written.
 
     Uses :mod:`workers.plots` for every panel; two-panel paper figures (4 and 6) are also
     composed into one image.
@@ -92,6 +94,8 @@ def write_figures(out_dir, products: Products, config: PaperConfig, accuracy: li
         t = time.perf_counter()
         fn(P(name))
         out[name] = {"caption": FIGURES[name], "seconds": time.perf_counter() - t}
+        if log is not None:
+            log(f"wrote {name} ({out[name]['seconds']:.1f} s)")
 
     tx, times, freqs, model = products.tx, products.times, products.freqs, products.model
     units = tx.power_unit

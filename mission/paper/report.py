@@ -46,7 +46,7 @@ def _jsonable(x):
     return x
 
 
-def run_paper(out_dir, config: PaperConfig | None = None, *, log=None) -> dict:
+def run_paper(out_dir, config: PaperConfig | None = None, *, log=None, on_phase=None) -> dict:
     """Regenerate every figure and write ``report.md`` and ``report.json`` into ``out_dir``.
 
     Parameters
@@ -56,7 +56,9 @@ def run_paper(out_dir, config: PaperConfig | None = None, *, log=None) -> dict:
     config : PaperConfig, optional
         Default: the paper's configuration.
     log : callable, optional
-        Called with one progress line per step (the CLI passes ``click.echo``).
+        Called with one progress line per step and per figure.
+    on_phase : callable, optional
+        Called with "simulate", "invert", "numbers", "figures" and "report" as each starts.
 
     Returns
     -------
@@ -71,18 +73,22 @@ def run_paper(out_dir, config: PaperConfig | None = None, *, log=None) -> dict:
         raise ValueError(f"out: {out_dir!r} exists and is not a directory; give a directory path")
     os.makedirs(out_dir, exist_ok=True)
     say = log or (lambda s: None)
+    phase = on_phase or (lambda name: None)
     t0 = time.perf_counter()
-    products = compute_products(config)
+    phase("simulate")
+    products = compute_products(config, on_phase=phase)
     say(f"simulated and inverted in {time.perf_counter() - t0:.1f} s "
         f"({products.times.n} x {products.freqs.n} pixels, lmax {config.lmax})")
     t = time.perf_counter()
+    phase("numbers")
     sim = simulation_facts(products, config)
     quotes = quoted_numbers(beam_width_deg=config.beam_width_deg, tilt_deg=config.tilt_deg,
                             observed_max_offset=sim["observed_max_offset"])
     acc = accuracy_rows(products, config)
     t_numbers = time.perf_counter() - t
     t = time.perf_counter()
-    figures = write_figures(out_dir, products, config, acc)
+    phase("figures")
+    figures = write_figures(out_dir, products, config, acc, log=say)
     t_fig = time.perf_counter() - t
     say(f"wrote {len(figures)} figures in {t_fig:.1f} s")
     timings = dict(products.timings)
@@ -99,6 +105,7 @@ def run_paper(out_dir, config: PaperConfig | None = None, *, log=None) -> dict:
                 "total_s": time.perf_counter() - t0},
     }
     report = _jsonable(report)
+    phase("report")
     _atomic_write(os.path.join(out_dir, "report.json"), json.dumps(report, indent=2, ensure_ascii=False) + "\n")
     _atomic_write(os.path.join(out_dir, "report.md"), render_markdown(report))
     flagged = [q.key for q in quotes if q.status == "differs"]

@@ -68,7 +68,7 @@ class Products:
     timings: dict = field(default_factory=dict)
 
 
-def compute_products(config: PaperConfig, tx=None) -> Products:
+def compute_products(config: PaperConfig, tx=None, on_phase=None) -> Products:
     """Synthesize, add noise and invert (pure: no files; paper Secs. 2–4 and beyond).
 
     Parameters
@@ -76,6 +76,8 @@ def compute_products(config: PaperConfig, tx=None) -> Products:
     config : PaperConfig
     tx : Transmitters, optional
         Catalogue (default: :func:`workers.transmitters.cities` at ``config.min_population``).
+    on_phase : callable, optional
+        Called with "invert" when the inversions start (after synthesis and noise).
 
     Returns
     -------
@@ -126,6 +128,8 @@ def compute_products(config: PaperConfig, tx=None) -> Products:
     spectrum = power_spectrum(signal, times, freqs, planet, model, mmax)
     spectrum_noisy = power_spectrum(noisy, times, freqs, planet, model, mmax)
     lap("noise_and_spectra")
+    if on_phase is not None:
+        on_phase("invert")
     lmax = config.lmax
     truth = truth_alm(tx, lmax)
     results = {

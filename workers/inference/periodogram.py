@@ -181,8 +181,8 @@ def harmonic_periodogram(rows: RestFrameRows, n_harmonics: int = 10, *, oversamp
 
     nu_min, nu_max = 2.0 / T * (1 - 1e-9), 1.0 / (2 * M * rows.step)
     span_h = rows.span / 3600.0
-    short = ("the rotation period cannot be inferred from less than two rotations: pass it with --period "
-             "(e.g. --period 23.93h)")
+    short = ("the rotation period cannot be inferred from less than two rotations: pass it with --rotation-period "
+             "(e.g. --rotation-period 23.93h)")
     if nu_max <= nu_min:
         raise PeriodNotFound(f"period: the data span {span_h:.3g} h, too short to hold two rotations of any period "
                              f"resolvable with {M} harmonics; {short}")
