@@ -27,9 +27,11 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
+from .details import router as details_router
+from .docs import install_docs
 from .jobs import Job, JobStore, State
 from .queue import STORE_NAME, JobQueue
-from .security import BodySizeLimit, Rejected, check_job_id, job_dir, require_token, under_root
+from .security import BodySizeLimit, Rejected, check_job_id, has_token, job_dir, require_token, under_root
 from .settings import Settings
 
 log = logging.getLogger("technomap.service")
@@ -169,6 +171,8 @@ def health(request: Request, store: JobStore = Depends(get_store), queue: JobQue
     try:
         info = client.scheduler_info(n_workers=-1)
         dask = {"scheduler": info.get("address"), "workers": len(info.get("workers", {})), "status": client.status}
+        if has_token(request):  # the Dask dashboard shows task names and worker addresses
+            dask["dashboard"] = client.dashboard_link
         status = "ok" if dask["workers"] else "degraded"
     except Exception as exc:  # noqa: BLE001
         dask, status = {"status": "unreachable", "error": f"{type(exc).__name__}: {exc}"}, "degraded"
@@ -291,6 +295,7 @@ async def lifespan(app: FastAPI):
         app.state.store, app.state.client, app.state.queue = store, client, queue
         await asyncio.to_thread(queue.start)
         log.info("technomap service: data %s, dask %s", root, client.scheduler.address)
+        logging.getLogger("uvicorn.error").info("dask dashboard: %s", client.dashboard_link)
         yield
         await asyncio.to_thread(queue.stop)
     finally:
@@ -337,6 +342,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     settings = settings or Settings()
     app = FastAPI(title="technomap campaign service", version=version("technomap"), lifespan=lifespan,
+                  docs_url=None, redoc_url=None,  # /docs from packaged assets (mission/service/docs.py)
                   description="Submit rotational-Doppler-cartography campaigns, follow their jobs, download "
                               "products. Send `Authorization: Bearer <token>` when the service has a token.")
     app.state.settings = settings
@@ -346,5 +352,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(public)
     app.include_router(api)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    install_docs(app)
+    app.include_router(details_router)
     app.openapi = lambda: _openapi(app)
     return app

@@ -218,8 +218,11 @@ class JobQueue:
             else:
                 self.store.progress(job.id, done, total, computed=base + done - first["resumed"])
 
+        last = {"phase": "starting"}
+
         def phase(name: str) -> None:  # the job record keeps one "products" phase for map + plots
-            self.store.set_phase(job.id, "products" if name in ("map", "plots") else name)
+            last["phase"] = "products" if name in ("map", "plots") else name
+            self.store.set_phase(job.id, last["phase"])
 
         try:
             plan = plan_campaign(parse_spec(self.store.spec(job.id), f"job {job.id}"))
@@ -229,8 +232,8 @@ class JobQueue:
         except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
             if self._stopping:
                 self.store.requeue(job.id)
-            elif cancel.is_set():
-                self.store.finish(job.id, "cancelled")
+            elif cancel.is_set():  # say where it stopped: a products-phase cancel leaves some products
+                self.store.finish(job.id, "cancelled", f"cancelled during its {last['phase']} phase")
             else:
                 log.error("job %s failed:\n%s", job.id, traceback.format_exc())
                 self.store.finish(job.id, "failed", f"{type(exc).__name__}: {exc}")

@@ -52,6 +52,15 @@ def require_token(request: Request, credentials: HTTPAuthorizationCredentials | 
         raise HTTPException(401, "wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
 
 
+def has_token(request: Request) -> bool:
+    """Whether ``request`` carries the configured bearer token (True when none is configured)."""
+    expected = request.app.state.settings.token_value
+    if expected is None:
+        return True
+    scheme, _, given = request.headers.get("authorization", "").partition(" ")
+    return scheme.lower() == "bearer" and hmac.compare_digest(given.strip().encode(), expected.encode())
+
+
 # -- ids and paths ----------------------------------------------------------------------------
 def new_job_id() -> str:
     """An opaque, unguessable job id (uuid4, 32 hex digits)."""

@@ -1,0 +1,85 @@
+"""Routes the dashboard needs beyond the job API: validate-only (YAML or JSON), example specs
+as YAML, and one job's details (its spec, store path, map summary).
+
+All behind the token (the app's ``api`` dependencies are repeated here); registered by
+``create_app`` with one ``include_router``.
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+from typing import Any, Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi.responses import PlainTextResponse
+
+from .queue import admit, job_store_path
+from .security import Rejected, check_job_id, require_token
+
+router = APIRouter(dependencies=[Depends(require_token)])
+
+
+def parse_text(raw: bytes) -> Any:
+    """A spec document in YAML or JSON (YAML 1.1 reads JSON too); one-line 422 otherwise."""
+    import yaml
+
+    try:
+        return yaml.safe_load(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise Rejected(422, ["<root>: the spec must be UTF-8 text"]) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        raise Rejected(422, [f"<root>: not valid YAML or JSON{where}: {getattr(exc, 'problem', None) or exc}"]) from None
+
+
+@router.post("/campaigns/validate", tags=["jobs"],
+             responses={422: {"description": "invalid spec: one 'field.path: message' per error"}},
+             openapi_extra={"requestBody": {"required": True, "content": {
+                 "application/yaml": {"schema": {"type": "string"}},
+                 "application/json": {"schema": {"$ref": "#/components/schemas/CampaignSpec"}}}}})
+async def validate_campaign(request: Request) -> dict[str, Any]:
+    """Check a campaign spec (YAML or JSON body) exactly as ``POST /campaigns`` would, without
+    queueing it; return the spec as JSON with defaults filled in, and the plan's size."""
+    data = parse_text(await request.body())
+    spec, plan = await asyncio.to_thread(admit, data, request.app.state.settings)
+    return {"valid": True, "name": spec.name, "spec_hash": plan.spec_hash, "blocks": plan.n_blocks,
+            "pixels": plan.pixels, "spec": spec.model_dump(mode="json")}
+
+
+@router.get("/campaigns/example.yaml", tags=["jobs"], response_class=PlainTextResponse)
+def example_campaign_yaml(observer: Literal["ground", "moon", "distant"] = "distant") -> PlainTextResponse:
+    """The example spec as YAML (``technomap campaign example --observer ...``)."""
+    from mission.campaign.spec import dump_spec, example_spec
+
+    return PlainTextResponse(dump_spec(example_spec(observer), "yaml"), media_type="application/yaml")
+
+
+def map_summary(store) -> dict[str, Any] | None:
+    """The map group's inversion summary (None until the map is written)."""
+    import zarr
+
+    try:
+        attrs = dict(zarr.open_group(str(store), path="map", mode="r").attrs)
+    except Exception:  # noqa: BLE001 - no map group yet (or being written)
+        return None
+    keys = ("method", "lmax", "n_constrained", "null_space", "regularization", "regularization_name",
+            "truth_mode_correlation", "truth_map_correlation")
+    out = {k: attrs.get(k) for k in keys}
+    if out["lmax"] is not None:
+        out["n_modes"] = (int(out["lmax"]) + 1) ** 2
+    return out
+
+
+@router.get("/jobs/{job_id}/details", tags=["jobs"], responses={404: {"description": "no such job"}})
+def job_details(job_id: str, request: Request) -> dict[str, Any]:
+    """The job's spec, where its campaign store is on the server, and its map's summary
+    (constrained modes, null space, correlations with the catalogue truth)."""
+    store = request.app.state.store
+    check_job_id(job_id)
+    if store.get(job_id) is None:
+        raise HTTPException(404, "no such job")
+    spec = store.spec(job_id)
+    path = job_store_path(request.app.state.settings.data_root, job_id)
+    return {"spec": json.loads(spec) if isinstance(spec, str) else spec, "store": str(path.resolve()),
+            "map": map_summary(path)}
