@@ -228,7 +228,8 @@ def test_cli_infers_a_simulate_product(tmp_path):
     path = tmp_path / "s.zarr"
     run("simulate", "--out", path, "--rotations", "4", "--times", "384", *SIM)
     r = run("infer", path, "--format", "json", "--lmax", "12", "--plot-prefix", tmp_path / "p")
-    doc = json.loads(r.stdout)  # progress goes to stderr
+    doc = json.loads(r.stdout)  # progress goes to stderr, phase by phase
+    assert all(f"[{k}/3] {p} done in" in r.stderr for k, p in enumerate(("read", "infer", "plots"), 1)), r.stderr
     units = {"rotation_period": "h", "radius": "km", "tilt": "deg", "sub_observer_latitude": "deg",
              "doppler_span": "1", "edge_offset": "1"}
     for name, unit in units.items():

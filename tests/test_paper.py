@@ -208,6 +208,13 @@ def test_every_figure_written(run):
     w4, h4 = _png_size(out / "fig4_tilt30.png")
     assert w4 > 1.8 * h4  # two roughly square panels side by side
     assert "report.md" in output and "flagged" in output
+    # progress as it goes (issue 17): every phase with its duration, and each figure as it is written
+    from mission.cli.paper import PAPER_PHASES
+
+    for k, phase in enumerate(PAPER_PHASES, 1):
+        assert f"[{k}/{len(PAPER_PHASES)}] {phase} done in" in output, output
+    for name in FIGURES:
+        assert f"wrote {name} (" in output
 
 
 def _md_table(md, heading):

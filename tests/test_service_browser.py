@@ -176,3 +176,12 @@ def test_job_cancelled_during_products_shows_it_was_cancelled(service, tmp_path)
     hatched, row = bar_widths(img[:400], HATCH, tol=8)
     assert 0.7 * 480 <= hatched <= 0.85 * 480, (hatched, row)  # 80% of the bar, hatched grey
     assert bar_widths(img[row - 2:row + 3], [TEAL])[0] < 5  # no teal ("running"/"done") fill
+
+
+def test_docs_render_offline(service, tmp_path):
+    """Every host but loopback unresolvable: /docs must still draw the operations."""
+    page = chromium(tmp_path / "profile", service.url + "/docs", "--dump-dom",
+                    "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1").stdout
+    assert "swagger-ui" in page
+    ops = set(re.findall(r'data-path="([^"]+)"', page))
+    assert {"/campaigns", "/campaigns/validate", "/jobs/{job_id}/details"} <= ops, sorted(ops)
