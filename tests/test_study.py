@@ -390,3 +390,9 @@ def test_cli_run_on_a_scheduler_and_report(study_run, cluster, tmp_path):
 
     assert os.path.exists(f"{base}_quality_vs_nights.png")
     assert "no EIRP axis" in r.output
+    # the same report as one JSON document (issue 17); its rows are the printed table's
+    import json
+
+    r = CliRunner().invoke(main, ["study", "report", store, "--no-plots", "--format", "json"])
+    doc = json.loads(r.stdout)
+    assert doc["done"] == doc["total"] == 8 and len(doc["rows"]) == 4 and doc["written"] == []
