@@ -215,3 +215,14 @@ def test_campaign_run_no_plots_writes_no_png_and_reports_every_phase(tmp_path, m
     assert r.exit_code == 0 and not list(tmp_path.glob("*.png"))
     r = run("campaign", "status", "c.zarr", "--format", "json")
     assert json.loads(r.stdout) == {"store": "c.zarr", "done_blocks": 2, "total_blocks": 2}
+
+
+def test_progress_on_a_terminal_redraws_one_line_while_a_phase_is_silent():
+    import time
+
+    out = io.StringIO()
+    with Progress(("infer",), stream=out, tty=True) as p:
+        p.phase("infer")
+        time.sleep(1.3)
+    text = out.getvalue()
+    assert "\r\033[K[1/1] infer ... 1.0 s" in text and text.count("\n") == 3  # start, done, finished

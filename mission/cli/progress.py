@@ -39,7 +39,8 @@ class Progress:
     every : float
         Seconds between item log lines (log mode).
     heartbeat : float
-        Seconds of silence after which log mode says the phase is still running (0: never).
+        Seconds of silence after which log mode says the phase is still running; on a
+        terminal, a phase without items shows its elapsed time each second (0: neither).
     clock : callable
         Monotonic seconds (tests pass a fake).
     """
@@ -119,12 +120,17 @@ class Progress:
 
     # -- heartbeat ------------------------------------------------------------------------------------
     def _beating(self) -> None:
-        while not self._stop.wait(min(1.0, self.heartbeat)):
-            if self.current is not None and self.clock() - self._last_out >= self.heartbeat:
-                self._write(f"{self._label(self.current)} still running ({_dur(self.clock() - self.t_phase)})")
+        while not self._stop.wait(1.0 if self.tty else min(1.0, self.heartbeat)):
+            if self.current is None:
+                continue
+            elapsed = _dur(self.clock() - self.t_phase)
+            if self.tty and self._items is None:  # a phase without items: show it is alive
+                self._write(f"{self._label(self.current)} ... {elapsed}", live=True)
+            elif not self.tty and self.clock() - self._last_out >= self.heartbeat:
+                self._write(f"{self._label(self.current)} still running ({elapsed})")
 
     def __enter__(self):
-        if self.heartbeat > 0 and not self.tty:
+        if self.heartbeat > 0:
             self._beat = threading.Thread(target=self._beating, name="progress-heartbeat", daemon=True)
             self._beat.start()
         return self
