@@ -79,7 +79,7 @@ def test_catalogs_health_docs(http):
 
 @pytest.mark.parametrize("body, expected", [
     ({"observation": {"nights": 0}}, "observation.nights: Input should be greater than or equal to 1"),
-    ({"observation": {"nightz": 2}}, "observation.nightz: Extra inputs are not permitted"),
+    ({"observation": {"nightz": 2}}, "observation.nightz: unknown field; did you mean 'nights'?"),
     ({"observer": {"kind": "ground"}}, "observer: a ground observer needs 'telescope'"),
     ({"transmitters": {"catalog": "csv", "csv_path": "/etc/passwd"}}, "transmitters.catalog: 'csv' reads a file on the server"),
     ({"transmitters": {"csv_path": "/etc/passwd"}}, "transmitters.csv_path: server-side paths are not accepted"),
