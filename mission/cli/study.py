@@ -10,7 +10,9 @@ import math
 import os
 
 import click
+import numpy as np
 
+from .output import emit, format_option, note
 from .params import friendly_errors, load_or_exit, progress_callback
 
 #: report table columns: (metric, header, format)
@@ -34,7 +36,8 @@ def _load(spec_path):
 
 
 @study.command()
-@click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True)
+@click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True,
+              help="Spec syntax to print (both load with `study validate`).")
 @click.option("--observer", type=click.Choice(["distant", "ground"]), default="distant", show_default=True,
               help="distant: SEFD only, continuous tracking (108 campaigns); ground: SKA1-Mid, FAST and GBT at their "
                    "sites with real observing windows on Ross 128 b (54 campaigns).")
@@ -48,22 +51,31 @@ def example(fmt, observer):
 
 @study.command()
 @click.argument("spec", type=click.Path(dir_okay=False))
-def validate(spec):
+@format_option
+def validate(spec, fmt):
     """Check SPEC (YAML or JSON); print every error with its field path."""
     s = _load(spec)
     dims = ", ".join(f"{n} ({len(v)})" for n, v in s.dims())
-    click.echo(f"{spec}: valid study {s.name!r}: {s.n_points} campaigns over {dims} (hash {s.spec_hash()[:12]})")
+    emit(fmt, {"spec": spec, "valid": True, "name": s.name, "n_points": s.n_points,
+               "dims": {n: len(v) for n, v in s.dims()}, "spec_hash": s.spec_hash()},
+         [f"{spec}: valid study {s.name!r}: {s.n_points} campaigns over {dims} (hash {s.spec_hash()[:12]})"])
 
 
 @study.command()
 @click.argument("spec", required=False)
+@format_option
 @friendly_errors
-def plan(spec):
+def plan(spec, fmt):
     """Plan every grid point of SPEC (default: the example) and print the shared forward products."""
     from mission.study import plan_study
 
-    for line in plan_study(_load(spec)).describe():
-        click.echo(line)
+    p = plan_study(_load(spec))
+    sig = np.array([q.sigma for q in p.points])
+    emit(fmt, {"name": p.study.name, "study_hash": p.study_hash, "n_points": p.n_points,
+               "dims": {n: len(v) for n, v in p.study.dims()},
+               "forward_products": [{"key": g.key, "n_blocks": g.n_blocks, "n_phase": g.n_phase, "lmax": g.lmax,
+                                     "mirror": bool(g.mirror)} for g in p.geometries.values()],
+               "noise_sigma_min": float(sig.min()), "noise_sigma_max": float(sig.max())}, p.describe())
 
 
 @study.command()
@@ -75,8 +87,9 @@ def plan(spec):
               help="Most grid points in flight (bounds the scheduler's memory).")
 @click.option("--cache/--no-cache", default=True, show_default=True,
               help="Share noise-free forward products between points (--no-cache: every point from scratch).")
+@format_option
 @friendly_errors
-def run(spec, out, scheduler, n_workers, batch, cache):
+def run(spec, out, scheduler, n_workers, batch, cache, fmt):
     """Run SPEC (default: the example) into one zarr store; re-running resumes."""
     from mission.cluster import dask_client
     from mission.study import plan_study, run_study
@@ -84,16 +97,20 @@ def run(spec, out, scheduler, n_workers, batch, cache):
     s = _load(spec)
     p = plan_study(s)  # every point is checked before anything is submitted
     for line in p.describe():
-        click.echo(line)
+        note(fmt, line)
     with dask_client(scheduler, n_workers) as client:
-        click.echo(f"dask dashboard: {client.dashboard_link}")
+        note(fmt, f"dask dashboard: {client.dashboard_link}")
         with progress_callback(p.n_points, "campaigns") as progress:
             res = run_study(p, out, client, batch=batch, cache=cache, on_progress=progress)
-    click.echo(f"points: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s, "
-               f"{res.campaigns_per_minute:.0f} campaigns/min)")
-    click.echo(f"forward products: {res.forward_computed} computed ({res.forward_blocks} block tasks), "
-               f"{res.forward_shared} points shared one computed in this run, {res.forward_loaded} read from the store")
-    click.echo(f"wrote {out}; next: technomap study report {out}")
+    emit(fmt, {"store": out, "computed": len(res.computed), "skipped": len(res.skipped), "seconds": res.seconds,
+               "campaigns_per_minute": res.campaigns_per_minute, "forward_computed": res.forward_computed,
+               "forward_blocks": res.forward_blocks, "forward_shared": res.forward_shared,
+               "forward_loaded": res.forward_loaded},
+         [f"points: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s, "
+          f"{res.campaigns_per_minute:.0f} campaigns/min)",
+          f"forward products: {res.forward_computed} computed ({res.forward_blocks} block tasks), "
+          f"{res.forward_shared} points shared one computed in this run, {res.forward_loaded} read from the store",
+          f"wrote {out}; next: technomap study report {out}"])
 
 
 @study.command()
@@ -104,36 +121,44 @@ def run(spec, out, scheduler, n_workers, batch, cache):
               help="Quality metric of the plots and the requirements.")
 @click.option("--threshold", type=click.FloatRange(-1, 1), default=0.9, show_default=True,
               help="Quality the requirements ask for.")
+@format_option
 @friendly_errors
-def report(store, csv_path, plots, metric, threshold):
+def report(store, csv_path, plots, metric, threshold, fmt):
     """Print the table of STORE (replicate mean ± std), the requirements for a quality, and plots."""
     from mission.study import answer, answer_lines, open_study, summary_rows, write_csv
     from mission.study.plots import plot_quality_vs_nights, plot_requirements
 
     ds = open_study(store)
     rows = summary_rows(ds)
+    lines, doc = [], {"store": store, "rows": rows, "written": []}
     dims = json.loads(ds.attrs["dims"])[:-1]
-    for line in _table(ds, rows, dims):
-        click.echo(line)
+    lines += _table(ds, rows, dims)
+
+    def written(path, extra=""):
+        doc["written"].append(str(path))
+        lines.append(f"wrote {path}{extra}")
+
     n_rep = ds.sizes["replicate"]
     done = int(ds["done"].values.sum())
-    click.echo(f"{done}/{ds['done'].size} campaigns done, {n_rep} replicate(s) per point")
+    lines.append(f"{done}/{ds['done'].size} campaigns done, {n_rep} replicate(s) per point")
     base = os.path.splitext(os.path.abspath(store.rstrip("/")))[0]
     ans = answer(ds, metric, threshold, store)
-    for line in answer_lines(ans):
-        click.echo(line)
+    doc["requirements"] = ans
+    lines += answer_lines(ans)
     if csv_path:
         n = write_csv(ds, csv_path)
-        click.echo(f"wrote {csv_path} ({n} rows)")
+        written(csv_path, f" ({n} rows)")
     if plots:
         if "nights" in ds.dims:
-            click.echo(f"wrote {plot_quality_vs_nights(ds, f'{base}_quality_vs_nights.png', metric, threshold)}")
+            written(plot_quality_vs_nights(ds, f'{base}_quality_vs_nights.png', metric, threshold))
         else:
-            click.echo("no nights axis: quality-vs-nights plot skipped")
+            lines.append("no nights axis: quality-vs-nights plot skipped")
         if "nights" in ds.dims and ans["eirp_axis"]:
-            click.echo(f"wrote {plot_requirements(ans, f'{base}_requirements.png')}")
+            written(plot_requirements(ans, f'{base}_requirements.png'))
         else:
-            click.echo("no nights and EIRP axes: requirements plot skipped")
+            lines.append("no nights and EIRP axes: requirements plot skipped")
+    doc.update(done=done, total=int(ds["done"].size), replicates=n_rep)
+    emit(fmt, doc, lines)
 
 
 @study.command()
@@ -141,7 +166,7 @@ def report(store, csv_path, plots, metric, threshold):
 @click.option("--metric", type=QUALITY, default="map_correlation", show_default=True, help="Quality metric.")
 @click.option("--threshold", type=click.FloatRange(-1, 1), default=0.9, show_default=True,
               help="Quality the requirements ask for (replicate mean >= threshold).")
-@click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
+@format_option
 @friendly_errors
 def answer(store, metric, threshold, fmt):
     """Minimum nights at each EIRP, minimum EIRP at each nights value and the quality ceiling, per telescope.
@@ -153,11 +178,7 @@ def answer(store, metric, threshold, fmt):
     from mission.study import answer as study_answer, answer_lines, open_study
 
     ans = study_answer(open_study(store), metric, threshold, store)
-    if fmt == "json":
-        click.echo(json.dumps(ans, indent=2))
-        return
-    for line in answer_lines(ans):
-        click.echo(line)
+    emit(fmt, ans, answer_lines(ans))
 
 
 # --- printing -------------------------------------------------------------------------------------

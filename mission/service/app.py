@@ -25,6 +25,8 @@ from fastapi.staticfiles import StaticFiles
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 from pydantic import BaseModel, Field
 
+from .details import router as details_router
+from .docs import install_docs
 from .jobs import Job, JobStore, State
 from .queue import STORE_NAME, JobQueue
 from .security import (
@@ -32,6 +34,7 @@ from .security import (
     Rejected,
     SecurityHeaders,
     check_job_id,
+    has_token,
     job_dir,
     plain_tree_under,
     regular_file_under,
@@ -165,6 +168,8 @@ def health(request: Request, store: JobStore = Depends(get_store), queue: JobQue
     try:
         info = client.scheduler_info(n_workers=-1)
         dask = {"scheduler": info.get("address"), "workers": len(info.get("workers", {})), "status": client.status}
+        if has_token(request):  # the Dask dashboard shows task names and worker addresses
+            dask["dashboard"] = client.dashboard_link
         status = "ok" if dask["workers"] else "degraded"
     except Exception as exc:  # noqa: BLE001
         dask, status = {"status": "unreachable", "error": f"{type(exc).__name__}: {exc}"}, "degraded"
@@ -311,6 +316,7 @@ async def lifespan(app: FastAPI):
         await asyncio.to_thread(queue.start)
         await asyncio.to_thread(app.state.studies.start)
         log.info("technomap service: data %s, dask %s", root, client.scheduler.address)
+        logging.getLogger("uvicorn.error").info("dask dashboard: %s", client.dashboard_link)
         yield
         await asyncio.to_thread(app.state.studies.stop)
         await asyncio.to_thread(queue.stop)
@@ -358,6 +364,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     settings = settings or Settings()
     app = FastAPI(title="technomap campaign service", version=version("technomap"), lifespan=lifespan,
+                  docs_url=None, redoc_url=None,  # /docs from packaged assets (mission/service/docs.py)
                   description="Submit rotational-Doppler-cartography campaigns, follow their jobs, download "
                               "products. Send `Authorization: Bearer <token>` when the service has a token.")
     app.state.settings = settings
@@ -370,5 +377,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(api)
     app.include_router(studies_router, dependencies=[Depends(require_token)])
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    install_docs(app)
+    app.include_router(details_router)
     app.openapi = lambda: _openapi(app)
     return app

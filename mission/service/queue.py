@@ -346,21 +346,27 @@ class JobQueue:
                 self.store.progress(job.id, done, total, computed=last["computed_blocks"],
                                     resumed=first["resumed"] if done == first["resumed"] else None)
 
+        where = {"phase": "starting"}  # the phase a cancel stopped (a products-phase cancel leaves some products)
+
         def phase(name: str) -> None:  # the job record keeps one "products" phase for map + plots
+            where["phase"] = "products" if name in ("map", "plots") else name
             with _logged(f"job {job.id}: recording phase {name}"):
-                self.store.set_phase(job.id, "products" if name in ("map", "plots") else name)
+                self.store.set_phase(job.id, where["phase"])
 
         try:
             plan = plan_campaign(parse_spec(self.store.spec(job.id), f"job {job.id}"))
             run_campaign(plan, store, client, on_phase=phase, on_progress=progress, cancel=cancel,
                          batch=self.settings.batch, products_lock=self._plot_lock)
-            self._record_final(job.id, "cancelled" if self._cancel_requested(job.id) else "done", progress=last)
+            if self._cancel_requested(job.id):  # acknowledged after the last stage: its products exist, but it was cancelled
+                self._record_final(job.id, "cancelled", f"cancelled during its {where['phase']} phase", progress=last)
+            else:
+                self._record_final(job.id, "done", progress=last)
         except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
             if self._stopping and not self._cancel_requested(job.id):
                 with _logged(f"job {job.id}: requeueing"):
                     self.store.requeue(job.id)
             elif cancel.is_set() or self._cancel_requested(job.id):
-                self._record_final(job.id, "cancelled", progress=last)
+                self._record_final(job.id, "cancelled", f"cancelled during its {where['phase']} phase", progress=last)
             else:
                 log.error("job %s failed:\n%s", job.id, traceback.format_exc())
                 reason = str(exc).splitlines()[0] if str(exc) else ""
