@@ -54,17 +54,19 @@ def tls_cluster(tmp_path_factory):
     c = TLSCluster(tmp_path_factory.mktemp("tls"))
     from mission.cluster import dask_client
 
-    deadline = time.time() + 90
-    while True:
-        try:
-            with dask_client(c.address, tls=c.tls) as client:
-                client.wait_for_workers(2, timeout=60)
-            break
-        except OSError:
-            assert time.time() < deadline, "TLS cluster did not come up"
-            time.sleep(0.5)
-    yield c
-    c.close()
+    try:  # a failed start must not leak the processes
+        deadline = time.time() + 90
+        while True:
+            try:
+                with dask_client(c.address, tls=c.tls) as client:
+                    client.wait_for_workers(2, timeout=60)
+                break
+            except OSError:
+                assert time.time() < deadline, "TLS cluster did not come up"
+                time.sleep(0.5)
+        yield c
+    finally:
+        c.close()
 
 
 def _refused(address, **kw) -> bool:
