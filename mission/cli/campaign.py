@@ -129,7 +129,8 @@ def run(spec, out, scheduler, n_workers, plots, fmt):
                   f"recomputed: {block_ranges(res.damaged)}")
     emit(fmt, {"store": out, "name": s.name, "spec_hash": p.spec_hash, "dask_dashboard": dashboard,
                "blocks": {"total": p.n_blocks, "computed": len(res.computed), "skipped": len(res.skipped),
-                          "seconds": res.seconds, "damaged_recomputed": sorted(res.damaged)},
+                          "seconds": res.seconds},
+               "damaged_recomputed": sorted(res.damaged),
                "phase_seconds": progress.durations, "report": result.lines},
          [f"blocks: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s)",
           *result.lines])
