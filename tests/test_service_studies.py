@@ -10,8 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from test_service_e2e import cluster as _dask_processes  # noqa: F401 - fixture "cluster": scheduler + two workers
-from test_service_support import Service, read_group
+from test_service_support import DaskProcesses, Service, read_group
 
 pytestmark = [pytest.mark.cluster, pytest.mark.timeout(600)]
 TOKEN = "t0ken-for-studies-only-0123456789"
@@ -41,8 +40,18 @@ def wait_study(http, study_id, states=("done", "failed", "cancelled"), timeout=2
 
 
 @pytest.fixture(scope="module")
-def service(cluster, tmp_path_factory):
-    s = Service(tmp_path_factory.mktemp("svc") / "data", cluster.address, token=TOKEN).start()
+def dask_procs(tmp_path_factory):
+    """``dask scheduler`` + two ``dask worker`` processes (conftest's ``cluster`` cannot SIGSTOP them)."""
+    procs = DaskProcesses(tmp_path_factory.mktemp("dask")).start()
+    try:
+        yield procs
+    finally:
+        procs.stop()
+
+
+@pytest.fixture(scope="module")
+def service(dask_procs, tmp_path_factory):
+    s = Service(tmp_path_factory.mktemp("svc") / "data", dask_procs.address, token=TOKEN).start()
     yield s
     s.stop()
 
@@ -124,21 +133,21 @@ def test_cancel_keeps_finished_points(service):
         assert http.get(f"/studies/{job['id']}/report").status_code == 200  # the finished points are reported
 
 
-def test_sigkill_mid_study_then_restart_resumes(cluster, tmp_path):
+def test_sigkill_mid_study_then_restart_resumes(dask_procs, tmp_path):
     """SIGKILL the service mid-study (workers frozen so it lands mid-run), restart it: the study
     resumes from the store's done flags, and its metrics equal an uninterrupted run's."""
     spec = study_spec(seed=9, nights=(1, 2, 4), eirp=("300 W", "1 kW", "3 kW", "10 kW"), replicates=3)
-    svc = Service(tmp_path / "data", cluster.address).start()
+    svc = Service(tmp_path / "data", dask_procs.address).start()
     try:
         with svc.http() as h:
             job = h.post("/studies", json=spec).json()
             wait_study(h, job["id"], until=lambda s: s["done_points"] >= 4, timeout=180)
-            cluster.signal_workers(signal.SIGSTOP)
+            dask_procs.signal_workers(signal.SIGSTOP)
         svc.kill()
     finally:
-        cluster.signal_workers(signal.SIGCONT)
+        dask_procs.signal_workers(signal.SIGCONT)
     deadline = time.monotonic() + 60
-    while not cluster.idle():  # tasks that were running when the service died finish on their own
+    while not dask_procs.idle():  # tasks that were running when the service died finish on their own
         assert time.monotonic() < deadline
         time.sleep(0.2)
     store = svc.data / "studies" / job["id"] / "study.zarr"
@@ -162,11 +171,11 @@ def test_sigkill_mid_study_then_restart_resumes(cluster, tmp_path):
 
 
 @pytest.mark.skipif(not __import__("shutil").which("chromium"), reason="chromium not installed (apt-get install -y chromium)")
-def test_dashboard_studies_section_shows_progress_requirements_and_plots(cluster, tmp_path):
+def test_dashboard_studies_section_shows_progress_requirements_and_plots(dask_procs, tmp_path):
     import re
     import subprocess
 
-    svc = Service(tmp_path / "data", cluster.address).start()
+    svc = Service(tmp_path / "data", dask_procs.address).start()
     try:
         with svc.http() as h:
             job = h.post("/studies", json=study_spec(seed=3)).json()
