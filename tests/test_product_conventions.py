@@ -186,3 +186,22 @@ def test_map_product_provenance_and_relative_source(products):
     write_netcdf4(m.load(), products["map"].parent / "m.nc")
     back = xr.open_dataset(products["map"].parent / "m.nc", engine="h5netcdf")
     assert back.attrs["source_product"] == "s.zarr"
+
+
+def test_netcdf_coder_round_trip_with_nan_complex_and_odd_attrs(tmp_path):
+    """decode_complex(netcdf_dataset(ds)) == ds through a real netCDF4 file (h5netcdf write, h5netcdf read)."""
+    from workers.netcdf import decode_complex, write_netcdf4
+
+    alm = np.array([[1 + 2j, np.nan + 1j * np.nan], [-3.5 + 0j, 0 - 1e-300j]])
+    ds = xr.Dataset({"alm": (("l", "m"), alm, {"units": "population sr-1", "long_name": "a_lm", "flag": True}),
+                     "x": (("l",), np.arange(2.0), {"units": "1", "long_name": "x", "meta": {"a": [1, 2]}})},
+                    coords={"l": ("l", [0, 1], {"units": "1", "long_name": "l"})},
+                    attrs={"ok": False, "none": None, "spec": '{"seed": 3}'})
+    write_netcdf4(ds, tmp_path / "r.nc", {"seed": 3})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        back = decode_complex(xr.open_dataset(tmp_path / "r.nc", engine="h5netcdf").load())
+    np.testing.assert_array_equal(back["alm"].values, alm)  # NaN positions and signed zero included
+    assert back["alm"].attrs["long_name"] == "a_lm" and back["alm"].attrs["units"] == "population sr-1"
+    assert back["alm"].attrs["flag"] == 1 and json.loads(back["x"].attrs["meta"]) == {"a": [1, 2]}
+    assert back.attrs["ok"] == 0 and "none" not in back.attrs and back.attrs["seed"] == 3

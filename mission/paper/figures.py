@@ -146,7 +146,7 @@ def write_figures(out_dir, products: Products, config: PaperConfig, accuracy: li
     a7 = acc["fig7_analytic_even"]
     timed("fig7_map_analytic.png", lambda p: plot_map(
         lat, lon, rmap(r["analytic_noisy"]), p, units=map_units,
-        title=(f"Fig. 7: analytic reconstruction, l ≤ {lmax}, SNR {config.snr:g} "
+        title=(f"Fig. 7: analytic reconstruction, ℓ ≤ {lmax}, SNR {config.snr:g} "
                f"(corr. with truth on l+m even: {a7['mode_correlation']:.3f})")))
     def compare(name, truth_mask, result, result_mask, titles, suptitle):
         timed(name, lambda p: plot_map_comparison(
@@ -155,19 +155,19 @@ def write_figures(out_dir, products: Products, config: PaperConfig, accuracy: li
 
     a8 = acc["fig8a_regularized_even"]
     compare("fig8a_map_regularized_vs_truth.png", masks["even"], r["regularized_noisy"], None,
-            (f"truth, l ≤ {lmax}, l+m even modes", f"regularized reconstruction, SNR {config.snr:g}"),
+            (f"truth, ℓ ≤ {lmax}, l+m even modes", f"regularized reconstruction, SNR {config.snr:g}"),
             f"Fig. 8a: tilt 0, regularized vs truth on l+m even: mode corr. {a8['mode_correlation']:.3f}, "
             f"map corr. {a8['map_correlation']:.3f} (analytic, Fig. 7: {a7['mode_correlation']:.3f})")
     ao, aoc = acc["fig8b_tilt_odd"], acc["fig8b_tilt_odd_constrained"]
     compare("fig8b_tilt30_odd_modes.png", masks["odd_m"], r["regularized_tilt_noisy"], masks["odd_m"],
-            (f"truth, l ≤ {lmax}, odd l+m, m ≠ 0 (invisible at tilt 0)",
+            (f"truth, ℓ ≤ {lmax}, odd l+m, m ≠ 0 (invisible at tilt 0)",
              f"regularized, tilt {config.tilt_deg:g}°, SNR {config.snr:g}: same modes"),
             f"Fig. 8b: odd l+m (m ≠ 0) modes recovered with the axis tilted {config.tilt_deg:g}°: "
             f"mode corr. {ao['mode_correlation']:.3f} over all {ao['n_modes']} such modes, "
             f"{aoc['mode_correlation']:.3f} over the {aoc['n_modes']} constrained ones")
     af = acc["fig8b_tilt_even"]
     compare("fig8b_tilt30_full_map.png", masks["all"], r["regularized_tilt_noisy"], None,
-            (f"truth, l ≤ {lmax}, all modes", f"regularized, tilt {config.tilt_deg:g}°, SNR {config.snr:g}"),
+            (f"truth, ℓ ≤ {lmax}, all modes", f"regularized, tilt {config.tilt_deg:g}°, SNR {config.snr:g}"),
             f"Fig. 8b: full map, tilt {config.tilt_deg:g}°: corr. with the full truth map "
             f"{af['full_map_correlation']:.3f} (tilt 0, Fig. 8a: {a8['full_map_correlation']:.3f})")
     return out

@@ -2,7 +2,7 @@
 
 Two layers, kept apart (style guide §4):
 
-* **Pure coders** — :func:`make_header`, :func:`check_header` (:mod:`.header`: the shared
+* **Pure coders** — :func:`export_baseline` (the export baseline, :mod:`.conversion`), :func:`make_header`, :func:`check_header` (:mod:`.header`: the shared
   field model, telescope ids and validation), :func:`encode_sigproc_header` /
   :func:`decode_sigproc_header` (:mod:`.sigproc`), :func:`to_file_order` /
   :func:`spectrogram_from_file` and the turboSETI file splitting (:mod:`.conversion`). They
@@ -30,8 +30,8 @@ References
 .. [3] Lebofsky et al. 2019, PASP 131, 124505, "The Breakthrough Listen search for
        intelligent life: public data, formats, reduction and archiving".
 """
-from .conversion import (BASELINES, ObservedModel, export_baseline, power_of_two_floor, spectrogram_from_file, split_bounds,
-                         to_file_order)
+from .conversion import (BASELINES, ObservedModel, export_baseline, power_of_two_floor, spectrogram_from_file,
+                         split_bounds, to_file_order)
 from .fbh5 import read_fbh5, write_fbh5
 from .fil import read_fil, write_fil
 from .header import (MJD_UNIX_EPOCH, REQUIRED_FIELDS, TELESCOPE_IDS, WRITTEN_FIELDS,
@@ -40,8 +40,8 @@ from .sigproc import (SIGPROC_KEYWORDS, decode_sigproc_header, encode_sigproc_he
                       pack_sigproc_angle, unpack_sigproc_angle)
 
 __all__ = [
-    "MJD_UNIX_EPOCH", "REQUIRED_FIELDS", "SIGPROC_KEYWORDS", "TELESCOPE_IDS", "WRITTEN_FIELDS",
-    "ObservedModel", "check_header", "decode_sigproc_header", "encode_sigproc_header",
+    "BASELINES", "MJD_UNIX_EPOCH", "REQUIRED_FIELDS", "SIGPROC_KEYWORDS", "TELESCOPE_IDS", "WRITTEN_FIELDS",
+    "ObservedModel", "check_header", "decode_sigproc_header", "encode_sigproc_header", "export_baseline",
     "make_header", "pack_sigproc_angle", "power_of_two_floor", "read_fbh5", "read_fil",
     "spectrogram_from_file", "split_bounds", "telescope_id", "telescope_name", "to_file_order",
     "unpack_sigproc_angle", "write_fbh5", "write_fil",
