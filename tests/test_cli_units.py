@@ -31,7 +31,7 @@ def product(tmp_path_factory):
 
 @pytest.mark.parametrize("cmd, option, value, kind", [
     ("simulate", "--f0", "1.42", "frequency"),
-    ("simulate", "--distance", "10", "length"),
+    ("simulate", "--distance", "10", "distance"),
     ("simulate", "--period", "24", "time"),
     ("simulate", "--radius", "6371", "length"),
     ("simulate", "--tilt", "20", "angle"),

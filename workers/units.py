@@ -91,8 +91,7 @@ def to_value(value, unit: str, *, what: str = "value", allow_bare: bool = False,
     target = u.Unit(unit) if unit != "ly" else u.lyr
     if q.unit == u.dimensionless_unscaled and target.physical_type != "dimensionless":
         if not allow_bare:
-            raise ValueError(f"{value!r} has no unit: {what} needs units of {target.physical_type}, "
-                             f"e.g. '{example or '1' + unit}'")
+            raise ValueError(f"{value!r} has no unit; expected {what} with units, e.g. {example or '1' + unit}")
         x = float(q.value)
     else:
         try:

@@ -39,7 +39,7 @@ class QuantityType(click.ParamType):
         try:
             v = to_value(value, self.unit.to_string(), what=what, example=self.example)
         except ValueError as exc:
-            self.fail(f"expected {what} with units, e.g. {self.example}: {exc}", param, ctx)
+            self.fail(str(exc), param, ctx)
         rng = self._range_text()
         if not math.isfinite(v) or (self.positive and v <= 0) or (self.lo is not None and v < self.lo) \
                 or (self.hi is not None and v > self.hi):
