@@ -100,14 +100,14 @@ def _astropy_site_and_star(times):
     return site, star.apply_space_motion(new_obstime=times)
 
 
-def _ground_spec(orbit="none", nights=2, **target):
+def _ground_spec(orbit="none", nights=2, time_step=1800.0, **target):
     t = {"ra": PROXIMA["ra"], "dec": PROXIMA["dec"], "pm_ra_cosdec": PROXIMA["pm_ra_cosdec"],
          "pm_dec": PROXIMA["pm_dec"], "parallax": PROXIMA["parallax"], "radial_velocity": PROXIMA["rv"]}
     t.update(target)
     return CampaignSpec.model_validate({
         "target": {**t, "orbit": orbit, "planet": {"phase_at_start": 40.0}},
         "observer": {"kind": "ground", "telescope": "SKA1-Mid"},
-        "observation": {"start": "2027-03-01T00:00:00", "nights": nights, "time_step": 1800.0, "channels": 64}})
+        "observation": {"start": "2027-03-01T00:00:00", "nights": nights, "time_step": time_step, "channels": 64}})
 
 
 def test_rotation_phase_is_at_the_emission_time():
@@ -376,3 +376,20 @@ def test_moon_link_budget_uses_each_blocks_distance():
     sigma = np.array([b.noise_sigma for b in plan.blocks])
     assert np.ptp(d) / d.mean() > 0.01
     np.testing.assert_allclose(sigma / d ** 2, sigma[0] / d[0] ** 2, rtol=2e-3)
+
+
+def test_interpolated_smooth_terms_match_per_sample_astropy():
+    """Planning speed: v_bc and light-time splined from 20-min nodes stay within 1 mm/s and 1 ms of astropy per sample."""
+    from astropy.time import Time
+
+    plan = plan_campaign(_ground_spec(nights=3, time_step=60.0))
+    mjd = np.concatenate([b.mjd for b in plan.blocks])
+    t = Time(mjd, format="mjd", scale="utc")
+    site, star = _astropy_site_and_star(t)
+    from astropy.coordinates import SkyCoord
+
+    where = SkyCoord(star.ra, star.dec, distance=star.distance)
+    v = where.radial_velocity_correction("barycentric", obstime=t, location=site).to_value("m/s")
+    tau = t.light_travel_time(where, "barycentric", location=site, ephemeris="builtin").to_value("s")
+    assert np.max(np.abs(np.concatenate([b.v_bary for b in plan.blocks]) - v)) <= 1e-3
+    assert np.max(np.abs(np.concatenate([b.light_time_s for b in plan.blocks]) - tau)) <= 1e-3

@@ -225,8 +225,47 @@ def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord):
     return merged
 
 
-def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
+#: spacing of the nodes on which v_bc and the light-time are evaluated and splined (planning speed)
+NODE_STEP_S = 1200.0
+
+
+def smooth_terms(blocks, node_s: float, evaluate):
+    """Smooth per-sample terms from astropy on coarse nodes, cubic-spline interpolated per block.
+
+    ``blocks`` are the planner's (t0, n, centres, mjd, start_mjd) tuples; ``evaluate(Time)``
+    returns a tuple of arrays. Nodes are ≤ ``node_s`` apart over each block's samples (≥ 4
+    per block), all evaluated in one astropy call.
+
+    Error bound (not-a-knot cubic spline, (5/384) h⁴ |f⁗|): v_bc's fastest term is the
+    diurnal 183 m/s at Ω⊕ (facts.md), so h = 1200 s gives ≤ 1.4e-4 m/s; the light-time's is
+    R⊕/c = 21 ms at Ω⊕, ≤ 2e-8 s. Measured against per-sample astropy (benchmarks/bench_plan.py, 30
+    nights): 0.27 mm/s and 1e-8 s (the spline ends dominate); tested to ≤ 1 mm/s and ≤ 1 ms.
+    """
+    from astropy.time import Time
+    from scipy.interpolate import CubicSpline
+
+    grids = []
+    for _, n, _, mjd, _ in blocks:
+        span = (mjd[-1] - mjd[0]) * 86400.0
+        k = max(4, int(math.ceil(span / node_s)) + 1)
+        grids.append(np.linspace(mjd[0], mjd[-1], k) if span > 0 else mjd[0] + np.arange(4) * node_s / 86400.0)
+    nodes = np.concatenate(grids)
+    vals = [np.asarray(v, float) for v in evaluate(Time(nodes, format="mjd", scale="utc"))]
+    out, i = [[] for _ in vals], 0
+    for g, (_, _, _, mjd, _) in zip(grids, blocks):
+        x = (g - g[0]) * 86400.0
+        for o, v in zip(out, vals):
+            o.append(CubicSpline(x, v[i:i + g.size])((mjd - g[0]) * 86400.0))
+        i += g.size
+    return tuple(np.concatenate(o) for o in out)
+
+
+def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -> CampaignPlan:
     """Check and plan the whole campaign (no task is submitted here).
+
+    ``node_step_s``: v_bc and the light-time are evaluated every this many seconds and
+    splined (:func:`smooth_terms`); None evaluates astropy at every sample (the baseline of
+    ``benchmarks/bench_plan.py``).
 
     Raises
     ------
@@ -294,10 +333,14 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
     if kind == "ground":
         from mission.campaign.ephemeris import barycentric_light_time, barycentric_velocity
 
-        v_bary = np.asarray(barycentric_velocity(telescope.location, coord, times_all), float)
-        both = barycentric_light_time(telescope.location, coord, Time(np.append(all_mjd, start.mjd), format="mjd",
-                                                                       scale="utc"))
-        light, light0 = both[:-1], float(both[-1])
+        site = telescope.location
+        if node_step_s is None:
+            v_bary = np.asarray(barycentric_velocity(site, coord, times_all), float)
+            light = barycentric_light_time(site, coord, times_all)
+        else:
+            v_bary, light = smooth_terms(blocks, node_step_s, lambda t: (barycentric_velocity(site, coord, t),
+                                                                         barycentric_light_time(site, coord, t)))
+        light0 = float(barycentric_light_time(site, coord, Time([start.mjd], format="mjd", scale="utc"))[0])
         t_emit = tdb_s + (light - light0)  # barycentric arrival (≡ emission, up to a constant)
     else:
         t_emit = tdb_s
