@@ -393,3 +393,26 @@ def test_interpolated_smooth_terms_match_per_sample_astropy():
     tau = t.light_travel_time(where, "barycentric", location=site, ephemeris="builtin").to_value("s")
     assert np.max(np.abs(np.concatenate([b.v_bary for b in plan.blocks]) - v)) <= 1e-3
     assert np.max(np.abs(np.concatenate([b.light_time_s for b in plan.blocks]) - tau)) <= 1e-3
+
+
+def test_plan_prints_the_second_order_source_terms_when_they_exceed_a_tenth_of_a_channel():
+    """Also: transverse Doppler + gravitational redshift, closed form −(GM/c²)(2/r − 1/2a), edge-on."""
+    from mission.campaign.planner import describe
+
+    orbit = {"period": 11.2, "k_planet": 47.0, "eccentricity": 0.35, "omega": 40.0, "t_periastron": 61465.6}
+    spec = CampaignSpec.model_validate({
+        "target": {"name": "Proxima Cen b", "orbit": orbit}, "observer": {"kind": "ground", "telescope": "SKA1-Mid"},
+        "observation": {"start": "2027-03-01T00:00:00", "nights": 2, "time_step": 600.0, "channels": 400}})
+    plan = plan_campaign(spec)
+    bjd = np.concatenate([b.bjd_tdb for b in plan.blocks])
+    P, e, c = 11.2 * 86400, 0.35, 299792458.0
+    a = 47e3 * P * math.sqrt(1 - e * e) / (2 * math.pi)
+    gm = (2 * math.pi / P) ** 2 * a ** 3
+    mean = 2 * np.pi * (bjd - 61465.6) / 11.2
+    ecc = mean.copy()
+    for _ in range(50):
+        ecc -= (ecc - e * np.sin(ecc) - mean) / (1 - e * np.cos(ecc))
+    delta = -(gm / c ** 2) * (2 / (a * (1 - e * np.cos(ecc))) - 0.5 / a)
+    assert np.ptp(delta) > 1e-8
+    assert plan.second_order_range == pytest.approx(np.ptp(delta), rel=1e-6)
+    assert any("gravitational redshift" in line and "not corrected" in line for line in describe(plan))

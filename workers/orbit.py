@@ -31,6 +31,8 @@ References
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -207,6 +209,35 @@ def kepler_radial_velocity(t_s, period_s, k_ms, e, omega_rad, t_peri_s, gamma_ms
     M = _TWO_PI * (t - float(t_peri_s)) / period_s
     nu = true_anomaly(solve_kepler(M, e), e)
     return gamma_ms + k_ms * (np.cos(nu + omega_rad) + e * np.cos(omega_rad))
+
+
+def second_order_shift(t_s, period_s, k_ms, e, t_peri_s, sin_i: float = 1.0) -> np.ndarray:
+    """Fractional frequency shift of a transmitter from its orbital speed and its star's potential.
+
+    δ = −(v²/2 + GM/r)/c² = −(GM/c²)(2/r − 1/(2a)): the transverse (second-order) Doppler
+    shift of the planet plus the gravitational redshift in the star's field, for a planet
+    much lighter than its star. The relative orbit is rebuilt from the planet's
+    line-of-sight semi-amplitude: a = K P √(1−e²)/(2π sin i), GM = (2π/P)² a³, r = a(1 − e cos E).
+
+    Parameters
+    ----------
+    t_s, period_s, k_ms, e, t_peri_s
+        As :func:`kepler_radial_velocity` (times in s, K in m/s).
+    sin_i : float
+        Orbit inclination's sine (1: edge-on, the smallest orbit K allows).
+
+    Returns
+    -------
+    ndarray
+        δ (dimensionless, negative = redshift), shape of ``t_s``. For K = 47 km/s,
+        P = 11.2 d, e = 0.35 it varies by ~1.9e-8 over two days near periastron.
+    """
+    e = float(e)
+    a = k_ms * period_s * math.sqrt(1.0 - e * e) / (_TWO_PI * sin_i)
+    gm = (_TWO_PI / period_s) ** 2 * a ** 3
+    E = solve_kepler(_TWO_PI * (np.asarray(t_s, float) - t_peri_s) / period_s, e)
+    r = a * (1.0 - e * np.cos(E))
+    return -(gm / C_M_S ** 2) * (2.0 / r - 0.5 / a)
 
 
 def k_planet_from_star(k_star_ms, m_star_kg, m_planet_kg) -> np.ndarray:

@@ -99,6 +99,7 @@ class CampaignPlan:
     eirp_per_unit_w: float | None = None
     fold_period_s: float = 0.0
     max_bin_drift_channels: float = 0.0  # largest change of β within one time bin, in rest channels
+    second_order_range: float = 0.0  # range of the source's second-order shift (explicit orbits), fractional
     warnings: list = field(default_factory=list)
 
     @property
@@ -392,6 +393,18 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -
             blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
         plan.blocks.append(blk)
     _bin_drift(plan, step)
+    o = spec.target.orbit
+    if kind != "moon" and not isinstance(o, str):
+        from workers.orbit import second_order_shift
+
+        shift = second_order_shift((bjd - o.t_periastron) * 86400.0, o.period * 86400.0, o.k_planet * 1e3,
+                                   o.eccentricity, 0.0)
+        plan.second_order_range = float(np.ptp(shift))
+        if plan.second_order_range > 0.1 * rest.step:
+            plan.warnings.append(
+                f"target.orbit: the planet's transverse Doppler shift plus its star's gravitational redshift "
+                f"(edge-on) vary by {plan.second_order_range:.2g} ({plan.second_order_range / rest.step:.2f} channels) "
+                "through the campaign; they are not corrected")
     plan.n_time = n_max
     plan.n_chan = max(int(math.ceil((h - l) / rest.step - 1e-9)) for l, h in zip(lo_edges, hi_edges))
     if plan.pixels > MAX_PIXELS:
