@@ -6,7 +6,8 @@ distant observer) and every time sample it records
 * ``time_s``   seconds since the phase origin (the campaign start), bin centres (UTC);
 * ``t_emit``   the same instants as emission times: seconds of TDB at the source since the
                emission of the campaign start's signal, t_b − t_b(start) with
-               t_b = TDB + barycentric light-time (ground) or TDB (distant);
+               t_b = TDB + barycentric light-time (ground); ``time_s`` itself for a distant
+               observer (at rest: constant light-time, its own clock);
 * ``bjd_tdb``  the barycentric arrival time as an MJD in TDB (BJD_TDB − 2400000.5), the time
                scale of ``orbit.t_periastron`` and of published ephemerides;
 * ``light_time_s``  the light-time subtracted: barycentric (ground, astropy
@@ -34,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from workers.emission import at_distance, make_model
+from workers.emission import NEGLIGIBLE_DISTANCE_RATIO, at_distance, make_model
 from workers.geometry import Planet
 from workers.grids import FrequencyGrid
 from workers.orbit import C_M_S, kepler_radial_velocity, k_planet_from_star
@@ -343,8 +344,8 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -
                                                                          barycentric_light_time(site, coord, t)))
         light0 = float(barycentric_light_time(site, coord, Time([start.mjd], format="mjd", scale="utc"))[0])
         t_emit = tdb_s + (light - light0)  # barycentric arrival (≡ emission, up to a constant)
-    else:
-        t_emit = tdb_s
+    else:  # a distant observer at rest: its clock reads the spec's times, the light-time is constant
+        t_emit = np.concatenate([b[2] for b in blocks])
     bjd = times_all.tdb.mjd + light / 86400.0
     if kind == "moon":
         from mission.campaign.ephemeris import moon_view_interpolated, paper_moon_approximation
@@ -364,7 +365,9 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -
         except ValueError as exc:
             raise PlanError(str(exc)) from None
     else:
-        distance = np.full(all_mjd.size, dist if dist is not None else np.inf)
+        # another star's planet: ρ = R/D < 1e-9, i.e. infinitely far (the payload then does not depend on D)
+        far = dist is None or planet.radius / dist < NEGLIGIBLE_DISTANCE_RATIO
+        distance = np.full(all_mjd.size, np.inf if far else dist)
         psi = planet.omega * t_emit + math.radians(p.phase_at_start)
         tilt = np.full(all_mjd.size, planet.tilt)
         azim = np.full(all_mjd.size, planet.azimuth)
