@@ -100,14 +100,14 @@ def _astropy_site_and_star(times):
     return site, star.apply_space_motion(new_obstime=times)
 
 
-def _ground_spec(orbit="none", nights=2, **target):
+def _ground_spec(orbit="none", nights=2, time_step=1800.0, **target):
     t = {"ra": PROXIMA["ra"], "dec": PROXIMA["dec"], "pm_ra_cosdec": PROXIMA["pm_ra_cosdec"],
          "pm_dec": PROXIMA["pm_dec"], "parallax": PROXIMA["parallax"], "radial_velocity": PROXIMA["rv"]}
     t.update(target)
     return CampaignSpec.model_validate({
         "target": {**t, "orbit": orbit, "planet": {"phase_at_start": 40.0}},
         "observer": {"kind": "ground", "telescope": "SKA1-Mid"},
-        "observation": {"start": "2027-03-01T00:00:00", "nights": nights, "time_step": 1800.0, "channels": 64}})
+        "observation": {"start": "2027-03-01T00:00:00", "nights": nights, "time_step": time_step, "channels": 64}})
 
 
 def test_rotation_phase_is_at_the_emission_time():
@@ -376,3 +376,43 @@ def test_moon_link_budget_uses_each_blocks_distance():
     sigma = np.array([b.noise_sigma for b in plan.blocks])
     assert np.ptp(d) / d.mean() > 0.01
     np.testing.assert_allclose(sigma / d ** 2, sigma[0] / d[0] ** 2, rtol=2e-3)
+
+
+def test_interpolated_smooth_terms_match_per_sample_astropy():
+    """Planning speed: v_bc and light-time splined from 20-min nodes stay within 1 mm/s and 1 ms of astropy per sample."""
+    from astropy.time import Time
+
+    plan = plan_campaign(_ground_spec(nights=3, time_step=60.0))
+    mjd = np.concatenate([b.mjd for b in plan.blocks])
+    t = Time(mjd, format="mjd", scale="utc")
+    site, star = _astropy_site_and_star(t)
+    from astropy.coordinates import SkyCoord
+
+    where = SkyCoord(star.ra, star.dec, distance=star.distance)
+    v = where.radial_velocity_correction("barycentric", obstime=t, location=site).to_value("m/s")
+    tau = t.light_travel_time(where, "barycentric", location=site, ephemeris="builtin").to_value("s")
+    assert np.max(np.abs(np.concatenate([b.v_bary for b in plan.blocks]) - v)) <= 1e-3
+    assert np.max(np.abs(np.concatenate([b.light_time_s for b in plan.blocks]) - tau)) <= 1e-3
+
+
+def test_plan_prints_the_second_order_source_terms_when_they_exceed_a_tenth_of_a_channel():
+    """Also: transverse Doppler + gravitational redshift, closed form −(GM/c²)(2/r − 1/2a), edge-on."""
+    from mission.campaign.planner import describe
+
+    orbit = {"period": 11.2, "k_planet": 47.0, "eccentricity": 0.35, "omega": 40.0, "t_periastron": 61465.6}
+    spec = CampaignSpec.model_validate({
+        "target": {"name": "Proxima Cen b", "orbit": orbit}, "observer": {"kind": "ground", "telescope": "SKA1-Mid"},
+        "observation": {"start": "2027-03-01T00:00:00", "nights": 2, "time_step": 600.0, "channels": 400}})
+    plan = plan_campaign(spec)
+    bjd = np.concatenate([b.bjd_tdb for b in plan.blocks])
+    P, e, c = 11.2 * 86400, 0.35, 299792458.0
+    a = 47e3 * P * math.sqrt(1 - e * e) / (2 * math.pi)
+    gm = (2 * math.pi / P) ** 2 * a ** 3
+    mean = 2 * np.pi * (bjd - 61465.6) / 11.2
+    ecc = mean.copy()
+    for _ in range(50):
+        ecc -= (ecc - e * np.sin(ecc) - mean) / (1 - e * np.cos(ecc))
+    delta = -(gm / c ** 2) * (2 / (a * (1 - e * np.cos(ecc))) - 0.5 / a)
+    assert np.ptp(delta) > 1e-8
+    assert plan.second_order_range == pytest.approx(np.ptp(delta), rel=1e-6)
+    assert any("gravitational redshift" in line and "not corrected" in line for line in describe(plan))

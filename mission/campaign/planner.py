@@ -6,7 +6,8 @@ distant observer) and every time sample it records
 * ``time_s``   seconds since the phase origin (the campaign start), bin centres (UTC);
 * ``t_emit``   the same instants as emission times: seconds of TDB at the source since the
                emission of the campaign start's signal, t_b − t_b(start) with
-               t_b = TDB + barycentric light-time (ground) or TDB (distant);
+               t_b = TDB + barycentric light-time (ground); ``time_s`` itself for a distant
+               observer (at rest: constant light-time, its own clock);
 * ``bjd_tdb``  the barycentric arrival time as an MJD in TDB (BJD_TDB − 2400000.5), the time
                scale of ``orbit.t_periastron`` and of published ephemerides;
 * ``light_time_s``  the light-time subtracted: barycentric (ground, astropy
@@ -34,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from workers.emission import at_distance, make_model
+from workers.emission import NEGLIGIBLE_DISTANCE_RATIO, at_distance, make_model
 from workers.geometry import Planet
 from workers.grids import FrequencyGrid
 from workers.orbit import C_M_S, kepler_radial_velocity, k_planet_from_star
@@ -99,6 +100,7 @@ class CampaignPlan:
     eirp_per_unit_w: float | None = None
     fold_period_s: float = 0.0
     max_bin_drift_channels: float = 0.0  # largest change of β within one time bin, in rest channels
+    second_order_range: float = 0.0  # range of the source's second-order shift (explicit orbits), fractional
     warnings: list = field(default_factory=list)
 
     @property
@@ -225,8 +227,47 @@ def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord):
     return merged
 
 
-def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
+#: spacing of the nodes on which v_bc and the light-time are evaluated and splined (planning speed)
+NODE_STEP_S = 1200.0
+
+
+def smooth_terms(blocks, node_s: float, evaluate):
+    """Smooth per-sample terms from astropy on coarse nodes, cubic-spline interpolated per block.
+
+    ``blocks`` are the planner's (t0, n, centres, mjd, start_mjd) tuples; ``evaluate(Time)``
+    returns a tuple of arrays. Nodes are ≤ ``node_s`` apart over each block's samples (≥ 4
+    per block), all evaluated in one astropy call.
+
+    Error bound (not-a-knot cubic spline, (5/384) h⁴ |f⁗|): v_bc's fastest term is the
+    diurnal 183 m/s at Ω⊕ (facts.md), so h = 1200 s gives ≤ 1.4e-4 m/s; the light-time's is
+    R⊕/c = 21 ms at Ω⊕, ≤ 2e-8 s. Measured against per-sample astropy (benchmarks/bench_plan.py, 30
+    nights): 0.27 mm/s and 1e-8 s (the spline ends dominate); tested to ≤ 1 mm/s and ≤ 1 ms.
+    """
+    from astropy.time import Time
+    from scipy.interpolate import CubicSpline
+
+    grids = []
+    for _, n, _, mjd, _ in blocks:
+        span = (mjd[-1] - mjd[0]) * 86400.0
+        k = max(4, int(math.ceil(span / node_s)) + 1)
+        grids.append(np.linspace(mjd[0], mjd[-1], k) if span > 0 else mjd[0] + np.arange(4) * node_s / 86400.0)
+    nodes = np.concatenate(grids)
+    vals = [np.asarray(v, float) for v in evaluate(Time(nodes, format="mjd", scale="utc"))]
+    out, i = [[] for _ in vals], 0
+    for g, (_, _, _, mjd, _) in zip(grids, blocks):
+        x = (g - g[0]) * 86400.0
+        for o, v in zip(out, vals):
+            o.append(CubicSpline(x, v[i:i + g.size])((mjd - g[0]) * 86400.0))
+        i += g.size
+    return tuple(np.concatenate(o) for o in out)
+
+
+def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -> CampaignPlan:
     """Check and plan the whole campaign (no task is submitted here).
+
+    ``node_step_s``: v_bc and the light-time are evaluated every this many seconds and
+    splined (:func:`smooth_terms`); None evaluates astropy at every sample (the baseline of
+    ``benchmarks/bench_plan.py``).
 
     Raises
     ------
@@ -294,13 +335,17 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
     if kind == "ground":
         from mission.campaign.ephemeris import barycentric_light_time, barycentric_velocity
 
-        v_bary = np.asarray(barycentric_velocity(telescope.location, coord, times_all), float)
-        both = barycentric_light_time(telescope.location, coord, Time(np.append(all_mjd, start.mjd), format="mjd",
-                                                                       scale="utc"))
-        light, light0 = both[:-1], float(both[-1])
+        site = telescope.location
+        if node_step_s is None:
+            v_bary = np.asarray(barycentric_velocity(site, coord, times_all), float)
+            light = barycentric_light_time(site, coord, times_all)
+        else:
+            v_bary, light = smooth_terms(blocks, node_step_s, lambda t: (barycentric_velocity(site, coord, t),
+                                                                         barycentric_light_time(site, coord, t)))
+        light0 = float(barycentric_light_time(site, coord, Time([start.mjd], format="mjd", scale="utc"))[0])
         t_emit = tdb_s + (light - light0)  # barycentric arrival (≡ emission, up to a constant)
-    else:
-        t_emit = tdb_s
+    else:  # a distant observer at rest: its clock reads the spec's times, the light-time is constant
+        t_emit = np.concatenate([b[2] for b in blocks])
     bjd = times_all.tdb.mjd + light / 86400.0
     if kind == "moon":
         from mission.campaign.ephemeris import moon_view_interpolated, paper_moon_approximation
@@ -320,7 +365,9 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
         except ValueError as exc:
             raise PlanError(str(exc)) from None
     else:
-        distance = np.full(all_mjd.size, dist if dist is not None else np.inf)
+        # another star's planet: ρ = R/D < 1e-9, i.e. infinitely far (the payload then does not depend on D)
+        far = dist is None or planet.radius / dist < NEGLIGIBLE_DISTANCE_RATIO
+        distance = np.full(all_mjd.size, np.inf if far else dist)
         psi = planet.omega * t_emit + math.radians(p.phase_at_start)
         tilt = np.full(all_mjd.size, planet.tilt)
         azim = np.full(all_mjd.size, planet.azimuth)
@@ -349,6 +396,18 @@ def plan_campaign(spec: CampaignSpec) -> CampaignPlan:
             blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
         plan.blocks.append(blk)
     _bin_drift(plan, step)
+    o = spec.target.orbit
+    if kind != "moon" and not isinstance(o, str):
+        from workers.orbit import second_order_shift
+
+        shift = second_order_shift((bjd - o.t_periastron) * 86400.0, o.period * 86400.0, o.k_planet * 1e3,
+                                   o.eccentricity, 0.0)
+        plan.second_order_range = float(np.ptp(shift))
+        if plan.second_order_range > 0.1 * rest.step:
+            plan.warnings.append(
+                f"target.orbit: the planet's transverse Doppler shift plus its star's gravitational redshift "
+                f"(edge-on) vary by {plan.second_order_range:.2g} ({plan.second_order_range / rest.step:.2f} channels) "
+                "through the campaign; they are not corrected")
     plan.n_time = n_max
     plan.n_chan = max(int(math.ceil((h - l) / rest.step - 1e-9)) for l, h in zip(lo_edges, hi_edges))
     if plan.pixels > MAX_PIXELS:
