@@ -214,7 +214,7 @@ def test_campaign_run_no_plots_writes_no_png_and_reports_every_phase(tmp_path, m
     r = run("campaign", "invert", "c.zarr", "--no-plots")
     assert r.exit_code == 0 and not list(tmp_path.glob("*.png"))
     r = run("campaign", "status", "c.zarr", "--format", "json")
-    assert json.loads(r.stdout) == {"store": "c.zarr", "done_blocks": 2, "total_blocks": 2}
+    assert json.loads(r.stdout) == {"store": "c.zarr", "done_blocks": 2, "total_blocks": 2, "damaged_blocks": {}}
 
 
 def test_progress_on_a_terminal_redraws_one_line_while_a_phase_is_silent():

@@ -149,8 +149,7 @@ class ForwardProduct:
 
 def forward_info(plan, geom: Geometry) -> dict:
     """Small parameters of the reduce task of one forward product."""
-    b0 = plan.blocks[0]
-    phase0 = float(b0.psi[0] - plan.planet.omega * b0.time_s[0]) if plan.spec.observer.kind != "moon" else 0.0
+    phase0 = 0.0  # the fold phase already holds phase_at_start (as in mission.campaign.stacking.stack_inputs)
     spec = plan.spec
     nb, nt = plan.n_blocks, plan.n_time
     pad = lambda name: np.stack([np.pad(np.asarray(getattr(b, name), float), (0, nt - b.n_time),  # noqa: E731
