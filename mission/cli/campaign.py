@@ -125,8 +125,8 @@ def run(spec, out, scheduler, n_workers, plots, fmt):
             dashboard = client.dashboard_link
     res = result.blocks
     if res.damaged:
-        note(fmt, f"blocks: {len(res.damaged)} damaged done block(s) failed verification and were "
-                  f"recomputed: {block_ranges(res.damaged)}")
+        click.echo(f"blocks: {len(res.damaged)} damaged done block(s) failed verification and were "
+                   f"recomputed: {block_ranges(res.damaged)}", err=True)
     emit(fmt, {"store": out, "name": s.name, "spec_hash": p.spec_hash, "dask_dashboard": dashboard,
                "blocks": {"total": p.n_blocks, "computed": len(res.computed), "skipped": len(res.skipped),
                           "seconds": res.seconds},
