@@ -75,3 +75,36 @@ def test_tilted_product_reports_the_zonal_null_space(tmp_path):
     assert int(c.sel(l=2, m=1).values) == 1  # odd l+m with m != 0: visible at a tilt
     assert int(c.sel(l=1, m=0).values) == 0 and int(c.sel(l=3, m=0).values) == 0  # zonal odd: never
     assert ds.attrs["regularization"] > 0 and "evidence" in ds.attrs["regularization_name"]
+
+
+@pytest.mark.slow
+def test_tilt_30_snr_200_cities_stays_right(tmp_path):
+    """Issue 14's reproduction: `simulate --tilt 30 --snr 200 --seed 11` then `invert --lmax 20`
+    gave a_00 = -4.3e10 against a truth of 8.25e8. Truth: a_00 = Σ p / √(4π) of the stored
+    transmitters (Y_00 = 1/√(4π)), and scipy's sph_harm_y for the other modes."""
+    import numpy as np
+    from scipy.special import sph_harm_y
+
+    path = tmp_path / "c.zarr"
+    run("simulate", "--out", str(path), "--tilt", "30", "--snr", "200", "--seed", "11")
+    r = run("invert", str(path), "--lmax", "20", "--out", str(tmp_path / "m.zarr"), "--grid", "19x36")
+    assert "full-map correlation" in r.output and "mirror" not in r.output
+    ds = xr.open_zarr(tmp_path / "m.zarr", consolidated=False)
+    truth = xr.open_zarr(path, group="truth", consolidated=False).load()
+    lat, lon, p = np.radians(truth.lat.values), np.radians(truth.lon.values), truth.power.values
+    alm = alm_from_dataset(ds)
+    a00 = p.sum() / np.sqrt(4 * np.pi)
+    assert abs(alm[0] - a00) < 0.05 * a00
+    t21 = np.sum(p * np.conj(sph_harm_y(2, 1, np.pi / 2 - lat, lon)))
+    sig21 = float(ds["alm_sigma"].sel(l=2, m=1).values)
+    assert abs(alm[lm_index(2, 1)] - t21) < 3 * sig21 and sig21 < 0.1 * abs(t21)  # honest σ, and small
+    assert ds.attrs["truth_mode_correlation"] > 0.85
+    assert 0 < ds.attrs["effective_rank"] <= ds.attrs["n_constrained"] + 2 * 21 * 21
+
+
+def test_tilt_0_prints_full_map_correlation_and_the_mirror(ylm_product, tmp_path):
+    _, path = ylm_product
+    r = run("invert", str(path), "--lmax", "6", "--out", str(tmp_path / "m.zarr"), "--grid", "19x36")
+    assert "full-map correlation" in r.output and "mirror" in r.output
+    ds = xr.open_zarr(tmp_path / "m.zarr", consolidated=False)
+    assert -1 <= ds.attrs["truth_full_map_correlation"] <= 1

@@ -130,13 +130,11 @@ def invert_to_store(plan, store, client=None) -> list[str]:
     try:
         from workers.blocks import cached_catalog
         from workers.harmonics import alm_from_sources
-        from workers.inversion import score
+        from mission.maps.report import score_lines
 
         tx = cached_catalog(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population)
-        s = score(result, alm_from_sources(tx.lat, tx.lon, tx.power, lmax))
-        mds.attrs.update(truth_mode_correlation=s.mode_correlation, truth_map_correlation=s.map_correlation)
-        lines.append(f"map: correlation with the catalogue truth {s.mode_correlation:.3f} (modes), "
-                     f"{s.map_correlation:.3f} (map)")
+        lines.extend(score_lines(result, alm_from_sources(tx.lat, tx.lon, tx.power, lmax), mds.attrs,
+                                 prefix="map: correlation with the catalogue truth"))
     except ValueError:
         pass
     mds.to_zarr(store, group="map", mode="w", zarr_format=3, consolidated=False)

@@ -10,20 +10,39 @@ import numpy as np
 import xarray as xr
 
 
+MIRROR_NOTE = ("note: the axis is perpendicular to the line of sight, so the two limb points with the same "
+               "Doppler shift are north-south mirror images: the odd l+m modes are invisible and the map shows "
+               "every feature twice, once mirrored across the equator (e.g. China onto Australia). The mode "
+               "correlation covers only the visible (even) modes; the full-map correlation counts the mirror.")
+
+
+def score_lines(result, truth, attrs, prefix="truth") -> list[str]:
+    """Correlations with the truth a_lm: on the constrained modes (mode and map) and of the
+    full map against the full truth map (every mode ≤ lmax, null space included), plus a
+    plain-words note when the north–south mirror (odd l+m null space) is in play."""
+    from workers.inversion import map_correlation, score
+
+    s = score(result, truth)
+    full = map_correlation(np.where(np.isfinite(result.alm), result.alm, 0), truth, None, lmax=result.lmax)
+    attrs.update(truth_mode_correlation=s.mode_correlation, truth_map_correlation=s.map_correlation,
+                 truth_full_map_correlation=full, truth_rms_rel_error=s.rms_rel_error, truth_n_modes=s.n_modes)
+    lines = [f"{prefix}: mode correlation {s.mode_correlation:.4f}, map correlation {s.map_correlation:.4f} "
+             f"over {s.n_modes} constrained modes; full-map correlation {full:.4f} (every mode <= lmax)"]
+    info = result.info or {}
+    if result.method == "analytic" or abs(float(info.get("tilt", 1.0))) < 1e-9:
+        lines.append(MIRROR_NOTE)
+    return lines
+
+
 def truth_metrics(result, store, lines, attrs):
     try:
         truth = xr.open_zarr(store, group="truth", consolidated=False).load()
     except Exception:  # noqa: BLE001 - no truth group: nothing to compare with
         return
     from workers.harmonics import alm_from_sources
-    from workers.inversion import score
 
     t = alm_from_sources(np.radians(truth.lat.values), np.radians(truth.lon.values), truth.power.values, result.lmax)
-    s = score(result, t)
-    attrs.update(truth_mode_correlation=s.mode_correlation, truth_map_correlation=s.map_correlation,
-                 truth_rms_rel_error=s.rms_rel_error, truth_n_modes=s.n_modes)
-    lines.append(f"truth: mode correlation {s.mode_correlation:.4f}, map correlation {s.map_correlation:.4f} "
-                 f"over {s.n_modes} constrained modes")
+    lines.extend(score_lines(result, t, attrs))
 
 
 def draw_map_products(ds, plot, spectrum_plot, lines, title):

@@ -25,9 +25,31 @@ evidence. With H' = F^{1/2} H F^{1/2} = U diag(e) Uᵀ and λ = 1/(β τ²), the
 for unknown noise β = N/Q(λ). H is block diagonal in |m| for whole, uniform rotations
 and is then diagonalised block by block.
 
+Structure above lmax, the noise scale, and what the posterior means
+-------------------------------------------------------------------
+A real map has power at every l; the data see it. Fitted at l ≤ lmax alone, that power is
+forced into the reported modes, a bias that grows relative to σ with the SNR (issue 14). So
+the map is fitted at ``fit_lmax`` ≈ 2.4·lmax (:func:`default_fit_lmax`) with the same prior
+spectrum, and the reported l ≤ lmax are the *marginal* posterior (:meth:`Posterior.truncate`):
+the higher modes are integrated out, their leakage sits in the reported σ. What remains
+above fit_lmax is absorbed by the noise scale, which is fitted whenever that gains more
+than ½ ln N of evidence over the recorded σ (:meth:`NormalEquations.solve`, ``"auto"``).
+
+The posterior is Gaussian: mean = E[a | d] under the prior N(0, τ² F), σ = its marginal
+standard deviation. It is a *shrinkage* estimate: each eigen-direction of the data is
+scaled by e/(e + λ) (module notes above), so poorly measured modes are pulled toward 0 —
+on the city map at SNR 5 issue 14 measured amplitudes of 0.64× (tilt 0) and 0.43× (tilt
+30°) the truth with the band-limited model — and come back to ≈ 1× once e ≫ λ. Then |mean − truth| includes this bias, which σ covers
+only as well as the prior's spectrum describes the map. Trust it where ``constrained``
+(data dominate the prior) and the SNR is high; on the city map at SNR 50 the constrained
+real components fall within 1σ / 2σ for 73% / 97% (tilt 0) and 74% / 92% (tilt 30°).
+
 Null space
 ----------
-A mode is *constrained* when its posterior variance is below half its prior variance.
+A mode is *constrained* when its posterior variance is below half its prior variance
+(:data:`CONSTRAINED_RATIO`: the data carry at least as much information on it as the prior).
+The geometry itself (singular spectrum, effective rank, condition number, phase coverage)
+is summarised by :mod:`.conditioning`.
 Directions with e_i = 0 keep posterior = prior exactly (mean 0, σ = prior σ): never a
 confident zero. In the limb (delta-beam) limit the null space is: at θ = 0 every odd l + m
 (the two equal-Doppler limb points are mirror images in the equator); at any tilt the
