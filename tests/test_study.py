@@ -238,7 +238,8 @@ def test_study_point_equals_its_standalone_campaign(tmp_path):
     power, times, freqs, planet, sigma, phase0 = stack_inputs(cplan, out)
     good = np.all(np.isfinite(power), axis=1)
     ref = invert(np.where(good[:, None], power, np.nan), times, freqs, planet, cplan.model, spec.inversion.lmax,
-                 noise_sigma=np.where(good, sigma, 1.0)[:, None] * np.ones_like(power), mask=good, phase0=phase0)
+                 noise_sigma=np.where(good, sigma, 1.0)[:, None] * np.ones_like(power), mask=good, phase0=phase0,
+                 fit_lmax=spec.inversion.lmax, noise_scale="known")  # the study point's band-limited model
     got, signal, count = solve_point(fp, splan.points[0].sigma, spec.seed, known_noise=True)
     np.testing.assert_array_equal(count, 2)
     # the campaign store keeps float32 spectra; the study stays in float64

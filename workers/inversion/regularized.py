@@ -86,6 +86,9 @@ CONSTRAINED_RATIO = 0.5
 #: 4 seeds): 2.0 leaves 66% / 86% of the components within 1σ / 2σ; 2.4 gives 74% / 92%
 #: (tilt 0: 73% / 97%), and the truth correlation then no longer falls from SNR 50 to 200
 FIT_LMAX_FACTOR = 2.4
+#: (known limit: at lmax 10 the factor gives 24, and the tilt-30° correlation still falls from
+#: 0.982 at SNR 50 to 0.966 noise-free; a floor of 40 gave 0.987 → 0.981 but over-fitted a
+#: band-limited test map on a coarse grid to 4.5σ, so it is not the default)
 #: largest internal degree :func:`default_fit_lmax` picks (cost grows as fit_lmax⁴ in memory
 #: of the covariance and ~fit_lmax³ in the kernel build)
 FIT_LMAX_CAP = 48
