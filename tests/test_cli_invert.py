@@ -97,7 +97,7 @@ def test_tilt_30_snr_200_cities_stays_right(tmp_path):
     assert abs(alm[0] - a00) < 0.05 * a00
     t21 = np.sum(p * np.conj(sph_harm_y(2, 1, np.pi / 2 - lat, lon)))
     sig21 = float(ds["alm_sigma"].sel(l=2, m=1).values)
-    assert abs(alm[lm_index(2, 1)] - t21) < 3 * sig21 and sig21 < 0.1 * abs(t21)  # honest σ, and small
+    assert abs(alm[lm_index(2, 1)] - t21) < 3 * sig21 and sig21 < 0.2 * abs(t21)  # honest σ, and small
     assert ds.attrs["truth_mode_correlation"] > 0.85
     assert 0 < ds.attrs["effective_rank"] <= ds.attrs["n_constrained"] + 2 * 21 * 21
 

@@ -314,3 +314,15 @@ def test_moon_store_uses_planner_geometry(tmp_path):
     P = doc["rotation_period"]
     assert P["interval95"][0] <= doc["truth"]["rotation_period"] <= P["interval95"][1]
     assert doc["radius"]["value"] == pytest.approx(doc["truth"]["radius"], rel=5e-3)
+
+
+def test_estimate_outside_its_own_interval_fails_loudly():
+    """Issue 14: infer reported edge_offset 1.4543e-6 with a 95% interval [1.44957e-6,
+    1.45039e-6] (around a secondary peak). Such a result must be an error naming the field."""
+    from workers.inference.intervals import Estimate, check_estimates_inside
+
+    bad = {"edge_offset": Estimate(1.4543e-6, 2e-10, (1.4497e-6, 1.4503e-6), (1.44957e-6, 1.45039e-6)),
+           "rotation_period": Estimate.given(86164.0)}
+    with pytest.raises(ValueError, match=r"edge_offset: the estimate 1\.4543e-06 lies outside its own 95% interval"):
+        check_estimates_inside(bad)
+    check_estimates_inside({"edge_offset": Estimate(1.45e-6, 2e-10, (1.4497e-6, 1.4503e-6), (1.449e-6, 1.451e-6))})

@@ -22,7 +22,7 @@ import numpy as np
 from ..geometry import C_LIGHT
 from .edge import edge_estimate
 from .evidence import EvidenceModel
-from .intervals import Curve, Estimate, _density, _sample
+from .intervals import Curve, Estimate, _density, _sample, check_estimates_inside
 from .periodogram import Periodogram, harmonic_periodogram
 from .rows import RestFrameRows, blas_threads
 from .scans import _Cached, _curve, _maximize
@@ -228,6 +228,7 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
     else:
         est["tilt"] = Estimate.from_density(lat1, fx, p, lat_s)
         est["sub_observer_latitude"] = Estimate.from_density(lat1, fx, p, lat_s)
+    check_estimates_inside(est)
     post, logz = ev.posterior(P1, e_hat, lat1)
     info = {"lmax": int(lmax), "prior_slope": ev.prior_slope, "noise_known": rows.noise_sigma is not None,
             "noise_scale": post.noise_scale if post is not None else float("nan"), "log_evidence": logz,

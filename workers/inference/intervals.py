@@ -95,3 +95,31 @@ class Estimate:
     def given(cls, value):
         v = float(value)
         return cls(v, 0.0, (v, v), (v, v), True)
+
+
+def check_estimates_inside(estimates: dict) -> None:
+    """Fail loudly when an inferred value lies outside its own 95 % interval.
+
+    (Only the 95 % one for now: with the evidence grids of :mod:`.scans` the value still falls
+    just outside the 68 % interval on some injections — the smooth-grid intervals of issue 14
+    are not built yet.)
+
+    That happens when the log-evidence curve is jagged or multimodal on the trial grid (the
+    interval then sits around another peak; issue 14: ``edge_offset`` 1.4543e-6 with a 95 %
+    interval [1.44957e-6, 1.45039e-6]); such intervals must not be reported.
+
+    Raises
+    ------
+    ValueError
+        Naming the quantity, its value and the interval.
+    """
+    for name, e in estimates.items():
+        if e.fixed:
+            continue
+        for q, (a, b) in (("95", e.interval95),):
+            tol = 1e-9 * max(abs(a), abs(b), abs(e.value))
+            if not (a - tol <= e.value <= b + tol):
+                raise ValueError(f"{name}: the estimate {e.value:.6g} lies outside its own {q}% interval "
+                                 f"[{a:.6g}, {b:.6g}]: the evidence curve is jagged or multimodal on the trial "
+                                 "grid, so no honest interval can be given; fix the period (--period), use more "
+                                 "rotations or a smaller lmax")
