@@ -65,7 +65,7 @@ def main():
     np.linalg.lstsq(A, d[::10].ravel(), rcond=None)
     t_naive = (time.perf_counter() - t0) * 10
     print(f"  naive dense lstsq baseline (extrapolated to 1200 bins): {t_naive:.1f} s, "
-          f"speed-up {t_naive / (t_reg - t_k):.0f}x on the solve")
+          f"speed-up {t_naive / (t_band - t_k):.0f}x on the band-limited solve")
 
     t60, r60 = best(lambda: invert_regularized(d, times, freqs, planet, model, 60), 1)
     ta60, _ = best(lambda: invert_analytic(d, times, freqs, planet, model, 60), 3)
