@@ -199,15 +199,13 @@ def _rest_grid(spec: CampaignSpec) -> FrequencyGrid:
     return FrequencyGrid.symmetric(obs.span, obs.channels)
 
 
-def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord):
-    """Observing windows (astropy Times) for the observer kind."""
-    from astropy.time import TimeDelta
-
+def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord, analytic=True):
+    """Observing windows as (start, end) seconds since ``start`` for the observer kind."""
     obs = spec.observation
     kind = spec.observer.kind
     if kind != "ground":
-        d = TimeDelta(obs.block_duration * 3600.0, format="sec")
-        return [(start + i * d, start + (i + 1) * d) for i in range(obs.nights)]
+        d = obs.block_duration * 3600.0
+        return [(i * d, (i + 1) * d) for i in range(obs.nights)]
     from mission.campaign.ephemeris import max_altitude_deg, observing_windows
 
     el = telescope.min_elevation.to_value("deg")
@@ -217,56 +215,24 @@ def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord):
                         f"{el:g} deg at {telescope.name} (maximum altitude {float(max_altitude_deg(lat, dec)):.1f} deg); "
                         "choose another telescope or target")
     sun = spec.observer.sun_max_altitude
-    wins = observing_windows(telescope.location, coord, start, obs.nights, el, sun)
+    wins = observing_windows(telescope.location, coord, start, obs.nights, el, sun, analytic=analytic, seconds=True)
     merged = []
     for a, b in wins:  # windows split at the 24-h night boundaries are merged back
-        if merged and abs((a - merged[-1][1]).sec) < 1.0:
+        if merged and abs(a - merged[-1][1]) < 1.0:
             merged[-1] = (merged[-1][0], b)
         else:
             merged.append((a, b))
     return merged
 
 
-#: spacing of the nodes on which v_bc and the light-time are evaluated and splined (planning speed)
-NODE_STEP_S = 1200.0
-
-
-def smooth_terms(blocks, node_s: float, evaluate):
-    """Smooth per-sample terms from astropy on coarse nodes, cubic-spline interpolated per block.
-
-    ``blocks`` are the planner's (t0, n, centres, mjd, start_mjd) tuples; ``evaluate(Time)``
-    returns a tuple of arrays. Nodes are ≤ ``node_s`` apart over each block's samples (≥ 4
-    per block), all evaluated in one astropy call.
-
-    Error bound (not-a-knot cubic spline, (5/384) h⁴ |f⁗|): v_bc's fastest term is the
-    diurnal 183 m/s at Ω⊕ (facts.md), so h = 1200 s gives ≤ 1.4e-4 m/s; the light-time's is
-    R⊕/c = 21 ms at Ω⊕, ≤ 2e-8 s. Measured against per-sample astropy (benchmarks/bench_plan.py, 30
-    nights): 0.27 mm/s and 1e-8 s (the spline ends dominate); tested to ≤ 1 mm/s and ≤ 1 ms.
-    """
-    from astropy.time import Time
-    from scipy.interpolate import CubicSpline
-
-    grids = []
-    for _, n, _, mjd, _ in blocks:
-        span = (mjd[-1] - mjd[0]) * 86400.0
-        k = max(4, int(math.ceil(span / node_s)) + 1)
-        grids.append(np.linspace(mjd[0], mjd[-1], k) if span > 0 else mjd[0] + np.arange(4) * node_s / 86400.0)
-    nodes = np.concatenate(grids)
-    vals = [np.asarray(v, float) for v in evaluate(Time(nodes, format="mjd", scale="utc"))]
-    out, i = [[] for _ in vals], 0
-    for g, (_, _, _, mjd, _) in zip(grids, blocks):
-        x = (g - g[0]) * 86400.0
-        for o, v in zip(out, vals):
-            o.append(CubicSpline(x, v[i:i + g.size])((mjd - g[0]) * 86400.0))
-        i += g.size
-    return tuple(np.concatenate(o) for o in out)
-
-
-def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -> CampaignPlan:
+def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) -> CampaignPlan:
     """Check and plan the whole campaign (no task is submitted here).
 
-    ``node_step_s``: v_bc and the light-time are evaluated every this many seconds and
-    splined (:func:`smooth_terms`); None evaluates astropy at every sample (the baseline of
+    ``node_step_s``: v_bc, the light-time and TDB − TT are evaluated every this many seconds
+    and splined around Earth's rotation in closed form
+    (:func:`~mission.campaign.ephemeris.barycentric_terms_splined`, ≤ 1 mm/s, ≤ 1 ms), and
+    the window search is closed-form with edges refined on astropy's AltAz; None evaluates
+    astropy at every sample and samples AltAz every 5 min for the windows (the baseline of
     ``benchmarks/bench_plan.py``).
 
     Raises
@@ -301,7 +267,7 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -
         telescope = get_telescope(tel) if isinstance(tel, str) else Telescope.from_dict(tel.to_catalog_dict())
     start = Time(obs.start, scale="utc")
     coord = _target_coord(spec, cat, ra, dec, dist)
-    windows = _windows(spec, start, telescope, ra, dec, coord)
+    windows = _windows(spec, start, telescope, ra, dec, coord, analytic=node_step_s is not None)
     if kind == "ground" and ra is None:
         raise PlanError("target: a ground campaign needs coordinates")
     plan = CampaignPlan(spec=spec, spec_hash=spec.spec_hash(), planet=planet, model=model, rest=rest,
@@ -309,7 +275,7 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -
                         ra_deg=ra, dec_deg=dec, distance_m=dist,
                         telescope=telescope.name if telescope else None, f0_hz=obs.f0 * 1e9,
                         fold_period_s=planet.period if kind != "moon" else 24.8412 * 3600.0)
-    sizes = [int(math.floor((b - a).sec / step + 1e-9)) for a, b in windows]
+    sizes = [int(math.floor((b - a) / step + 1e-9)) for a, b in windows]
     if sum(max(n, 0) for n in sizes) * (rest.n + 64) > MAX_PIXELS:  # before any array is allocated
         raise PlanError(f"observation: campaign too large ({sum(sizes)} samples x {rest.n} channels > "
                         f"{MAX_PIXELS:.0e} pixels); reduce nights, channels or resolution (time_step)")
@@ -317,10 +283,10 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -
     for (a, b), n in zip(windows, sizes):
         if n < 1:
             continue
-        t0 = (a - start).sec
+        t0 = float(a)
         centers = t0 + step * (np.arange(n) + 0.5)
         mjd = start.mjd + centers / 86400.0
-        blocks.append((t0, n, centers, mjd, a.mjd))
+        blocks.append((t0, n, centers, mjd, start.mjd + t0 / 86400.0))
     if not blocks:
         raise PlanError("observation: the campaign has no observable time (every window is shorter than one "
                         f"time step of {step:g} s); lower observation.time_step or add nights")
@@ -331,7 +297,16 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -
     v_bary = np.zeros(all_mjd.size)
     v_moon = np.zeros(all_mjd.size)
     light = np.zeros(all_mjd.size)
-    tdb_s = (times_all.tdb - start.tdb).sec  # TDB seconds since the start (≈ time_s to 2 ms)
+    if node_step_s is None:
+        tdb_mjd = times_all.tdb.mjd
+        tdb_s = (times_all.tdb - start.tdb).sec  # TDB seconds since the start (≈ time_s to 2 ms)
+    else:  # TT per sample (leap seconds exact), TDB − TT (1.7 ms annual) splined
+        from mission.campaign.ephemeris import tdb_minus_tt
+
+        tt, dtdb = times_all.tt, tdb_minus_tt(times_all, node_step_s)
+        dtdb0 = float(tdb_minus_tt(Time([start.mjd], format="mjd", scale="utc"))[0])
+        tdb_s = (tt - start.tt).sec + (dtdb - dtdb0)
+        tdb_mjd = tt.mjd + dtdb / 86400.0
     if kind == "ground":
         from mission.campaign.ephemeris import barycentric_light_time, barycentric_velocity
 
@@ -340,13 +315,14 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = NODE_STEP_S) -
             v_bary = np.asarray(barycentric_velocity(site, coord, times_all), float)
             light = barycentric_light_time(site, coord, times_all)
         else:
-            v_bary, light = smooth_terms(blocks, node_step_s, lambda t: (barycentric_velocity(site, coord, t),
-                                                                         barycentric_light_time(site, coord, t)))
+            from mission.campaign.ephemeris import barycentric_terms_splined
+
+            v_bary, light = barycentric_terms_splined(site, coord, all_mjd, node_step_s)
         light0 = float(barycentric_light_time(site, coord, Time([start.mjd], format="mjd", scale="utc"))[0])
         t_emit = tdb_s + (light - light0)  # barycentric arrival (≡ emission, up to a constant)
     else:  # a distant observer at rest: its clock reads the spec's times, the light-time is constant
         t_emit = np.concatenate([b[2] for b in blocks])
-    bjd = times_all.tdb.mjd + light / 86400.0
+    bjd = tdb_mjd + light / 86400.0
     if kind == "moon":
         from mission.campaign.ephemeris import moon_view_interpolated, paper_moon_approximation
 

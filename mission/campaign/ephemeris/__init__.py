@@ -21,13 +21,16 @@ One job per module (imports run downwards only):
   the Earth–Moon velocity, from the ephemeris, interpolated, or the paper's Section 5
   approximation;
 * :mod:`.targets` — :func:`propagate_target`: proper motion to the epoch observed;
+* :mod:`.diurnal` — Earth's rotation in closed form (hour angle, altitude, the diurnal v_bc
+  and light-time terms) around astropy's CIRS directions, for the fast planning path;
 * :mod:`.sites` — target and Sun altitude at a ground site, culmination checks and
   observing windows;
 * :mod:`.barycentric` — :func:`barycentric_velocity`: the site's velocity toward the
-  target (Wright & Eastman 2014, Eq. 28), and :func:`barycentric_light_time` (BJD_TDB − TDB).
+  target (Wright & Eastman 2014, Eq. 28), :func:`barycentric_light_time` (BJD_TDB − TDB),
+  and their splined versions for long plans (:func:`barycentric_terms_splined`, :func:`tdb_minus_tt`).
 """
 
-from .barycentric import barycentric_light_time, barycentric_velocity
+from .barycentric import barycentric_light_time, barycentric_terms_splined, barycentric_velocity, tdb_minus_tt
 from .moon import (
     OMEGA_EARTH_RAD_S,
     PAPER_THETA_DEG,
@@ -58,4 +61,6 @@ __all__ = [
     "propagate_target",
     "barycentric_velocity",
     "barycentric_light_time",
+    "barycentric_terms_splined",
+    "tdb_minus_tt",
 ]

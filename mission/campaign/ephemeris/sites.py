@@ -133,6 +133,8 @@ def observing_windows(
     min_elevation_deg: float,
     sun_max_alt_deg: float | None = None,
     step_s: float = 300.0,
+    analytic: bool = True,
+    seconds: bool = False,
 ) -> list[tuple[Time, Time]]:
     """Intervals when the target is above ``min_elevation_deg`` (and, optionally, the Sun is low).
 
@@ -153,6 +155,13 @@ def observing_windows(
         (-18 for astronomical night). None (default): radio, daytime allowed.
     step_s : float, optional
         Sampling step, seconds, in [10, 3600] (default 300).
+    analytic : bool, optional
+        True (default): the sampled margin is the closed form below. False: astropy's AltAz
+        at every sample (the per-sample baseline of ``benchmarks/bench_plan.py``). The
+        edges are refined on astropy's altitude either way.
+    seconds : bool, optional
+        True: return an (n, 2) float array of (start, end) in seconds since ``start``
+        (SI seconds of UTC, no Time objects: the planner's fast path).
 
     Returns
     -------
@@ -162,16 +171,20 @@ def observing_windows(
     Notes
     -----
     **Definition of a night**: window k is [start + k·24 h, start + (k+1)·24 h). Each is
-    sampled every ``step_s`` (end point included); the margin
-    m(t) = min(alt - min_elev, sun_max_alt - sun_alt) is positive inside a window, and each
-    edge is placed by linear interpolation of m between the bracketing samples, so edges are
-    accurate to seconds even with 5-min sampling (altitude is smooth). An interval that runs
-    across a 24-h boundary is split there; a circumpolar target with no Sun limit gives one
-    full-length interval per night. Intervals shorter than one step that fall between two
-    samples may be missed. Use :func:`never_rises` for the closed-form check upstream.
+    sampled every ``step_s`` (end point included) with the closed-form altitude of
+    :mod:`.diurnal` (hour angle from the Earth rotation angle, CIRS directions from astropy on
+    daily nodes, proper motion applied): the margin
+    m(t) = min(alt - min_elev, sun_max_alt - sun_alt) is positive inside a window. Each edge
+    is guessed by linear interpolation of m and then refined by vectorized Newton steps on
+    astropy's own AltAz altitude (:func:`target_altitude`, :func:`sun_altitude`) until the
+    step is below ``EDGE_TOLERANCE_S`` = 1 ms; tested against brentq on astropy's altitude
+    to ≤ 0.01 s (tests/test_ephemeris.py). An interval that runs across a 24-h boundary is
+    split there; a circumpolar target with no Sun limit gives one full-length interval per
+    night. Intervals shorter than one step that fall between two samples may be missed.
+    Use :func:`never_rises` for the closed-form check upstream.
 
-    Cost: one AltAz transform (and one Sun position, if requested) per sample; about
-    0.1 s per 10^4 samples after warm-up.
+    Cost: astropy runs only on the daily direction nodes and at the edges (a few vectorized
+    calls); the sampled margin is numpy (about 0.5 s for 365 nights).
     """
     configure_offline()
     start = _check_time("start", start)
@@ -190,27 +203,102 @@ def observing_windows(
     n_step = int(np.ceil(day / step_s))
     local = np.minimum(np.arange(n_step + 1) * step_s, day)  # 0 .. 86400 inclusive
     offsets = (np.arange(nights)[:, None] * day + local[None, :])  # (nights, n_step+1)
-    times = start.utc + offsets.ravel() * u.s
-    margin = target_altitude(site, target, times) - min_elevation_deg
-    if sun_max_alt_deg is not None:
-        margin = np.minimum(margin, sun_max_alt_deg - sun_altitude(site, times))
-    margin = margin.reshape(offsets.shape)
+    sky = _AnalyticSky(site, target, start, nights * day, sun_max_alt_deg is not None)
+    if analytic:
+        m_tgt, m_sun = sky.margins(offsets.ravel(), min_elevation_deg, sun_max_alt_deg)
+    else:
+        grid = start.utc + offsets.ravel() * u.s
+        m_tgt = target_altitude(site, target, grid) - min_elevation_deg
+        m_sun = None if sun_max_alt_deg is None else sun_max_alt_deg - sun_altitude(site, grid)
+    margin = (m_tgt if m_sun is None else np.minimum(m_tgt, m_sun)).reshape(offsets.shape)
 
-    windows: list[tuple[Time, Time]] = []
+    guesses, is_sun, slots = [], [], []
+    per_night: list[tuple[list, list]] = []
     for k in range(nights):
         m, s = margin[k], offsets[k]
         up = m > 0.0
-        if not up.any():
-            continue
-        edges = np.flatnonzero(np.diff(up.astype(np.int8)))  # state changes between i and i+1
         bounds_s, bounds_e = ([s[0]] if up[0] else []), []
-        for i in edges:
-            frac = m[i] / (m[i] - m[i + 1])  # linear zero crossing of the margin
-            tc = s[i] + frac * (s[i + 1] - s[i])
-            (bounds_s if up[i + 1] else bounds_e).append(tc)
+        for i in (np.flatnonzero(np.diff(up.astype(np.int8))) if up.any() else []):
+            frac = m[i] / (m[i] - m[i + 1])  # linear zero crossing of the analytic margin: the guess
+            j = k * (n_step + 1) + i
+            sun = m_sun is not None and abs(m_sun[j] + frac * (m_sun[j + 1] - m_sun[j])) < abs(
+                m_tgt[j] + frac * (m_tgt[j + 1] - m_tgt[j]))
+            lst = bounds_s if up[i + 1] else bounds_e
+            slots.append((lst, len(lst)))
+            lst.append(s[i] + frac * (s[i + 1] - s[i]))
+            guesses.append(lst[-1])
+            is_sun.append(sun)
         if up[-1]:
             bounds_e.append(s[-1])
-        for a, b in zip(bounds_s, bounds_e):
-            if b > a:
-                windows.append((start.utc + a * u.s, start.utc + b * u.s))
-    return windows
+        per_night.append((bounds_s, bounds_e))
+    guesses, is_sun = np.array(guesses, float), np.array(is_sun, bool)
+    slopes = np.zeros(guesses.size)  # d(margin)/dt of the active constraint, closed form, deg/s
+    if guesses.size:
+        (hi_t, hi_s), (lo_t, lo_s) = (sky.margins(guesses + d, min_elevation_deg, sun_max_alt_deg) for d in (0.5, -0.5))
+        slopes = hi_t - lo_t if hi_s is None else np.where(is_sun, hi_s - lo_s, hi_t - lo_t)
+    refined = _refine_edges(site, target, start, guesses, slopes, is_sun, min_elevation_deg, sun_max_alt_deg)
+    for (lst, pos), t in zip(slots, refined):
+        lst[pos] = t
+    pairs = [(a, b) for bounds_s, bounds_e in per_night for a, b in zip(bounds_s, bounds_e) if b > a]
+    if seconds:
+        return np.array(pairs, float).reshape(-1, 2)
+    if not pairs:
+        return []
+    edges = start.utc + np.array(pairs).ravel() * u.s  # one Time array, then scalar views
+    return [(edges[2 * i], edges[2 * i + 1]) for i in range(len(pairs))]
+
+
+#: spacing of the astropy nodes of the apparent (CIRS) directions of the target and the Sun, s (aberration,
+#: nutation and the Sun's motion are smooth on days: the splined direction is good to << 1″)
+_DIRECTION_NODE_S = 86400.0
+#: window edges are refined until the last Newton step is below this, s
+EDGE_TOLERANCE_S = 1e-3
+
+
+class _AnalyticSky:
+    """Closed-form altitudes (:mod:`.diurnal`) from CIRS directions splined over daily astropy nodes."""
+
+    def __init__(self, site, target, start, span_s, with_sun):
+        from scipy.interpolate import CubicSpline
+
+        from .diurnal import cirs_direction, site_axis
+
+        self.start = start.utc
+        self.rho, self.z, self.lon, self.lat = site_axis(site)
+        x = np.arange(-2, span_s / _DIRECTION_NODE_S + 3) * _DIRECTION_NODE_S
+        nodes = self.start + x * u.s
+        self.tgt = [CubicSpline(x, a) for a in cirs_direction(target, nodes)]
+        self.sun = None
+        if with_sun:
+            body = lambda t: get_body("sun", t, ephemeris="builtin")  # noqa: E731
+            self.sun = [CubicSpline(x, a) for a in cirs_direction(body, nodes)]
+
+    def margins(self, t_s, min_elev, sun_max):
+        """(target altitude − min_elev, sun_max − Sun altitude or None), degrees, at seconds since start."""
+        from .diurnal import analytic_altitude_deg, earth_rotation_angle
+
+        theta = earth_rotation_angle(self.start + t_s * u.s) + self.lon
+        alt = lambda sp: analytic_altitude_deg(self.lat, sp[1](t_s), theta - sp[0](t_s))  # noqa: E731
+        return alt(self.tgt) - min_elev, (None if self.sun is None else sun_max - alt(self.sun))
+
+
+def _refine_edges(site, target, start, t_s, slope, is_sun, min_elev, sun_max, max_iter=6):
+    """Newton (secant-slope) steps on astropy's own AltAz margin at the edges only, vectorized.
+
+    The analytic guess is within ~1 s (arcseconds of polar motion, aberration, parallax) and
+    the slope is the closed-form one at the guess, so each step shrinks the error by ≳ 1e4:
+    two steps reach :data:`EDGE_TOLERANCE_S`.
+    """
+    t_s = np.asarray(t_s, float).copy()
+    for _ in range(max_iter if t_s.size else 0):
+        f = np.empty_like(t_s)
+        times = start.utc + t_s * u.s
+        if (~is_sun).any():
+            f[~is_sun] = target_altitude(site, target, times[~is_sun]) - min_elev
+        if is_sun.any():
+            f[is_sun] = sun_max - sun_altitude(site, times[is_sun])
+        step = f / np.where(slope == 0, np.inf, slope)
+        t_s -= np.clip(step, -600.0, 600.0)
+        if np.max(np.abs(step)) < EDGE_TOLERANCE_S:
+            break
+    return t_s
