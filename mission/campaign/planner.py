@@ -94,7 +94,8 @@ class CampaignPlan:
     dec_deg: float | None = None
     distance_m: float | None = None
     telescope: str | None = None
-    sefd_jy: float | None = None
+    sefd_jy: float | None = None  # of the telescope's receiver band holding f0 (or observer.sefd)
+    band: str | None = None  # that receiver band's name
     f0_hz: float = 1e9
     noise_convention: str = "none"
     eirp_per_unit_w: float | None = None
@@ -242,8 +243,6 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
     """
     from astropy.time import Time
 
-    from mission.catalogs import Telescope, get_telescope
-
     from mission.campaign.ephemeris import configure_offline
 
     configure_offline()
@@ -261,10 +260,7 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
     rest = _rest_grid(spec)
     step = obs.time_step if obs.time_step is not None else planet.period / 1200.0
     cat, name, ra, dec, dist = _resolve_target(spec)
-    tel = spec.observer.telescope
-    telescope = None
-    if tel is not None:
-        telescope = get_telescope(tel) if isinstance(tel, str) else Telescope.from_dict(tel.to_catalog_dict())
+    telescope = spec.observer.resolved_telescope()
     start = Time(obs.start, scale="utc")
     coord = _target_coord(spec, cat, ra, dec, dist)
     windows = _windows(spec, start, telescope, ra, dec, coord, analytic=node_step_s is not None)
@@ -418,8 +414,12 @@ def _assign_noise(plan: CampaignPlan, telescope):
     """Per-block noise σ in power units: target SNR (reference rotation) or link budget."""
     n = plan.spec.noise
     plan.noise_convention = n.kind
-    if telescope is not None:
-        plan.sefd_jy = telescope.sefd.to_value("Jy")
+    if telescope is not None:  # the SEFD of the receiver band holding f0 (refused outside every band)
+        try:
+            band = telescope.band_at(plan.f0_hz / 1e9, field="observation.f0")
+        except ValueError as exc:
+            raise PlanError(str(exc)) from None
+        plan.sefd_jy, plan.band = band.sefd_jy, band.name
     elif plan.spec.observer.sefd is not None:
         plan.sefd_jy = plan.spec.observer.sefd
     if n.kind == "none":

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -219,11 +220,25 @@ class TelescopeSpec(_Model):
     height: Q("m", "site height", ge=-500, le=9000) = 0.0
     min_elevation: Q("deg", "minimum elevation", ge=0, lt=90) = 15.0
     channel: Q("Hz", "narrowest SETI channel", gt=0) | None = None
+    bands: str | None = Field(
+        None, max_length=500, description="receiver bands 'name:f_lo-f_hi:sefd' in GHz and Jy, ';'-separated "
+        "(e.g. 'L:1-2:10; S:2-4:20'); observation.f0 must lie in one, whose SEFD is used. Default: one band "
+        "over all frequencies with 'sefd'")
+
+    @field_validator("bands")
+    @classmethod
+    def _bands(cls, v):
+        if v is not None:
+            from mission.catalogs import parse_bands
+
+            if not parse_bands(v):
+                raise ValueError("give at least one band 'name:f_lo-f_hi:sefd' (GHz, Jy)")
+        return v
 
     def to_catalog_dict(self) -> dict:
         return {"name": self.name, "sefd_jy": self.sefd, "sefd_freq_ghz": self.sefd_freq, "lat_deg": self.lat,
                 "lon_deg": self.lon, "height_m": self.height, "min_elevation_deg": self.min_elevation,
-                "channel_hz": self.channel}
+                "channel_hz": self.channel, "bands": self.bands}
 
 
 class ObserverSpec(_Model):
@@ -234,6 +249,15 @@ class ObserverSpec(_Model):
         None, description="catalogue telescope name or a user-defined telescope; its SEFD sets the link budget")
     sefd: Q("Jy", "SEFD for a moon/distant observer without a telescope", gt=0) | None = None
     sun_max_altitude: Q("deg", "observe only while the Sun is below this altitude (ground)", ge=-90, le=90) | None = None
+
+    def resolved_telescope(self):
+        """The catalogue or user-defined :class:`mission.catalogs.Telescope` (None without one)."""
+        from mission.catalogs import Telescope, get_telescope
+
+        tel = self.telescope
+        if tel is None:
+            return None
+        return get_telescope(tel) if isinstance(tel, str) else Telescope.from_dict(tel.to_catalog_dict())
 
     @model_validator(mode="after")
     def _telescope(self):
@@ -316,6 +340,8 @@ class CampaignSpec(_Model):
             raise ValueError("target: a ground observer needs a catalogue 'name' or explicit 'ra' and 'dec'")
         if kind == "moon" and self.target.name is not None:
             raise ValueError("target: a moon observer looks at Earth; leave 'target.name' empty")
+        if self.observer.telescope is not None:  # f0 in one of its receiver bands (the band sets the SEFD)
+            self.observer.resolved_telescope().band_at(self.observation.f0, field="observation.f0")
         if self.noise.kind == "link_budget":
             if self.observer.telescope is None and self.observer.sefd is None:
                 raise ValueError("noise: a link budget needs observer.telescope or observer.sefd")
@@ -360,7 +386,10 @@ def format_errors(exc: ValidationError, model=None) -> list[str]:
             near = difflib.get_close_matches(str(parts[-1]), allowed, n=1, cutoff=0.6)
             msg = (f"unknown field; did you mean {near[0]!r}?" if near else
                    f"unknown field; allowed here: {', '.join(allowed)}" if allowed else msg)
-        out.append(f"{loc or '<root>'}: {msg}")
+        if not loc and re.match(r"[a-z_][\w.]*: ", msg):  # a cross-field check names its own field path
+            out.append(msg)
+        else:
+            out.append(f"{loc or '<root>'}: {msg}")
     return out
 
 

@@ -21,8 +21,9 @@ is built with :meth:`Telescope.from_dict` from the float fields ``name, sefd_jy,
 sefd_freq_ghz, lat_deg, lon_deg, height_m, min_elevation_deg, channel_hz``.
 
 Conventions: coordinates are ICRS degrees at the stated epoch (J2000.0); longitudes are
-east-positive geodetic (WGS84); SEFDs apply at ``sefd_freq`` only (no frequency scaling is
-applied anywhere).
+east-positive geodetic (WGS84); ``sefd`` is the SEFD quoted at ``sefd_freq`` (the L band);
+each telescope's receiver ``bands`` carry an SEFD each, which applies across its band (no
+frequency scaling within it; :meth:`Telescope.sefd_at`, :mod:`.bands`).
 """
 from __future__ import annotations
 
@@ -37,13 +38,18 @@ from typing import Any, Mapping
 
 import astropy.units as u
 
+from .bands import Band, BandError, band_at, parse_bands
+
 __all__ = [
     "UnknownNameError",
+    "Band",
+    "BandError",
     "Telescope",
     "Target",
     "telescopes",
     "targets",
     "get_telescope",
+    "parse_bands",
     "get_target",
     "normalize_name",
     "TELESCOPE_FIELDS",
@@ -176,9 +182,15 @@ class Telescope:
     historical : bool
         True for instruments no longer operating (Arecibo).
     sources : Mapping[str, str]
-        Source of each value, keyed by the ``from_dict`` field names (``"sefd_jy"``, ...).
+        Source of each value, keyed by the ``from_dict`` field names (``"sefd_jy"``, ...,
+        ``"bands"``).
     notes : str
         Free text.
+    bands : tuple of :class:`~.bands.Band`
+        Receiver bands with an SEFD each (``telescopes.csv`` column ``bands``,
+        ``name:f_lo-f_hi:sefd`` in GHz and Jy). Empty (a user-defined telescope without
+        bands): one band ``any`` over all frequencies with ``sefd``.
+        :meth:`band_at` picks the band holding a frequency and refuses one outside every band.
 
     Notes
     -----
@@ -198,11 +210,16 @@ class Telescope:
     historical: bool = False
     sources: Mapping[str, str] = field(default_factory=dict)
     notes: str = ""
+    bands: tuple = ()
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not normalize_name(self.name):
             raise ValueError(f"name: must be a non-empty string, got {self.name!r}")
         _check_fields(self, TELESCOPE_FIELDS)
+        bands = parse_bands(self.bands) if isinstance(self.bands, str) else tuple(self.bands)
+        if not bands:
+            bands = (Band("any", 0.0, math.inf, float(self.sefd.to_value(u.Jy))),)
+        object.__setattr__(self, "bands", bands)
         object.__setattr__(self, "aliases", tuple(self.aliases))
         object.__setattr__(self, "sources", MappingProxyType(dict(self.sources)))
 
@@ -225,7 +242,7 @@ class Telescope:
             A missing or unknown key, or a value out of range; the message names the field.
         """
         d = dict(d)
-        allowed = {"name", "aliases", "historical", "sources", "notes", *TELESCOPE_FIELDS}
+        allowed = {"name", "aliases", "historical", "sources", "notes", "bands", *TELESCOPE_FIELDS}
         unknown = sorted(set(d) - allowed)
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown telescope field; allowed: {', '.join(sorted(allowed))}")
@@ -239,7 +256,7 @@ class Telescope:
         if isinstance(aliases, str):
             aliases = tuple(a.strip() for a in aliases.split(";") if a.strip())
         return cls(name=d["name"], aliases=tuple(aliases), historical=bool(d.get("historical", False)),
-                   sources=sources, notes=str(d.get("notes") or ""), **kwargs)
+                   sources=sources, notes=str(d.get("notes") or ""), bands=d.get("bands") or (), **kwargs)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-float fields (the inverse of :meth:`from_dict`), plus aliases and sources."""
@@ -247,12 +264,22 @@ class Telescope:
         for key, (attr, unit, _) in TELESCOPE_FIELDS.items():
             q = getattr(self, attr)
             out[key] = None if q is None else float(q.to_value(unit))
-        out.update(aliases=list(self.aliases), historical=self.historical, sources=dict(self.sources), notes=self.notes)
+        out.update(aliases=list(self.aliases), historical=self.historical, sources=dict(self.sources), notes=self.notes,
+                   bands="; ".join(f"{b.name}:{b.f_lo_ghz:g}-{b.f_hi_ghz:g}:{b.sefd_jy:g}" for b in self.bands))
         return out
 
     def is_estimate(self, key: str) -> bool:
         """True if the value of field ``key`` (e.g. ``"sefd_jy"``) is marked as an estimate."""
         return _is_estimate(self.sources, key)
+
+    def band_at(self, freq, field: str = "f0") -> Band:
+        """The receiver band holding ``freq`` (Quantity, or GHz); :class:`~.bands.BandError`
+        (a ValueError, one line naming ``field`` and the bands) if it is outside every band."""
+        return band_at(self.bands, freq, self.name, field)
+
+    def sefd_at(self, freq, field: str = "f0") -> u.Quantity:
+        """SEFD [Jy] of the band holding ``freq`` (see :meth:`band_at`)."""
+        return self.band_at(freq, field).sefd
 
     @property
     def location(self):
@@ -401,6 +428,10 @@ def telescopes() -> tuple[Telescope, ...]:
     out = []
     for row in _read_csv("telescopes.csv"):
         kwargs, sources = _row_values(row, TELESCOPE_FIELDS, "telescopes.csv")
+        if not (row.get("bands") or "").strip() or not (row.get("bands_source") or "").strip():
+            raise ValueError(f"telescopes.csv: {row['name']}: bands and bands_source are required")
+        sources["bands"] = row["bands_source"].strip()
+        kwargs["bands"] = parse_bands(row["bands"])
         out.append(Telescope(name=row["name"].strip(), aliases=_aliases(row),
                              historical=row.get("historical", "").strip().lower() in ("yes", "true", "1"),
                              sources=sources, notes=(row.get("notes") or "").strip(), **kwargs))

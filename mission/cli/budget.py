@@ -36,7 +36,10 @@ def _fmt(x: float, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
-def _resolve_sefd(telescope: str | None, sefd: u.Quantity | None) -> tuple[float, Telescope | None]:
+def _resolve_sefd(telescope: str | None, sefd: u.Quantity | None, f0: u.Quantity | None = None
+                  ) -> tuple[float, Telescope | None]:
+    """(SEFD in Jy, telescope or None): the explicit ``--sefd``, or the SEFD of the telescope's
+    receiver band holding ``--f0`` (without ``--f0``: the catalogue SEFD at ``sefd_freq``)."""
     if telescope is not None and sefd is not None:
         raise click.UsageError("--telescope and --sefd are alternatives; give one")
     if sefd is not None:
@@ -45,7 +48,12 @@ def _resolve_sefd(telescope: str | None, sefd: u.Quantity | None) -> tuple[float
         tel = get_telescope(telescope)
     except UnknownNameError as e:
         raise click.BadParameter(str(e), param_hint="'--telescope'") from None
-    return float(tel.sefd.to_value(u.Jy)), tel
+    if f0 is None:
+        return float(tel.sefd.to_value(u.Jy)), tel
+    try:
+        return float(tel.sefd_at(f0, field="--f0").to_value(u.Jy)), tel
+    except ValueError as e:
+        raise click.UsageError(str(e)) from None
 
 
 def _n_pol(convention: str, npol: int | None) -> int:
@@ -69,6 +77,9 @@ def _convention_text(convention: str, n_pol: int) -> str:
               "Alone: print the minimum EIRP.")
 @click.option("--telescope", help="Catalog telescope (see `technomap telescopes`); default SKA1-Mid.")
 @click.option("--sefd", type=FLUXDENSITY, help="Explicit SEFD with flux-density units (e.g. 1.7Jy), instead of --telescope.")
+@click.option("--f0", type=QuantityType(u.GHz, "frequency", "1.42GHz"),
+              help="Observing frequency: the telescope's SEFD is that of the receiver band holding it "
+                   "(refused outside every band); default the catalogue SEFD at its quoted frequency.")
 @click.option("--snr", type=float, callback=_positive_float,
               help="Required signal-to-noise ratio for d_max or EIRP_min (dimensionless) [default: 10].")
 @click.option("--dt", type=TIME, default="300s", show_default=True, help="Integration time per pixel, time units.")
@@ -84,7 +95,7 @@ def _convention_text(convention: str, n_pol: int) -> str:
 @click.option("--plot", type=click.Path(dir_okay=False, writable=True), help="With --grid: draw it to this PNG file.")
 @click.option("--paper-quotes", is_flag=True, help="Recompute the paper's quoted Eq. 17 figures and exit.")
 @format_option
-def budget(eirp, distance, telescope, sefd, snr, dt, dnu, convention, npol, grid, eirp_min, eirp_max, plot,
+def budget(eirp, distance, telescope, sefd, f0, snr, dt, dnu, convention, npol, grid, eirp_min, eirp_max, plot,
            paper_quotes, fmt):
     """Narrowband link budget (paper Eq. 17): d_max, minimum EIRP, or SNR.
 
@@ -118,10 +129,12 @@ def budget(eirp, distance, telescope, sefd, snr, dt, dnu, convention, npol, grid
         raise click.UsageError("give --eirp (prints d_max), --distance (prints the minimum EIRP), or both (prints the SNR)")
     if telescope is None and sefd is None:
         telescope = "SKA1-Mid"
-    sefd_jy, tel = _resolve_sefd(telescope, sefd)
+    sefd_jy, tel = _resolve_sefd(telescope, sefd, f0)
+    band = tel.band_at(f0) if tel is not None and f0 is not None else None
     dt_s, dnu_hz = float(dt.to_value(u.s)), float(dnu.to_value(u.Hz))
     inputs = {"sefd_jy": sefd_jy, "telescope": tel.name if tel else None,
               "sefd_freq_ghz": float(tel.sefd_freq.to_value(u.GHz)) if tel else None,
+              "band": band.name if band else None, "f0_ghz": float(f0.to_value(u.GHz)) if f0 is not None else None,
               "dt_s": dt_s, "dnu_hz": dnu_hz}
     try:
         if eirp is not None and distance is not None:
@@ -154,7 +167,8 @@ def budget(eirp, distance, telescope, sefd, snr, dt, dnu, convention, npol, grid
         click.echo(json.dumps({"mode": mode, "convention": convention, "n_pol": n_pol, "inputs": inputs,
                                "result": result}, indent=2))
         return
-    where = f"{tel.name}, quoted at {_fmt(inputs['sefd_freq_ghz'])} GHz" if tel else "explicit"
+    where = (f"{tel.name}, {band.name} band {band.f_lo_ghz:g}-{band.f_hi_ghz:g} GHz" if band else
+             f"{tel.name}, quoted at {_fmt(inputs['sefd_freq_ghz'])} GHz" if tel else "explicit")
     parts = []
     if "eirp_w" in inputs:
         parts.append(f"EIRP {inputs['eirp_w']:.4g} W")

@@ -40,7 +40,8 @@ def make_noise(*, snr=None, telescope=None, sefd=None, distance=None, eirp_per_u
         from mission.catalogs import get_telescope
 
         tel = get_telescope(telescope)
-        sefd = tel.sefd
+        # the receiver band holding f0 sets the SEFD; outside every band: one-line ValueError naming them
+        sefd = tel.sefd if f0 is None else tel.sefd_at(f0, field="--f0")
         tel_name = tel.name
     unit_w = (eirp_per_unit.to_value("W") if eirp_per_unit is not None
               else eirp_total.to_value("W") / total_power)

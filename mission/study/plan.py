@@ -91,13 +91,10 @@ def _distance_m(spec: CampaignSpec) -> float | None:
 
 
 def _sefd_jy(spec: CampaignSpec) -> float:
-    tel = spec.observer.telescope
-    if isinstance(tel, str):
-        from mission.catalogs import get_telescope
-
-        return float(get_telescope(tel).sefd.to_value("Jy"))
+    """SEFD [Jy]: the telescope's receiver band holding observation.f0 (validated by the spec), or observer.sefd."""
+    tel = spec.observer.resolved_telescope()
     if tel is not None:
-        return float(tel.sefd)
+        return float(tel.sefd_at(spec.observation.f0, field="observation.f0").to_value("Jy"))
     return float(spec.observer.sefd)
 
 
