@@ -99,3 +99,33 @@ def test_fine_time_step_plan_keeps_bjd_tdb_and_light_time():
     assert np.max(np.abs(np.concatenate([b.bjd_tdb for b in plan.blocks])[pick] - bjd)) * 86400 <= 1e-6
     assert np.max(np.abs(np.concatenate([b.light_time_s for b in plan.blocks])[pick] - tau)) <= 1e-3
     assert np.max(np.abs(np.concatenate([b.v_bary for b in plan.blocks])[pick] - v)) <= 1e-3
+
+
+def test_year_long_plan_smooth_terms_match_per_sample_astropy():
+    """365 nights (the benchmark's length), 3000 random samples: v_bc ≤ 1 mm/s, light-time ≤ 1 ms of astropy.
+
+    Measured 0.061 mm/s and 4e-8 s (dec −5°); splining v_bc on the same 3-h nodes without
+    the closed-form rotation terms would be off by ≈ (5/384) h⁴ (183 m/s) Ω⁴ ≈ 0.9 m/s.
+    """
+    from mission.campaign.planner import plan_campaign
+    from mission.campaign.spec import CampaignSpec
+
+    dec = -5.0
+    spec = CampaignSpec.model_validate({
+        "target": {"ra": 217.42894, "dec": dec, "pm_ra_cosdec": -3781.741, "pm_dec": 769.465, "orbit": "none"},
+        "observer": {"kind": "ground", "telescope": "SKA1-Mid"},
+        "observation": {"start": "2027-06-01T00:00:00", "nights": 365, "time_step": 144.0, "channels": 16}})
+    plan = plan_campaign(spec)
+    mjd = np.concatenate([b.mjd for b in plan.blocks])
+    pick = np.random.default_rng(1).choice(mjd.size, 3000, replace=False)
+    t = Time(mjd[pick], format="mjd", scale="utc")
+    star = SkyCoord(217.42894 * u.deg, dec * u.deg, pm_ra_cosdec=STAR.pm_ra_cosdec, pm_dec=STAR.pm_dec,
+                    obstime=STAR.obstime)
+    c = star.apply_space_motion(new_obstime=t)
+    where = SkyCoord(c.ra, c.dec)
+    with solar_system_ephemeris.set("builtin"):
+        v = where.radial_velocity_correction("barycentric", obstime=t, location=SITE).to_value("m/s")
+    tau = t.light_travel_time(where, "barycentric", location=SITE, ephemeris="builtin").to_value("s")
+    cat = lambda k: np.concatenate([getattr(b, k) for b in plan.blocks])[pick]  # noqa: E731
+    assert np.max(np.abs(cat("v_bary") - v)) <= 1e-3
+    assert np.max(np.abs(cat("light_time_s") - tau)) <= 1e-3

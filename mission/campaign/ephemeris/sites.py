@@ -184,7 +184,7 @@ def observing_windows(
     Use :func:`never_rises` for the closed-form check upstream.
 
     Cost: astropy runs only on the daily direction nodes and at the edges (a few vectorized
-    calls); the sampled margin is numpy (about 0.5 s for 365 nights).
+    calls); the sampled margin is numpy (timings: benchmarks/bench_plan.py).
     """
     configure_offline()
     start = _check_time("start", start)
