@@ -34,7 +34,6 @@ from .security import (
     Rejected,
     SecurityHeaders,
     check_job_id,
-    has_token,
     job_dir,
     plain_tree_under,
     regular_file_under,
@@ -168,8 +167,8 @@ def health(request: Request, store: JobStore = Depends(get_store), queue: JobQue
     try:
         info = client.scheduler_info(n_workers=-1)
         dask = {"scheduler": info.get("address"), "workers": len(info.get("workers", {})), "status": client.status}
-        if has_token(request):  # the Dask dashboard shows task names and worker addresses
-            dask["dashboard"] = client.dashboard_link
+        if authorized:  # the Dask dashboard shows task names and worker addresses
+            dask["dashboard"] = getattr(client, "dashboard_link", None)
         status = "ok" if dask["workers"] else "degraded"
     except Exception as exc:  # noqa: BLE001
         dask, status = {"status": "unreachable", "error": f"{type(exc).__name__}: {exc}"}, "degraded"

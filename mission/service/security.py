@@ -70,12 +70,6 @@ def token_ok(request: Request, credentials: HTTPAuthorizationCredentials | None 
     return True
 
 
-def has_token(request: Request) -> bool:
-    """Whether ``request`` carries the configured bearer token (True when none is configured)."""
-    scheme, _, given = request.headers.get("authorization", "").partition(" ")
-    creds = HTTPAuthorizationCredentials(scheme=scheme, credentials=given.strip()) if given.strip() else None
-    return token_ok(request, creds)
-
 
 # -- ids and paths ----------------------------------------------------------------------------
 def new_job_id() -> str:
