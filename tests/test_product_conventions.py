@@ -1,7 +1,8 @@
 """Every product kind opens cleanly in xarray and follows the CF basics (issue 17 "Products").
 
 Product kinds: a simulated spectrogram (with its truth group), an imported spectrogram, a
-map, and a campaign store (blocks, stack groups, map group). Each is opened with
+map, a campaign store (blocks, stack groups, map group) and a trade-study store (metrics,
+maps, forward groups). Each is opened with
 ``xr.open_zarr`` and ``xr.open_datatree`` under ``warnings.simplefilter("error")``; every
 ``units`` attribute is parsed by astropy with the custom unit defined *here* from the
 documentation (not imported from technomap); cf_xarray must find the map's axes.
@@ -41,10 +42,19 @@ def products(tmp_path_factory):
     spec["transmitters"]["min_population"] = 2000000
     (d / "c.yaml").write_text(yaml.safe_dump(spec))
     run("campaign", "run", d / "c.yaml", "--out", d / "c.zarr", "--workers", "1", "--no-plots")
-    return {"spectrogram": d / "s.zarr", "imported": d / "imp.zarr", "map": d / "m.zarr", "campaign": d / "c.zarr"}
+    study = yaml.safe_load(CliRunner().invoke(main, ["study", "example"]).output)
+    study["base"]["observation"].update(channels=40, time_step="1436.068176 s")
+    study["base"]["inversion"]["lmax"] = 3
+    study["base"]["transmitters"]["min_population"] = 2000000
+    study.update(axes={"target": ["Ross 128 b", "YZ Ceti b"], "telescope": ["SKA1-Mid", "GBT"], "nights": [1]},
+                 replicates=1, outputs={"maps": True, "map_lat": 8})
+    (d / "study.yaml").write_text(yaml.safe_dump(study))
+    run("study", "run", d / "study.yaml", "--out", d / "study.zarr", "--workers", "1")
+    return {"spectrogram": d / "s.zarr", "imported": d / "imp.zarr", "map": d / "m.zarr", "campaign": d / "c.zarr",
+            "study": d / "study.zarr"}
 
 
-KINDS = ["spectrogram", "imported", "map", "campaign"]
+KINDS = ["spectrogram", "imported", "map", "campaign", "study"]
 
 
 def _tree(path):
@@ -65,6 +75,8 @@ def test_opens_without_warnings(products, kind):
         assert {"stack", "stack_uncorrected", "map"} <= set(tree.children)
     if kind == "spectrogram":
         assert "truth" in tree.children
+    if kind == "study":
+        assert tree["forward"].children and "intensity" in ds  # the forward groups and the maps are listed
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -143,6 +155,27 @@ def test_consolidated_metadata_is_dropped_before_a_rewrite(products, tmp_path):
     xr.Dataset({"extra": ("x", np.arange(3.0), {"units": "1", "long_name": "x"})}).to_zarr(
         store, group="added", mode="w", zarr_format=3, consolidated=False)
     assert "added" in xr.open_datatree(store, engine="zarr", consolidated=False).children
+
+
+def test_study_store_resumes_and_reads_forward_groups_written_before_row_count(products, tmp_path):
+    """A resumed study store is consolidated again; forward groups with the old ``count`` name still load."""
+    import shutil
+
+    from mission.study import complete_forward_keys, load_forward, write_forward
+
+    store = tmp_path / "study.zarr"
+    shutil.copytree(products["study"], store)
+    r = run("study", "run", products["study"].parent / "study.yaml", "--out", store, "--workers", "1")
+    assert "0 computed, 4 already done" in r.output
+    root = json.loads((store / "zarr.json").read_text())
+    assert "forward" in root["consolidated_metadata"]["metadata"]
+    (key,) = complete_forward_keys(str(store))
+    fp = load_forward(str(store), key)
+    assert "count" not in xr.open_datatree(store, engine="zarr")[f"forward/{key}"].variables
+    old = tmp_path / "old.zarr"
+    write_forward(str(old), fp)
+    (old / "forward" / key / "row_count").rename(old / "forward" / key / "count")
+    np.testing.assert_array_equal(load_forward(str(old), key).count, fp.count)
 
 
 # --- netCDF4 downloads and provenance ------------------------------------------------------------------

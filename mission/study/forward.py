@@ -268,8 +268,34 @@ def noise_free_ceiling(free_result, signal, count, modes, info: dict) -> dict:
 
 
 _FP_ARRAYS = ("signal_sum", "count", "H", "rhs", "kernel_values", "modes")
+#: stored names that differ from the attribute (``count`` would hide ``xarray.Dataset.count``)
+_STORED = {"count": "row_count"}
 _FP_SCALARS = ("key", "lmax", "rest", "n_phase", "n_chan", "period", "tilt", "azimuth", "phase0", "model",
                "dWd", "n_data", "catalog", "min_population", "mirror")
+
+
+def _array_attrs(catalog: str) -> dict:
+    """CF ``units``/``long_name`` of the stored arrays (power units: population for the city catalogue).
+
+    The normal equations are those of unit noise per row of one phase bin (σ_k = 1/√n_k power
+    units), the kernel maps a_lm [power sr-1] to power, so it is in sr.
+    """
+    from workers.units import parse_unit, unit_string
+
+    pu = parse_unit("population" if catalog == "cities" else "1")
+    sr = parse_unit("sr")
+    return {"signal_sum": {"units": unit_string(pu), "long_name": "sum of the Doppler-corrected noise-free rows "
+                                                                  "folded into each phase bin"},
+            "row_count": {"units": "1", "long_name": "rows per phase bin n_k"},
+            "H": {"units": unit_string(sr ** 2 / pu ** 2), "long_name": "normal matrix K^T W K (W = diag(n_k))"},
+            "rhs": {"units": unit_string(sr / pu), "long_name": "normal-equation right-hand side K^T W s"},
+            "kernel_values": {"units": "sr", "long_name": "response kernel K (a_lm to the stack)"},
+            "modes": {"units": "1", "long_name": "1 where the geometry constrains the packed (l, m) mode"},
+            "block_index": {"units": "1", "long_name": "block index"},
+            "block_n_time": {"units": "1", "long_name": "spectra in the block"},
+            "block_freq_start": {"units": "1", "long_name": "first observed channel's fractional offset"},
+            "block_beta": {"units": "1", "long_name": "line-of-sight velocity / c (NaN padded)"},
+            "block_fold_phase": {"units": "rad", "long_name": "rotation phase of each spectrum (NaN padded)"}}
 
 
 def write_forward(store: str, fp: ForwardProduct) -> None:
@@ -278,15 +304,15 @@ def write_forward(store: str, fp: ForwardProduct) -> None:
 
     g = zarr.open_group(store, path=f"forward/{fp.key}", mode="w", zarr_format=3)
     # every array has dimension names (one per axis, unique per array) so that the whole store
-    # opens with xarray.open_datatree
-    for name in _FP_ARRAYS:
-        a = np.asarray(getattr(fp, name))
-        g.create_array(name, shape=a.shape, dtype=a.dtype, chunks=a.shape or None, overwrite=True,
-                       dimension_names=[f"{name}_{i}" for i in range(a.ndim)])[...] = a
-    for name, a in fp.blocks.items():
-        a = np.asarray(a)
-        g.create_array(f"block_{name}", shape=a.shape, dtype=a.dtype, chunks=a.shape, overwrite=True,
-                       dimension_names=[f"block_{name}_{i}" for i in range(a.ndim)])[...] = a
+    # opens with xarray.open_datatree, and CF units and long_name
+    attrs = _array_attrs(fp.catalog)
+    arrays = [(_STORED.get(n, n), np.asarray(getattr(fp, n))) for n in _FP_ARRAYS]
+    arrays += [(f"block_{n}", np.asarray(a)) for n, a in fp.blocks.items()]
+    for name, a in arrays:
+        arr = g.create_array(name, shape=a.shape, dtype=a.dtype, chunks=a.shape or None, overwrite=True,
+                             dimension_names=[f"{name}_{i}" for i in range(a.ndim)],
+                             attributes=attrs.get(name, {"units": "1", "long_name": name.replace("_", " ")}))
+        arr[...] = a
     attrs = {k: (list(v) if isinstance(v, tuple) else v) for k, v in
              ((k, getattr(fp, k)) for k in _FP_SCALARS)}
     attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in attrs.items()}
@@ -298,7 +324,7 @@ def complete_forward_keys(store: str) -> set:
     import zarr
 
     try:
-        g = zarr.open_group(store, mode="r", zarr_format=3)["forward"]
+        g = zarr.open_group(store, mode="r", zarr_format=3, use_consolidated=False)["forward"]
     except (KeyError, FileNotFoundError):
         return set()
     return {name for name, sub in g.groups() if sub.attrs.get("complete")}
@@ -309,13 +335,14 @@ def load_forward(store: str, key: str) -> ForwardProduct:
     """Read ``forward/<key>`` (memoised per process: forward products are immutable)."""
     import zarr
 
-    g = zarr.open_group(store, mode="r", zarr_format=3)[f"forward/{key}"]
+    g = zarr.open_group(store, mode="r", zarr_format=3, use_consolidated=False)[f"forward/{key}"]
     a = dict(g.attrs)
     if not a.get("complete"):
         raise RuntimeError(f"store: forward product {key[:12]} in {store} is incomplete; rerun the study")
     kw = {k: a[k] for k in _FP_SCALARS}
     kw["rest"] = tuple(kw["rest"])
-    kw.update({k: g[k][...] for k in _FP_ARRAYS})
+    names = {k: _STORED.get(k, k) for k in _FP_ARRAYS}
+    kw.update({k: g[n if n in g else k][...] for k, n in names.items()})  # stores written before: "count"
     kw["blocks"] = {k[len("block_"):]: g[k][...] for k, _ in g.arrays() if k.startswith("block_")}
     kw["ceiling"] = dict(a.get("ceiling") or {})
     return ForwardProduct(**kw)
@@ -326,7 +353,7 @@ def forward_ceilings(store: str) -> dict:
     import zarr
 
     try:
-        g = zarr.open_group(store, mode="r", zarr_format=3)["forward"]
+        g = zarr.open_group(store, mode="r", zarr_format=3, use_consolidated=False)["forward"]
     except (KeyError, FileNotFoundError):
         return {}
     return {name: dict(sub.attrs.get("ceiling") or {}) for name, sub in g.groups() if sub.attrs.get("complete")}

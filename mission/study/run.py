@@ -24,6 +24,8 @@ import time
 import uuid
 from dataclasses import dataclass
 
+from workers.cf import consolidate, unconsolidate
+
 from .forward import complete_forward_keys, forward_block_task, forward_info, forward_task, sum_partials_task
 from .plan import PointPlan, StudyPlan, plan_study
 from .point import point_task
@@ -128,6 +130,7 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
     plan = study if isinstance(study, StudyPlan) else plan_study(study)
     store = os.fspath(store)
     done = prepare_study_store(plan, store)
+    unconsolidate(store)  # a resumed store is written again; consolidated once more at the end
     todo = [p for p in plan.points if not done[p.index]]
     skipped = sorted(p.flat for p in plan.points if done[p.index])
     total, finished = plan.n_points, len(skipped)
@@ -200,5 +203,6 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
         in_flight.clear()
         ac.clear()
         summarize_store(store)
+        consolidate(store)  # once, after the last write by this run (a cancelled store opens cleanly too)
     return StudyRunResult(store, sorted(computed), skipped, counts["computed"], counts["blocks"], counts["loaded"],
                           counts["shared"], time.perf_counter() - t_start)

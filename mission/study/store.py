@@ -25,6 +25,7 @@ import uuid
 
 import numpy as np
 
+from workers import cf
 from workers.study_metrics import METRICS
 
 from .forward import CEILING_METRICS, FORWARD_VERSION, forward_ceilings
@@ -34,18 +35,24 @@ from .spec import AXIS_UNITS, StudySpec, axis_label
 PRODUCT = "study"
 #: per-point variables written by the client (besides ``done``)
 POINT_VARS = METRICS + ("n_constrained",)
+#: CF long_name of each axis coordinate
+AXIS_LONG_NAMES = {"telescope": "telescope", "target": "target planet", "distance": "target distance",
+                   "nights": "nights (ground observer) or blocks (moon, distant)",
+                   "eirp_per_person": "EIRP per unit source power", "eirp_total": "total EIRP of all transmitters",
+                   "tilt": "rotation-axis polar angle", "lmax": "band limit l_max of the inversion",
+                   "emission": "emission model", "seed": "noise seed"}
 
 
 def _coords(study: StudySpec) -> dict:
     coords = {}
     for name, values in study.dims():
         if name == "replicate":
-            coords["replicate"] = ("replicate", np.arange(len(values)), {"units": "1"})
+            coords["replicate"] = ("replicate", np.arange(len(values)), {"units": "1", "long_name": "noise replicate"})
             coords["seed"] = ("replicate", np.array(values, dtype=np.int64), {"units": "1", "long_name": "noise seed"})
             continue
         labels = [axis_label(name, v) for v in values]
         arr = np.array(labels, dtype=object) if isinstance(labels[0], str) else np.array(labels)
-        coords[name] = (name, arr, {"units": AXIS_UNITS[name]})
+        coords[name] = (name, arr, {"units": AXIS_UNITS[name], "long_name": AXIS_LONG_NAMES[name]})
         if name == "telescope":
             sefd = [_sefd_jy(study.base.model_copy(update={"observer": study.base.observer.model_copy(
                 update={"telescope": v})})) for v in values]
@@ -54,7 +61,7 @@ def _coords(study: StudySpec) -> dict:
             from mission.catalogs import get_target
 
             coords["target_distance"] = ("target", np.array([get_target(v).distance.to_value("pc") for v in values]),
-                                         {"units": "pc"})
+                                         {"units": "pc", "long_name": "distance of the target"})
     return coords
 
 
@@ -125,12 +132,15 @@ def study_dataset(plan: StudyPlan):
         lat, lon = _map_grid(n_lat)
         full = shape + (n_lat, 2 * n_lat)
         chunks = (1,) * len(shape) + (n_lat, 2 * n_lat)
-        for name in ("intensity", "intensity_sigma"):
+        for name, long in (("intensity", "recovered transmitter intensity map"),
+                           ("intensity_sigma", "1-sigma uncertainty of the recovered intensity map")):
             data[name] = (dims + ["map_lat", "map_lon"], da.full(full, np.nan, dtype=np.float32, chunks=chunks),
-                          {"units": f"{unit} sr-1"})
-        coords["map_lat"] = ("map_lat", lat, {"units": "deg"})
-        coords["map_lon"] = ("map_lon", lon, {"units": "deg"})
-    attrs = {"technomap_product": PRODUCT, "product_version": 1, "software_version": software_version(),
+                          {"units": f"{unit} sr-1", "long_name": long})
+        coords["map_lat"] = ("map_lat", lat, dict(cf.LAT))
+        coords["map_lon"] = ("map_lon", lon, dict(cf.LON))
+    attrs = {**cf.global_attrs(f"technomap trade study {study.name}: campaign quality over a grid of "
+                               f"{', '.join(dims[:-1]) or 'one point'}"),
+             "technomap_product": PRODUCT, "product_version": 1, "software_version": software_version(),
              "study": json.dumps(study.model_dump(mode="json")), "study_hash": plan.study_hash, "name": study.name,
              "dims": json.dumps(dims), "forward_keys": json.dumps(keys), "forward_version": FORWARD_VERSION,
              "metric_definitions": "see workers.study_metrics"}
