@@ -68,7 +68,7 @@ def test_one_flag_name_for_json_and_no_json_flag_shown():
     assert not [s for s in shown if s[1] == "--json"], "use --format json"
     for path, cmd in walk():
         fmt = [p for p in visible_options(cmd) if "--format" in p.opts]
-        if fmt and path[-1] not in ("example", "export"):  # those print a spec or write a file format
+        if fmt and path[-1] != "example":  # it prints a spec (export's file format is --file-format)
             assert list(fmt[0].type.choices) == ["text", "json"], path
 
 
@@ -87,6 +87,45 @@ def test_format_json_prints_one_json_document(args, tmp_path):
     assert doc
     legacy = CliRunner().invoke(main, argv + ["--json"])  # the old spelling still works, hidden
     assert legacy.exit_code == 0 and json.loads(legacy.stdout) == doc
+
+
+def test_seti_commands_print_one_json_document(tmp_path):
+    """export, import and truth: one JSON document on stdout, the notes on stderr."""
+    import csv
+
+    s = tmp_path / "s.zarr"
+    r = run("simulate", "--out", s, "--times", "64", "--channels", "40", "--min-population", "2000000",
+            "--f0", "1.42GHz", "--snr", "20", "--target", "Proxima Cen b", "--start", "2027-01-15T00:00",
+            "--format", "json")
+    assert r.exit_code == 0, r.output
+    r = run("export", s, "--out", tmp_path / "s.h5", "--telescope", "Parkes", "--split", "32", "--format", "json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["file_format"] == "fbh5" and doc["spectrogram"] == str(s)
+    assert [f["path"] for f in doc["files"]] == [str(tmp_path / f"s_{k:04d}.h5") for k in (0, 1)]
+    assert all(f["n_spectra"] == 32 and f["n_channels"] == 40 for f in doc["files"])
+    assert doc["files"][0]["tstart_mjd"] < doc["files"][1]["tstart_mjd"] and doc["dropped_spectra"] == 0
+    assert doc["baseline"]["kind"] == "radiometer" and doc["baseline"]["value"] > 0
+    assert "note: baseline radiometer" in r.stderr and "wrote" not in r.stderr
+    r = run("export", s, "--out", tmp_path / "s.dat", "--file-format", "fil", "--telescope", "Parkes",
+            "--format", "json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["file_format"] == "fil" and (tmp_path / "s.dat").exists()
+    r = run("import", tmp_path / "s_0000.h5", "--out", tmp_path / "imp.zarr", "--format", "json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["store"] == str(tmp_path / "imp.zarr") and doc["file_format"] == "fbh5"
+    assert doc["n_time"] == 32 and doc["n_frequency"] == 40 and doc["f0_hz"] == pytest.approx(1.42e9)
+    assert "note: subtracting the export baseline" in r.stderr
+    r = run("truth", s, "--out", tmp_path / "t.csv", "--format", "json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    with open(tmp_path / "t.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert doc["csv"] == str(tmp_path / "t.csv") and doc["crossings"] == len(rows) > 0
+    assert doc["transmitters"] == len({row["source"] for row in rows}) and doc["hz_columns"] is True
+    text = run("truth", s, "--out", tmp_path / "t2.csv")
+    assert text.stdout.startswith(f"wrote {tmp_path / 't2.csv'}: {len(rows)} crossings")
 
 
 def test_campaign_plan_json_has_blocks_with_units(tmp_path):

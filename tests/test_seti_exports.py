@@ -126,7 +126,7 @@ def test_readme_product_records_an_observation_and_exports(tmp_path):
     r = run("simulate", "--out", s, "--times", "64", "--channels", "32", "--min-population", "2000000",
             "--target", "Proxima Cen b", "--start", "2027-01-15T00:00:00")
     assert r.exit_code == 0, r.output
-    r = run("export", s, "--format", "fbh5", "--f0", "1.42GHz", "--telescope", "Parkes", "--out", tmp_path / "s.h5")
+    r = run("export", s, "--file-format", "fbh5", "--f0", "1.42GHz", "--telescope", "Parkes", "--out", tmp_path / "s.h5")
     assert r.exit_code == 0, r.output
     t = get_target("Proxima Cen b")
     with h5py.File(tmp_path / "s.h5") as fh:

@@ -17,6 +17,7 @@ import os
 import click
 
 from .observation import pointing, resolve, site_of
+from .output import emit, format_option
 from .params import AZIMUTH, DEC, RA, TILT, MJDType, QuantityType, friendly_errors
 
 _F0 = QuantityType("Hz", "frequency", "1.42GHz")
@@ -30,7 +31,7 @@ def _note(msg):
 @click.option("--out", required=True, type=click.Path(),
               help="Output file (.h5 for FBH5, .fil for sigproc). With --split, files are "
                    "named OUT_0000.h5, OUT_0001.h5, ...")
-@click.option("--format", "fmt", type=click.Choice(["fbh5", "fil"]),
+@click.option("--file-format", "file_fmt", type=click.Choice(["fbh5", "fil"]),
               help="File format; default from the --out suffix (.h5/.hdf5 → fbh5, .fil → fil).")
 @click.option("--f0", type=_F0, help="Rest frequency, e.g. 1.42GHz (default: the product's f0_hz).")
 @click.option("--order", type=click.Choice(["descending", "ascending"]), default="descending",
@@ -58,9 +59,10 @@ def _note(msg):
                    "power-of-two spectra each, for turboSETI).")
 @click.option("--split", "split_n", type=click.IntRange(1),
               help="Split into files of N spectra each (N a power of two).")
+@format_option
 @friendly_errors
-def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, source_name, ra, dec,
-           telescope, baseline, split_seconds, split_n):
+def export(spectrogram, out, file_fmt, f0, order, compression, variable, tstart, source_name, ra, dec,
+           telescope, baseline, split_seconds, split_n, fmt):
     """Export SPECTROGRAM (a technomap zarr product) as FBH5 or sigproc filterbank.
 
     Channel j is written at f0 (1 + u_j), u the product's fractional offsets. tstart, the
@@ -78,13 +80,13 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
     from workers.grids import TimeGrid
     from workers.products import decode_grids, open_product
 
-    if fmt is None:
+    if file_fmt is None:
         ext = os.path.splitext(out)[1].lower()
-        fmt = {".h5": "fbh5", ".hdf5": "fbh5", ".fil": "fil"}.get(ext)
-        if fmt is None:
-            raise click.BadParameter(f"cannot tell the format from {out!r}; use a .h5 or .fil "
-                                     f"name or pass --format", param_hint="--format")
-    if fmt == "fil" and compression != "none":
+        file_fmt = {".h5": "fbh5", ".hdf5": "fbh5", ".fil": "fil"}.get(ext)
+        if file_fmt is None:
+            raise click.BadParameter(f"cannot tell the file format from {out!r}; use a .h5 or .fil "
+                                     f"name or pass --file-format", param_hint="--file-format")
+    if file_fmt == "fil" and compression != "none":
         raise click.BadParameter("compression applies to FBH5 only", param_hint="--compression")
     if split_seconds is not None and split_n is not None:
         raise click.UsageError("give --split-seconds or --split, not both")
@@ -119,19 +121,19 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
               f"(SETI plotting tools take log10; --baseline none exports the product's values)")
     descending = order == "descending"
     block = fb.to_file_order(power + base, descending)
-    if base and fmt == "fil":
+    if base and file_fmt == "fil":
         _note("a .fil has no field for the baseline: `technomap import` of it keeps the baseline "
               "(export with --baseline none for the product's exact values)")
     if base and np.any(block <= 0):
         _note(f"{np.count_nonzero(block <= 0)} samples are still <= 0 after the baseline")
 
     if split_seconds is None and split_n is None:
-        pieces = [(0, times.n, out)]
+        pieces, left = [(0, times.n, out)], 0
     else:
         per = split_n if split_n is not None else fb.power_of_two_floor(split_seconds.to_value("s") / times.step)
         bounds = fb.split_bounds(times.n, per)
         stem, ext = os.path.splitext(out)
-        ext = ext or (".h5" if fmt == "fbh5" else ".fil")
+        ext = ext or (".h5" if file_fmt == "fbh5" else ".fil")
         pieces = [(i0, i1, f"{stem}_{k:04d}{ext}") for k, (i0, i1) in enumerate(bounds)]
         left = times.n - bounds[-1][1]
         if left:
@@ -140,6 +142,7 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
                   f"(use --split with a smaller power of two to keep more)")
     if site is None:
         _note("az_start/za_start unknown (no catalogue site for the telescope); writing 0")
+    files, lines = [], []
     for i0, i1, path in pieces:
         sub = TimeGrid(times.start + i0 * times.step, times.step, i1 - i0)
         t_file = tstart_mjd + i0 * times.step / 86400.0
@@ -148,7 +151,7 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
                              source_name=name, ra_deg=ra_deg, dec_deg=dec_deg, telescope_id=tid,
                              descending=descending, nfpc=a.get("nfpc"), az_deg=az, za_deg=za,
                              rawdatafile=os.path.basename(os.path.normpath(spectrogram)))
-        if fmt == "fbh5":
+        if file_fmt == "fbh5":
             extra = {"technomap_f0_hz": f0_hz, "technomap_frequency_start": freqs.start,
                      "technomap_channel_width": freqs.step, "technomap_time_start_s": sub.start,
                      "technomap_variable": variable, "technomap_baseline": base,
@@ -157,9 +160,15 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
                           extra=extra)
         else:
             fb.write_fil(path, hdr, block[i0:i1])
-        click.echo(f"wrote {path}: {fmt}, {i1 - i0} spectra x {freqs.n} channels, "
-                   f"fch1 = {hdr['fch1']:.9f} MHz, foff = {hdr['foff'] * 1e6:.6g} Hz, "
-                   f"tsamp = {hdr['tsamp']:.6g} s")
+        files.append({"path": path, "n_spectra": i1 - i0, "n_channels": freqs.n, "tstart_mjd": t_file,
+                      "fch1_mhz": hdr["fch1"], "foff_hz": hdr["foff"] * 1e6, "tsamp_s": hdr["tsamp"],
+                      "az_deg": az, "za_deg": za})
+        lines.append(f"wrote {path}: {file_fmt}, {i1 - i0} spectra x {freqs.n} channels, "
+                     f"fch1 = {hdr['fch1']:.9f} MHz, foff = {hdr['foff'] * 1e6:.6g} Hz, "
+                     f"tsamp = {hdr['tsamp']:.6g} s")
+    emit(fmt, {"spectrogram": spectrogram, "file_format": file_fmt, "variable": variable, "order": order,
+               "compression": compression, "telescope_id": tid, "baseline": {"kind": base_kind, "value": base},
+               "dropped_spectra": left, "files": files}, lines)
 
 
 @click.command("import")
@@ -177,8 +186,9 @@ def export(spectrogram, out, fmt, f0, order, compression, variable, tstart, sour
 @click.option("--phase-origin", type=MJDType(),
               help="MJD (UTC, e.g. '60310.25 MJD') or ISO time at which the prime meridian faced the observer (sets the time axis); "
                    "default: the file's technomap value, else the file start (t = 0).")
+@format_option
 @friendly_errors
-def import_(file, out, f0, rotation_period, radius, tilt, azimuth, phase_origin):
+def import_(file, out, f0, rotation_period, radius, tilt, azimuth, phase_origin, fmt):
     """Import FILE (FBH5 .h5 or sigproc .fil) as a technomap spectrogram product.
 
     Frequencies become fractional offsets u = f/f0 − 1 (ascending, channel centres); power
@@ -241,16 +251,20 @@ def import_(file, out, f0, rotation_period, radius, tilt, azimuth, phase_origin)
     ds = spectrogram_dataset(power, times, freqs, planet=planet, model=fb.ObservedModel(),
                              power_unit="1", extra=obs)
     path = write_product(ds, out)
-    click.echo(f"wrote {path}: power(time={times.n}, frequency={freqs.n}) from {kind} {file}, "
-               f"f0 = {f0_used:.9g} Hz, channel width = {freqs.step * f0_used:.6g} Hz")
+    emit(fmt, {"store": path, "file": file, "file_format": kind, "n_time": times.n, "n_frequency": freqs.n,
+               "f0_hz": f0_used, "channel_width_hz": freqs.step * f0_used, "time_start_s": times.start,
+               "tsamp_s": times.step},
+         [f"wrote {path}: power(time={times.n}, frequency={freqs.n}) from {kind} {file}, "
+          f"f0 = {f0_used:.9g} Hz, channel width = {freqs.step * f0_used:.6g} Hz"])
 
 
 @click.command()
 @click.argument("spectrogram", type=click.Path())
 @click.option("--out", required=True, type=click.Path(), help="Output CSV, one row per limb crossing.")
 @click.option("--f0", type=_F0, help="Rest frequency for the Hz columns (default: the product's f0_hz).")
+@format_option
 @friendly_errors
-def truth(spectrogram, out, f0):
+def truth(spectrogram, out, f0, fmt):
     """List every limb crossing of every transmitter in SPECTROGRAM's truth group (CSV).
 
     Columns: name (if any), source index, lat_deg, lon_deg, power, crossing (rising =
@@ -298,5 +312,7 @@ def truth(spectrogram, out, f0):
             os.remove(tmp)
         raise
     n_src = len({r["source"] for r in rows})
-    click.echo(f"wrote {out}: {len(rows)} crossings of {n_src} transmitters"
-               + ("" if f0_hz is not None else " (no f0: Hz columns omitted; pass --f0)"))
+    emit(fmt, {"spectrogram": spectrogram, "csv": out, "crossings": len(rows), "transmitters": n_src,
+               "hz_columns": f0_hz is not None, "columns": fields},
+         [f"wrote {out}: {len(rows)} crossings of {n_src} transmitters"
+          + ("" if f0_hz is not None else " (no f0: Hz columns omitted; pass --f0)")])
