@@ -256,6 +256,28 @@ def test_campaign_run_no_plots_writes_no_png_and_reports_every_phase(tmp_path, m
     assert json.loads(r.stdout) == {"store": "c.zarr", "done_blocks": 2, "total_blocks": 2, "damaged_blocks": {}}
 
 
+@pytest.mark.cluster
+def test_study_run_reports_every_phase(tmp_path, monkeypatch):
+    from mission.campaign.spec import dump_spec
+    from mission.study import example_study
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    doc = yaml.safe_load(dump_spec(example_study(), "yaml"))
+    doc["base"]["observation"].update(channels=40, time_step="1436.068176 s")
+    doc["base"]["inversion"]["lmax"] = 3
+    doc["base"]["transmitters"]["min_population"] = 2000000
+    doc.update(axes={"telescope": ["SKA1-Mid", "GBT"], "nights": [1]}, replicates=1)
+    (tmp_path / "study.yaml").write_text(yaml.safe_dump(doc))
+    r = run("study", "run", "study.yaml", "--out", "s.zarr", "--workers", "1", "--format", "json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["computed"] == 2 and list(out["phase_seconds"]) == ["plan", "cluster", "campaigns", "summary"]
+    for line in ("[1/4] plan done in", "[2/4] cluster done in", "[3/4] campaigns 2/2 campaigns (100%)",
+                 "[3/4] campaigns done in", "[4/4] summary done in", "finished in"):
+        assert line in r.stderr, r.stderr
+
+
 def test_progress_on_a_terminal_redraws_one_line_while_a_phase_is_silent():
     import time
 

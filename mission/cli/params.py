@@ -1,7 +1,6 @@
 """Shared click parameter types and error handling for the technomap commands."""
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 
@@ -164,14 +163,3 @@ def load_or_exit(loader, path):
     except RecursionError:
         click.echo(f"{path}: <file>: nested too deeply to parse; a campaign spec is a few levels deep", err=True)
         raise click.exceptions.Exit(2) from None
-
-
-@contextlib.contextmanager
-def progress_callback(length: int, label: str):
-    """Progress of one phase ``label`` on stderr (:class:`mission.cli.progress.Progress`: a live
-    line on a terminal, log lines otherwise), exposed as an ``on_progress(done, total)`` callback."""
-    from .progress import Progress
-
-    with Progress((label,)) as progress:
-        progress.phase(label)
-        yield lambda done, total: progress.advance(done, total, label)

@@ -13,13 +13,16 @@ import click
 import numpy as np
 
 from .output import emit, format_option, note
-from .params import friendly_errors, load_or_exit, progress_callback
+from .params import friendly_errors, load_or_exit
+from .progress import Progress
 
 #: report table columns: (metric, header, format)
 TABLE = (("snr_peak", "SNR [1]", "{:.3g}"), ("map_correlation", "map corr [1]", "{:.3f}"),
          ("peaks_recovered", "peaks [fraction]", "{:.2f}"), ("median_sigma", "median sigma", "{:.3g}"))
 #: quality metrics a requirement can be asked for
 QUALITY = click.Choice(["map_correlation", "peaks_recovered"])
+#: phases of `study run`, in order (the last two are mission.study.run.PHASES)
+RUN_PHASES = ("plan", "cluster", "campaigns", "summary")
 
 
 @click.group()
@@ -94,18 +97,21 @@ def run(spec, out, scheduler, n_workers, batch, cache, fmt):
     from mission.cluster import dask_client
     from mission.study import plan_study, run_study
 
-    s = _load(spec)
-    p = plan_study(s)  # every point is checked before anything is submitted
-    for line in p.describe():
-        note(fmt, line)
-    with dask_client(scheduler, n_workers) as client:
-        note(fmt, f"dask dashboard: {client.dashboard_link}")
-        with progress_callback(p.n_points, "campaigns") as progress:
-            res = run_study(p, out, client, batch=batch, cache=cache, on_progress=progress)
+    with Progress(RUN_PHASES) as progress:
+        progress.phase("plan")
+        s = _load(spec)
+        p = plan_study(s)  # every point is checked before anything is submitted
+        for line in p.describe():
+            note(fmt, line)
+        progress.phase("cluster")
+        with dask_client(scheduler, n_workers) as client:
+            note(fmt, f"dask dashboard: {client.dashboard_link}")
+            res = run_study(p, out, client, batch=batch, cache=cache, on_phase=progress.phase,
+                            on_progress=lambda done, total: progress.advance(done, total, "campaigns"))
     emit(fmt, {"store": out, "computed": len(res.computed), "skipped": len(res.skipped), "seconds": res.seconds,
                "campaigns_per_minute": res.campaigns_per_minute, "forward_computed": res.forward_computed,
                "forward_blocks": res.forward_blocks, "forward_shared": res.forward_shared,
-               "forward_loaded": res.forward_loaded},
+               "forward_loaded": res.forward_loaded, "phase_seconds": progress.durations},
          [f"points: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s, "
           f"{res.campaigns_per_minute:.0f} campaigns/min)",
           f"forward products: {res.forward_computed} computed ({res.forward_blocks} block tasks), "

@@ -97,7 +97,11 @@ def _submit_forward(client, plan: StudyPlan, key: str, store: str | None, token:
     return fut, len(cplan.blocks)
 
 
-def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True, on_progress=None,
+#: phases of a run, in order (``on_phase`` is called as each starts)
+PHASES = ("campaigns", "summary")
+
+
+def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True, on_progress=None, on_phase=None,
               cancel: threading.Event | None = None, flush_every: int = 64,
               flush_seconds: float = 5.0) -> StudyRunResult:
     """Run every missing grid point of ``study`` (a :class:`StudySpec` or :class:`StudyPlan`).
@@ -115,6 +119,9 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
         Share and persist forward products (default). False recomputes every point's forward
         product from its blocks, as independent campaigns would (for benchmarks).
     on_progress : callable(done, total), optional
+    on_phase : callable(name), optional
+        Called as each of :data:`PHASES` starts: the grid points, then the replicate summary
+        (also after a cancel or failure, since finished points are always summarised).
     cancel : threading.Event, optional
         Set to stop: finished points are flushed, the rest cancelled; raises
         :class:`StudyCancelled`.
@@ -129,6 +136,8 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
     t_start = time.perf_counter()
     plan = study if isinstance(study, StudyPlan) else plan_study(study)
     store = os.fspath(store)
+    if on_phase:
+        on_phase("campaigns")
     done = prepare_study_store(plan, store)
     unconsolidate(store)  # a resumed store is written again; consolidated once more at the end
     todo = [p for p in plan.points if not done[p.index]]
@@ -202,6 +211,8 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
         fwd_futs.clear()  # drop every future now (the closures above form a reference cycle)
         in_flight.clear()
         ac.clear()
+        if on_phase:
+            on_phase("summary")
         summarize_store(store)
         consolidate(store)  # once, after the last write by this run (a cancelled store opens cleanly too)
     return StudyRunResult(store, sorted(computed), skipped, counts["computed"], counts["blocks"], counts["loaded"],
