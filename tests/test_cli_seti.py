@@ -130,16 +130,25 @@ def test_split_into_power_of_two_files(tmp_path):
     assert r.exit_code == 1 and "power of two" in r.output
 
 
-def test_bitshuffle_without_plugin_is_a_clear_error(tmp_path):
-    pytest.importorskip("h5py")
-    try:
-        import hdf5plugin  # noqa: F401
-        pytest.skip("hdf5plugin is installed")
-    except ImportError:
-        pass
+def test_bitshuffle_without_plugin_is_a_clear_error(tmp_path, monkeypatch):
+    """hdf5plugin is a dependency, but an install can still lack it: the export names the fix.
+
+    ``sys.modules["hdf5plugin"] = None`` makes ``import hdf5plugin`` raise ImportError, as on
+    an install without it; with the plugin the same export writes a bitshuffle file.
+    """
+    import sys
+
     make_product(tmp_path / "p.zarr")
+    monkeypatch.setitem(sys.modules, "hdf5plugin", None)
     r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "p.h5", "--compression", "bitshuffle")
-    assert r.exit_code == 1 and "pip install hdf5plugin" in r.output
+    assert r.exit_code == 1 and "pip install hdf5plugin" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "p.h5").exists()
+    monkeypatch.undo()
+    r = run("export", tmp_path / "p.zarr", "--out", tmp_path / "p.h5", "--compression", "bitshuffle")
+    assert r.exit_code == 0, r.output
+    with h5py.File(tmp_path / "p.h5", "r") as f:
+        plist = f["data"].id.get_create_plist()
+        assert 32008 in [plist.get_filter(i)[0] for i in range(plist.get_nfilters())]  # bitshuffle's filter id
 
 
 def test_bad_files_are_refused_without_output(tmp_path):
