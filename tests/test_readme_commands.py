@@ -25,7 +25,7 @@ README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 def readme_commands() -> list[str]:
     text = README.read_text()
     found = [m.group(1) for m in re.finditer(r"`(technomap [^`]+)`", text)]
-    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
+    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.DOTALL):
         for line in block.splitlines():
             found += [part.strip() for part in line.split("&&") if part.strip().startswith("technomap ")]
     out = []
