@@ -157,8 +157,8 @@ def test_consolidated_metadata_is_dropped_before_a_rewrite(products, tmp_path):
     assert "added" in xr.open_datatree(store, engine="zarr", consolidated=False).children
 
 
-def test_study_store_resumes_and_reads_forward_groups_written_before_row_count(products, tmp_path):
-    """A resumed study store is consolidated again; forward groups with the old ``count`` name still load."""
+def test_study_store_resumes_consolidated_and_round_trips_its_forward_group(products, tmp_path):
+    """A resumed study store is consolidated again; a forward group reads back as written."""
     import shutil
 
     from mission.study import complete_forward_keys, load_forward, write_forward
@@ -172,10 +172,11 @@ def test_study_store_resumes_and_reads_forward_groups_written_before_row_count(p
     (key,) = complete_forward_keys(str(store))
     fp = load_forward(str(store), key)
     assert "count" not in xr.open_datatree(store, engine="zarr")[f"forward/{key}"].variables
-    old = tmp_path / "old.zarr"
-    write_forward(str(old), fp)
-    (old / "forward" / key / "row_count").rename(old / "forward" / key / "count")
-    np.testing.assert_array_equal(load_forward(str(old), key).count, fp.count)
+    again = tmp_path / "again.zarr"
+    write_forward(str(again), fp)
+    back = load_forward(str(again), key)
+    for name in ("count", "H", "kernel_values", "modes"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(fp, name))
 
 
 # --- netCDF4 downloads and provenance ------------------------------------------------------------------

@@ -29,8 +29,9 @@ import numpy as np
 from mission.campaign.spec import CampaignSpec
 
 #: bump when the forward product's content or layout changes (part of every forward key)
-#: (2: the noise-free quality ceiling, dimension names on every array)
-FORWARD_VERSION = 2
+#: (2: the noise-free quality ceiling, dimension names on every array; 3: CF units and long_name
+#: on every array, ``count`` stored as ``row_count``)
+FORWARD_VERSION = 3
 #: quality metrics whose noise-free value (the ceiling) each forward product keeps
 CEILING_METRICS = ("map_correlation", "peaks_recovered")
 
@@ -341,8 +342,7 @@ def load_forward(store: str, key: str) -> ForwardProduct:
         raise RuntimeError(f"store: forward product {key[:12]} in {store} is incomplete; rerun the study")
     kw = {k: a[k] for k in _FP_SCALARS}
     kw["rest"] = tuple(kw["rest"])
-    names = {k: _STORED.get(k, k) for k in _FP_ARRAYS}
-    kw.update({k: g[n if n in g else k][...] for k, n in names.items()})  # stores written before: "count"
+    kw.update({k: g[_STORED.get(k, k)][...] for k in _FP_ARRAYS})
     kw["blocks"] = {k[len("block_"):]: g[k][...] for k, _ in g.arrays() if k.startswith("block_")}
     kw["ceiling"] = dict(a.get("ceiling") or {})
     return ForwardProduct(**kw)
