@@ -107,6 +107,8 @@ def test_seti_commands_print_one_json_document(tmp_path):
     assert doc["files"][0]["tstart_mjd"] < doc["files"][1]["tstart_mjd"] and doc["dropped_spectra"] == 0
     assert doc["baseline"]["kind"] == "radiometer" and doc["baseline"]["value"] > 0
     assert "note: baseline radiometer" in r.stderr and "wrote" not in r.stderr
+    r = run("export", s, "--out", tmp_path / "s.dat", "--format", "fil")  # the old spelling of the file format
+    assert r.exit_code == 2 and "'fil' is not an output format; the file format is --file-format fil" in r.output
     r = run("export", s, "--out", tmp_path / "s.dat", "--file-format", "fil", "--telescope", "Parkes",
             "--format", "json")
     assert r.exit_code == 0, r.output

@@ -42,8 +42,27 @@ def to_json(doc) -> str:
     return json.dumps(_finite(json.loads(json.dumps(doc, default=_default))), indent=2, allow_nan=False)
 
 
-def format_option(func):
-    """Add ``--format text|json`` (as ``fmt``) and the hidden, deprecated ``--json`` flag."""
+class _FormatChoice(click.Choice):
+    """``text|json``; a value that meant something else before (``moved``) says where it went."""
+
+    def __init__(self, moved: dict[str, str]):
+        super().__init__(FORMATS)
+        self.moved = moved
+
+    def convert(self, value, param, ctx):
+        if value in self.moved:
+            self.fail(f"{value!r} is not an output format; {self.moved[value]}", param, ctx)
+        return super().convert(value, param, ctx)
+
+
+def format_option(func=None, *, moved: dict[str, str] | None = None):
+    """Add ``--format text|json`` (as ``fmt``) and the hidden, deprecated ``--json`` flag.
+
+    ``moved`` maps old ``--format`` values of a command to a hint, e.g. ``export``'s file
+    formats: ``{"fil": "the file format is --file-format fil"}``.
+    """
+    if func is None:
+        return functools.partial(format_option, moved=moved)
 
     @functools.wraps(func)
     def wrapper(*args, fmt="text", legacy_json=False, **kwargs):
@@ -52,7 +71,7 @@ def format_option(func):
     wrapper.__click_params__ = list(getattr(func, "__click_params__", []))
     wrapper = click.option("--json", "legacy_json", is_flag=True, hidden=True,
                            help="Deprecated spelling of --format json.")(wrapper)
-    return click.option("--format", "fmt", type=click.Choice(FORMATS), default="text", show_default=True,
+    return click.option("--format", "fmt", type=_FormatChoice(moved or {}), default="text", show_default=True,
                         help="text: lines for people; json: one JSON document on stdout (notes go to stderr).")(wrapper)
 
 

@@ -59,7 +59,7 @@ def _note(msg):
                    "power-of-two spectra each, for turboSETI).")
 @click.option("--split", "split_n", type=click.IntRange(1),
               help="Split into files of N spectra each (N a power of two).")
-@format_option
+@format_option(moved={k: f"the file format is --file-format {k}" for k in ("fbh5", "fil")})
 @friendly_errors
 def export(spectrogram, out, file_fmt, f0, order, compression, variable, tstart, source_name, ra, dec,
            telescope, baseline, split_seconds, split_n, fmt):
