@@ -68,7 +68,7 @@ def test_one_flag_name_for_json_and_no_json_flag_shown():
     assert not [s for s in shown if s[1] == "--json"], "use --format json"
     for path, cmd in walk():
         fmt = [p for p in visible_options(cmd) if "--format" in p.opts]
-        if fmt and path[-1] not in ("example", "export"):  # those print a spec or write a file format
+        if fmt and path[-1] != "example":  # it prints a spec (export's file format is --file-format)
             assert list(fmt[0].type.choices) == ["text", "json"], path
 
 
@@ -87,6 +87,47 @@ def test_format_json_prints_one_json_document(args, tmp_path):
     assert doc
     legacy = CliRunner().invoke(main, argv + ["--json"])  # the old spelling still works, hidden
     assert legacy.exit_code == 0 and json.loads(legacy.stdout) == doc
+
+
+def test_seti_commands_print_one_json_document(tmp_path):
+    """export, import and truth: one JSON document on stdout, the notes on stderr."""
+    import csv
+
+    s = tmp_path / "s.zarr"
+    r = run("simulate", "--out", s, "--times", "64", "--channels", "40", "--min-population", "2000000",
+            "--f0", "1.42GHz", "--snr", "20", "--target", "Proxima Cen b", "--start", "2027-01-15T00:00",
+            "--format", "json")
+    assert r.exit_code == 0, r.output
+    r = run("export", s, "--out", tmp_path / "s.h5", "--telescope", "Parkes", "--split", "32", "--format", "json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["file_format"] == "fbh5" and doc["spectrogram"] == str(s)
+    assert [f["path"] for f in doc["files"]] == [str(tmp_path / f"s_{k:04d}.h5") for k in (0, 1)]
+    assert all(f["n_spectra"] == 32 and f["n_channels"] == 40 for f in doc["files"])
+    assert doc["files"][0]["tstart_mjd"] < doc["files"][1]["tstart_mjd"] and doc["dropped_spectra"] == 0
+    assert doc["baseline"]["kind"] == "radiometer" and doc["baseline"]["value"] > 0
+    assert "note: baseline radiometer" in r.stderr and "wrote" not in r.stderr
+    r = run("export", s, "--out", tmp_path / "s.dat", "--format", "fil")  # the old spelling of the file format
+    assert r.exit_code == 2 and "'fil' is not an output format; the file format is --file-format fil" in r.output
+    r = run("export", s, "--out", tmp_path / "s.dat", "--file-format", "fil", "--telescope", "Parkes",
+            "--format", "json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["file_format"] == "fil" and (tmp_path / "s.dat").exists()
+    r = run("import", tmp_path / "s_0000.h5", "--out", tmp_path / "imp.zarr", "--format", "json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["store"] == str(tmp_path / "imp.zarr") and doc["file_format"] == "fbh5"
+    assert doc["n_time"] == 32 and doc["n_frequency"] == 40 and doc["f0_hz"] == pytest.approx(1.42e9)
+    assert "note: subtracting the export baseline" in r.stderr
+    r = run("truth", s, "--out", tmp_path / "t.csv", "--format", "json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    with open(tmp_path / "t.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert doc["csv"] == str(tmp_path / "t.csv") and doc["crossings"] == len(rows) > 0
+    assert doc["transmitters"] == len({row["source"] for row in rows}) and doc["hz_columns"] is True
+    text = run("truth", s, "--out", tmp_path / "t2.csv")
+    assert text.stdout.startswith(f"wrote {tmp_path / 't2.csv'}: {len(rows)} crossings")
 
 
 def test_campaign_plan_json_has_blocks_with_units(tmp_path):
@@ -215,6 +256,28 @@ def test_campaign_run_no_plots_writes_no_png_and_reports_every_phase(tmp_path, m
     assert r.exit_code == 0 and not list(tmp_path.glob("*.png"))
     r = run("campaign", "status", "c.zarr", "--format", "json")
     assert json.loads(r.stdout) == {"store": "c.zarr", "done_blocks": 2, "total_blocks": 2, "damaged_blocks": {}}
+
+
+@pytest.mark.cluster
+def test_study_run_reports_every_phase(tmp_path, monkeypatch):
+    from mission.campaign.spec import dump_spec
+    from mission.study import example_study
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    doc = yaml.safe_load(dump_spec(example_study(), "yaml"))
+    doc["base"]["observation"].update(channels=40, time_step="1436.068176 s")
+    doc["base"]["inversion"]["lmax"] = 3
+    doc["base"]["transmitters"]["min_population"] = 2000000
+    doc.update(axes={"telescope": ["SKA1-Mid", "GBT"], "nights": [1]}, replicates=1)
+    (tmp_path / "study.yaml").write_text(yaml.safe_dump(doc))
+    r = run("study", "run", "study.yaml", "--out", "s.zarr", "--workers", "1", "--format", "json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["computed"] == 2 and list(out["phase_seconds"]) == ["plan", "cluster", "campaigns", "summary"]
+    for line in ("[1/4] plan done in", "[2/4] cluster done in", "[3/4] campaigns 2/2 campaigns (100%)",
+                 "[3/4] campaigns done in", "[4/4] summary done in", "finished in"):
+        assert line in r.stderr, r.stderr
 
 
 def test_progress_on_a_terminal_redraws_one_line_while_a_phase_is_silent():
