@@ -44,14 +44,16 @@ def template_dataset(plan: CampaignPlan):
             ("time", "s", "time_s", "time since the campaign start (sample centre)"),
             ("mjd", "d", "mjd", "modified Julian date (UTC) of the sample centre"),
             ("beta", "1", "beta", "total Doppler term beta, f_obs = f_emit (1 + beta)"),
-            ("v_bary", "m/s", "v_bary", "observer barycentric velocity (receding positive)"),
+            ("v_bary", "m/s", "v_bary", "observer barycentric velocity along the line of sight, receding positive "
+                                          "(minus astropy's radial_velocity_correction)"),
             ("v_orbit", "m/s", "v_orbit", "planet Keplerian velocity (receding positive)"),
             ("v_moon", "m/s", "v_moon", "Earth-Moon velocity (receding positive)"),
             ("psi", "rad", "psi", "rotation phase of the prime meridian"),
             ("tilt", "rad", "tilt", "axis polar angle theta seen by the observer"),
             ("azimuth", "rad", "azimuth", "axis azimuth phi seen by the observer"),
             ("fold_phase", "rad", "fold_phase", "phase of the fold period")):
-        arr = np.stack([_pad(getattr(b, attr), nt) for b in plan.blocks])
+        sign = -1.0 if name == "v_bary" else 1.0  # stored receding positive, like v_orbit and v_moon (planner: approaching)
+        arr = np.stack([_pad(sign * np.asarray(getattr(b, attr)), nt) for b in plan.blocks])
         per_sample[name] = (("block", "sample"), arr, {"units": units, "long_name": long_name})
     freq = np.stack([b.freq_start + plan.rest.step * (np.arange(nc) + 0.5) for b in plan.blocks])
     spec = plan.spec
