@@ -416,3 +416,32 @@ def test_plan_prints_the_second_order_source_terms_when_they_exceed_a_tenth_of_a
     assert np.ptp(delta) > 1e-8
     assert plan.second_order_range == pytest.approx(np.ptp(delta), rel=1e-6)
     assert any("gravitational redshift" in line and "not corrected" in line for line in describe(plan))
+
+
+def test_stored_v_bary_is_receding_positive_like_the_other_velocities():
+    """Outside reference: astropy's ``radial_velocity_correction`` (positive when the observer
+    approaches the target). The store holds every velocity receding positive, so ``v_bary`` is
+    its negative (before: stored with astropy's sign under a "receding positive" label)."""
+    import astropy.units as u
+    from astropy.coordinates import SkyCoord, solar_system_ephemeris
+    from astropy.time import Time
+
+    from mission.campaign.planner import plan_campaign
+    from mission.campaign.spec import example_spec
+    from mission.campaign.store import template_dataset
+    from mission.catalogs import get_telescope
+
+    spec = example_spec("ground")
+    spec = spec.model_copy(update={"observation": spec.observation.model_copy(update={"nights": 1})})
+    plan = plan_campaign(spec)
+    ds = template_dataset(plan)
+    b = plan.blocks[0]
+    t = Time(b.mjd[::40], format="mjd", scale="utc")
+    star = SkyCoord(plan.ra_deg * u.deg, plan.dec_deg * u.deg)
+    with solar_system_ephemeris.set("builtin"):
+        v = star.radial_velocity_correction("barycentric", obstime=t,
+                                            location=get_telescope(spec.observer.telescope).location).to_value("m/s")
+    stored = ds["v_bary"].values[0, : b.n_time][::40]
+    assert "receding positive" in ds["v_bary"].attrs["long_name"]
+    assert np.min(np.abs(v)) > 1e3  # a sign error would be off by 2|v| > 2 km/s
+    np.testing.assert_allclose(stored, -v, atol=20.0)  # catalogue vs propagated position: < 20 m/s
