@@ -25,6 +25,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 from pydantic import BaseModel, Field
 
+from .admission import start_planner
 from .details import router as details_router
 from .docs import install_docs
 from .jobs import Job, JobStore, State
@@ -193,17 +194,28 @@ def dashboard():
 
 
 @api.post("/campaigns", response_model=Job, status_code=201, tags=["jobs"],
-          responses={413: {"description": "campaign or request too large"},
+          responses={413: {"description": "campaign or request too large, or planning it takes longer than "
+                                          "the service's budget (TECHNOMAP_PLAN_SECONDS)"},
                      422: {"description": "invalid spec: one 'field.path: message' per error"},
                      429: {"description": "queue full"}})
-def submit_campaign(spec: dict[str, Any] = Body(..., description="a campaign spec (see the CampaignSpec schema)"),
-                    priority: int = Query(0, ge=-100, le=100, description="higher runs first; FIFO within a priority"),
-                    idempotency_key: str | None = Header(None, alias="Idempotency-Key", min_length=1, max_length=200,
-                                                         description="a retry with the same key returns the first "
-                                                                     "job (200) instead of queueing a duplicate"),
-                    queue: JobQueue = Depends(get_queue)):
-    """Validate, plan and queue a campaign; return the job (poll ``/jobs/{id}``)."""
-    job = queue.submit(spec, priority, idempotency_key)
+async def submit_campaign(request: Request,
+                          spec: dict[str, Any] = Body(..., description="a campaign spec (see the CampaignSpec schema)"),
+                          priority: int = Query(0, ge=-100, le=100, description="higher runs first; FIFO within a priority"),
+                          idempotency_key: str | None = Header(None, alias="Idempotency-Key", min_length=1, max_length=200,
+                                                               description="a retry with the same key returns the first "
+                                                                           "job (200) instead of queueing a duplicate"),
+                          queue: JobQueue = Depends(get_queue)):
+    """Validate, plan and queue a campaign; return the job (poll ``/jobs/{id}``).
+
+    Planning runs in a worker thread (in its own process, within the time budget); a client
+    that went away meanwhile gets no job.
+    """
+    checked, plan = await asyncio.to_thread(queue.admit, spec)
+    if await request.is_disconnected():
+        log.info("campaign %r: the client disconnected while it was planned; no job queued", checked.name)
+        return JSONResponse({"detail": ["<request>: the client disconnected before the job was queued"]},
+                            status_code=499)
+    job = await asyncio.to_thread(queue.enqueue, checked, plan, priority, idempotency_key)
     if job.existing:
         return JSONResponse(job.model_dump(mode="json"), status_code=200)
     return job
@@ -313,6 +325,7 @@ async def lifespan(app: FastAPI):
         queue = JobQueue(store, root, client, settings)
         app.state.store, app.state.client, app.state.queue = store, client, queue
         app.state.studies = StudyQueue(root, client, settings)  # trade studies: mission/service/studies.py
+        await asyncio.to_thread(start_planner)  # the planners' forkserver (mission/service/admission.py)
         await asyncio.to_thread(queue.start)
         await asyncio.to_thread(app.state.studies.start)
         log.info("technomap service: data %s, dask %s", root, client.scheduler.address)

@@ -13,7 +13,8 @@ from typing import Any, Literal
 from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import PlainTextResponse
 
-from .queue import admit, job_store_path
+from .admission import admit
+from .queue import job_store_path
 from .security import Rejected, check_job_id, require_token
 
 router = APIRouter(dependencies=[Depends(require_token)])

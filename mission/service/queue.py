@@ -1,9 +1,9 @@
 """The job queue: admission, FIFO/priority scheduling onto Dask, cancellation, restart.
 
-* **Admission** (:func:`admit`): a submitted spec is validated by
-  :func:`mission.campaign.spec.parse_spec`, checked against the service policy and limits
-  (:mod:`.security`) and planned (:func:`mission.campaign.planner.plan_campaign`) *before* a job is
-  recorded, so a job that exists has a plan. Blocking; called from a worker thread.
+* **Admission** (:func:`.admission.admit`): a submitted spec is validated, checked against the
+  service policy and the whole campaign's size limits, and planned in a separate process
+  within a time budget *before* a job is recorded, so a job that exists has a plan.
+  Blocking; called from a worker thread.
 * **Scheduling**: a dispatcher thread claims the next queued job (highest ``priority``,
   then oldest) whenever fewer than ``max_jobs`` run, and runs it in a bounded
   ``ThreadPoolExecutor``: :func:`mission.campaign.pipeline.run_campaign` (one Dask task per
@@ -38,8 +38,9 @@ import weakref
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from mission.campaign.spec import SpecError, parse_spec
+from mission.campaign.spec import parse_spec
 
+from .admission import admit
 from .jobs import Job, JobStore, JobStoreError
 from .recovery import (
     STORE_NAME,
@@ -48,37 +49,11 @@ from .recovery import (
     persist_cancel,
     rebuild_records,
 )
-from .security import Rejected, check_size, check_spec_policy, estimate_size, new_job_id
+from .security import Rejected, new_job_id
 
 log = logging.getLogger("technomap.service")
 
-__all__ = ["STORE_NAME", "JobQueue", "admit", "job_store_path"]
-
-
-def admit(data, settings):
-    """Validate, police and plan a submitted spec; return ``(spec, plan)`` or raise :class:`Rejected`."""
-    from mission.campaign.planner import PlanError, plan_campaign
-
-    if not isinstance(data, dict):
-        raise Rejected(422, ["<root>: the spec must be a JSON object"])
-    try:
-        spec = parse_spec(data, "request")
-    except SpecError as exc:
-        raise Rejected(422, exc.lines) from None
-    except Exception as exc:  # noqa: BLE001 - a validator that raised something odd is still bad input
-        raise Rejected(422, [f"<root>: {type(exc).__name__}: {exc}"]) from None
-    check_spec_policy(spec)
-    blocks, pixels = estimate_size(spec)
-    check_size(blocks, pixels, settings, estimated=True)
-    try:
-        plan = plan_campaign(spec)
-    except PlanError as exc:
-        raise Rejected(422, [str(exc)]) from None
-    except Exception as exc:  # noqa: BLE001
-        log.warning("planning failed unexpectedly:\n%s", traceback.format_exc())
-        raise Rejected(422, [f"plan: cannot plan this campaign: {type(exc).__name__}: {exc}"]) from None
-    check_size(plan.n_blocks, plan.pixels, settings, estimated=False)
-    return spec, plan
+__all__ = ["STORE_NAME", "JobQueue", "job_store_path"]
 
 
 class TrackingClient:
@@ -186,8 +161,16 @@ class JobQueue:
                                   "it is writable again")])
 
     # -- requests -------------------------------------------------------------------------------
-    def submit(self, data, priority: int = 0, key: str | None = None) -> Job:
-        """Admit a spec (see :func:`admit`) and queue it; raise :class:`Rejected` (422/413/429/503/507).
+    def admit(self, data):
+        """``(spec, plan size)`` of an admissible spec; raise :class:`Rejected` (422/413/503).
+
+        503 while the job store is not writable; planning within the time budget.
+        """
+        self._check_store_writable()
+        return admit(data, self.settings)
+
+    def enqueue(self, spec, plan, priority: int = 0, key: str | None = None) -> Job:
+        """Record and queue a spec :meth:`admit` took; raise :class:`Rejected` (429/503/507).
 
         Nothing is left behind by a refused submission: a job folder whose spec or record
         cannot be written (disk full: 507; job store unwritable: 503) is removed. A retried
@@ -195,8 +178,6 @@ class JobQueue:
         instead of a duplicate (``job.existing`` is then True); the same key with another spec
         is 422.
         """
-        self._check_store_writable()
-        spec, plan = admit(data, self.settings)
         if key is not None:
             with self._submit_lock:  # one keyed submission at a time from check to record
                 seen = self.store.job_for_key(key)

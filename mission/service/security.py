@@ -16,8 +16,9 @@
   database, another job's files or anything outside.
 * **Sizes.** Request bodies above ``max_request_bytes`` get 413 (checked on the declared
   ``Content-Length`` and while streaming). Campaigns above ``max_blocks`` blocks or
-  ``max_pixels`` pixels get 413, first from an estimate before planning (so huge specs do not
-  tie up a thread), then from the plan itself.
+  ``max_pixels`` pixels get 413, first from an estimate of the whole campaign before planning
+  (so huge specs do not tie up a thread), then from the plan itself; planning has a time
+  budget too (:mod:`.admission`).
 * **No code.** Specs are JSON validated by :func:`mission.campaign.spec.parse_spec`; nothing is
   unpickled or evaluated. ``transmitters.catalog: csv`` names a file on the *server*, so the
   service refuses it (422).
@@ -267,20 +268,21 @@ def check_spec_policy(spec) -> None:
 
 
 def estimate_size(spec) -> tuple[int, float]:
-    """Bounds on (blocks, pixels) from the spec alone, before the (slower) planning.
+    """Bounds on the whole campaign's (blocks, pixels) from the spec alone, before any ephemeris work.
 
     Moon and distant observers have fixed-length blocks, so ``nights x samples x channels``
     is a lower bound (the planner only widens the band). A ground campaign's windows depend
-    on the sky; its bound is one 24-hour night at the requested resolution (the planner
-    allocates the samples of every window before it can check the total, so a time step too
-    fine for even one night is refused here). Floats: a tiny ``time_step`` gives ``inf``.
+    on the sky; its bound is every night a full 24 hours at the requested resolution,
+    ``nights x 24 h / time_step x channels`` (the planner allocates the samples of every
+    window before it can check the total, so a time step too fine for the campaign is refused
+    here). Floats: a tiny ``time_step`` gives ``inf``.
     """
     obs = spec.observation
     kind = spec.observer.kind
     period_s = spec.target.planet.rotation_period * 3600.0 if kind == "distant" else 86164.0905
     step = obs.time_step if obs.time_step is not None else period_s / 1200.0
     if kind == "ground":
-        return obs.nights, 86400.0 / step * obs.channels
+        return obs.nights, obs.nights * (86400.0 / step) * obs.channels
     return obs.nights, obs.nights * math.floor(min(obs.block_duration * 3600.0 / step, 1e300) + 1e-9) * obs.channels
 
 

@@ -1,0 +1,127 @@
+"""Admission of a submitted campaign: validate, police, bound its size, plan it within a time budget.
+
+* :func:`check_campaign` is cheap: the spec is parsed by :func:`mission.campaign.spec.parse_spec`,
+  policed (:func:`.security.check_spec_policy`) and its *whole* size is bounded
+  (:func:`.security.estimate_size`: every night, before any ephemeris work); over-size is 413.
+* :func:`plan_within_budget` runs :func:`mission.campaign.planner.plan_campaign` in a separate
+  process (forked from a forkserver that has the planner imported, so a plan starts in
+  milliseconds) and kills it at the deadline, ``plan_seconds`` of the settings
+  (``TECHNOMAP_PLAN_SECONDS``). Over budget is **413** (the campaign is too large for this
+  service to plan), with one ``observation.nights: ...`` line; the planner's own refusals are 422.
+  The request thread waits, the event loop never does, and no planning outlives its budget.
+* :func:`admit` is both, then the plan's size against the limits again.
+
+Only the plan's size and hash come back (:class:`PlanSize`): the job runner plans again when
+the job starts.
+"""
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import threading
+import time
+from dataclasses import dataclass
+
+from mission.campaign.spec import SpecError, parse_spec
+
+from .security import Rejected, check_size, check_spec_policy, estimate_size
+
+log = logging.getLogger("technomap.service")
+_PRELOAD = ["mission.campaign.planner", "mission.service.admission"]
+_ctx_lock = threading.Lock()
+_ctx = None
+
+
+@dataclass(frozen=True)
+class PlanSize:
+    """What admission keeps of a plan."""
+
+    spec_hash: str
+    n_blocks: int
+    pixels: int
+
+
+def _context():
+    """The forkserver context, its server preloaded with the planner (started once)."""
+    global _ctx
+    with _ctx_lock:
+        if _ctx is None:
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(_PRELOAD)
+            _ctx = ctx
+        return _ctx
+
+
+def start_planner() -> None:
+    """Start the planners' forkserver now (the service's start-up), not at the first request."""
+    from multiprocessing import forkserver
+
+    _context()
+    forkserver.ensure_running()
+
+
+def check_campaign(data, settings):
+    """The parsed, policed spec whose estimated size fits the limits, or :class:`Rejected`."""
+    if not isinstance(data, dict):
+        raise Rejected(422, ["<root>: the spec must be a JSON object"])
+    try:
+        spec = parse_spec(data, "request")
+    except SpecError as exc:
+        raise Rejected(422, exc.lines) from None
+    except Exception as exc:  # noqa: BLE001 - a validator that raised something odd is still bad input
+        raise Rejected(422, [f"<root>: {type(exc).__name__}: {exc}"]) from None
+    check_spec_policy(spec)
+    check_size(*estimate_size(spec), settings, estimated=True)
+    return spec
+
+
+def _plan_child(data: dict, conn) -> None:
+    """In the planner process: plan and send back ``("ok", PlanSize)`` or ``("error", line)``."""
+    from mission.campaign.planner import PlanError, plan_campaign
+
+    try:
+        plan = plan_campaign(parse_spec(data, "request"))
+        conn.send(("ok", PlanSize(plan.spec_hash, plan.n_blocks, plan.pixels)))
+    except PlanError as exc:
+        conn.send(("error", str(exc)))
+    except Exception as exc:  # noqa: BLE001 - reported as a one-line 422, never a traceback
+        conn.send(("error", f"plan: cannot plan this campaign: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}"))
+    finally:
+        conn.close()
+
+
+def plan_within_budget(spec, seconds: float) -> PlanSize:
+    """Plan ``spec`` in a separate process; kill it and raise 413 after ``seconds``."""
+    ctx = _context()
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_plan_child, args=(spec.model_dump(mode="json"), send), daemon=True,
+                       name="technomap-plan")
+    t0 = time.monotonic()
+    proc.start()
+    send.close()
+    try:
+        if not recv.poll(seconds):
+            raise Rejected(413, [f"observation.nights: planning this campaign takes longer than this service's "
+                                 f"budget of {seconds:g} s (TECHNOMAP_PLAN_SECONDS); reduce nights or the time "
+                                 "resolution (time_step), or plan and run it with `technomap campaign run`"])
+        try:
+            kind, value = recv.recv()
+        except EOFError:
+            raise Rejected(422, [f"plan: the planner process ended without a plan (exit code {proc.exitcode})"]) from None
+    finally:
+        if proc.is_alive():
+            proc.kill()
+        proc.join(5)
+        recv.close()
+        log.debug("planning took %.2f s", time.monotonic() - t0)
+    if kind != "ok":
+        raise Rejected(422, [value])
+    return value
+
+
+def admit(data, settings) -> tuple:
+    """Validate, police, bound and plan a submitted spec; ``(spec, PlanSize)`` or :class:`Rejected`."""
+    spec = check_campaign(data, settings)
+    plan = plan_within_budget(spec, settings.plan_seconds)
+    check_size(plan.n_blocks, plan.pixels, settings, estimated=False)
+    return spec, plan

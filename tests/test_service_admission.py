@@ -1,0 +1,100 @@
+"""Admission work is bounded (issue 15, defect 6), against a real ``technomap serve`` (uvicorn).
+
+* the whole campaign's size is estimated (every night, ``nights x 24 h / time_step x
+  channels`` for a ground observer) and an over-size one is refused with 413 before any
+  ephemeris work;
+* planning runs in a separate process with a time budget (``TECHNOMAP_PLAN_SECONDS``): over
+  budget it is killed and the request gets 413 with a ``path: message`` line;
+* a client that disconnects while its campaign is planned leaves no job.
+
+Before the fix the 400-night ground spec took ~13 s of planning in the request handler (131 s
+before the planner was sped up), the 2-night 0.1 s spec planned for minutes (one night only
+was estimated), and a disconnected client's job was queued anyway.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import httpx
+import pytest
+
+from test_service_support import Service, small_spec, wait_job
+
+pytestmark = [pytest.mark.cluster, pytest.mark.timeout(300)]
+BUDGET = 3.0
+
+
+def ground_spec(nights: int, **observation) -> dict:
+    from mission.campaign.spec import dump_spec, example_spec
+
+    spec = json.loads(dump_spec(example_spec("ground"), "json"))
+    spec["observation"].update({"nights": nights, **observation})
+    return spec
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    s = Service(tmp_path_factory.mktemp("admission") / "data",
+                env={"TECHNOMAP_N_WORKERS": "1", "TECHNOMAP_PLAN_SECONDS": str(BUDGET)}).start()
+    yield s
+    s.stop()
+
+
+def _no_jobs_left(service, http):
+    assert http.get("/jobs").json() == []
+    assert list((service.data / "jobs").iterdir()) == []
+
+
+def test_campaign_over_the_planning_budget_is_refused_in_time(service):
+    """400 nights from a ground telescope: the estimate passes, the planner does not finish in budget."""
+    spec = ground_spec(400)
+    assert len(json.dumps(spec)) < 1000
+    with service.http() as h:
+        t0 = time.monotonic()
+        r = h.post("/campaigns", json=spec, timeout=60)
+        elapsed = time.monotonic() - t0
+        assert r.status_code == 413, r.text
+        lines = r.json()["detail"]
+        assert isinstance(lines, list) and len(lines) == 1, lines
+        assert lines[0].startswith("observation.nights: planning this campaign takes longer than"), lines
+        assert f"{BUDGET:g} s" in lines[0] and "TECHNOMAP_PLAN_SECONDS" in lines[0]
+        assert elapsed < BUDGET + 4, elapsed  # before: ~13 s in the request handler
+        r = h.post("/campaigns/validate", content=json.dumps(spec), headers={"content-type": "application/json"})
+        assert r.status_code == 413 and "planning this campaign" in r.json()["detail"][0], r.text
+        _no_jobs_left(service, h)
+
+
+def test_whole_campaign_is_estimated_before_planning(service):
+    """2 nights at 0.1 s: 2 x 864,000 samples x 400 channels, refused by the estimate at once."""
+    with service.http() as h:
+        t0 = time.monotonic()
+        r = h.post("/campaigns", json=ground_spec(2, time_step="0.1 s"), timeout=20)  # before: still planning at 150 s
+        assert time.monotonic() - t0 < 2
+        assert r.status_code == 413, r.text
+        lines = r.json()["detail"]
+        assert lines[0].startswith("observation: campaign has an estimated 6.91e+08 pixels"), lines
+        # every night counts: 3 nights at 10 s x 400 channels pass one night's bound but not three
+        r = h.post("/campaigns", json=ground_spec(60, time_step="10 s", channels=1000), timeout=20)
+        assert r.status_code == 413 and "estimated 5.18e+08 pixels" in r.json()["detail"][0], r.text
+        _no_jobs_left(service, h)
+
+
+def test_client_that_disconnects_while_planning_leaves_no_job(service):
+    spec = ground_spec(30)  # ~1-2 s of planning: inside the budget
+    with pytest.raises(httpx.TimeoutException):
+        with service.http() as h:
+            h.post("/campaigns", json=spec, timeout=0.3)
+    time.sleep(BUDGET + 3)  # the plan would be done by now
+    with service.http() as h:
+        _no_jobs_left(service, h)
+
+
+def test_normal_campaign_still_goes_through(service):
+    with service.http() as h:
+        r = h.post("/campaigns", json=small_spec(nights=1))
+        assert r.status_code == 201, r.text
+        assert wait_job(h, r.json()["id"])["state"] == "done"
+        r = h.post("/campaigns", json=ground_spec(2))  # a ground campaign well inside the budget
+        assert r.status_code == 201, r.text
+        h.post(f"/jobs/{r.json()['id']}/cancel")
