@@ -196,7 +196,7 @@ def _chunk_mtimes(store, blocks):
 def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_path):
     """SIGKILL the service mid-job (workers frozen so the kill lands mid-job), restart it: the job
     finishes, no block done before the restart is recomputed (chunk files untouched, the runner
-    reports them as resumed), and the products equal an uninterrupted run's bit for bit."""
+    reports them as resumed), every block counts as computed once, and the products equal an uninterrupted run's bit for bit."""
     spec = small_spec(nights=24, channels=300, time_step=60.0, seed=7)
     svc = Service(tmp_path / "data", cluster.address).start()
     try:
@@ -226,9 +226,13 @@ def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_p
             resumed = wait_job(h, job["id"])
             assert resumed["state"] == "done" and resumed["attempts"] == 2, resumed
             assert resumed["resumed_blocks"] == done_before.size
+            # every block's done flag was set by one of this service's two runs, including the
+            # blocks that finished on the workers after the kill (before: 22 of 24 counted)
+            assert resumed["computed_blocks"] == 24, resumed
             assert _chunk_mtimes(store, done_before) == mtimes  # not one done block rewritten
             ref = wait_job(h, h.post("/campaigns", json=spec).json()["id"])
             assert ref["state"] == "done" and ref["resumed_blocks"] == 0 and ref["attempts"] == 1
+            assert ref["computed_blocks"] == 24
         ref_store = svc.data / "jobs" / ref["id"] / "campaign.zarr"
         a, b = read_group(store, None, "power"), read_group(ref_store, None, "power")
         assert a.tobytes() == b.tobytes()

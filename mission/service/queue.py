@@ -45,6 +45,7 @@ from .jobs import Job, JobStore, JobStoreError
 from .recovery import (
     STORE_NAME,
     cancel_requested,
+    done_flags,
     job_store_path,
     persist_cancel,
     rebuild_records,
@@ -314,7 +315,10 @@ class JobQueue:
         from mission.campaign.planner import plan_campaign
 
         store = str(job_store_path(self.root, job.id))
-        base = job.computed_blocks
+        # computed_blocks: blocks whose done flag this service's runs set. Each attempt adds its
+        # done flags at the end minus those at its start; a killed attempt's end is this start's
+        # raw count (tasks it left running may still have set flags after the last record)
+        base = job.computed_blocks + max(0, done_flags(store) - job.done_blocks)
         first: dict[str, int] = {}
         last: dict[str, int] = {}  # the latest progress, written again with the final state
 
@@ -323,9 +327,8 @@ class JobQueue:
                 first["resumed"] = done
             last.update(done_blocks=done, total_blocks=total, computed_blocks=base + done - first["resumed"],
                         resumed_blocks=first["resumed"])
-            with _logged(f"job {job.id}: recording progress"):
-                self.store.progress(job.id, done, total, computed=last["computed_blocks"],
-                                    resumed=first["resumed"] if done == first["resumed"] else None)
+            with _logged(f"job {job.id}: recording progress"):  # done and computed in one write
+                self.store.progress(job.id, done, total, computed=last["computed_blocks"], resumed=first["resumed"])
 
         where = {"phase": "starting"}  # the phase a cancel stopped (a products-phase cancel leaves some products)
 

@@ -47,6 +47,18 @@ def persist_cancel(root: Path, job_id: str) -> None:
         os.close(dfd)
 
 
+def done_flags(store) -> int:
+    """How many ``done`` flags a campaign store has set (0 when it does not exist yet)."""
+    from workers.campaign_store import read_done
+
+    if not (Path(store) / "zarr.json").is_file():
+        return 0
+    try:
+        return int(read_done(str(store)).sum())
+    except Exception:  # noqa: BLE001 - an unreadable store: the runner reports it
+        return 0
+
+
 def rebuild_records(store: JobStore, root: Path) -> list[str]:
     """Re-create the records of job folders the database does not know; return their ids.
 
