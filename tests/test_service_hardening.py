@@ -30,6 +30,7 @@ class _FakeQueue:
 
 class _FakeClient:
     status = "running"
+    dashboard_link = "http://10.0.0.5:8787/status"
 
     def scheduler_info(self, n_workers=-1):
         return {"address": "tcp://10.0.0.5:8786", "workers": {"w": {}}}
