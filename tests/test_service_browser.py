@@ -179,9 +179,12 @@ def test_job_cancelled_during_products_shows_it_was_cancelled(service, tmp_path)
 
 
 def test_docs_render_offline(service, tmp_path):
-    """Every host but loopback unresolvable: /docs must still draw the operations."""
-    page = chromium(tmp_path / "profile", service.url + "/docs", "--dump-dom",
-                    "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1").stdout
+    """Every host but loopback unresolvable: /docs must still draw the operations, under the
+    dashboard's CSP (script-src 'self', no inline script, no CDN)."""
+    run = chromium(tmp_path / "profile", service.url + "/docs", "--dump-dom", "--enable-logging=stderr", "--v=0",
+                   "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1")
+    page = run.stdout
+    assert "Content Security Policy" not in run.stderr, run.stderr[-2000:]  # the strict CSP blocks nothing
     assert "swagger-ui" in page
     ops = set(re.findall(r'data-path="([^"]+)"', page))
     assert {"/campaigns", "/campaigns/validate", "/jobs/{job_id}/details"} <= ops, sorted(ops)

@@ -61,11 +61,15 @@ def test_health_without_token_is_liveness_only(tmp_path):
 
 
 def test_pages_carry_a_content_security_policy(tmp_path):
+    """The dashboard and /docs: scripts and styles from this origin only, nothing inline."""
     c = TestClient(_app(tmp_path), base_url="http://127.0.0.1:8000")
     csp = c.get("/").headers["content-security-policy"]
     directives = dict(d.strip().split(" ", 1) for d in csp.split(";"))
     assert directives["script-src"] == "'self'" and directives["frame-ancestors"] == "'none'"
     assert c.get("/static/app.js").headers["x-content-type-options"] == "nosniff"
+    docs = c.get("/docs")  # before: script-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net
+    assert docs.headers["content-security-policy"] == csp, docs.headers["content-security-policy"]
+    assert "<script>" not in docs.text and "https://" not in docs.text and "style=" not in docs.text
 
 
 @pytest.mark.parametrize("mode, outcome", [(0o600, "ok"), (0o640, "warn"), (0o644, "warn"), (0o666, "refuse")])

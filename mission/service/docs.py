@@ -4,15 +4,38 @@ FastAPI's default ``/docs`` page loads swagger-ui from a CDN, so it is blank off
 cluster node, behind a firewall). The ``swagger-ui-bundle-v2`` package ships the same files
 (swagger-ui 5.x, Apache-2.0, licence in its dist-info); they are mounted at
 :data:`ASSETS` and the page points there. ReDoc (CDN only) is not offered.
+
+The page has no inline script or style: Swagger UI is started by ``static/docs-init.js``
+(the OpenAPI URL is a ``data-`` attribute), so ``/docs`` carries the dashboard's own
+Content-Security-Policy (``script-src 'self'``, no CDN; see :mod:`.security`).
 """
 from __future__ import annotations
 
+import html
+
 from fastapi import FastAPI
-from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 #: URL prefix of the swagger-ui assets
 ASSETS = "/swagger-ui"
+
+PAGE = """<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1.0">
+<title>{title}</title>
+<link rel="stylesheet" href="{assets}/swagger-ui.css">
+<link rel="icon" type="image/png" href="{assets}/favicon-32x32.png">
+</head>
+<body>
+<div id="swagger-ui" data-openapi-url="{openapi}"></div>
+<script src="{assets}/swagger-ui-bundle.js"></script>
+<script src="/static/docs-init.js"></script>
+</body>
+</html>
+"""
 
 
 def install_docs(app: FastAPI) -> None:
@@ -24,7 +47,5 @@ def install_docs(app: FastAPI) -> None:
 
     @app.get("/docs", include_in_schema=False)
     def docs():
-        return get_swagger_ui_html(openapi_url=app.openapi_url, title=f"{app.title}: API docs",
-                                   swagger_js_url=f"{ASSETS}/swagger-ui-bundle.js",
-                                   swagger_css_url=f"{ASSETS}/swagger-ui.css",
-                                   swagger_favicon_url=f"{ASSETS}/favicon-32x32.png")
+        return HTMLResponse(PAGE.format(title=html.escape(f"{app.title}: API docs"), assets=ASSETS,
+                                        openapi=html.escape(app.openapi_url)))

@@ -222,13 +222,10 @@ class _TooLarge(Exception):
     pass
 
 
-#: the dashboard's pages load only their own scripts and styles (the token lives in this origin)
+#: every page (the dashboard and /docs) loads only its own scripts and styles (the token lives in
+#: this origin): no inline script, no CDN
 CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
        "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'; form-action 'self'")
-#: FastAPI's stock /docs and /redoc pages use an inline bootstrap script and CDN assets
-DOCS_CSP = ("default-src 'self'; script-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; "
-            "style-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; img-src 'self' data: https://fastapi.tiangolo.com; "
-            "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'")
 
 
 class SecurityHeaders:
@@ -240,7 +237,7 @@ class SecurityHeaders:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
-        csp = DOCS_CSP if scope.get("path", "") in ("/docs", "/redoc", "/docs/oauth2-redirect") else CSP
+        csp = CSP
 
         async def with_headers(msg):
             if msg["type"] == "http.response.start":
