@@ -4,8 +4,9 @@
   policed (:func:`.security.check_spec_policy`) and its *whole* size is bounded
   (:func:`.security.estimate_size`: every night, before any ephemeris work); over-size is 413.
 * :func:`plan_within_budget` runs :func:`mission.campaign.planner.plan_campaign` in a separate
-  process (forked from a forkserver that has the planner imported, so a plan starts in
-  milliseconds) and kills it at the deadline, ``plan_seconds`` of the settings
+  process (forked from a forkserver that has the planner imported and warmed up by
+  :mod:`.planner_warm`, so a plan starts in milliseconds; half the cores' worth of planners
+  at once, the others wait before their budget starts) and kills it at the deadline, ``plan_seconds`` of the settings
   (``TECHNOMAP_PLAN_SECONDS``). Over budget is **413** (the campaign is too large for this
   service to plan), with one ``observation.nights: ...`` line; the planner's own refusals are 422.
   The request thread waits, the event loop never does, and no planning outlives its budget.
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -27,7 +29,10 @@ from mission.campaign.spec import SpecError, parse_spec
 from .security import Rejected, check_size, check_spec_policy, estimate_size
 
 log = logging.getLogger("technomap.service")
-_PRELOAD = ["mission.campaign.planner", "mission.service.admission"]
+_PRELOAD = ["mission.service.admission", "mission.service.planner_warm"]
+#: planner processes at once: submissions wait their turn (outside their budget) rather than
+#: share the cores and all run out of time together
+_planners = threading.BoundedSemaphore(max(1, (os.cpu_count() or 2) // 2))
 _ctx_lock = threading.Lock()
 _ctx = None
 
@@ -90,8 +95,8 @@ def _plan_child(data: dict, conn) -> None:
         conn.close()
 
 
-def plan_within_budget(spec, seconds: float) -> PlanSize:
-    """Plan ``spec`` in a separate process; kill it and raise 413 after ``seconds``."""
+def _run_planner(spec, seconds: float):
+    """``(kind, value)`` from :func:`_plan_child`; the process is killed at ``seconds`` (413)."""
     ctx = _context()
     recv, send = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_plan_child, args=(spec.model_dump(mode="json"), send), daemon=True,
@@ -114,6 +119,13 @@ def plan_within_budget(spec, seconds: float) -> PlanSize:
         proc.join(5)
         recv.close()
         log.debug("planning took %.2f s", time.monotonic() - t0)
+    return kind, value
+
+
+def plan_within_budget(spec, seconds: float) -> PlanSize:
+    """Plan ``spec`` in a separate process; kill it and raise 413 after ``seconds``."""
+    with _planners:
+        kind, value = _run_planner(spec, seconds)
     if kind != "ok":
         raise Rejected(422, [value])
     return value

@@ -52,9 +52,10 @@ class Settings(BaseSettings):
     max_request_bytes: int = Field(1_000_000, ge=1024, description="largest request body [bytes]; more get 413")
     max_pixels: int = Field(500_000_000, ge=1, description="largest campaign, blocks x samples x channels; more get 413")
     max_blocks: int = Field(2000, ge=1, description="most blocks (nights) per campaign; more get 413")
-    plan_seconds: float = Field(5.0, gt=0, le=3600, allow_inf_nan=False,
+    plan_seconds: float = Field(10.0, gt=0, le=3600, allow_inf_nan=False,
                                 description="planning budget of one submission [s]; a campaign that takes longer "
-                                            "to plan gets 413 (env TECHNOMAP_PLAN_SECONDS)")
+                                            "to plan gets 413 (env TECHNOMAP_PLAN_SECONDS; a 400-night campaign "
+                                            "plans in about 3 s on an idle core)")
     tls_ca_file: Path | None = Field(None, description="CA certificate of the Dask cluster's TLS (env TECHNOMAP_TLS_CA_FILE)")
     tls_cert: Path | None = Field(None, description="this client's certificate for the Dask scheduler (TECHNOMAP_TLS_CERT)")
     tls_key: Path | None = Field(None, description="this client's private key for the Dask scheduler (TECHNOMAP_TLS_KEY)")
