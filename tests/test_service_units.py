@@ -107,6 +107,8 @@ def test_size_estimates_and_limits():
     blocks, pixels = estimate_size(distant)
     assert blocks == 6 and pixels == 6 * 600 * 300
     check_size(blocks, pixels, _Limits, estimated=True)
+    ground = example_spec("ground")  # every night a full 24 h: 2 x 600 samples of 144 s x 400 channels
+    assert estimate_size(ground) == (2, 2 * 600 * 400)  # before: one night only (240,000)
     tiny_step = parse_spec({**distant.model_dump(mode="json"), "observation": {
         **distant.observation.model_dump(mode="json"), "time_step": 1e-300}})
     with pytest.raises(Rejected) as err:
