@@ -58,11 +58,15 @@ def _context():
 
 
 def start_planner() -> None:
-    """Start the planners' forkserver now (the service's start-up), not at the first request."""
-    from multiprocessing import forkserver
+    """Start the planners' forkserver now (the service's start-up), not at the first request, and
+    wait until it has warmed up (a first planner process forked from it has run)."""
+    proc = _context().Process(target=_noop, daemon=True, name="technomap-plan-warmup")
+    proc.start()
+    proc.join(120)
 
-    _context()
-    forkserver.ensure_running()
+
+def _noop() -> None:
+    pass
 
 
 def check_campaign(data, settings):
