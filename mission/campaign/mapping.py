@@ -81,7 +81,7 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
     (``client``) and solved, so no averaging of the geometry is needed.
     """
     from workers.inversion import invert
-    from workers.inversion.regularized import result_from_posterior
+    from workers.inversion.regularized import solve_map
     from workers.map_product import map_dataset
 
     power, times, freqs, planet, sigma, phase0 = stack_inputs(plan, store)
@@ -97,11 +97,11 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
         ne = reduce_normal_equations(plan, store, client)
         ne.noise_known = known  # block σ set the relative weights; 'estimated' fits their scale
         kernel = response_kernel(lmax, planet, plan.model, freqs, phase0=phase0)
-        result = result_from_posterior(ne.solve(), kernel)
+        result = solve_map(ne, kernel, lmax)
         method = "regularized (per-block geometry)"
     elif method == "regularized":
         from workers.inversion import NormalEquations, response_kernel
-        from workers.inversion.regularized import default_fit_lmax, sub_kernel
+        from workers.inversion.regularized import default_fit_lmax
 
         # fit above lmax and integrate those modes out (workers.inversion.regularized.default_fit_lmax)
         fit_lmax = default_fit_lmax(lmax, times, freqs, planet)
@@ -109,9 +109,8 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
         data = np.where(good[:, None], power, np.nan)
         rows_sigma = np.where(good, sigma, 1.0) if plan.noise_convention != "none" else None  # masked rows: any σ
         ne = NormalEquations(fit_lmax).add_block(data, times, kernel, noise_sigma=rows_sigma, mask=good)
-        ne.noise_known = known
-        post = ne.solve().truncate(lmax)
-        result = result_from_posterior(post, sub_kernel(kernel, lmax), data, times, planet, plan.model, mask=good)
+        ne.noise_known = known  # the rule a trade-study point follows too (mission.study.point.solve_point)
+        result = solve_map(ne, kernel, lmax, power=data, times=times, planet=planet, model=plan.model, mask=good)
     else:
         result = invert(power, times, freqs, planet, plan.model, lmax, method=method, phase0=phase0)
     mds = map_dataset(result, freqs=freqs, tilt=planet.tilt,

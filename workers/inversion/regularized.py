@@ -77,7 +77,8 @@ from .posterior import Posterior, coupling_blocks, solve_one
 from .kernels import (InversionResult, ResponseKernel, _check_lmax, _column_factors,
                       _kernel_pos, real_to_alm, response_kernel)
 
-__all__ = ["NormalEquations", "Posterior", "invert_regularized", "default_fit_lmax", "sub_kernel", "PRIOR_SLOPES"]
+__all__ = ["NormalEquations", "Posterior", "invert_regularized", "solve_map", "default_fit_lmax", "sub_kernel",
+           "PRIOR_SLOPES"]
 
 #: prior slopes p tried by ``prior_slope="auto"``
 PRIOR_SLOPES = (0.0, 1.0, 2.0, 3.0)
@@ -428,9 +429,30 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
                          f"{fit_lmax} on these channels")
     kernel = sub_kernel(kernel, fit_lmax) if kernel.lmax > fit_lmax else kernel
     ne = NormalEquations(fit_lmax).add_block(power, times, kernel, noise_sigma=noise_sigma, mask=mask)
+    return solve_map(ne, kernel, lmax, prior_slope=prior_slope, constrained_ratio=constrained_ratio,
+                     noise_scale=noise_scale, power=power, times=times, planet=planet, model=model, mask=mask)
+
+
+def solve_map(ne: NormalEquations, kernel: ResponseKernel, lmax: int, *, prior_slope="auto",
+              constrained_ratio: float = CONSTRAINED_RATIO, noise_scale: str | None = None, power=None,
+              times=None, planet=None, model=None, mask=None) -> InversionResult:
+    """The map l ≤ ``lmax`` from normal equations fitted at ``ne.lmax`` ≥ ``lmax``: the
+    evidence-optimal posterior (:meth:`NormalEquations.solve`; ``noise_scale`` None follows
+    ``ne.noise_known``), the modes above ``lmax`` integrated out (:meth:`Posterior.truncate`).
+
+    The one solve behind every map: :func:`invert_regularized`, a campaign's map
+    (:func:`mission.campaign.mapping.invert_to_store`) and a trade-study point
+    (:func:`mission.study.point.solve_point`, from cached normal equations), so a study
+    point is the map its campaign makes. ``kernel``: built at ≥ ``lmax`` (rows above are
+    dropped). ``power``, ``times``, ``planet``, ``model``, ``mask``: the data, optional, for
+    the data power spectrum and phase coverage of :func:`result_from_posterior`.
+    """
+    if ne.lmax < lmax:
+        raise ValueError(f"lmax: the normal equations are fitted at {ne.lmax} < lmax = {lmax}")
     post = ne.solve(prior_slope, constrained_ratio=constrained_ratio, noise_scale=noise_scale)
-    if fit_lmax > lmax:
-        post, kernel = post.truncate(lmax), sub_kernel(kernel, lmax)
+    if ne.lmax > lmax:
+        post = post.truncate(lmax)
+    kernel = sub_kernel(kernel, lmax) if kernel.lmax > lmax else kernel
     return result_from_posterior(post, kernel, power, times, planet, model, mask=mask)
 
 
