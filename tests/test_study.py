@@ -225,24 +225,30 @@ def standalone(request, tmp_path_factory):
     built here with numpy from the campaign store's raw rows, folded on the rotation phase Ω t
     (t since the campaign start, Ω from the spec's period), each row weighted by the link-budget
     σ of Eq. 17 computed by hand, and inverted with the spec's phase_at_start as ψ₀ (README time
-    origin: ψ = Ω t + phase_at_start)."""
+    origin: ψ = Ω t + phase_at_start). σ is taken as known everywhere: the study's
+    ``noise_scale = "known"`` is the campaign's ``inversion.noise_scale = "known"``."""
     import types
 
+    import xarray as xr
     import zarr
     from distributed import Client, LocalCluster
 
     from mission.campaign.planner import plan_campaign
     from mission.campaign.blocks import run_blocks
+    from mission.campaign.mapping import invert_to_store
     from mission.campaign.stacking import stack_inputs, stack_store
     from mission.study.run import _submit_forward
     from workers.emission import HorizonBeam
     from workers.geometry import Planet
     from workers.grids import FrequencyGrid, TimeGrid
+    from workers.harmonics import lm_arrays
     from workers.inversion import invert
+    from workers.map_product import alm_from_dataset
 
     phase_deg = request.param
     base = small_study().base.model_dump(mode="json")
     base["target"]["planet"]["phase_at_start"] = phase_deg
+    base["inversion"]["noise_scale"] = "known"
     s = small_study(base=base, axes={"nights": [2]}, replicates=1, noise_scale="known", outputs={})
     spec = s.point_spec((0, 0))
     cplan = plan_campaign(spec)
@@ -271,12 +277,20 @@ def standalone(request, tmp_path_factory):
     lmax = spec.inversion.lmax
     ref = invert(stack / n[:, None], TimeGrid(0.0, period / n_phase, n_phase), rest, planet,
                  HorizonBeam(math.radians(spec.emission.beam_width)), lmax,
-                 noise_sigma=sigma[:, None] * np.ones((1, rest.n)), phase0=math.radians(phase_deg))
-    c_power, c_times, c_freqs, c_planet, c_sigma, c_phase0 = stack_inputs(cplan, out)
-    own = invert(c_power, c_times, c_freqs, c_planet, cplan.model, lmax,
-                 noise_sigma=c_sigma[:, None] * np.ones_like(c_power), phase0=c_phase0)
+                 noise_sigma=sigma[:, None] * np.ones((1, rest.n)), phase0=math.radians(phase_deg), noise_scale="known")
+    c_power = stack_inputs(cplan, out)[0]
+    l, mm = lm_arrays(lmax)
+
+    def campaign_map(scale):  # the campaign's own map, with inversion.noise_scale = scale
+        inv = spec.inversion.model_copy(update={"noise_scale": scale})
+        invert_to_store(plan_campaign(spec.model_copy(update={"inversion": inv})), out, plot=False)
+        with xr.open_zarr(out, group="map", consolidated=False) as m:
+            m = m.load()
+        return types.SimpleNamespace(alm=alm_from_dataset(m), alm_sigma=m["alm_sigma"].values[l, mm + lmax])
+
+    estimated = (solve_point(fp, splan.points[0].sigma, spec.seed, known_noise=False)[0], campaign_map("estimated"))
     return types.SimpleNamespace(phase_deg=phase_deg, lmax=lmax, n_phase=n_phase, count=count, stack=stack / n[:, None],
-                                 c_power=c_power, got=got, ref=ref, own=own)
+                                 c_power=c_power, got=got, ref=ref, own=campaign_map("known"), estimated=estimated)
 
 
 def test_campaign_map_matches_a_numpy_stack_reference(standalone):
@@ -298,20 +312,12 @@ def test_campaign_map_matches_a_numpy_stack_reference(standalone):
         np.testing.assert_allclose(r.own.alm_sigma, r.ref.alm_sigma, rtol=1e-3)
 
 
-STUDY_START_PHASE = ("issue 13 in the study path: forward products fold in psi (phase_at_start included) and "
-                     "forward_info still sets phase0 = psi[0] - Omega t[0] (mission/study/forward.py), so the "
-                     "study map comes out rotated by -phase_at_start (the campaign path is fixed)")
-STUDY_SOLVE_DIVERGES = ("issue 14/16: solve_point fits at lmax with the noise scale fixed, the campaign's invert "
-                        "fits at 2 lmax and floats the noise scale: the study point is 13% (alm), 46% (sigma) off")
-
-
-def test_study_point_equals_its_standalone_campaign(standalone, request):
-    """With the radiometer σ taken as known, a grid point is the campaign's map: the same map as
-    the numpy-stack reference (up to half a phase bin of rotation; equal at phase 0) and as the
-    campaign's own inversion."""
+def test_study_point_equals_its_standalone_campaign(standalone):
+    """A grid point is its campaign's map (same spec, same seed): with σ taken as known, the
+    same map as the numpy-stack reference (up to half a phase bin of rotation; equal at phase 0)
+    and as the campaign's own ``invert_to_store``; with the noise scale estimated (the default
+    of both), the campaign's map too."""
     r, lmax = standalone, standalone.lmax
-    request.applymarker(pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-        STUDY_SOLVE_DIVERGES if r.phase_deg == 0.0 else STUDY_START_PHASE + "; and " + STUDY_SOLVE_DIVERGES)))
     np.testing.assert_array_equal(r.count, 2)
     delta = best_rotation(r.got.alm, r.ref.alm, lmax)
     assert abs(delta) <= 0.5 * 360.0 / r.n_phase + 1e-9, f"study map rotated by {delta:.2f} deg against the reference"
@@ -320,6 +326,9 @@ def test_study_point_equals_its_standalone_campaign(standalone, request):
         np.testing.assert_allclose(r.got.alm_sigma, r.ref.alm_sigma, rtol=1e-3)
     np.testing.assert_allclose(r.got.alm, r.own.alm, atol=1e-4 * np.abs(r.own.alm).max())
     np.testing.assert_allclose(r.got.alm_sigma, r.own.alm_sigma, rtol=1e-3)
+    got, own = r.estimated  # the default: the noise scale fitted by evidence, in the study as in the campaign
+    np.testing.assert_allclose(got.alm, own.alm, atol=1e-4 * np.abs(own.alm).max())
+    np.testing.assert_allclose(got.alm_sigma, own.alm_sigma, rtol=1e-3)
 
 
 # --- runs on a real multi-process cluster -------------------------------------------------------------
@@ -651,17 +660,18 @@ def test_answer_agrees_with_direct_campaign_runs_at_two_grid_points(answer_run, 
 @pytest.mark.cluster
 def test_answer_brackets_ceiling_and_units_from_the_cli(answer_run):
     s, store = answer_run
-    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.9", "--format", "json"])
+    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.95", "--format", "json"])
     assert r.exit_code == 0, r.output
     ans = json.loads(r.output)
     (g,) = ans["groups"]
     assert ans["eirp_unit"] == "W" and ans["nights_unit"] == "blocks"
     bounds = {(row["eirp"], row["requirement"]["bound"]) for row in g["min_nights"]}
-    assert bounds == {(300.0, "more_than"), (3000.0, "at_most")}  # q(300 W) < 0.9 at 1 and 3 blocks
-    assert 0.9 < g["ceiling"] < 1.0 and g["lift"] == []
-    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.99"])
+    # measured replicate means: q(300 W) = 0.80, 0.90 at 1, 3 blocks; q(3000 W) = 0.99 at both
+    assert bounds == {(300.0, "more_than"), (3000.0, "at_most")}
+    assert 0.95 < g["ceiling"] < 1.0 and g["lift"] == []  # measured 0.994
+    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.999"])
     assert r.exit_code == 0, r.output
-    assert "ABOVE the ceiling" in r.output and "never (threshold 0.99 > noise-free ceiling" in r.output
+    assert "ABOVE the ceiling" in r.output and "never (threshold 0.999 > noise-free ceiling" in r.output
     assert "axes.lmax" in r.output and "SEFD only, continuous tracking" in r.output
     csv_path = store.removesuffix(".zarr") + ".csv"
     r = CliRunner().invoke(main, ["study", "report", store, "--plots", "--csv", csv_path])

@@ -8,7 +8,11 @@ For each key, one Dask task per block synthesises the noise-free block, corrects
 Doppler drift and folds it on the rotation phase (the campaign's stacking,
 :mod:`workers.stacking`); one reduce task sums the folds into the noise-free stack s,
 builds the response kernel and the noise-free normal equations (H₁, r₁, q₁) and writes
-them to the store's ``forward/<key>`` group (:class:`ForwardProduct`). Points with the
+them to the store's ``forward/<key>`` group (:class:`ForwardProduct`). Kernel and normal
+equations are at the internal degree the campaign's map is fitted at
+(``fit_lmax = default_fit_lmax(lmax, times, rest, planet)`` of the same stack grids,
+:func:`workers.inversion.regularized.default_fit_lmax`), so a point solves them exactly as
+the campaign does (:func:`workers.inversion.regularized.solve_map`). Points with the
 same key — in this run or a resumed one — read it instead of recomputing.
 
 Here: the key (:func:`forward_spec`, :func:`forward_key`), what planning keeps of a product
@@ -29,8 +33,9 @@ import numpy as np
 from mission.campaign.spec import CampaignSpec
 
 #: bump when the forward product's content or layout changes (part of every forward key)
-#: (2: the noise-free quality ceiling, dimension names on every array)
-FORWARD_VERSION = 2
+#: (2: the noise-free quality ceiling, dimension names on every array; 3: kernel and normal
+#: equations at the campaign's internal degree ``fit_lmax``, not lmax)
+FORWARD_VERSION = 3
 #: quality metrics whose noise-free value (the ceiling) each forward product keeps
 CEILING_METRICS = ("map_correlation", "peaks_recovered")
 
@@ -90,10 +95,13 @@ class ForwardProduct:
         Σ of the Doppler-corrected noise-free rows folded into each phase bin [power units].
     count : ndarray, shape (n_phase,)
         Rows per phase bin n_k.
+    lmax, fit_lmax : int
+        Reported degree (the map, the truth, ``modes``) and the internal degree the kernel
+        and normal equations are built at (the campaign's, module notes).
     H, rhs, dWd, n_data
-        Normal equations of the stack s = signal_sum/count with W₁ = diag(n_k)
+        Normal equations (at fit_lmax) of the stack s = signal_sum/count with W₁ = diag(n_k)
         (:func:`workers.study_metrics.noisy_normal_equations`).
-    kernel_values : ndarray, complex, shape ((lmax+1)², n_rest)
+    kernel_values : ndarray, complex, shape ((fit_lmax+1)², n_rest)
         :class:`workers.inversion.ResponseKernel` values.
     blocks : dict of ndarray
         Per block: ``index``, ``n_time``, ``freq_start``, and NaN-padded ``beta`` and
@@ -121,8 +129,13 @@ class ForwardProduct:
     catalog: str
     min_population: int
     mirror: bool
-    modes: np.ndarray  # bool, packed: the modes the geometry constrains (noise-free inversion)
+    modes: np.ndarray  # bool, packed (l <= lmax): the modes the geometry constrains (noise-free inversion)
+    fit_lmax: int = None  # internal degree of the kernel and normal equations (None: lmax)
     ceiling: dict = dataclasses.field(default_factory=dict)  # noise-free metrics and their diagnosis
+
+    def __post_init__(self):
+        if self.fit_lmax is None:
+            self.fit_lmax = self.lmax
 
     @property
     def signal(self) -> np.ndarray:
@@ -138,13 +151,13 @@ class ForwardProduct:
         from workers.grids import FrequencyGrid
         from workers.inversion import ResponseKernel
 
-        return ResponseKernel(self.lmax, self.kernel_values, FrequencyGrid(*self.rest), self.period, self.tilt,
+        return ResponseKernel(self.fit_lmax, self.kernel_values, FrequencyGrid(*self.rest), self.period, self.tilt,
                               self.azimuth, self.phase0, self.model)
 
     def normal_equations(self):
         from workers.inversion import NormalEquations
 
-        return NormalEquations(self.lmax, self.H, self.rhs, self.dWd, self.n_data, True, False)
+        return NormalEquations(self.fit_lmax, self.H, self.rhs, self.dWd, self.n_data, True, False)
 
 
 def forward_info(plan, geom: Geometry) -> dict:
@@ -193,33 +206,35 @@ def sum_partials_task(*parts):
 
 
 def forward_task(store: str | None, info: dict, *parts) -> ForwardProduct:
-    """Dask task: noise-free stack → kernel → normal equations; persisted when ``store`` is given."""
+    """Dask task: noise-free stack → kernel → normal equations (at the campaign's fit_lmax);
+    persisted when ``store`` is given."""
     from workers.emission import make_model
     from workers.geometry import Planet
     from workers.grids import FrequencyGrid, TimeGrid
     from workers.inversion import NormalEquations, response_kernel
-    from workers.inversion.regularized import result_from_posterior
+    from workers.inversion.regularized import default_fit_lmax, solve_map
 
     sum_x, _, count = sum_partials_task(*parts)
     rest = FrequencyGrid(*info["rest"])
     planet = Planet(info["radius"], info["period"], info["tilt"], info["azimuth"])
     model = make_model(info["model"], **info["model_kwargs"])
-    kernel = response_kernel(info["lmax"], planet, model, rest, phase0=info["phase0"])
-    times = TimeGrid(0.0, info["period"] / info["n_phase"], info["n_phase"])
+    times = TimeGrid(0.0, info["period"] / info["n_phase"], info["n_phase"])  # the campaign's stack_inputs grid
+    fit_lmax = default_fit_lmax(info["lmax"], times, rest, planet)  # as mission.campaign.mapping.invert_to_store
+    kernel = response_kernel(fit_lmax, planet, model, rest, phase0=info["phase0"])
     good = count > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         s = np.where(good[:, None], sum_x / np.maximum(count, 1)[:, None], np.nan)
         row_sigma = np.where(good, 1.0 / np.sqrt(np.maximum(count, 1)), 1.0)
-    ne = NormalEquations(info["lmax"]).add_block(s, times, kernel, noise_sigma=row_sigma[:, None], mask=good)
+    ne = NormalEquations(fit_lmax).add_block(s, times, kernel, noise_sigma=row_sigma[:, None], mask=good)
     # the modes the geometry constrains: the noise-free inversion (noise scale = truncation error)
     free = dataclasses.replace(ne, noise_known=False)
-    free_result = result_from_posterior(free.solve("auto"), kernel)
+    free_result = solve_map(free, kernel, info["lmax"])
     modes = free_result.constrained
     ceiling = noise_free_ceiling(free_result, s, count, modes, info)
     fp = ForwardProduct(info["key"], info["lmax"], tuple(info["rest"]), info["n_phase"], info["n_chan"],
                         info["period"], info["tilt"], info["azimuth"], info["phase0"], kernel.model, sum_x, count,
                         ne.H, ne.rhs, ne.dWd, ne.n_data, kernel.values, info["blocks"], info["catalog"],
-                        info["min_population"], info["mirror"], modes, ceiling)
+                        info["min_population"], info["mirror"], modes, fit_lmax, ceiling)
     if store is not None:
         write_forward(store, fp)
     return fp
@@ -268,7 +283,7 @@ def noise_free_ceiling(free_result, signal, count, modes, info: dict) -> dict:
 
 
 _FP_ARRAYS = ("signal_sum", "count", "H", "rhs", "kernel_values", "modes")
-_FP_SCALARS = ("key", "lmax", "rest", "n_phase", "n_chan", "period", "tilt", "azimuth", "phase0", "model",
+_FP_SCALARS = ("key", "lmax", "fit_lmax", "rest", "n_phase", "n_chan", "period", "tilt", "azimuth", "phase0", "model",
                "dWd", "n_data", "catalog", "min_population", "mirror")
 
 

@@ -3,14 +3,16 @@
 Block noise is drawn exactly as a campaign block's (``SeedSequence([seed, block])``,
 :func:`workers.blocks.block_noise`), corrected and folded like the signal, and enters
 the cached normal equations linearly (:func:`workers.study_metrics.noisy_normal_equations`);
-the evidence-regularized posterior is solved and scored
+the map is solved exactly as the campaign's (:func:`workers.inversion.regularized.solve_map`,
+as :func:`mission.campaign.mapping.invert_to_store`: fitted at the campaign's internal
+degree ``fit_lmax`` of the forward product, the modes above lmax integrated out) and scored
 (:func:`workers.study_metrics.point_metrics`) over the modes the geometry constrains (the
-noise-free inversion's constrained set, kept in the forward product). By default
-(``StudySpec.noise_scale = "estimated"``) σ sets the weights and the evidence fits the
-noise scale: at high SNR the band-limited model's truncation error exceeds the radiometer
-noise, and a fit that takes σ as exact then overfits (the map's correlation collapses
-from ≈ 0.95 to ≈ 0 at lmax 8 as the EIRP grows). ``"known"`` reproduces
-``technomap campaign``'s inversion exactly (tested). Drawing a block's noise costs less than a
+noise-free inversion's constrained set, kept in the forward product). The noise scale
+follows the campaign's rule: ``StudySpec.noise_scale = "estimated"`` (default) is a campaign
+with ``inversion.noise_scale = "estimated"`` (σ sets the relative weights, the evidence
+fits the scale, so structure the model cannot represent at high SNR is not over-fitted);
+``"known"`` is ``inversion.noise_scale = "known"`` (σ taken as exact). Either way a point is
+its campaign's map for the same seed (tested). Drawing a block's noise costs less than a
 task, so noise is drawn inside the point task; the expensive per-block work (synthesis) is
 one task per block.
 
@@ -45,8 +47,11 @@ def stacked_noise(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaus
 
 def solve_point(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussian", dof=None, *,
                 known_noise: bool = False):
-    """Posterior of one grid point: (InversionResult, noise-free stack, row counts)."""
-    from workers.inversion.regularized import result_from_posterior
+    """Map of one grid point, l ≤ ``fp.lmax``: (InversionResult, noise-free stack, row counts).
+
+    ``known_noise``: σ taken as exact (a campaign's ``inversion.noise_scale = "known"``); else
+    the evidence fits the noise scale (``"estimated"``), as the campaign's map does."""
+    from workers.inversion.regularized import solve_map
     from workers.study_metrics import noisy_normal_equations
 
     count = fp.count
@@ -57,7 +62,7 @@ def solve_point(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussi
     kernel = fp.kernel()
     ne = noisy_normal_equations(fp.normal_equations(), signal, noise, fp.times(), kernel, count, sigma,
                                 known=known_noise)
-    result = result_from_posterior(ne.solve("auto"), kernel)
+    result = solve_map(ne, kernel, fp.lmax)  # the campaign's solve (mission.campaign.mapping.invert_to_store)
     return result, signal, count
 
 
