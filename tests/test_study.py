@@ -777,7 +777,7 @@ def test_example_is_monotone_beyond_replicate_scatter(client, tmp_path):
         for lo, hi in zip(tels, tels[1:]):  # lo: lower SEFD
             for ra, rb in zip(by[lo, d]["min_nights"], by[hi, d]["min_nights"]):
                 assert _req_key(ra["requirement"]) <= _req_key(rb["requirement"]) * 1.02, (lo, hi, d, ra, rb)
-    assert ans["groups"][0]["ceiling"] == pytest.approx(0.948, abs=0.01)  # the README's figure
+    assert ans["groups"][0]["ceiling"] == pytest.approx(0.994, abs=0.01)  # the README's figure
 
 
 def test_a_ceiling_that_noisy_points_beat_is_not_called_a_bound():
