@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from mission.catalogs import BandError, Telescope, get_telescope, telescopes
-from mission.campaign.spec import CampaignSpec, SpecError, dump_spec, example_spec, parse_spec
+from mission.catalogs import BandError, Telescope, telescopes
+from mission.campaign.spec import SpecError, dump_spec, example_spec, parse_spec
 
 
 def test_every_catalogue_telescope_has_sourced_bands_and_its_quoted_sefd_is_its_band_sefd():

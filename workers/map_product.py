@@ -12,7 +12,6 @@ Layout (``technomap_product = "map"``)
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import xarray as xr
