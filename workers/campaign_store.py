@@ -99,7 +99,14 @@ def create_template(path: str, ds, n_time: int, n_chan: int) -> None:
     path = os.fspath(path).rstrip("/")
     encoding = {"power": checksummed(np.nan, (1, n_time, n_chan)), "done": checksummed(0, (1,)),
                 "digest": checksummed(0, (1,))}
-    if "://" in path:  # remote fsspec store: no rename; write in place
+    write_template(ds, path, encoding)
+
+
+def write_template(ds, path: str, encoding: dict) -> None:
+    """Write the (lazy) template ``ds`` once: in place for a remote fsspec URL (no rename
+    there), else into a temporary sibling renamed into place, so no half-written store is left."""
+    path = os.fspath(path).rstrip("/")
+    if "://" in path:
         ds.to_zarr(path, mode="w-", compute=False, zarr_format=3, consolidated=False, encoding=encoding)
         return
     parent = os.path.dirname(os.path.abspath(path))

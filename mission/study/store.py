@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import uuid
 
 import numpy as np
 
@@ -171,17 +169,9 @@ def prepare_study_store(plan: StudyPlan, store: str) -> np.ndarray:
     for name in ("intensity", "intensity_sigma"):
         if name in ds:
             enc[name] = {"chunks": ds[name].data.chunksize, "fill_value": np.nan}
-    if "://" in store:
-        ds.to_zarr(store, mode="w-", compute=False, zarr_format=3, consolidated=False, encoding=enc)
-    else:
-        parent = os.path.dirname(os.path.abspath(store.rstrip("/")))
-        tmp = os.path.join(parent, f".{os.path.basename(store.rstrip('/'))}.tmp-{uuid.uuid4().hex[:8]}")
-        try:
-            ds.to_zarr(tmp, mode="w", compute=False, zarr_format=3, consolidated=False, encoding=enc)
-            os.rename(tmp, store)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+    from workers.campaign_store import write_template
+
+    write_template(ds, store, enc)
     zarr.open_group(store, path="forward", mode="a", zarr_format=3)
     return np.zeros(plan.shape, bool)
 
