@@ -41,14 +41,29 @@ def service(tmp_path_factory):
     s.stop()
 
 
+#: a budget no ground plan meets (worker hand-off and ephemeris alone take longer), so the
+#: over-budget path is tested whatever the planner's speed (a 400-night plan now fits in 3 s)
+TIGHT_BUDGET = 0.05
+
+
+@pytest.fixture(scope="module")
+def tight_service(tmp_path_factory):
+    s = Service(tmp_path_factory.mktemp("admission-tight") / "data",
+                env={"TECHNOMAP_N_WORKERS": "1", "TECHNOMAP_PLAN_SECONDS": str(TIGHT_BUDGET)}).start()
+    yield s
+    s.stop()
+
+
 def _no_jobs_left(service, http):
     assert http.get("/jobs").json() == []
     assert list((service.data / "jobs").iterdir()) == []
 
 
-def test_campaign_over_the_planning_budget_is_refused_in_time(service):
-    """400 nights from a ground telescope: the estimate passes, the planner does not finish in budget."""
-    spec = ground_spec(400)
+def test_campaign_over_the_planning_budget_is_refused_in_time(tight_service):
+    """A ground campaign whose estimate passes but whose planning does not finish in the budget:
+    refused at the deadline with one line, the planner stopped, no job left."""
+    service, BUDGET = tight_service, TIGHT_BUDGET  # noqa: N806
+    spec = ground_spec(30)
     assert len(json.dumps(spec)) < 1000
     with service.http() as h:
         t0 = time.monotonic()
@@ -81,7 +96,7 @@ def test_whole_campaign_is_estimated_before_planning(service):
 
 
 def test_client_that_disconnects_while_planning_leaves_no_job(service):
-    spec = ground_spec(30)  # ~1-2 s of planning: inside the budget
+    spec = ground_spec(150)  # ~1 s of planning (> the 0.3 s the client waits), inside the budget
     with pytest.raises(httpx.TimeoutException):
         with service.http() as h:
             h.post("/campaigns", json=spec, timeout=0.3)
