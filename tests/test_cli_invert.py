@@ -86,7 +86,7 @@ def test_tilt_30_snr_200_cities_stays_right(tmp_path):
     from scipy.special import sph_harm_y
 
     path = tmp_path / "c.zarr"
-    run("simulate", "--out", str(path), "--tilt", "30", "--snr", "200", "--seed", "11")
+    run("simulate", "--out", str(path), "--tilt", "30deg", "--snr", "200", "--seed", "11")
     r = run("invert", str(path), "--lmax", "20", "--out", str(tmp_path / "m.zarr"), "--grid", "19x36")
     assert "full-map correlation" in r.output and "mirror" not in r.output
     ds = xr.open_zarr(tmp_path / "m.zarr", consolidated=False)

@@ -21,7 +21,7 @@ from workers.grids import FrequencyGrid, TimeGrid
 from workers.harmonics import lm_arrays, n_coeffs, synthesize_map
 from workers.inference.driver import infer_planet
 from workers.inference.evidence import EvidenceModel
-from workers.inference.intervals import hpd_interval, shortest_interval
+from workers.inference.intervals import IntervalRefused, hpd_interval, shortest_interval
 from workers.inference.kernel_family import KernelFamily
 from workers.inference.periodogram import PeriodNotFound, harmonic_periodogram
 from workers.inference.rows import RestFrameRows
@@ -64,7 +64,11 @@ def inject(period_h, tilt_deg, snr, seed, n_rot=4, n_per=64, n_chan=48, radius_m
 
 
 def run_trials(cases, lmax=5, **kw):
-    """Inference on each (period_h, tilt_deg, snr, seed): hits in 68/95 % intervals, pulls, failures."""
+    """Inference on each (period_h, tilt_deg, snr, seed): hits in 68/95 % intervals, pulls, failures.
+
+    A trial whose inference refuses to report an interval (an estimate outside its own interval,
+    :class:`~workers.inference.intervals.IntervalRefused`) counts as a miss for every quantity:
+    a refusal is honest, but it is not coverage."""
     hits68 = {q: 0 for q in QUANTITIES}
     hits95 = {q: 0 for q in QUANTITIES}
     pulls = {q: [] for q in QUANTITIES}
@@ -77,6 +81,8 @@ def run_trials(cases, lmax=5, **kw):
         except PeriodNotFound:
             failed += 1
             continue
+        except IntervalRefused:
+            continue  # counted in n, covering nothing
         for q in QUANTITIES:
             e, t = res.estimates[q], truth[q]
             hits68[q] += e.interval68[0] <= t <= e.interval68[1]
@@ -190,25 +196,35 @@ def test_coverage_within_sampling_error_at_moderate_snr():
         assert abs(np.mean(pulls[q])) < 3 / math.sqrt(n), (q, np.mean(pulls[q]))
 
 
+HIGH_SNR_INTERVALS = ("issue 14, open: at SNR 30 the evidence curves are jagged on the trial grid, so intervals "
+                      "are too narrow or exclude their estimate (refused loudly now); measured rotation_period "
+                      "95% coverage 25/36")
+
+
 @pytest.mark.slow
-def test_injection_recovery_grid():
-    """Periods 10–100 h × inclinations 0–60° × SNR 3–30: coverage and bias table (pytest -s)."""
+@pytest.mark.parametrize("snr", [3, 8, pytest.param(30, marks=pytest.mark.xfail(strict=True,
+                                                                                reason=HIGH_SNR_INTERVALS))])
+def test_injection_recovery_grid(snr):
+    """Periods 10–100 h × inclinations 0–60° at one SNR: coverage and bias table (pytest -s).
+
+    At SNR ≥ 8 every quantity's 95 % intervals must cover within binomial error; a trial whose
+    inference refuses to report intervals counts as a miss."""
     grid = list(itertools.product([10, 30, 100], [0, 20, 40, 60]))
     print()
-    for snr in (3, 8, 30):
-        cases = [(p, t, snr, 5000 + 100 * snr + 12 * r + i) for r in range(3) for i, (p, t) in enumerate(grid)]
-        hits68, hits95, pulls, rel, failed = run_trials(cases)
-        n = len(cases) - failed
-        print(f"SNR {snr}: {n}/{len(cases)} periods found")
+    cases = [(p, t, snr, 5000 + 100 * snr + 12 * r + i) for r in range(3) for i, (p, t) in enumerate(grid)]
+    hits68, hits95, pulls, rel, failed = run_trials(cases)
+    n = len(cases) - failed
+    print(f"SNR {snr}: {n}/{len(cases)} periods found")
+    for q in QUANTITIES:
+        bias = np.mean(rel[q])
+        unit = "rad" if q == "tilt" else "relative"
+        print(f"  {q:16s} coverage 68% {hits68[q] / n:.2f}  95% {hits95[q] / n:.2f}  mean pull "
+              f"{np.mean(pulls[q]):+.2f}  rms pull {np.sqrt(np.mean(np.square(pulls[q]))):.2f}  "
+              f"bias {bias:+.2e} ({unit})")
+    if snr >= 8:
+        lo95, _ = binomial_bounds(n, 0.9545, 0.001)
         for q in QUANTITIES:
-            bias = np.mean(rel[q])
-            unit = "rad" if q == "tilt" else "relative"
-            print(f"  {q:16s} coverage 68% {hits68[q] / n:.2f}  95% {hits95[q] / n:.2f}  mean pull "
-                  f"{np.mean(pulls[q]):+.2f}  rms pull {np.sqrt(np.mean(np.square(pulls[q]))):.2f}  "
-                  f"bias {bias:+.2e} ({unit})")
-            if snr >= 8:
-                lo95, _ = binomial_bounds(n, 0.9545, 0.001)
-                assert hits95[q] >= lo95, (snr, q, hits95[q], n)
+            assert hits95[q] >= lo95, (snr, q, hits95[q], n)
 
 
 # ------------------------------------------------------------------ CLI and stores

@@ -97,6 +97,10 @@ class Estimate:
         return cls(v, 0.0, (v, v), (v, v), True)
 
 
+class IntervalRefused(ValueError):
+    """An estimate fell outside its own interval: no honest interval can be reported."""
+
+
 def check_estimates_inside(estimates: dict) -> None:
     """Fail loudly when an inferred value lies outside its own 95 % interval.
 
@@ -110,8 +114,8 @@ def check_estimates_inside(estimates: dict) -> None:
 
     Raises
     ------
-    ValueError
-        Naming the quantity, its value and the interval.
+    IntervalRefused
+        (a ValueError) naming the quantity, its value and the interval.
     """
     for name, e in estimates.items():
         if e.fixed:
@@ -119,7 +123,7 @@ def check_estimates_inside(estimates: dict) -> None:
         for q, (a, b) in (("95", e.interval95),):
             tol = 1e-9 * max(abs(a), abs(b), abs(e.value))
             if not (a - tol <= e.value <= b + tol):
-                raise ValueError(f"{name}: the estimate {e.value:.6g} lies outside its own {q}% interval "
+                raise IntervalRefused(f"{name}: the estimate {e.value:.6g} lies outside its own {q}% interval "
                                  f"[{a:.6g}, {b:.6g}]: the evidence curve is jagged or multimodal on the trial "
                                  "grid, so no honest interval can be given; fix the period (--period), use more "
                                  "rotations or a smaller lmax")
