@@ -33,12 +33,16 @@ def ground_spec(nights: int, **observation) -> dict:
     return spec
 
 
-@pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    s = Service(tmp_path_factory.mktemp("admission") / "data",
-                env={"TECHNOMAP_N_WORKERS": "1", "TECHNOMAP_PLAN_SECONDS": str(BUDGET)}).start()
+def _service(tmp_path_factory, name: str, budget: float):
+    s = Service(tmp_path_factory.mktemp(name) / "data",
+                env={"TECHNOMAP_N_WORKERS": "1", "TECHNOMAP_PLAN_SECONDS": str(budget)}).start()
     yield s
     s.stop()
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    yield from _service(tmp_path_factory, "admission", BUDGET)
 
 
 #: a budget no ground plan meets (worker hand-off and ephemeris alone take longer), so the
@@ -48,10 +52,7 @@ TIGHT_BUDGET = 0.05
 
 @pytest.fixture(scope="module")
 def tight_service(tmp_path_factory):
-    s = Service(tmp_path_factory.mktemp("admission-tight") / "data",
-                env={"TECHNOMAP_N_WORKERS": "1", "TECHNOMAP_PLAN_SECONDS": str(TIGHT_BUDGET)}).start()
-    yield s
-    s.stop()
+    yield from _service(tmp_path_factory, "admission-tight", TIGHT_BUDGET)
 
 
 def _no_jobs_left(service, http):
