@@ -314,9 +314,10 @@ class InversionSpec(_Model):
     lmax: int = Field(20, ge=1, le=60, description="largest spherical-harmonic degree")
     method: Literal["analytic", "regularized"] = "regularized"
     noise_scale: Literal["estimated", "known"] = Field(
-        "estimated", description="regularized: 'estimated' fits the noise scale by evidence (the per-pixel σ only "
-        "sets relative weights), so structure beyond lmax is absorbed instead of over-fitted at high SNR; "
-        "'known' trusts σ exactly")
+        "estimated", description="regularized: 'estimated' lets the evidence fit the noise scale (the per-pixel σ "
+        "only sets relative weights) where the data call for it; 'known' trusts σ exactly. Either way the map is "
+        "fitted above lmax (about 2.4 lmax) and those modes are integrated out, which is what keeps high-SNR maps "
+        "right; the noise scale alone does not")
 
 
 class CampaignSpec(_Model):

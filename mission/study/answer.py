@@ -77,7 +77,8 @@ def requirement(x, mean, std, threshold: float, ceiling: float, unit: str, facto
         text = (f"never (threshold {threshold:g} > noise-free ceiling {ceiling:.3f}; q={lo_p['quality']:.3f} "
                 f"at {fmt_value(lo_p['x'], unit)})")
     else:
-        text = "unknown (no finished point)"
+        # every point NaN: not run yet, or its metric is undefined (e.g. the geometry constrains no mode l >= 1)
+        text = "unknown (no grid point has a defined quality: not yet run, or no constrained mode l >= 1)"
     return {"value": float(value * factor) if np.isfinite(value) else None, "unit": unit, "bound": bound,
             "lo": lo_p, "hi": hi_p, "text": text}
 

@@ -213,9 +213,9 @@ class StudySpec(_Model):
     replicates: int | None = Field(None, ge=1, le=10_000, description="noise replicates: seeds base.seed + 0..N-1 "
                                                                       "(alternative to axes.seed)")
     noise_scale: Literal["estimated", "known"] = Field(
-        "estimated", description="'estimated': the radiometer sigma sets the weights and the evidence fits the noise "
-                                 "scale, so the band-limited model's truncation error at high SNR does not make the fit "
-                                 "overfit; 'known': sigma is taken as exact, as `technomap campaign` inverts")
+        "estimated", description="as the campaign's inversion.noise_scale, and solved exactly as a campaign map is "
+                                 "(fitted above lmax, those modes integrated out): 'estimated' lets the evidence fit "
+                                 "the noise scale, 'known' takes the radiometer sigma as exact")
     metrics: MetricsSpec = MetricsSpec()
     outputs: OutputSpec = OutputSpec()
 
