@@ -79,3 +79,24 @@ def test_cli_budget_and_simulate_refuse_an_f0_outside_the_bands_in_one_line(tmp_
     assert [ln for ln in r.output.splitlines() if ln.strip()] == [
         "Error: --f0: 3 GHz is outside every receiver band of GBT (L 1.15-1.73 GHz (10 Jy)); choose --f0 inside a "
         "band or another telescope"]
+
+
+def test_telescopes_command_lists_every_band_from_the_csv():
+    """`technomap telescopes` shows each telescope's receiver bands; the expected text is built here from
+    the raw ``bands`` column of telescopes.csv read with the csv module (not from the parsed catalogue)."""
+    import csv
+    from importlib.resources import files
+
+    from mission.cli import main
+
+    rows = list(csv.DictReader(files("mission.catalogs").joinpath("telescopes.csv").open(encoding="utf-8")))
+    out = CliRunner().invoke(main, ["telescopes"]).output
+    lines = out.splitlines()
+    for row in rows:
+        i = next(k for k, line in enumerate(lines) if line.startswith(row["name"] + " "))
+        shown = lines[i + 1]
+        assert shown.strip().startswith("bands:")
+        for entry in row["bands"].split(";"):
+            name, span, sefd = entry.strip().split(":")
+            lo, hi = span.split("-")
+            assert f"{name} {float(lo):g}-{float(hi):g} GHz ({float(sefd):g} Jy)" in shown, (row["name"], shown)

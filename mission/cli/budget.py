@@ -14,6 +14,7 @@ import numpy as np
 
 from mission.catalogs import Telescope, UnknownNameError, get_telescope, targets as catalog_targets
 from mission.catalogs import telescopes as catalog_telescopes
+from mission.catalogs.bands import describe_bands
 from workers import linkbudget as lb
 
 from .output import AliasedOption, format_option
@@ -281,7 +282,8 @@ def _stars(value: str, estimate: bool) -> str:
 @format_option
 def telescopes(fmt):
     """List the telescope catalog (SEFD in Jy at the quoted GHz; site lat/lon in deg, height in m;
-    minimum elevation in deg; narrowest SETI channel in Hz). '*' marks estimates."""
+    minimum elevation in deg; narrowest SETI channel in Hz; receiver bands as name f_lo-f_hi GHz (SEFD),
+    the SEFD the planner and budgets use for an f0 inside that band). '*' marks estimates."""
     tels = catalog_telescopes()
     if fmt == "json":  # with per-value sources
         click.echo(json.dumps([t.to_dict() for t in tels], indent=2))
@@ -300,6 +302,7 @@ def telescopes(fmt):
             f"{_stars(f'{t.height.to_value(u.m):.0f}', e('height_m')):>7}"
             f"{_stars(f'{t.min_elevation.to_value(u.deg):.3g}', e('min_elevation_deg')):>8}"
             f"{chan:>9}  {'historical; ' if t.historical else ''}{t.notes}")
+        click.echo(f"{'':<12}bands: {_stars(describe_bands(t.bands), e('bands'))}")
     click.echo("* estimate. Sources: technomap telescopes --format json")
 
 
