@@ -26,13 +26,14 @@ another block decodes cleanly, so each block's content digest is recorded beside
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import uuid
 
-import hashlib
-
 import numpy as np
+
+from . import storage
 
 PRODUCT = "campaign"
 
@@ -84,14 +85,14 @@ def checksummed(fill_value, chunks) -> dict:
 
 def normalize_store(store) -> str:
     """``file://`` URLs become plain paths (atomic template, local plots); other URLs stay."""
-    store = str(store)
-    return store[len("file://"):] if store.startswith("file://") else store
+    return storage.normalize(store)
 
 
-def _open(store, path, mode="r"):
+def _open(store, path, mode="r", write_once=False):
     import zarr
 
-    return zarr.open_array(store, path=path, mode=mode, zarr_format=3)
+    return zarr.open_array(storage.zarr_store(store, read_only=mode == "r", write_once=write_once), path=path,
+                           mode=mode, zarr_format=3)
 
 
 def create_template(path: str, ds, n_time: int, n_chan: int) -> None:
@@ -103,11 +104,21 @@ def create_template(path: str, ds, n_time: int, n_chan: int) -> None:
 
 
 def write_template(ds, path: str, encoding: dict) -> None:
-    """Write the (lazy) template ``ds`` once: in place for a remote fsspec URL (no rename
-    there), else into a temporary sibling renamed into place, so no half-written store is left."""
-    path = os.fspath(path).rstrip("/")
-    if "://" in path:
-        ds.to_zarr(path, mode="w-", compute=False, zarr_format=3, consolidated=False, encoding=encoding)
+    """Write the (lazy) template ``ds`` once, so no half-written store is left.
+
+    Local: into a temporary sibling renamed into place. Remote (no renames on object
+    storage): in place under a prefix that must not exist yet (``mode="w-"``); if the write
+    fails every key under the prefix is deleted again. Either way the store has no commit
+    marker until its run finishes (:func:`workers.storage.write_commit`).
+    """
+    path = storage.normalize(path).rstrip("/")
+    if storage.is_remote(path):
+        try:
+            ds.to_zarr(storage.zarr_store(path), mode="w-", compute=False, zarr_format=3, consolidated=False,
+                       encoding=encoding)
+        except BaseException:
+            storage.remove(path, recursive=True)  # only this call wrote there: mode w- refused an existing store
+            raise
         return
     parent = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(parent, f".{os.path.basename(path)}.tmp-{uuid.uuid4().hex[:8]}")
@@ -120,8 +131,12 @@ def write_template(ds, path: str, encoding: dict) -> None:
 
 
 def write_block(store: str, block: int, data: np.ndarray) -> None:
-    """Write one block's chunk (aligned, idempotent), then mark it done."""
-    power = _open(store, "power", "r+")
+    """Write one block's chunk (aligned, idempotent), then mark it done.
+
+    On object storage every key is written once (:func:`workers.storage.write_once_class`:
+    conditional PUTs; a retried task's identical bytes are accepted, other bytes are a
+    :class:`workers.storage.WriteConflict`)."""
+    power = _open(store, "power", "r+", write_once=True)
     if power.chunks[0] != 1 or tuple(power.chunks[1:]) != tuple(power.shape[1:]):
         raise RuntimeError(f"store: power chunks {power.chunks} are not one chunk per block; refusing an "
                            "unaligned region write (it would lose data)")
@@ -129,8 +144,29 @@ def write_block(store: str, block: int, data: np.ndarray) -> None:
         raise RuntimeError(f"store: block {block} has shape {data.shape}, expected {power.shape[1:]}")
     data = np.asarray(data, dtype=np.float32)
     power[block] = data
-    _open(store, "digest", "r+")[block] = np.uint64(block_digest(data))  # before done: a kill leaves it undone
-    _open(store, "done", "r+")[block] = 1
+    _open(store, "digest", "r+", write_once=True)[block] = np.uint64(block_digest(data))  # before done
+    _open(store, "done", "r+", write_once=True)[block] = 1  # last: a kill before this leaves the block undone
+
+
+def written_blocks(store: str) -> set:
+    """Blocks that have any chunk (power, digest or done) in the store (one listing per array)."""
+    out = set()
+    for name in ("done", "digest", "power"):
+        for key in storage.list_keys(storage.join(store, f"{name}/c")):
+            head = key.split("/", 1)[0]
+            if head.isdigit():
+                out.add(int(head))
+    return out
+
+
+def discard_blocks(store: str, blocks) -> None:
+    """Delete the chunks of ``blocks`` (``done`` first, then digest and power), so damaged blocks
+    can be recomputed under the write-once rule."""
+    for name in ("done", "digest", "power"):
+        arr = _open(store, name)
+        for b in blocks:
+            key = arr.metadata.encode_chunk_key((int(b),) + (0,) * (arr.ndim - 1))
+            storage.remove(storage.join(store, f"{name}/{key}"))
 
 
 def read_done(store: str) -> np.ndarray:
@@ -193,7 +229,7 @@ def read_block(store: str, block: int) -> dict:
     """
     import zarr
 
-    g = zarr.open_group(store, mode="r", zarr_format=3)
+    g = zarr.open_group(storage.zarr_store(store, read_only=True), mode="r", zarr_format=3)
     n = int(g["n_valid"][block])
     data, reason = _check_block(g["power"], _digests(store), block)
     if reason is not None:
@@ -209,4 +245,4 @@ def read_block(store: str, block: int) -> dict:
 def store_attrs(store: str) -> dict:
     import zarr
 
-    return dict(zarr.open_group(store, mode="r", zarr_format=3).attrs)
+    return dict(zarr.open_group(storage.zarr_store(store, read_only=True), mode="r", zarr_format=3).attrs)

@@ -14,6 +14,7 @@ import operator
 import numpy as np
 
 from workers import campaign_store as cs
+from workers.storage import output_target, zarr_store
 
 from mission.maps.report import draw_map_products
 
@@ -130,8 +131,10 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
                                  prefix="map: correlation with the catalogue truth"))
     except ValueError:
         pass
-    mds.to_zarr(store, group="map", mode="w", zarr_format=3, consolidated=False)
+    mds.to_zarr(zarr_store(store), group="map", mode="w", zarr_format=3, consolidated=False)
     if plot:
-        base = plot_base(store)
-        draw_map_products(mds, f"{base}_map.png", None, lines, f"{plan.spec.name}: {method} map, ℓ ≤ {lmax}")
+        path = f"{plot_base(store)}_map.png"
+        with output_target(path) as target:
+            draw_map_products(mds, target, None, lines, f"{plan.spec.name}: {method} map, ℓ ≤ {lmax}")
+        lines[-1] = f"wrote {path}"
     return lines

@@ -1,10 +1,17 @@
-"""Campaign figures: phase coverage of a plan, an observed block and the stacks (PNGs beside the store)."""
+"""Campaign figures: phase coverage of a plan, an observed block and the stacks.
+
+The PNGs go beside the store, in the same directory or object prefix: ``x.zarr`` gets
+``x_spectrogram.png``, ``x_stack.png``, ``x_stack_uncorrected.png`` and ``x_map.png``
+(``s3://bucket/p/x.zarr`` → ``s3://bucket/p/x_map.png``, one object each), never a file in
+the working directory (:func:`workers.storage.sibling`).
+"""
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
+
+from workers.storage import output_target, sibling, zarr_store
 
 from .planner import CampaignPlan
 
@@ -33,11 +40,8 @@ def plot_coverage(plan, path, n_phase: int = 72):
 
 
 def plot_base(store: str) -> str:
-    """PNGs go beside a local store, or into the working directory for a remote URL."""
-    store = store.rstrip("/")
-    if "://" in store:
-        return os.path.abspath(os.path.splitext(store.rsplit("/", 1)[-1])[0])
-    return os.path.splitext(os.path.abspath(store))[0]
+    """The store's path or URL without ``.zarr``: PNGs are ``{base}_{name}.png`` beside it."""
+    return sibling(store, "")
 
 
 def write_plots(plan: CampaignPlan, store: str) -> list[str]:
@@ -58,12 +62,13 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
     path = f"{base}_spectrogram.png"
     drift = "with its Doppler drift" if np.any(blk["beta"]) else "no orbital drift for this observer"
     noiseless = plan.noise_convention == "none"
-    plot_spectrogram(view, path, title=f"{plan.spec.name}: block 0 as observed ({drift})",
-                     norm="log" if noiseless else "asinh", noise_sigma=blk["noise_sigma"])
+    with output_target(path) as target:
+        plot_spectrogram(view, target, title=f"{plan.spec.name}: block 0 as observed ({drift})",
+                         norm="log" if noiseless else "asinh", noise_sigma=blk["noise_sigma"])
     out.append(f"wrote {path}")
     no_doppler = all(not np.any(b.beta) for b in plan.blocks)
     for group in ("stack", "stack_uncorrected"):
-        ds = xr.open_zarr(store, group=group, consolidated=False).load()
+        ds = xr.open_zarr(zarr_store(store, read_only=True), group=group, consolidated=False).load()
         hours = ds.phase.values / plan.planet.omega / 3600.0
         view = xr.Dataset({"power": (("time", "frequency"), np.nan_to_num(ds["folded_power"].values),
                                      {"units": ds["folded_power"].attrs.get("units", "")})},
@@ -73,7 +78,8 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
         title = f"{plan.spec.name}: {group.replace('_', ' ')} of {plan.n_blocks} blocks"
         if no_doppler:
             title += " (identical: this observer has no Doppler terms, β = 0, so nothing is corrected)"
-        plot_spectrogram(view, path, title=title, norm="log" if noiseless else "asinh")
+        with output_target(path) as target:
+            plot_spectrogram(view, target, title=title, norm="log" if noiseless else "asinh")
         out.append(f"wrote {path}" + (" (same as the stack: β = 0 for this observer)"
                                       if no_doppler and group == "stack_uncorrected" else ""))
     return out

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from workers import campaign_store as cs
+from workers.storage import zarr_store
 
 from .planner import CampaignPlan
 
@@ -101,7 +102,7 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
                     "frequency": ("frequency", plan.rest.centers, {"units": "1", "long_name": "rest-frame fractional offset"})},
             attrs={"doppler_corrected": int(group == "stack"), "n_blocks": plan.n_blocks,
                    "fold_period_s": plan.fold_period_s})
-        ds.to_zarr(store, group=group, mode="w", zarr_format=3, consolidated=False)
+        ds.to_zarr(zarr_store(store), group=group, mode="w", zarr_format=3, consolidated=False)
         out[group] = ds
     return out
 
@@ -119,7 +120,7 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
     from workers.geometry import Planet
     from workers.grids import TimeGrid
 
-    ds = xr.open_zarr(store, group=group, consolidated=False)
+    ds = xr.open_zarr(zarr_store(store, read_only=True), group=group, consolidated=False)
     stack = np.asarray(ds["folded_power"].values, float)
     weight = np.asarray(ds.weight.values, float)
     n_phase = stack.shape[0]

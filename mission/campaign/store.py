@@ -97,6 +97,25 @@ def template_dataset(plan: CampaignPlan):
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
+def check_owner(plan: CampaignPlan, store: str) -> bool:
+    """False when nothing exists at ``store``; True when it holds this campaign; else
+    :class:`StoreMismatch` (another campaign's store, or not a campaign store)."""
+    store = cs.normalize_store(os.fspath(store))
+    if not _remote_exists(store):
+        return False
+    try:
+        attrs = cs.store_attrs(store)
+    except Exception:  # noqa: BLE001
+        raise StoreMismatch(f"store: {store} exists and is not a campaign store; choose another --out") from None
+    if attrs.get("technomap_product") != cs.PRODUCT:
+        raise StoreMismatch(f"store: {store} exists and is not a campaign store; choose another --out")
+    if attrs.get("spec_hash") != plan.spec_hash:
+        raise StoreMismatch(f"store: {store} holds campaign {attrs.get('name')!r} with spec hash "
+                            f"{str(attrs.get('spec_hash'))[:12]}, not {plan.spec_hash[:12]}; refusing to overwrite "
+                            "(choose another --out or delete it)")
+    return True
+
+
 def prepare_store(plan: CampaignPlan, store: str) -> tuple[np.ndarray, dict]:
     """Create the template or check an existing store.
 
@@ -104,30 +123,25 @@ def prepare_store(plan: CampaignPlan, store: str) -> tuple[np.ndarray, dict]:
     ``{block: reason}`` for done blocks that failed verification (to be recomputed).
     """
     store = cs.normalize_store(os.fspath(store))
-    if os.path.exists(store) or ("://" in store and _remote_exists(store)):
-        try:
-            attrs = cs.store_attrs(store)
-        except Exception:  # noqa: BLE001
-            raise StoreMismatch(f"store: {store} exists and is not a campaign store; choose another --out") from None
-        if attrs.get("technomap_product") != cs.PRODUCT:
-            raise StoreMismatch(f"store: {store} exists and is not a campaign store; choose another --out")
-        if attrs.get("spec_hash") != plan.spec_hash:
-            raise StoreMismatch(f"store: {store} holds campaign {attrs.get('name')!r} with spec hash "
-                                f"{str(attrs.get('spec_hash'))[:12]}, not {plan.spec_hash[:12]}; refusing to overwrite "
-                                "(choose another --out or delete it)")
+    if check_owner(plan, store):
         done = cs.read_done(store)
         damaged = cs.verify_blocks(store, done)
         done[list(damaged)] = False
+        # chunks of blocks that are not done (damaged, or a task killed before its done flag)
+        # are deleted, so the recomputed block is written once (workers.storage, write-once keys)
+        stale = sorted(b for b in cs.written_blocks(store) if b < done.size and not done[b])
+        if stale:
+            cs.discard_blocks(store, stale)
         return done, damaged
     cs.create_template(store, template_dataset(plan), plan.n_time, plan.n_chan)
     return np.zeros(plan.n_blocks, bool), {}
 
 
 def _remote_exists(url: str) -> bool:
-    import fsspec
+    """True when anything exists at the store path or URL."""
+    from workers.storage import exists
 
-    fs, path = fsspec.core.url_to_fs(url)
-    return fs.exists(path)
+    return exists(url)
 
 
 def store_status(store: str) -> tuple[int, int]:

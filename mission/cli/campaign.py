@@ -11,6 +11,39 @@ from .progress import Progress
 RUN_PHASES = ("plan", "cluster", "blocks", "stack", "map", "plots")
 
 
+class StoreParam(click.ParamType):
+    """A store given as a local directory or an fsspec URL (``s3://bucket/p/x.zarr``) that exists."""
+
+    name = "store"
+
+    def convert(self, value, param, ctx):
+        from workers import storage
+
+        value = str(value)
+        if not storage.is_remote(value):
+            return click.Path(exists=True, file_okay=False).convert(storage.normalize(value), param, ctx)
+        try:
+            storage.check_storage(value)
+            found = storage.exists(storage.join(value, "zarr.json"))
+        except ValueError as exc:
+            self.fail(str(exc), param, ctx)
+        if not found:
+            self.fail(f"{value}: no store there (no zarr.json under that prefix)", param, ctx)
+        return value
+
+
+STORE = StoreParam()
+
+
+def incomplete_note(store) -> None:
+    """One line on stderr when STORE has no commit marker (its run has not finished)."""
+    from workers.storage import incomplete_note as note_for
+
+    line = note_for(store)
+    if line:
+        click.echo(line, err=True)
+
+
 @click.group()
 def campaign():
     """Multi-night observing campaigns run as Dask tasks into a zarr store."""
@@ -97,10 +130,13 @@ def plan(spec, plot_path, fmt):
 
 @campaign.command()
 @click.argument("spec", required=False)
-@click.option("--out", default="campaign.zarr", show_default=True, type=click.Path(), help="Campaign zarr store (path or fsspec URL).")
+@click.option("--out", default="campaign.zarr", show_default=True, type=click.Path(),
+              help="Campaign zarr store: a path, file:// or s3://bucket/prefix/x.zarr (endpoint and credentials "
+                   "from TECHNOMAP_S3_* / AWS_* in the environment).")
 @click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", help="tcp://HOST:8786 (default: embedded LocalCluster).")
 @click.option("--workers", "n_workers", default=2, show_default=True, type=click.IntRange(1, 64), help="LocalCluster workers.")
-@click.option("--plots/--no-plots", default=True, show_default=True, help="Write PNGs beside the store.")
+@click.option("--plots/--no-plots", default=True, show_default=True,
+              help="Write PNGs beside the store (x.zarr -> x_map.png ..., objects for an s3:// store).")
 @format_option
 @friendly_errors
 def run(spec, out, scheduler, n_workers, plots, fmt):
@@ -116,6 +152,9 @@ def run(spec, out, scheduler, n_workers, plots, fmt):
         progress.phase("plan")
         s = _load(spec)
         p = plan_campaign(s)  # every check happens before anything is submitted
+        from workers.storage import check_storage
+
+        check_storage(out)  # the store location too, before a cluster is started or a key written
         note(fmt, f"campaign {s.name!r}: {p.n_blocks} blocks x {p.n_time} x {p.n_chan} -> {out}")
         progress.phase("cluster")
         with dask_client(scheduler, n_workers) as client:
@@ -137,7 +176,7 @@ def run(spec, out, scheduler, n_workers, plots, fmt):
 
 
 @campaign.command()
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.argument("store", type=STORE)
 @format_option
 @friendly_errors
 def status(store, fmt):
@@ -145,6 +184,7 @@ def status(store, fmt):
     from mission.campaign.store import store_report
 
     done, total, damaged = store_report(store)
+    incomplete_note(store)
     extra = f"; {len(damaged)} damaged: {block_ranges(damaged)} (re-run to recompute)" if damaged else ""
     emit(fmt, {"store": store, "done_blocks": done, "total_blocks": total,
                "damaged_blocks": {str(k): v for k, v in sorted(damaged.items())}},
@@ -152,7 +192,7 @@ def status(store, fmt):
 
 
 @campaign.command()
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.argument("store", type=STORE)
 @format_option
 @friendly_errors
 def verify(store, fmt):
@@ -173,7 +213,7 @@ def verify(store, fmt):
 
 
 @campaign.command("invert")
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.argument("store", type=STORE)
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the map PNG beside the store.")
 @click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", help="tcp://HOST:8786 (default: embedded LocalCluster).")
 @format_option

@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 
 import click
 import numpy as np
 
+from .campaign import STORE, incomplete_note
 from .output import emit, format_option, note
 from .params import friendly_errors, load_or_exit
 from .progress import Progress
@@ -83,7 +83,8 @@ def plan(spec, fmt):
 
 @study.command()
 @click.argument("spec", required=False)
-@click.option("--out", default="study.zarr", show_default=True, type=click.Path(), help="Study zarr store.")
+@click.option("--out", default="study.zarr", show_default=True, type=click.Path(),
+              help="Study zarr store: a path, file:// or s3://bucket/prefix/x.zarr (settings from the environment).")
 @click.option("--scheduler", envvar="DASK_SCHEDULER_ADDRESS", help="tcp://HOST:8786 (default: embedded LocalCluster).")
 @click.option("--workers", "n_workers", default=2, show_default=True, type=click.IntRange(1, 64), help="LocalCluster workers.")
 @click.option("--batch", default=64, show_default=True, type=click.IntRange(1, 100_000),
@@ -101,6 +102,9 @@ def run(spec, out, scheduler, n_workers, batch, cache, fmt):
         progress.phase("plan")
         s = _load(spec)
         p = plan_study(s)  # every point is checked before anything is submitted
+        from workers.storage import check_storage
+
+        check_storage(out)  # the store location too, before a cluster is started or a key written
         for line in p.describe():
             note(fmt, line)
         progress.phase("cluster")
@@ -120,7 +124,7 @@ def run(spec, out, scheduler, n_workers, batch, cache, fmt):
 
 
 @study.command()
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.argument("store", type=STORE)
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), help="Also export one row per grid point.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the two PNGs beside the store.")
 @click.option("--metric", type=QUALITY, default="map_correlation", show_default=True,
@@ -135,6 +139,7 @@ def report(store, csv_path, plots, metric, threshold, fmt):
     from mission.study.plots import plot_quality_vs_nights, plot_requirements
 
     ds = open_study(store)
+    incomplete_note(store)
     rows = summary_rows(ds)
     lines, doc = [], {"store": store, "rows": rows, "written": []}
     dims = json.loads(ds.attrs["dims"])[:-1]
@@ -147,7 +152,9 @@ def report(store, csv_path, plots, metric, threshold, fmt):
     n_rep = ds.sizes["replicate"]
     done = int(ds["done"].values.sum())
     lines.append(f"{done}/{ds['done'].size} campaigns done, {n_rep} replicate(s) per point")
-    base = os.path.splitext(os.path.abspath(store.rstrip("/")))[0]
+    from workers.storage import sibling
+
+    base = sibling(store, "")
     ans = answer(ds, metric, threshold, store)
     doc["requirements"] = ans
     lines += answer_lines(ans)
@@ -168,7 +175,7 @@ def report(store, csv_path, plots, metric, threshold, fmt):
 
 
 @study.command()
-@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.argument("store", type=STORE)
 @click.option("--metric", type=QUALITY, default="map_correlation", show_default=True, help="Quality metric.")
 @click.option("--threshold", type=click.FloatRange(-1, 1), default=0.9, show_default=True,
               help="Quality the requirements ask for (replicate mean >= threshold).")

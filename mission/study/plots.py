@@ -59,7 +59,10 @@ def _finish(fig, path, title, handles, labels, extra_right=2.6):
     fig.tight_layout(rect=(0, 0, 1 - extra_right / w, 0.95))
     fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1 - extra_right / w + 0.01, 0.5), fontsize=7,
                frameon=False)
-    fig.savefig(path)
+    from workers.storage import output_target
+
+    with output_target(path) as target:  # a local file, or one object beside a remote store
+        fig.savefig(target, format="png")
     return path
 
 

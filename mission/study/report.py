@@ -19,7 +19,9 @@ def open_study(store: str):
     """The study store as a loaded xarray Dataset (without the forward groups)."""
     import xarray as xr
 
-    ds = xr.open_zarr(store, consolidated=False)
+    from workers.storage import zarr_store
+
+    ds = xr.open_zarr(zarr_store(store, read_only=True), consolidated=False)
     if ds.attrs.get("technomap_product") != PRODUCT:
         raise ValueError(f"store: {store} is not a study store (technomap_product "
                          f"{ds.attrs.get('technomap_product')!r})")

@@ -24,12 +24,13 @@ import time
 import uuid
 from dataclasses import dataclass
 
+from workers import storage
 from workers.cf import consolidate, unconsolidate
 
 from .forward import complete_forward_keys, forward_block_task, forward_info, forward_task, sum_partials_task
 from .plan import PointPlan, StudyPlan, plan_study
 from .point import point_task
-from .store import _flush, prepare_study_store, summarize_store
+from .store import PRODUCT, _flush, prepare_study_store, summarize_store
 
 class StudyCancelled(RuntimeError):
     """The run was cancelled; finished points are flushed and ``done``."""
@@ -135,7 +136,8 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
         raise ValueError(f"batch: must be >= 1 points in flight, got {batch!r}")
     t_start = time.perf_counter()
     plan = study if isinstance(study, StudyPlan) else plan_study(study)
-    store = os.fspath(store)
+    store = storage.normalize(os.fspath(store))
+    storage.check_storage(store)  # before any task or key: a bad location fails here, in one line
     if on_phase:
         on_phase("campaigns")
     done = prepare_study_store(plan, store)
@@ -215,5 +217,7 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
             on_phase("summary")
         summarize_store(store)
         consolidate(store)  # once, after the last write by this run (a cancelled store opens cleanly too)
+    if finished == total:
+        storage.write_commit(store, PRODUCT, plan.study_hash)  # last: every point done, metadata consolidated
     return StudyRunResult(store, sorted(computed), skipped, counts["computed"], counts["blocks"], counts["loaded"],
                           counts["shared"], time.perf_counter() - t_start)

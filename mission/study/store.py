@@ -11,6 +11,12 @@ Store (``technomap_product = "study"``), one zarr v3 group
     Metrics and ``done`` are written only by the client (one writer), metrics first, in
     flushes of a few points, so a resumed run recomputes at most the unflushed points.
 
+Object storage (:mod:`workers.storage`): the template is written in place (no rename), each
+map chunk by its point's task only, the metric and ``done`` arrays by the client alone (each
+flush rewrites those whole-array objects: one writer, one atomic PUT each — single-writer,
+not write-once), and the commit marker last, once every point is done and the store is
+consolidated (:func:`mission.study.run.run_study`).
+
 :func:`prepare_study_store` creates the template (:func:`study_dataset`) or checks that an
 existing store holds the same study and returns its ``done`` flags (resume);
 ``_flush`` writes finished points, ``_write_maps`` a point's maps, :func:`summarize_store`
@@ -19,11 +25,10 @@ the replicate statistics. The ``forward/<key>`` groups are :mod:`mission.study.f
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 
-from workers import cf
+from workers import cf, storage
 from workers.study_metrics import METRICS
 
 from .forward import CEILING_METRICS, FORWARD_VERSION, forward_ceilings
@@ -151,10 +156,10 @@ def prepare_study_store(plan: StudyPlan, store: str) -> np.ndarray:
 
     from mission.campaign.store import StoreMismatch, _remote_exists
 
-    store = os.fspath(store)
-    if os.path.exists(store) or ("://" in store and _remote_exists(store)):
+    store = storage.normalize(store)
+    if _remote_exists(store):
         try:
-            attrs = dict(zarr.open_group(store, mode="r", zarr_format=3).attrs)
+            attrs = dict(zarr.open_group(storage.zarr_store(store, read_only=True), mode="r", zarr_format=3).attrs)
         except Exception:  # noqa: BLE001
             attrs = {}
         if attrs.get("technomap_product") != PRODUCT:
@@ -163,7 +168,8 @@ def prepare_study_store(plan: StudyPlan, store: str) -> np.ndarray:
             raise StoreMismatch(f"store: {store} holds study {attrs.get('name')!r} with hash "
                                 f"{str(attrs.get('study_hash'))[:12]}, not {plan.study_hash[:12]}; refusing to "
                                 "overwrite (choose another --out or delete it)")
-        return np.asarray(zarr.open_array(store, path="done", mode="r")[...], bool)
+        storage.drop_commit(store)  # written again from here on; committed once more when every point is done
+        return np.asarray(zarr.open_array(storage.zarr_store(store, read_only=True), path="done", mode="r")[...], bool)
     ds = study_dataset(plan)
     enc = {name: {"chunks": ds[name].shape} for name in ds.data_vars if name not in ("intensity", "intensity_sigma")}
     for name in ("intensity", "intensity_sigma"):

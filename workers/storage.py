@@ -1,0 +1,397 @@
+"""Where stores live: local paths, ``file://`` and any fsspec URL (``s3://bucket/prefix/x.zarr``).
+
+Settings (read from the environment of every process that touches a store: the CLI, the
+service and each Dask worker; never from a spec or a URL)
+    ``TECHNOMAP_S3_ENDPOINT_URL`` or ``AWS_ENDPOINT_URL``       S3 endpoint (default: AWS)
+    ``TECHNOMAP_S3_ACCESS_KEY_ID`` or ``AWS_ACCESS_KEY_ID``     access key
+    ``TECHNOMAP_S3_SECRET_ACCESS_KEY`` or ``AWS_SECRET_ACCESS_KEY``
+    ``TECHNOMAP_S3_REGION`` or ``AWS_REGION`` / ``AWS_DEFAULT_REGION``
+The ``TECHNOMAP_S3_*`` names win; the ``AWS_*`` ones are botocore's own (so instance roles
+and ``~/.aws`` profiles keep working when nothing is set). :func:`configure` registers the
+options with fsspec (``fsspec.config.conf``), so every ``s3://`` string opened by zarr or
+xarray in this process uses them.
+
+Write discipline on object storage (no renames exist there)
+    * **write-once objects**: block chunks are put with a conditional PUT (``If-None-Match: *``,
+      :func:`write_once_class`) when the filesystem supports it (s3fs does); a key that already
+      exists is accepted only if it holds the same bytes (a retried deterministic task), else
+      :class:`WriteConflict`. Elsewhere the discipline is documented: every key is written by
+      exactly one task (one chunk per block or point) or by the client alone (metadata,
+      stacks, map, study metrics), and a single PUT is atomic, so no reader sees a torn object.
+    * **the commit marker** :data:`COMMIT` (``technomap_commit.json`` inside the store) is
+      written last, after the consolidated metadata and the plots; a store without it is not
+      complete (:func:`require_committed`, :func:`incomplete_note`). A run that resumes a
+      store drops the marker before its first write (:func:`drop_commit`).
+
+:func:`check_storage` is the pre-flight check (write, read and delete a probe object beside
+the store) run before any task is submitted; it raises :class:`StorageError` with one line
+naming the setting to fix.
+"""
+from __future__ import annotations
+
+import contextlib
+import functools
+import io
+import json
+import os
+import uuid
+
+#: the store-level commit marker, inside the store (a zarr store ignores unknown keys)
+COMMIT = "technomap_commit.json"
+#: (TECHNOMAP name, AWS name(s), s3fs option) of each setting
+SETTINGS = (("TECHNOMAP_S3_ENDPOINT_URL", ("AWS_ENDPOINT_URL",), "endpoint_url"),
+            ("TECHNOMAP_S3_ACCESS_KEY_ID", ("AWS_ACCESS_KEY_ID",), "key"),
+            ("TECHNOMAP_S3_SECRET_ACCESS_KEY", ("AWS_SECRET_ACCESS_KEY",), "secret"),
+            ("TECHNOMAP_S3_REGION", ("AWS_REGION", "AWS_DEFAULT_REGION"), "region"))
+
+
+class StorageError(ValueError):
+    """Bad storage configuration or an unreachable store (one line naming the setting)."""
+
+
+class StoreIncomplete(ValueError):
+    """A store without its commit marker: a run was interrupted or is still running."""
+
+
+class WriteConflict(RuntimeError):
+    """A write-once key already holds different bytes."""
+
+
+def normalize(url) -> str:
+    """``file://`` URLs become plain paths; other URLs and paths stay as given."""
+    url = os.fspath(url)
+    return url[len("file://"):] if url.startswith("file://") else url
+
+
+def is_remote(url) -> bool:
+    """True for an fsspec URL other than ``file://`` (no renames, no local directory)."""
+    return "://" in normalize(url)
+
+
+def _setting(name: str, aws: tuple) -> tuple[str | None, str | None]:
+    """(value, the variable it came from) of one setting, TECHNOMAP name first."""
+    for var in (name, *aws):
+        if os.environ.get(var):
+            return os.environ[var], var
+    return None, None
+
+
+def endpoint() -> tuple[str | None, str]:
+    """(endpoint URL or None for AWS, the setting that names it) for messages."""
+    value, var = _setting(*SETTINGS[0][:2])
+    return value, var or f"{SETTINGS[0][0]} / {SETTINGS[0][1][0]}"
+
+
+def storage_options(url: str = "s3://") -> dict:
+    """fsspec options for ``url`` from the ``TECHNOMAP_S3_*`` settings (``{}`` when none is set
+    or the URL is not ``s3://``: botocore then reads its own ``AWS_*`` variables)."""
+    if not normalize(url).startswith(("s3://", "s3a://")):
+        return {}
+    opts, client = {}, {}
+    for name, _aws, key in SETTINGS:
+        value = os.environ.get(name)
+        if not value:
+            continue
+        if key == "endpoint_url":
+            opts["endpoint_url"] = value
+        elif key == "region":
+            client["region_name"] = value
+        else:
+            opts[key] = value
+    if client:
+        opts["client_kwargs"] = client
+    return opts
+
+
+def configure() -> None:
+    """Register :func:`storage_options` with fsspec, so plain ``s3://`` strings use them."""
+    import fsspec.config
+
+    opts = storage_options("s3://")
+    if opts:
+        fsspec.config.conf.setdefault("s3", {}).update(opts)
+
+
+def filesystem(url: str, **extra):
+    """``(fs, path)`` for a store URL or path (settings from the environment)."""
+    import fsspec
+
+    url = normalize(url)
+    configure()
+    return fsspec.core.url_to_fs(url, **{**storage_options(url), **extra})
+
+
+def join(url: str, key: str) -> str:
+    return f"{normalize(url).rstrip('/')}/{key}"
+
+
+def sibling(store: str, suffix: str) -> str:
+    """``x.zarr`` → ``x{suffix}`` in the same directory or prefix (PNGs beside a store).
+
+    Local stores give an absolute path; remote ones a URL next to the store, never a
+    file in the working directory."""
+    store = normalize(store).rstrip("/")
+    if is_remote(store):
+        head, _, name = store.rpartition("/")
+        return f"{head}/{os.path.splitext(name)[0]}{suffix}"
+    return os.path.splitext(os.path.abspath(store))[0] + suffix
+
+
+def exists(url: str) -> bool:
+    url = normalize(url)
+    if not is_remote(url):
+        return os.path.exists(url)
+    fs, path = filesystem(url)
+    return fs.exists(path)
+
+
+def list_keys(url: str) -> list[str]:
+    """Keys of every object under the prefix ``url``, relative to it (``[]`` if none)."""
+    url = normalize(url).rstrip("/")
+    if not is_remote(url):
+        if not os.path.isdir(url):
+            return []
+        return sorted(os.path.relpath(os.path.join(d, f), url).replace(os.sep, "/")
+                      for d, _, files in os.walk(url) for f in files)
+    fs, path = filesystem(url)
+    path = path.rstrip("/")
+    try:
+        return sorted(p[len(path) + 1:] for p in fs.find(path))
+    except FileNotFoundError:
+        return []
+
+
+def read_bytes(url: str) -> bytes:
+    fs, path = filesystem(url)
+    return fs.cat_file(path)
+
+
+def put(url: str, data: bytes) -> None:
+    """Write one object (local files via a temporary sibling and rename; remote: one PUT)."""
+    url = normalize(url)
+    if not is_remote(url):
+        tmp = f"{url}.tmp-{uuid.uuid4().hex[:8]}"
+        with open(tmp, "wb") as f:
+            f.write(data)
+        os.replace(tmp, url)
+        return
+    fs, path = filesystem(url)
+    fs.pipe_file(path, data)
+
+
+def _supports_create(fs) -> bool:
+    import inspect
+
+    pipe = getattr(fs, "_pipe_file", None)
+    return pipe is not None and "mode" in inspect.signature(pipe).parameters and fs.protocol[0] in ("s3", "s3a")
+
+
+def put_once(url: str, data: bytes) -> None:
+    """Write ``data`` at ``url`` unless it exists; an existing object must hold the same bytes."""
+    url = normalize(url)
+    if not is_remote(url):
+        if os.path.exists(url):
+            with open(url, "rb") as f:
+                same = f.read() == data
+            if not same:
+                raise WriteConflict(f"store: {url} already exists with other content (write-once)")
+            return
+        return put(url, data)
+    fs, path = filesystem(url)
+    try:
+        if _supports_create(fs):
+            fs.pipe_file(path, data, mode="create")
+        elif fs.exists(path):
+            raise FileExistsError(path)
+        else:
+            fs.pipe_file(path, data)
+    except FileExistsError:
+        if fs.cat_file(path) != data:
+            raise WriteConflict(f"store: {url} already exists with other content (write-once)") from None
+
+
+def remove(url: str, recursive: bool = False) -> None:
+    """Delete an object (or a whole prefix); absent is fine."""
+    url = normalize(url)
+    if not is_remote(url):
+        import shutil
+
+        if os.path.isdir(url):
+            shutil.rmtree(url, ignore_errors=True) if recursive else None
+        elif os.path.exists(url):
+            os.remove(url)
+        return
+    fs, path = filesystem(url)
+    with contextlib.suppress(FileNotFoundError):
+        fs.rm(path, recursive=recursive)
+
+
+@contextlib.contextmanager
+def output_target(url: str):
+    """What to hand a writer such as ``fig.savefig`` for one output object (e.g. a PNG): the
+    local path itself, or for a URL an in-memory buffer put as one object when the block exits
+    (nothing is written if the writer fails)."""
+    if not is_remote(url):
+        yield normalize(url)
+        return
+    buf = io.BytesIO()
+    yield buf
+    put(url, buf.getvalue())
+
+
+def zarr_store(url: str, *, read_only: bool = False, write_once: bool = False):
+    """What to pass to ``zarr.open_*``: the path itself for local stores, else an
+    ``FsspecStore`` (a :class:`WriteOnceStore` when ``write_once``) with the settings."""
+    url = normalize(url)
+    if not is_remote(url):
+        return url
+    from zarr.storage import FsspecStore
+
+    fs, path = filesystem(url, asynchronous=True)
+    cls = write_once_class() if write_once else FsspecStore
+    return cls(fs=fs, path=path, read_only=read_only)
+
+
+@functools.lru_cache(maxsize=1)
+def write_once_class():
+    """The :class:`WriteOnceStore` class (built on first use: zarr is imported only then)."""
+    from zarr.storage import FsspecStore
+
+    class WriteOnceStore(FsspecStore):
+        """An ``FsspecStore`` whose chunk writes are conditional PUTs (metadata is never written by
+        the tasks that use it: they open existing arrays)."""
+
+        async def set(self, key, value, byte_range=None):
+            if key.endswith("zarr.json") or not _supports_create(self.fs):
+                return await super().set(key, value, byte_range)
+            if not self._is_open:
+                await self._open()
+            self._check_writable()
+            path = f"{self.path.rstrip('/')}/{key}"
+            data = value.to_bytes()
+            try:
+                await self.fs._pipe_file(path, data, mode="create")
+            except FileExistsError:
+                if await self.fs._cat_file(path) != data:
+                    raise WriteConflict(f"store: {path} already exists with other content (write-once chunk; "
+                                        "delete the block's keys before recomputing it)") from None
+
+    return WriteOnceStore
+
+
+# ---- the commit marker -------------------------------------------------------------------------
+
+def write_commit(store: str, product: str, content_hash: str) -> None:
+    """Write the commit marker (last, after consolidated metadata and plots). Deterministic
+    content, so two runs of one spec write the same bytes."""
+    doc = {"technomap_commit": 1, "product": product, "hash": content_hash}
+    put_once(join(store, COMMIT), (json.dumps(doc, sort_keys=True) + "\n").encode())
+
+
+def commit_info(store: str) -> dict | None:
+    """The marker's content, or None when the store has no (readable) marker."""
+    try:
+        return json.loads(read_bytes(join(store, COMMIT)) if is_remote(store)
+                          else open(join(store, COMMIT), "rb").read())
+    except (FileNotFoundError, ValueError, OSError):
+        return None
+
+
+def drop_commit(store: str) -> None:
+    """Remove the marker before a resumed run writes the store again."""
+    remove(join(store, COMMIT))
+
+
+def incomplete_note(store: str) -> str | None:
+    """One line when ``store`` has no commit marker, else None."""
+    if commit_info(store) is not None:
+        return None
+    return (f"store: {store} is not complete (no commit marker {COMMIT}: its run was interrupted or is still "
+            "running); re-run the same spec with --out pointing at it to resume")
+
+
+def require_committed(store: str) -> None:
+    """Raise :class:`StoreIncomplete` (one line) when ``store`` has no commit marker."""
+    note = incomplete_note(store)
+    if note is not None:
+        raise StoreIncomplete(note)
+
+
+# ---- the pre-flight check ----------------------------------------------------------------------
+
+def _credentials_settings() -> str:
+    names = [n for n in ("TECHNOMAP_S3_ACCESS_KEY_ID", "AWS_ACCESS_KEY_ID") if os.environ.get(n)]
+    which = names[0] if names else "TECHNOMAP_S3_ACCESS_KEY_ID / AWS_ACCESS_KEY_ID"
+    secret = which.replace("ACCESS_KEY_ID", "SECRET_ACCESS_KEY")
+    return f"{which} / {secret}"
+
+
+def _explain(exc: BaseException, url: str, bucket: str) -> str:
+    """One line for a failed probe, naming the setting to fix."""
+    ep, ep_var = endpoint()
+    where = ep or "the default AWS endpoint"
+    text = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+    name = type(exc).__name__
+    if isinstance(exc, PermissionError) or "AccessDenied" in text or "Forbidden" in text:
+        return (f"storage: {url}: access denied at {where} ({text}); check {_credentials_settings()}")
+    if isinstance(exc, FileNotFoundError) or "NoSuchBucket" in text:
+        return (f"storage: {url}: bucket {bucket!r} does not exist at {where}; create it or fix the --out URL "
+                f"(endpoint from {ep_var})")
+    if "Connect" in name or "Connect" in text or "Timeout" in name or isinstance(exc, (ConnectionError, OSError)):
+        return f"storage: {url}: cannot reach the S3 endpoint {where} ({text}); check {ep_var}"
+    return f"storage: {url}: probe failed at {where} ({name}: {text}); check {ep_var} and {_credentials_settings()}"
+
+
+def check_storage(url: str) -> None:
+    """Pre-flight check of a store location: write, read back and delete a probe object beside
+    the store (never inside it), so a bad endpoint, a missing bucket or denied credentials fail
+    here in one line (:class:`StorageError`), before any task runs and before any store key is
+    written. Local paths: the parent directory must exist and be writable."""
+    url = normalize(url).rstrip("/")
+    if not url:
+        raise StorageError("storage: --out is empty; give a path or an fsspec URL (s3://bucket/prefix/x.zarr)")
+    if not is_remote(url):
+        parent = os.path.dirname(os.path.abspath(url))
+        if not os.path.isdir(parent):
+            raise StorageError(f"storage: {url}: directory {parent} does not exist; create it or choose another --out")
+        if not os.access(parent, os.W_OK):
+            raise StorageError(f"storage: {url}: directory {parent} is not writable; choose another --out")
+        return
+    protocol, _, rest = url.partition("://")
+    if "@" in rest.split("/", 1)[0]:
+        raise StorageError(f"storage: {protocol}://…@…: credentials must not be in the URL; set "
+                           f"{_credentials_settings()} in the environment")
+    try:
+        import fsspec
+
+        fsspec.get_filesystem_class(protocol)
+    except (ImportError, ValueError) as exc:
+        raise StorageError(f"storage: {url}: no filesystem for {protocol}:// ({str(exc).splitlines()[0][:120]}); "
+                           "install s3fs for s3:// (pip install technomap[s3])") from None
+    bucket = rest.split("/", 1)[0]
+    extra = {"skip_instance_cache": True}
+    if protocol in ("s3", "s3a"):  # fail fast: one attempt, short timeouts (the run itself retries)
+        extra.update(config_kwargs={"connect_timeout": 5, "read_timeout": 10,
+                                               "retries": {"max_attempts": 1}})
+    probe_key = f".technomap-probe-{uuid.uuid4().hex}"
+    head = url.rsplit("/", 1)[0] if "/" in rest else url
+    probe = f"{head}/{probe_key}"
+    try:
+        fs, path = filesystem(probe, **extra)
+        if hasattr(fs, "retries"):
+            fs.retries = 1  # s3fs's own retry loop (class default 5, with backoff)
+        payload = f"technomap storage probe {probe_key}\n".encode()
+        fs.pipe_file(path, payload)
+        try:
+            if fs.cat_file(path) != payload:
+                raise StorageError(f"storage: {url}: the probe object read back different bytes; check "
+                                   f"{endpoint()[1]}")
+        finally:
+            fs.rm(path)
+    except StorageError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - botocore/aiohttp/fsspec errors: one line naming the setting
+        raise StorageError(_explain(exc, url, bucket)) from None
+
+
+configure()
