@@ -83,11 +83,13 @@ def endpoint() -> tuple[str | None, str]:
 
 
 def storage_options(url: str = "s3://") -> dict:
-    """fsspec options for ``url`` from the ``TECHNOMAP_S3_*`` settings (``{}`` when none is set
-    or the URL is not ``s3://``: botocore then reads its own ``AWS_*`` variables)."""
+    """fsspec options for an ``s3://`` URL: the ``TECHNOMAP_S3_*`` settings (botocore reads its
+    own ``AWS_*`` variables) and no listings cache; ``{}`` for other URLs."""
     if not normalize(url).startswith(("s3://", "s3a://")):
         return {}
-    opts, client = {}, {}
+    # no cached listings: other processes (the workers) add keys this one lists later (a study's
+    # forward products; measured: a cached empty listing hid them from the ceiling summary)
+    opts, client = {"use_listings_cache": False}, {}
     for name, _aws, key in SETTINGS:
         value = os.environ.get(name)
         if not value:
