@@ -70,6 +70,14 @@ class MotoServer:
                 out[o["Key"]] = c.get_object(Bucket=bucket, Key=o["Key"])["Body"].read()
         return out
 
+    def stored_keys(self) -> list[str]:
+        """Every object key of every bucket, from moto's own state (``/moto-api/data.json``):
+        readable even on a server that denies our credentials."""
+        import json
+
+        data = json.loads(urllib.request.urlopen(f"{self.endpoint}/moto-api/data.json", timeout=10).read())
+        return sorted(f"{b['name']}/{k}" for b in data.get("s3", {}).get("FakeBucket", []) for k in b.get("keys", {}))
+
     def close(self):
         if self.proc.poll() is None:
             self.proc.terminate()
@@ -80,3 +88,69 @@ class MotoServer:
         import shutil
 
         shutil.rmtree(self.cwd, ignore_errors=True)
+
+
+from cluster import LocalProcessCluster  # noqa: E402 - tests/ is on sys.path
+
+
+class IsolatedCluster(LocalProcessCluster):
+    """A real ``dask scheduler`` and ``dask worker`` processes, each started in its own new, empty
+    working directory with the S3 settings ``env`` and nothing else of the test: no path into
+    the test's temporary directory is ever given to them, so any task that touched a local path
+    (``os.path.abspath``, a temporary file, the working directory) would write into its own
+    empty directory, and :meth:`stray_files` would list it.
+    """
+
+    def __init__(self, env: dict, n_workers: int = 2):  # noqa: D107 - not LocalProcessCluster's: own cwd and env
+        from cluster import free_port, scheduler_cmd, worker_cmd
+
+        self.port = free_port()
+        self.address = f"tcp://127.0.0.1:{self.port}"
+        pythonpath = os.pathsep.join(os.path.abspath(p) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
+                                     if p)
+        base = {k: v for k, v in os.environ.items() if not k.startswith(("AWS_", "TECHNOMAP_S3_"))}
+        self.env = {**base, **env, "PYTHONPATH": pythonpath, "MPLBACKEND": "Agg",
+                    "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "5",
+                    "DASK_DISTRIBUTED__DEPLOY__LOST_WORKER_TIMEOUT": "5s"}
+        self.dirs = [tempfile.mkdtemp(prefix="tm-sched-")] + [tempfile.mkdtemp(prefix=f"tm-w{i}-")
+                                                               for i in range(n_workers)]
+        log = subprocess.DEVNULL
+        self.scheduler = subprocess.Popen(scheduler_cmd(self.port), cwd=self.dirs[0], env=self.env, stdout=log,
+                                          stderr=log)
+        self.workers = [subprocess.Popen(worker_cmd(self.address, f"w{i}", nanny=False), cwd=self.dirs[i + 1],
+                                         env=self.env, stdout=log, stderr=log) for i in range(n_workers)]
+        self.n_workers = n_workers
+
+    def replace_worker(self, i: int):
+        """Start a new worker ``i`` (after a kill) in a new empty directory."""
+        from cluster import worker_cmd
+
+        self.dirs.append(tempfile.mkdtemp(prefix=f"tm-w{i}b-"))
+        self.workers[i] = subprocess.Popen(worker_cmd(self.address, f"w{i}b", nanny=False), cwd=self.dirs[-1],
+                                           env=self.env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.wait()
+
+    def wait(self, n: int | None = None, timeout: float = 90):
+        from distributed import Client
+
+        deadline = time.time() + timeout
+        while True:
+            try:
+                with Client(self.address, timeout="5s") as c:
+                    c.wait_for_workers(n or self.n_workers, timeout=timeout)
+                    return
+            except OSError:
+                if time.time() > deadline:
+                    raise
+                time.sleep(0.5)
+
+    def stray_files(self) -> list[str]:
+        """Files any cluster process wrote into its working directory (should be none)."""
+        return [os.path.join(d, f) for top in self.dirs for d, _, files in os.walk(top) for f in files]
+
+    def close(self):
+        import shutil
+
+        super().close()
+        for d in self.dirs:
+            shutil.rmtree(d, ignore_errors=True)
