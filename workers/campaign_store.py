@@ -18,6 +18,11 @@ to whole chunks from many processes are safe; writes that share a chunk lose dat
 silently, so :func:`write_block` asserts the alignment; zarr 3 skips writing fill-value
 chunks, so chunk existence never means "done" — the ``done`` array does.
 
+Object storage (``s3://``, :mod:`workers.storage`): the template is written in place (no
+rename; removed again if its write fails), each block's ``power``, ``digest`` and ``done``
+chunks are write-once objects written by that block's task only, and the store is complete
+only once its commit marker exists (written by the pipeline, last).
+
 Integrity: every chunk is stored with a CRC32C checksum (zarr's ``crc32c`` codec, after
 zstd with its own frame checksum), so a flipped or truncated chunk fails to decode instead of
 reading back as other numbers; a deleted chunk reads back as NaN fill and a chunk copied from

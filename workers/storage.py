@@ -344,21 +344,8 @@ def _explain(exc: BaseException, url: str, bucket: str) -> str:
     return f"storage: {url}: probe failed at {where} ({name}: {text}); check {ep_var} and {_credentials_settings()}"
 
 
-def check_storage(url: str) -> None:
-    """Pre-flight check of a store location: write, read back and delete a probe object beside
-    the store (never inside it), so a bad endpoint, a missing bucket or denied credentials fail
-    here in one line (:class:`StorageError`), before any task runs and before any store key is
-    written. Local paths: the parent directory must exist and be writable."""
-    url = normalize(url).rstrip("/")
-    if not url:
-        raise StorageError("storage: --out is empty; give a path or an fsspec URL (s3://bucket/prefix/x.zarr)")
-    if not is_remote(url):
-        parent = os.path.dirname(os.path.abspath(url))
-        if not os.path.isdir(parent):
-            raise StorageError(f"storage: {url}: directory {parent} does not exist; create it or choose another --out")
-        if not os.access(parent, os.W_OK):
-            raise StorageError(f"storage: {url}: directory {parent} is not writable; choose another --out")
-        return
+def _remote_url(url: str) -> tuple[str, str]:
+    """(protocol, bucket) of a remote URL, after the checks that need no request."""
     protocol, _, rest = url.partition("://")
     if "@" in rest.split("/", 1)[0]:
         raise StorageError(f"storage: {protocol}://…@…: credentials must not be in the URL; set "
@@ -370,18 +357,42 @@ def check_storage(url: str) -> None:
     except (ImportError, ValueError) as exc:
         raise StorageError(f"storage: {url}: no filesystem for {protocol}:// ({str(exc).splitlines()[0][:120]}); "
                            "install s3fs for s3:// (pip install technomap[s3])") from None
-    bucket = rest.split("/", 1)[0]
+    return protocol, rest.split("/", 1)[0]
+
+
+def _fail_fast_fs(url: str, protocol: str):
+    """``(fs, path)`` that tries once with short timeouts (the run itself keeps s3fs's retries)."""
     extra = {"skip_instance_cache": True}
-    if protocol in ("s3", "s3a"):  # fail fast: one attempt, short timeouts (the run itself retries)
-        extra.update(config_kwargs={"connect_timeout": 5, "read_timeout": 10,
-                                               "retries": {"max_attempts": 1}})
+    if protocol in ("s3", "s3a"):
+        extra["config_kwargs"] = {"connect_timeout": 5, "read_timeout": 10, "retries": {"max_attempts": 1}}
+    fs, path = filesystem(url, **extra)
+    if hasattr(fs, "retries"):
+        fs.retries = 1  # s3fs's own retry loop (class default 5, with backoff)
+    return fs, path
+
+
+def check_storage(url: str) -> None:
+    """Pre-flight check of a store location: write, read back and delete a probe object beside
+    the store (never inside it), so a bad endpoint, a missing bucket or denied credentials fail
+    here in one line (:class:`StorageError`), before any task runs and before any store key is
+    written. Local paths: the nearest existing parent directory must be writable."""
+    url = normalize(url).rstrip("/")
+    if not url:
+        raise StorageError("storage: --out is empty; give a path or an fsspec URL (s3://bucket/prefix/x.zarr)")
+    if not is_remote(url):
+        parent = os.path.dirname(os.path.abspath(url))
+        while not os.path.exists(parent):  # missing directories are created by the first write
+            parent = os.path.dirname(parent)
+        if not os.path.isdir(parent):
+            raise StorageError(f"storage: {url}: {parent} is a file, not a directory; choose another --out")
+        if not os.access(parent, os.W_OK):
+            raise StorageError(f"storage: {url}: directory {parent} is not writable; choose another --out")
+        return
+    protocol, bucket = _remote_url(url)
     probe_key = f".technomap-probe-{uuid.uuid4().hex}"
-    head = url.rsplit("/", 1)[0] if "/" in rest else url
-    probe = f"{head}/{probe_key}"
+    probe = f"{url.rsplit('/', 1)[0] if '/' in url.partition('://')[2] else url}/{probe_key}"
     try:
-        fs, path = filesystem(probe, **extra)
-        if hasattr(fs, "retries"):
-            fs.retries = 1  # s3fs's own retry loop (class default 5, with backoff)
+        fs, path = _fail_fast_fs(probe, protocol)
         payload = f"technomap storage probe {probe_key}\n".encode()
         fs.pipe_file(path, payload)
         try:
@@ -394,6 +405,33 @@ def check_storage(url: str) -> None:
         raise
     except Exception as exc:  # noqa: BLE001 - botocore/aiohttp/fsspec errors: one line naming the setting
         raise StorageError(_explain(exc, url, bucket)) from None
+
+
+def check_readable(url: str) -> bool:
+    """Whether a store (its root ``zarr.json``) exists at ``url``, for readers: no probe is
+    written (read-only credentials suffice); a bad configuration is a :class:`StorageError`."""
+    url = normalize(url).rstrip("/")
+    if not is_remote(url):
+        return os.path.exists(os.path.join(url, "zarr.json"))
+    protocol, bucket = _remote_url(url)
+    try:
+        fs, path = _fail_fast_fs(join(url, "zarr.json"), protocol)
+        return bool(fs.exists(path)) if protocol not in ("s3", "s3a") else _s3_head(fs, path)
+    except StorageError:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        raise StorageError(_explain(exc, url, bucket)) from None
+
+
+def _s3_head(fs, path: str) -> bool:
+    """HEAD one object; unlike ``fs.exists`` a missing bucket or denied key is an error, not False."""
+    try:
+        fs.info(path)
+        return True
+    except FileNotFoundError:
+        bucket = path.split("/", 1)[0]
+        fs.ls(bucket)  # raises if the bucket itself is missing or the listing denied
+        return False
 
 
 configure()

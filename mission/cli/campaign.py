@@ -23,8 +23,7 @@ class StoreParam(click.ParamType):
         if not storage.is_remote(value):
             return click.Path(exists=True, file_okay=False).convert(storage.normalize(value), param, ctx)
         try:
-            storage.check_storage(value)
-            found = storage.exists(storage.join(value, "zarr.json"))
+            found = storage.check_readable(value)  # read-only: no probe object is written
         except ValueError as exc:
             self.fail(str(exc), param, ctx)
         if not found:
@@ -203,6 +202,7 @@ def verify(store, fmt):
     from mission.campaign.store import store_report
 
     done, total, damaged = store_report(store)
+    incomplete_note(store)
     for block, reason in sorted(damaged.items()):
         click.echo(f"{store}: block {block}: {reason}", err=True)
     if damaged:
