@@ -112,18 +112,18 @@ def write_template(ds, path: str, encoding: dict) -> None:
     """Write the (lazy) template ``ds`` once, so no half-written store is left.
 
     Local: into a temporary sibling renamed into place. Remote (no renames on object
-    storage): in place under a prefix that must not exist yet (``mode="w-"``); if the write
-    fails every key under the prefix is deleted again. Either way the store has no commit
+    storage): encoded in memory, then put as write-once objects in one concurrent batch
+    (:func:`workers.storage.put_many`: a failed batch deletes what it wrote). Either way the store has no commit
     marker until its run finishes (:func:`workers.storage.write_commit`).
     """
     path = storage.normalize(path).rstrip("/")
     if storage.is_remote(path):
-        try:
-            ds.to_zarr(storage.zarr_store(path), mode="w-", compute=False, zarr_format=3, consolidated=False,
-                       encoding=encoding)
-        except BaseException:
-            storage.remove(path, recursive=True)  # only this call wrote there: mode w- refused an existing store
-            raise
+        from zarr.storage import MemoryStore
+
+        objects = {}  # the template is encoded in memory, then put as write-once objects in one batch
+        ds.to_zarr(MemoryStore(store_dict=objects), mode="w-", compute=False, zarr_format=3, consolidated=False,
+                   encoding=encoding)
+        storage.put_many(path, {key: buf.to_bytes() for key, buf in objects.items()})
         return
     parent = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(parent, f".{os.path.basename(path)}.tmp-{uuid.uuid4().hex[:8]}")

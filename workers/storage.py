@@ -212,6 +212,24 @@ def put_once(url: str, data: bytes) -> None:
             raise WriteConflict(f"store: {url} already exists with other content (write-once)") from None
 
 
+def put_many(url: str, objects: dict) -> None:
+    """Write ``{key: bytes}`` under the prefix ``url`` as write-once objects, concurrently.
+
+    A key that already exists is a :class:`WriteConflict` (someone else's store is there) and
+    nothing is deleted; any other failure deletes the keys of this batch again, so no
+    half-written prefix is left."""
+    fs, path = filesystem(url)
+    paths = {f"{path.rstrip('/')}/{k}": v for k, v in objects.items()}
+    try:
+        fs.pipe(paths, **({"mode": "create"} if _supports_create(fs) else {}))
+    except FileExistsError:
+        raise WriteConflict(f"store: {url} already holds objects of another writer; choose another --out") from None
+    except BaseException:
+        with contextlib.suppress(Exception):
+            fs.rm(list(paths))
+        raise
+
+
 def remove(url: str, recursive: bool = False) -> None:
     """Delete an object (or a whole prefix); absent is fine."""
     url = normalize(url)
