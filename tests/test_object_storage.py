@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -82,6 +83,7 @@ def test_bad_storage_configuration_fails_in_one_line_before_anything_runs(case, 
     assert keys(s3_server, "bad") == [] and denying_server.stored_keys() == []  # nothing written anywhere
 
 
+@pytest.mark.slow
 def test_bad_credentials_from_a_real_cli_process(denying_server, tmp_path):
     """The installed entry point, in its own process and working directory: exit 1, one line."""
     env = {**{k: v for k, v in os.environ.items() if not k.startswith("AWS_")}, **denying_server.env,
@@ -143,7 +145,7 @@ def test_resume_on_s3_recomputes_a_damaged_block_bitwise_and_commit_marks_comple
 
     committed = s3_server.objects(BUCKET, "resume/")
     with pytest.raises(StoreMismatch, match="refusing to overwrite"):  # another campaign's run
-        begin_writing(plan_campaign(CampaignSpec.model_validate(dict(SPEC, seed=12))), url)
+        begin_writing(SimpleNamespace(spec_hash="0" * 64), url)  # all the owner check reads of a plan
     assert s3_server.objects(BUCKET, "resume/") == committed  # refused before touching it: marker kept
 
 
