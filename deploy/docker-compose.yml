@@ -5,7 +5,8 @@
 # The api listens on 127.0.0.1:8000 of the host; the token is required (it binds 0.0.0.0 inside).
 # The Dask cluster speaks TLS only (require-encryption): the "certs" service writes a private CA
 # and a certificate into the "certs" volume once; scheduler, workers and api present it, and
-# nothing without a certificate from that CA can reach the scheduler (deploy/README.md).
+# nothing without a certificate from that CA can reach the scheduler (deploy/README.md). Their
+# HTTP servers (health, metrics, logs: plain HTTP) listen on loopback only (--dashboard-address).
 x-image: &image
   image: technomap:latest
   build:
@@ -22,20 +23,20 @@ services:
     volumes: [certs:/certs]
   scheduler:
     <<: *image
-    command: dask scheduler --host 0.0.0.0 --port 8786 --protocol tls --tls-ca-file /certs/ca.pem --tls-cert /certs/cert.pem --tls-key /certs/key.pem
+    command: dask scheduler --host 0.0.0.0 --port 8786 --protocol tls --tls-ca-file /certs/ca.pem --tls-cert /certs/cert.pem --tls-key /certs/key.pem --dashboard-address 127.0.0.1:8787
     environment: *tls-env
     volumes: ["certs:/certs:ro"]
     depends_on:
       certs: {condition: service_completed_successfully}
   worker-1:
     <<: *image
-    command: dask worker tls://scheduler:8786 --nthreads 1 --name worker-1 --tls-ca-file /certs/ca.pem --tls-cert /certs/cert.pem --tls-key /certs/key.pem
+    command: dask worker tls://scheduler:8786 --nthreads 1 --name worker-1 --tls-ca-file /certs/ca.pem --tls-cert /certs/cert.pem --tls-key /certs/key.pem --dashboard-address 127.0.0.1:0
     environment: *tls-env
     volumes: [data:/data, "certs:/certs:ro"]
     depends_on: [scheduler]
   worker-2:
     <<: *image
-    command: dask worker tls://scheduler:8786 --nthreads 1 --name worker-2 --tls-ca-file /certs/ca.pem --tls-cert /certs/cert.pem --tls-key /certs/key.pem
+    command: dask worker tls://scheduler:8786 --nthreads 1 --name worker-2 --tls-ca-file /certs/ca.pem --tls-cert /certs/cert.pem --tls-key /certs/key.pem --dashboard-address 127.0.0.1:0
     environment: *tls-env
     volumes: [data:/data, "certs:/certs:ro"]
     depends_on: [scheduler]

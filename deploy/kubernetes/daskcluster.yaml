@@ -2,7 +2,7 @@
 #   helm install --repo https://helm.dask.org --create-namespace -n dask-operator dask-operator dask-kubernetes-operator
 #   kubectl apply -f deploy/kubernetes/
 # The operator creates the Service "technomap-scheduler" (port 8786) the workers and the api use.
-# TLS only (require-encryption): create the cluster's CA and certificate once, as a Secret:
+# TLS only (require-encryption; the plain-HTTP health/metrics servers listen on loopback only): create the cluster's CA and certificate once, as a Secret:
 #   python deploy/make_certs.py certs --host technomap-scheduler && kubectl create secret generic technomap-dask-tls --from-file=certs/
 apiVersion: kubernetes.dask.org/v1
 kind: DaskCluster
@@ -17,7 +17,8 @@ spec:
           image: technomap:latest
           imagePullPolicy: IfNotPresent
           args: ["dask", "worker", "tls://technomap-scheduler:8786", "--nthreads", "1", "--name", "$(DASK_WORKER_NAME)",
-                 "--tls-ca-file", "/certs/ca.pem", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem"]
+                 "--tls-ca-file", "/certs/ca.pem", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
+                 "--dashboard-address", "127.0.0.1:0"]
           env:
             - {name: DASK_DISTRIBUTED__COMM__REQUIRE_ENCRYPTION, value: "True"}
           resources:
@@ -38,7 +39,8 @@ spec:
           image: technomap:latest
           imagePullPolicy: IfNotPresent
           args: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--protocol", "tls",
-                 "--tls-ca-file", "/certs/ca.pem", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem"]
+                 "--tls-ca-file", "/certs/ca.pem", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
+                 "--dashboard-address", "127.0.0.1:8787"]
           env:
             - {name: DASK_DISTRIBUTED__COMM__REQUIRE_ENCRYPTION, value: "True"}
           volumeMounts:
