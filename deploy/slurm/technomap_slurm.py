@@ -1,11 +1,21 @@
 """Run the technomap service against Dask workers submitted as SLURM jobs (dask-jobqueue).
 
 Run it on a login node (or in a long-running allocation) with the data root on a shared
-filesystem that the compute nodes mount at the same path:
+filesystem that the compute nodes mount at the same path, or on object storage (an
+``s3://bucket/prefix`` URL: no shared filesystem; endpoint and keys from the standard
+``AWS_ENDPOINT_URL``, ``AWS_ACCESS_KEY_ID``, ``AWS_SECRET_ACCESS_KEY``, which the SLURM jobs
+inherit; the api gets the URL as ``TECHNOMAP_DATA_URL``):
 
     pip install dask-jobqueue
     export TECHNOMAP_TOKEN_FILE=$HOME/.technomap-token      # the api binds 0.0.0.0 below
     python deploy/slurm/technomap_slurm.py --data /shared/technomap --jobs 2 --queue normal
+    python deploy/slurm/technomap_slurm.py --data s3://technomap/data --adapt 1:32 --queue normal
+
+``--adapt MIN:MAX`` lets ``cluster.adapt`` submit and cancel worker jobs with the load (the
+scheduler asks for enough workers to finish the tasks it holds in ~5 s; it holds at most the
+api's submission windows, ``TECHNOMAP_MAX_JOBS`` x ``TECHNOMAP_BATCH``, so more than that many
+workers never help; ``deploy/README.md``, "Adaptive scaling"). Without it, ``--jobs`` fixes the
+number of workers.
 
 The scheduler runs in this process (``dask scheduler --host 0.0.0.0 --port 8786``, as in the
 other deployments); each SLURM job runs one single-threaded worker (``--nthreads 1``,
@@ -13,6 +23,7 @@ dask-jobqueue writes that command line into the job script: print it with ``--dr
 The cluster speaks TLS only: ``--certs DIR`` (default ``~/.technomap-certs``, created with
 ``deploy/make_certs.py`` if missing) holds the CA and the certificate the scheduler, the
 workers and the api present; nothing else on the network can submit work to the workers.
+The scheduler's and the workers' plain-HTTP servers (health, metrics) listen on loopback only.
 """
 from __future__ import annotations
 
@@ -24,12 +35,28 @@ from pathlib import Path
 
 #: the same command line as deploy/docker-compose.yml and the tests (tests/test_service_support.py)
 API_CMD = "technomap serve --host {host} --port {port} --data {data} --scheduler {scheduler}"
+#: the data root on object storage: the api reads it from TECHNOMAP_DATA_URL
+API_CMD_URL = "technomap serve --host {host} --port {port} --scheduler {scheduler}"
+
+
+def adapt_bounds(text: str) -> tuple[int, int]:
+    """``"MIN:MAX"`` → ``(MIN, MAX)`` SLURM jobs, 0 <= MIN <= MAX, MAX >= 1 (one line on bad input)."""
+    try:
+        lo, hi = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--adapt: expected MIN:MAX worker jobs, e.g. 1:32, got {text!r}") from None
+    if not 0 <= lo <= hi or hi < 1:
+        raise argparse.ArgumentTypeError(f"--adapt: need 0 <= MIN <= MAX and MAX >= 1, got {text!r}")
+    return lo, hi
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", required=True, help="data root on a filesystem shared with the compute nodes")
-    p.add_argument("--jobs", type=int, default=2, help="SLURM jobs, one worker each")
+    p.add_argument("--data", required=True, help="data root: a directory shared with the compute nodes, or an "
+                                                 "s3:// (any fsspec) URL")
+    p.add_argument("--jobs", type=int, default=2, help="SLURM jobs, one worker each (fixed; see --adapt)")
+    p.add_argument("--adapt", type=adapt_bounds, default=None, metavar="MIN:MAX",
+                   help="adaptive: between MIN and MAX worker jobs, with the load")
     p.add_argument("--queue", default=None, help="SLURM partition")
     p.add_argument("--account", default=None)
     p.add_argument("--walltime", default="08:00:00")
@@ -55,21 +82,30 @@ def main(argv=None) -> int:
     cluster = SLURMCluster(
         cores=1, processes=1,  # one process with one thread per job: dask worker ... --nthreads 1
         memory=args.memory, walltime=args.walltime, queue=args.queue, account=args.account,
-        scheduler_options={"host": "0.0.0.0", "port": 8786},  # dask scheduler --host 0.0.0.0 --port 8786
+        scheduler_options={"host": "0.0.0.0", "port": 8786,  # dask scheduler --host 0.0.0.0 --port 8786
+                           "dashboard_address": "127.0.0.1:8787"},  # plain HTTP: loopback only
+        worker_extra_args=["--dashboard-address", "127.0.0.1:0"],
         job_extra_directives=["--output=technomap-worker-%j.log"],
         job_script_prologue=["export MPLBACKEND=Agg"],
         protocol="tls://", security=security,  # TLS only; workers present the same certificate
     )
-    api = API_CMD.format(host="0.0.0.0", port=args.port, data=args.data, scheduler=cluster.scheduler_address)
+    url = "://" in args.data
+    cmd = API_CMD_URL if url else API_CMD
+    api = cmd.format(host="0.0.0.0", port=args.port, data=args.data, scheduler=cluster.scheduler_address)
     if args.dry_run:
         print(cluster.job_script())
         print(api)
         cluster.close()
         return 0
-    cluster.scale(jobs=args.jobs)
+    if args.adapt:
+        cluster.adapt(minimum_jobs=args.adapt[0], maximum_jobs=args.adapt[1])
+    else:
+        cluster.scale(jobs=args.jobs)
     try:
         env = {**os.environ, "TECHNOMAP_TLS_CA_FILE": tls["ca"], "TECHNOMAP_TLS_CERT": tls["cert"],
                "TECHNOMAP_TLS_KEY": tls["key"]}
+        if url:
+            env["TECHNOMAP_DATA_URL"] = args.data
         return subprocess.call(api.split(), env=env)
     finally:
         cluster.close()
