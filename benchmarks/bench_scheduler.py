@@ -23,8 +23,10 @@ then on the same cluster **trivial** (the same payloads, the same number of keys
 window of the same size, a task that returns at once: the scheduler's overhead), and, as the
 baseline measured in the same run, **all at once** (window = size) on a fresh cluster of its
 own, so that both RSS growths start from a freshly started, warmed scheduler (its logs are
-capped, ``distributed.admin.*log-length``, but its heap's high-water mark stays). A campaign
-no larger than the window has no separate all-at-once run. Payloads are deliberately small (distant observer, 1-hour blocks
+capped, ``distributed.admin.*log-length``, but its heap's high-water mark stays). Each fresh
+cluster first runs a tiny real run and 2,000 trivial tasks (a new scheduler's RSS grows by
+tens of MiB over its first thousand tasks, whatever it holds). A campaign no larger than the
+window has no separate all-at-once run. Payloads are deliberately small (distant observer, 1-hour blocks
 of 6 × 16 samples; study points of 48 time bins, 32 channels, l ≤ 2) so that the scheduler's
 share shows; a **reference** study (bench_study's quick throughput study: 240 bins,
 96 channels, l ≤ 8, 24 points) gives the per-point cost of a realistic point.
@@ -65,6 +67,9 @@ from mission.study.run import _point_payload  # noqa: E402
 from mission.study.store import prepare_study_store  # noqa: E402
 
 BLOCK_WINDOW, POINT_WINDOW = 256, 64  # the defaults of run_blocks(batch=) and run_study(batch=)
+#: trivial tasks run on each fresh cluster before measuring (a new scheduler's RSS grows by tens of
+#: MiB over its first thousand tasks whatever it holds; that growth is not the window's)
+WARM_TASKS = 2000
 MiB = 2.0 ** 20
 
 
@@ -213,6 +218,7 @@ def run_real(cluster, client, tmp, kind, plan, mode, window):
     """One measured run on a fresh, warmed cluster; for ``window``, the trivial run follows on it."""
     warm, prepare, run, size, make_calls, trivial_window = KINDS[kind]
     warm(client, tmp)
+    drive_trivial(client, [("warm", {"pad": "x" * 700})] * WARM_TASKS, POINT_WINDOW)  # the heap's first growth
     n = size(plan)
     store = os.path.join(tmp, f"{kind}-{n}-{window}.zarr")
     prepare(plan, store)  # the template is not the scheduler's cost
@@ -281,7 +287,8 @@ def summary(rows, ref):
     def get(kind, size, mode):
         return next((r for r in rows if (r["kind"], r["size"], r["mode"]) == (kind, size, mode)), None)
 
-    print("\nratios (same run):")
+    print("\nratios (same run; a new scheduler's heap also grows in steps of 30-40 MiB that do not depend on the "
+          "tasks it holds, so compare RSS at 10,000 points):")
     for kind in ("campaign", "study"):
         for size in sorted({r["size"] for r in rows if r["kind"] == kind}):
             triv, win, alls = get(kind, size, "trivial"), get(kind, size, "window"), get(kind, size, "all at once")
@@ -289,14 +296,14 @@ def summary(rows, ref):
                     f"{triv['wall_per_task'] / win['wall_per_task']:.2f}; scheduler cpu/task trivial "
                     f"{1e3 * triv['sched_cpu']:.2f} ms vs real {1e3 * win['sched_cpu']:.2f} ms")
             if alls:
-                line += (f"; RSS growth window +{win['growth'] / MiB:.1f} MiB vs all at once "
-                         f"+{alls['growth'] / MiB:.1f} MiB (x{alls['growth'] / max(win['growth'], MiB / 10):.1f}), "
-                         f"tasks held {win['held']} vs {alls['held']}")
+                line += (f"; tasks held window {win['held']} vs all at once {alls['held']} "
+                         f"(x{alls['held'] / max(win['held'], 1):.1f}), RSS growth +{win['growth'] / MiB:.1f} vs "
+                         f"+{alls['growth'] / MiB:.1f} MiB")
             print(line)
     big = max((r for r in rows if r["kind"] == "study" and r["mode"] == "all at once"), key=lambda r: r["size"])
     win = get("study", big["size"], "window")
     triv = get("study", big["size"], "trivial")
-    per_task_mem = max(big["growth"], 0) / max(big["held"], 1)
+    per_task_mem = (big["growth"] - win["growth"]) / max(big["held"] - win["held"], 1)
     print("\nprojection inputs (deploy/README.md, 'A 1e5-point study on 100 workers'):")
     print(f"  date {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, {os.cpu_count()} cores, {load()}")
     print(f"  scheduler cpu per task: trivial {1e3 * triv['sched_cpu']:.2f} ms, real point {1e3 * win['sched_cpu']:.2f}"
@@ -304,7 +311,8 @@ def summary(rows, ref):
     print(f"  worker cpu per point: tiny {1e3 * win['worker_cpu']:.1f} ms, reference {1e3 * ref['worker_cpu']:.0f} ms; "
           f"client cpu per point: tiny {1e3 * win['client_cpu']:.2f} ms, reference {1e3 * ref['client_cpu']:.2f} ms")
     print(f"  keys per point {win['keys'] / big['size']:.3f}, {win['bytes_per_key']:.0f} B/key; scheduler memory per "
-          f"held task (all at once, {big['size']} points) {per_task_mem / 1024:.1f} KiB")
+          f"held task {per_task_mem / 1024:.1f} KiB (RSS growth all at once minus window, over the extra tasks held, "
+          f"{big['size']} points)")
     for name, point in (("tiny", win), ("reference", ref)):
         demand = 100 / point["worker_cpu"]  # points/s that 100 busy workers ask of the scheduler
         supply = 1 / point["sched_cpu"]
