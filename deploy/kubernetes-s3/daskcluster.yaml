@@ -79,10 +79,10 @@ spec:
 # most workers it can ask for. Bounds (deploy/README.md, "Adaptive scaling"):
 #   minimum 1  - a submitted job starts at once instead of waiting for a pod to be scheduled
 #                and the image pulled; an idle cluster costs one single-core pod;
-#   maximum 32 - one scheduler core handles ~200-400 tasks/s (benchmarks/bench_scheduler.py),
-#                i.e. ~20-40 workers on tasks of ~0.1 s; beyond that more workers wait on the
-#                scheduler. Raise it (and TECHNOMAP_BATCH) for heavier tasks, e.g. campaign
-#                blocks of seconds.
+#   maximum 32 - one scheduler core handled ~100-250 points/s (benchmarks/bench_scheduler.py;
+#                ~1,000 tasks/s on an idle machine per dask's docs), i.e. 10-100 workers on
+#                tasks of ~0.1 s; beyond that more workers wait on the scheduler. Raise it
+#                (and TECHNOMAP_BATCH) for heavier tasks, e.g. campaign blocks of seconds.
 apiVersion: kubernetes.dask.org/v1
 kind: DaskAutoscaler
 metadata:
