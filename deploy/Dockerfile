@@ -8,7 +8,8 @@ COPY pyproject.toml README.md ./
 COPY mission ./mission
 COPY workers ./workers
 COPY deploy/make_certs.py ./deploy/make_certs.py
-RUN pip install --no-cache-dir -e .[tls]
+# tls: make_certs.py; s3: s3fs for stores on s3:// URLs (kubernetes-s3/); psycopg (Postgres) is a dependency
+RUN pip install --no-cache-dir -e .[tls,s3]
 RUN useradd --create-home --uid 1000 technomap && mkdir -p /data /certs && chown technomap /data /certs && chmod 0700 /data /certs
 USER technomap
 VOLUME /data

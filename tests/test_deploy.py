@@ -132,7 +132,6 @@ def test_slurm_example():
     assert opts == {"host": SCHED[3], "port": int(SCHED[5]), "dashboard_address": SCHED[-1]}
     assert ast.literal_eval(kw["worker_extra_args"]) == WORKER_HTTP
     assert ast.literal_eval(kw["protocol"]) == "tls://" and kw["security"].id == "security"
-    assert consts["API_CMD_URL"] == API_CMD.replace(" --data {data}", "")  # the URL goes in TECHNOMAP_DATA_URL
     adapt = [n for n in ast.walk(tree) if isinstance(n, ast.Attribute) and n.attr == "adapt"]
     assert adapt, "the SLURM path scales adaptively with --adapt"
 
@@ -251,8 +250,8 @@ def test_object_storage_variant_keeps_tls_everywhere():
     env = _env(api)
     assert tuple(env[k]["value"] for k in ("TECHNOMAP_TLS_CA_FILE", "TECHNOMAP_TLS_CERT", "TECHNOMAP_TLS_KEY")) == \
         tuple(TLS[1::2])
-    assert api["args"] == API_CMD.replace(" --data {data}", "").format(host="0.0.0.0", port=8000,
-                                                                       scheduler=address).split()
+    data = api["args"][api["args"].index("--data") + 1]
+    assert api["args"] == API_CMD.format(host="0.0.0.0", port=8000, data=data, scheduler=address).split()
     for c in (api, wk):  # S3 over HTTPS, trusting the cluster's CA
         assert urlparse(_env(c)["AWS_ENDPOINT_URL"]["value"]).scheme == "https"
         assert _env(c)["AWS_CA_BUNDLE"]["value"] == "/certs/ca.pem"
@@ -302,10 +301,11 @@ def test_object_storage_variant_takes_every_credential_from_a_secret():
 def test_object_storage_variant_data_root_is_a_url_and_api_replicas_share_postgres():
     docs = _s3_docs()
     dep = next(d for _, d in docs if d["kind"] == "Deployment")
+    args = dep["spec"]["template"]["spec"]["containers"][0]["args"]
     env = _env(dep["spec"]["template"]["spec"]["containers"][0])
-    url = urlparse(env["TECHNOMAP_DATA_URL"]["value"])
+    url = urlparse(args[args.index("--data") + 1])
     assert url.scheme == "s3" and url.netloc and url.path.strip("/")
-    assert "--data" not in dep["spec"]["template"]["spec"]["containers"][0]["args"]
+    assert "TECHNOMAP_DATA" not in env  # one source for the data root
     assert dep["spec"]["replicas"] >= 2 and dep["spec"]["strategy"]["type"] == "RollingUpdate"
     bucket = next(d for _, d in docs if d["kind"] == "Job")["spec"]["template"]["spec"]["containers"][0]["args"][0]
     assert f"tm/{url.netloc}" in bucket  # the Job creates the api's bucket

@@ -1,7 +1,7 @@
 # The api on object storage: no volume but the Secrets, so it can run more than one replica.
 # Job records live in PostgreSQL (TECHNOMAP_DATABASE_URL from the Secret technomap-db: the
-# in-cluster postgres.yaml or any external server), stores and products under the s3:// data
-# root TECHNOMAP_DATA_URL (MinIO from objectstore.yaml, or any S3 endpoint: change
+# in-cluster postgres.yaml or any external server), stores and products under the data root
+# --data s3://technomap/data (MinIO from objectstore.yaml, or any S3 endpoint: change
 # AWS_ENDPOINT_URL and drop AWS_CA_BUNDLE for a public one).
 apiVersion: apps/v1
 kind: Deployment
@@ -21,13 +21,13 @@ spec:
         - name: api
           image: technomap:latest
           imagePullPolicy: IfNotPresent
-          args: ["technomap", "serve", "--host", "0.0.0.0", "--port", "8000", "--scheduler", "tls://technomap-scheduler:8786"]
+          args: ["technomap", "serve", "--host", "0.0.0.0", "--port", "8000", "--data", "s3://technomap/data",
+                 "--scheduler", "tls://technomap-scheduler:8786"]
           env:
             - {name: TECHNOMAP_TOKEN_FILE, value: /run/secrets/technomap/token}
             - {name: TECHNOMAP_TLS_CA_FILE, value: /certs/ca.pem}
             - {name: TECHNOMAP_TLS_CERT, value: /certs/cert.pem}
             - {name: TECHNOMAP_TLS_KEY, value: /certs/key.pem}
-            - {name: TECHNOMAP_DATA_URL, value: "s3://technomap/data"}
             - name: TECHNOMAP_DATABASE_URL   # postgresql://...?sslmode=verify-full&sslrootcert=/certs/ca.pem
               valueFrom: {secretKeyRef: {name: technomap-db, key: url}}
             - {name: AWS_ENDPOINT_URL, value: "https://technomap-minio:9000"}

@@ -4,7 +4,7 @@ Run it on a login node (or in a long-running allocation) with the data root on a
 filesystem that the compute nodes mount at the same path, or on object storage (an
 ``s3://bucket/prefix`` URL: no shared filesystem; endpoint and keys from the standard
 ``AWS_ENDPOINT_URL``, ``AWS_ACCESS_KEY_ID``, ``AWS_SECRET_ACCESS_KEY``, which the SLURM jobs
-inherit; the api gets the URL as ``TECHNOMAP_DATA_URL``):
+inherit; the api gets the URL as its ``--data``):
 
     pip install dask-jobqueue
     export TECHNOMAP_TOKEN_FILE=$HOME/.technomap-token      # the api binds 0.0.0.0 below
@@ -35,8 +35,6 @@ from pathlib import Path
 
 #: the same command line as deploy/docker-compose.yml and the tests (tests/test_service_support.py)
 API_CMD = "technomap serve --host {host} --port {port} --data {data} --scheduler {scheduler}"
-#: the data root on object storage: the api reads it from TECHNOMAP_DATA_URL
-API_CMD_URL = "technomap serve --host {host} --port {port} --scheduler {scheduler}"
 
 
 def adapt_bounds(text: str) -> tuple[int, int]:
@@ -89,9 +87,7 @@ def main(argv=None) -> int:
         job_script_prologue=["export MPLBACKEND=Agg"],
         protocol="tls://", security=security,  # TLS only; workers present the same certificate
     )
-    url = "://" in args.data
-    cmd = API_CMD_URL if url else API_CMD
-    api = cmd.format(host="0.0.0.0", port=args.port, data=args.data, scheduler=cluster.scheduler_address)
+    api = API_CMD.format(host="0.0.0.0", port=args.port, data=args.data, scheduler=cluster.scheduler_address)
     if args.dry_run:
         print(cluster.job_script())
         print(api)
@@ -104,8 +100,6 @@ def main(argv=None) -> int:
     try:
         env = {**os.environ, "TECHNOMAP_TLS_CA_FILE": tls["ca"], "TECHNOMAP_TLS_CERT": tls["cert"],
                "TECHNOMAP_TLS_KEY": tls["key"]}
-        if url:
-            env["TECHNOMAP_DATA_URL"] = args.data
         return subprocess.call(api.split(), env=env)
     finally:
         cluster.close()
