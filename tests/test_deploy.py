@@ -436,3 +436,57 @@ def test_deployed_scheduler_and_worker_listen_plainly_on_loopback_only(tmp_path)
                 p.wait(10)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+@pytest.mark.slow
+def test_autoscaler_http_api_serves_adaptive_target_and_nothing_else(tmp_path):
+    """The kubernetes-s3 scheduler, run for real: its plain-HTTP port answers what the
+    DaskAutoscaler reads, and none of the default routes (logs, worker info, metrics)."""
+    pytest.importorskip("cryptography")
+    import urllib.error
+    import urllib.request
+
+    from cluster import free_port
+    from test_cluster_tls import make_certs
+
+    certs = make_certs(tmp_path / "certs")
+    docs = _s3_docs()
+    sched = dict(_pods(docs))["DaskCluster/scheduler"]["containers"][0]
+    port, http = free_port(), free_port()
+    sub = {"/certs/ca.pem": certs["ca"], "/certs/cert.pem": certs["cert"], "/certs/key.pem": certs["key"],
+           "8786": str(port), ":8787": f"127.0.0.1:{http}", "0.0.0.0": "127.0.0.1"}
+    env = {**os.environ, **{e["name"]: e["value"] for e in sched["env"]}}
+    proc = subprocess.Popen([sub.get(a, a) for a in sched["args"]], cwd=tmp_path, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def get(path):
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{http}{path}", timeout=5) as r:
+                return r.status, r.read()
+        except urllib.error.HTTPError as e:
+            return e.code, b""
+
+    try:
+        deadline = time.time() + 60
+        while True:
+            try:
+                status, body = get("/api/v1/adaptive_target")
+                break
+            except OSError:
+                if time.time() > deadline or proc.poll() is not None:
+                    raise
+                time.sleep(0.5)
+        assert status == 200 and json.loads(body) == {"workers": 0}  # no work held: no worker wanted
+        assert get("/health")[0] == 200
+        for path in ("/info/main/logs.html", "/info/main/workers.html", "/metrics", "/json/identity.json",
+                     "/statics/css/base.css", "/proxy/8788/127.0.0.1/status"):
+            assert get(path)[0] == 404, path
+        status, body = get("/sitemap.json")  # built into distributed's HTTP server: a list of paths at most
+        if status == 200:
+            assert all(p.startswith(("/api/v1/", "/health", "/sitemap")) for p in json.loads(body)["paths"]), body
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
