@@ -241,7 +241,7 @@ def test_object_storage_variant_keeps_tls_everywhere():
     cluster = next(d for _, d in docs if d["kind"] == "DaskCluster")
     address = f"tls://{cluster['metadata']['name']}-scheduler:8786"
     sched, wk = owners["DaskCluster/scheduler"]["containers"][0], owners["DaskCluster/worker"]["containers"][0]
-    assert sched["args"] == SCHED[:-1] + [":8787"]  # the autoscaler's HTTP API, below
+    assert sched["args"] == SCHED[:-2] + ["--no-dashboard", "--dashboard-address", ":8787"]  # the autoscaler's API
     assert wk["args"] == worker(address, "$(DASK_WORKER_NAME)")
     for c in (sched, wk):
         assert _env(c)["DASK_DISTRIBUTED__COMM__REQUIRE_ENCRYPTION"]["value"] == "True"
@@ -478,12 +478,12 @@ def test_autoscaler_http_api_serves_adaptive_target_and_nothing_else(tmp_path):
                 time.sleep(0.5)
         assert status == 200 and json.loads(body) == {"workers": 0}  # no work held: no worker wanted
         assert get("/health")[0] == 200
-        for path in ("/info/main/logs.html", "/info/main/workers.html", "/metrics", "/json/identity.json",
+        for path in ("/status", "/info/main/logs.html", "/info/main/workers.html", "/metrics", "/json/identity.json",
                      "/statics/css/base.css", "/proxy/8788/127.0.0.1/status"):
             assert get(path)[0] == 404, path
         status, body = get("/sitemap.json")  # built into distributed's HTTP server: a list of paths at most
         if status == 200:
-            assert all(p.startswith(("/api/v1/", "/health", "/sitemap")) for p in json.loads(body)["paths"]), body
+            assert all(p.startswith(("/api/v1", "/health", "/sitemap")) for p in json.loads(body)["paths"]), body
     finally:
         proc.terminate()
         try:

@@ -44,12 +44,13 @@ spec:
           imagePullPolicy: IfNotPresent
           args: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--protocol", "tls",
                  "--tls-ca-file", "/certs/ca.pem", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
-                 "--dashboard-address", ":8787"]
+                 "--no-dashboard", "--dashboard-address", ":8787"]
           env:
             - {name: DASK_DISTRIBUTED__COMM__REQUIRE_ENCRYPTION, value: "True"}
             # The DaskAutoscaler reads GET /api/v1/adaptive_target over plain HTTP (the operator has no
-            # client certificate). This HTTP server carries only that API and /health: no logs, task
-            # names or metrics; networkpolicy.yaml admits 8787 from the operator's namespace only.
+            # client certificate). This HTTP server carries only that API and /health (the routes
+            # below; --no-dashboard keeps bokeh's /status off it when bokeh is installed): no logs,
+            # task names or metrics; networkpolicy.yaml admits 8787 from the operator's namespace only.
             - {name: DASK_DISTRIBUTED__SCHEDULER__HTTP__ROUTES, value: '["distributed.http.scheduler.api", "distributed.http.health"]'}
           volumeMounts:
             - {name: tls, mountPath: /certs, readOnly: true}
