@@ -13,3 +13,45 @@ def cluster():
     c = LocalProcessCluster(n_workers=2, nanny=False)
     yield c
     c.close()
+
+
+@pytest.fixture(scope="session")
+def postgres_server(tmp_path_factory):
+    """Admin URL of a real PostgreSQL server: ``TECHNOMAP_TEST_DATABASE_URL`` (``.ci/run`` starts one),
+    else a private one started here (tests/postgres.py); skipped when neither is possible,
+    unless ``TECHNOMAP_REQUIRE_POSTGRES`` is set (CI), where that fails instead."""
+    from postgres import URL_VAR, PrivatePostgres, wait_ready
+
+    if os.environ.get(URL_VAR):
+        wait_ready(os.environ[URL_VAR])
+        yield os.environ[URL_VAR]
+        return
+    try:
+        pg = PrivatePostgres(tmp_path_factory.mktemp("postgres")).start()
+    except (RuntimeError, KeyError, OSError) as exc:
+        if os.environ.get("TECHNOMAP_REQUIRE_POSTGRES"):
+            pytest.fail(f"PostgreSQL is required here (TECHNOMAP_REQUIRE_POSTGRES is set): {exc}")
+        pytest.skip(f"no PostgreSQL server: {exc}")
+    try:
+        wait_ready(pg.url)
+        yield pg.url
+    finally:
+        pg.stop()
+
+
+@pytest.fixture
+def postgres_db(postgres_server):
+    """URL of a new, empty database on that server (dropped after the test)."""
+    from postgres import fresh_database
+
+    url, drop = fresh_database(postgres_server)
+    yield url
+    drop()
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def job_db(request, tmp_path):
+    """The job-record database of a test, on both stores: an SQLite file or a fresh Postgres database."""
+    if request.param == "sqlite":
+        return tmp_path / "records" / "jobs.sqlite"
+    return request.getfixturevalue("postgres_db")

@@ -20,9 +20,11 @@ def _add(store, job_id, priority=0):
     return store.add(job_id, "c", {"a": 1}, "h" * 64, 100, 4, priority)
 
 
-def test_jobstore_wal_fifo_priority_and_reconcile(tmp_path):
-    store = JobStore(tmp_path / "jobs.sqlite")
-    assert sqlite3.connect(tmp_path / "jobs.sqlite").execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+def test_jobstore_wal_fifo_priority_and_reconcile(job_db):
+    """On both stores (SQLite file, real PostgreSQL database)."""
+    store = JobStore(job_db)
+    if store.path is not None:
+        assert sqlite3.connect(job_db).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     for i, prio in enumerate([0, 0, 5, 0]):
         _add(store, f"{i:032x}", prio)
     order = [store.claim().id for _ in range(4)]
@@ -32,7 +34,7 @@ def test_jobstore_wal_fifo_priority_and_reconcile(tmp_path):
     store.finish(order[1], "done")
     store.close()
     # a "killed" service: reopen, running jobs go back to the queue in their old order
-    store = JobStore(tmp_path / "jobs.sqlite")
+    store = JobStore(job_db)
     assert sorted(store.reconcile()) == sorted([order[0], order[2], order[3]])
     assert store.get(order[0]).done_blocks == 2 and store.get(order[0]).state == "queued"
     assert store.claim().id == order[0] and store.get(order[0]).attempts == 2
@@ -40,8 +42,8 @@ def test_jobstore_wal_fifo_priority_and_reconcile(tmp_path):
     assert not store.cancel_queued(order[0]) and store.cancel_queued(order[2])
 
 
-def test_jobstore_is_thread_safe(tmp_path):
-    store = JobStore(tmp_path / "jobs.sqlite")
+def test_jobstore_is_thread_safe(job_db):
+    store = JobStore(job_db)
     ids = [f"{i:032x}" for i in range(200)]
     for i in ids:
         _add(store, i)

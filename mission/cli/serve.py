@@ -21,13 +21,16 @@ def serve(host, port, data, scheduler, n_workers, max_jobs, tls_ca_file, tls_cer
 
     Every option also reads TECHNOMAP_<OPTION> from the environment (e.g. TECHNOMAP_DATA);
     the bearer token comes from TECHNOMAP_TOKEN or the file named by TECHNOMAP_TOKEN_FILE.
-    Jobs left running by a killed service resume on the next start.
+    Jobs left running by a killed service resume on the next start. The job records are
+    SQLite under the data root (one replica; a second service on the same data root is
+    refused) unless TECHNOMAP_DATABASE_URL names a PostgreSQL database (any number of replicas).
     """
     import uvicorn
     from pydantic import ValidationError
 
     from mission.campaign.spec import format_errors
     from mission.service.app import create_app
+    from mission.service.jobs import check_job_database
     from mission.service.settings import Settings
 
     given = {"host": host, "port": port, "data": data, "scheduler": scheduler, "n_workers": n_workers,
@@ -37,6 +40,11 @@ def serve(host, port, data, scheduler, n_workers, max_jobs, tls_ca_file, tls_cer
     except ValidationError as exc:
         for line in format_errors(exc):
             click.echo(f"technomap serve: {line.removeprefix('<root>: ')}", err=True)
+        raise click.exceptions.Exit(2)
+    try:  # refuse here, in one line: a second replica on one SQLite file, an unreachable database
+        check_job_database(settings)
+    except RuntimeError as exc:
+        click.echo(f"technomap serve: {exc}", err=True)
         raise click.exceptions.Exit(2)
     click.echo(f"technomap service on http://{settings.host}:{settings.port}/ (data {settings.data_root}, "
                f"dask {settings.scheduler or 'embedded LocalCluster'}, token {'required' if settings.token else 'off'})",

@@ -310,7 +310,7 @@ async def lifespan(app: FastAPI):
     root = settings.data_root
     root.mkdir(mode=0o700, parents=True, exist_ok=True)
     (root / "jobs").mkdir(mode=0o700, exist_ok=True)
-    store = JobStore(root / "jobs.sqlite")
+    store = JobStore(settings.job_database, replica=settings.replica_name, lease=settings.lease_seconds)
     stack = contextlib.ExitStack()
     # the client's context manager sets a context variable: enter and exit it in one Context
     ctx = contextvars.copy_context()

@@ -1,42 +1,54 @@
-"""Job records: SQLite in WAL mode at ``<data>/jobs.sqlite``; only the service process writes it.
+"""Job records: one row per campaign job, in SQLite (default) or PostgreSQL (several replicas).
 
-Why SQLite: it is embedded (no server to run), and WAL mode lets the API read job states
-while the queue's worker threads write progress. A committed row survives a SIGKILL of the
-service, which is what restart reconciliation relies on (the Dask scheduler keeps no durable
-state, so the job records must live here, not there).
+:class:`JobStore` is the whole interface the queue and the API use; the database behind it
+comes from :mod:`.db`: ``<data>/jobs.sqlite`` in WAL mode (embedded, one service process:
+a second one on the same file is refused), or the ``TECHNOMAP_DATABASE_URL=postgresql://...``
+database shared by every API replica. A committed row survives a SIGKILL of the service,
+which is what restart reconciliation relies on (the Dask scheduler keeps no durable state,
+so the job records must live here, not there).
 
-Where Postgres would replace it: :class:`JobStore` is the whole interface. With several API
-replicas (e.g. the Kubernetes Deployment scaled beyond one) the records move to Postgres:
-the same table, ``seq`` becomes a ``BIGSERIAL``, and :meth:`JobStore.claim` becomes
-``UPDATE jobs SET state='running' WHERE id = (SELECT id FROM jobs WHERE state='queued'
-ORDER BY priority DESC, seq LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING *`` so that replicas
-never claim the same job. Nothing else changes.
+Several replicas (Postgres):
 
-Failure of the store itself is noticed, never swallowed: every write that SQLite refuses
-(disk full, read-only or immutable file, I/O error) raises :class:`JobStoreError` and leaves
-the reason in :meth:`JobStore.health`; a database file deleted or replaced under the running
-service is detected by its inode (:meth:`JobStore.health` says ``missing``), because SQLite
-would go on writing to the unlinked file and every record would be gone at the next start.
-The file is created 0600 in a 0700 directory (it holds every spec).
+* **Claims** are one statement, ``UPDATE jobs SET state='running', owner=... WHERE id =
+  (SELECT id ... WHERE state='queued' ORDER BY priority DESC, seq LIMIT 1 FOR UPDATE SKIP
+  LOCKED) RETURNING *``: two replicas never claim the same job, and neither waits for the
+  other's locked row.
+* **Owners and leases**: a claimed job records the replica that runs it (``owner``,
+  ``TECHNOMAP_REPLICA``, default ``host:port``) and a lease (``lease_until``), renewed by that
+  replica's dispatcher (:meth:`JobStore.heartbeat`). At start a replica requeues only its
+  own ``running`` jobs (a restarted replica keeps its name) and, periodically, every job whose
+  lease expired (a replica that died for good): only the missing blocks are then computed,
+  by whichever replica claims it. Replicas' clocks must agree to well within the lease.
+* **Cancel** from any replica: ``cancel_requested`` is set on the row; the owner's
+  dispatcher sees it within a second and stops the run (:meth:`JobStore.cancels_for`).
+* **Idempotency keys** are a primary key in the same database; :meth:`JobStore.add`
+  records the job and its key in one transaction, so of two replicas that get the same
+  key at once, exactly one creates a job and the other returns it.
+
+With SQLite there is one replica: every ``running`` job at start was left by a dead
+process and is requeued at once. Failure of the database itself is noticed, never
+swallowed: every refused statement raises :class:`JobStoreError` and leaves the reason in
+:meth:`JobStore.health` (``unwritable``/``missing`` for SQLite, ``unreachable`` for Postgres).
 """
 from __future__ import annotations
 
 import json
-import os
-import sqlite3
-import threading
 import time
-from pathlib import Path
 from typing import Literal
 
 from pydantic import BaseModel, Field
+
+from .db import JobStoreError, check_single_replica, open_database
+from .leases import LEASE_SECONDS, Leased
+
+__all__ = ["Job", "JobStore", "JobStoreError", "KeyInUse", "State", "TERMINAL", "check_job_database"]
 
 State = Literal["queued", "running", "done", "failed", "cancelled"]
 TERMINAL = ("done", "failed", "cancelled")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
-    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    seq {seq},
     id TEXT NOT NULL UNIQUE,
     name TEXT NOT NULL,
     state TEXT NOT NULL,
@@ -44,15 +56,15 @@ CREATE TABLE IF NOT EXISTS jobs (
     priority INTEGER NOT NULL DEFAULT 0,
     spec TEXT NOT NULL,
     spec_hash TEXT NOT NULL,
-    pixels INTEGER NOT NULL,
+    pixels BIGINT NOT NULL,
     done_blocks INTEGER NOT NULL DEFAULT 0,
     total_blocks INTEGER NOT NULL,
     computed_blocks INTEGER NOT NULL DEFAULT 0,
     resumed_blocks INTEGER NOT NULL DEFAULT 0,
     attempts INTEGER NOT NULL DEFAULT 0,
-    submitted_at REAL NOT NULL,
-    started_at REAL,
-    finished_at REAL,
+    submitted_at DOUBLE PRECISION NOT NULL,
+    started_at DOUBLE PRECISION,
+    finished_at DOUBLE PRECISION,
     error TEXT
 );
 CREATE INDEX IF NOT EXISTS jobs_queue ON jobs (state, priority DESC, seq);
@@ -62,6 +74,7 @@ CREATE TABLE IF NOT EXISTS idempotency (
     spec_hash TEXT NOT NULL
 );
 """
+_HIDDEN = ("seq", "spec", "lease_until", "cancel_requested")
 
 
 class Job(BaseModel):
@@ -79,6 +92,7 @@ class Job(BaseModel):
     computed_blocks: int = Field(0, description="blocks computed by this service (all runs)")
     resumed_blocks: int = Field(0, description="blocks found done in the store when the last run started")
     attempts: int = Field(0, description="runs started (more than one after a restart)")
+    owner: str | None = Field(None, description="the service replica that claimed the job last (TECHNOMAP_REPLICA)")
     submitted_at: float
     started_at: float | None = None
     finished_at: float | None = None
@@ -88,123 +102,96 @@ class Job(BaseModel):
     existing: bool = Field(False, description="true when a retried POST with the same Idempotency-Key got this job back")
 
     @classmethod
-    def from_row(cls, row: sqlite3.Row) -> "Job":
-        d = {k: row[k] for k in row.keys() if k not in ("seq", "spec")}
+    def from_row(cls, row) -> "Job":
+        d = {k: row[k] for k in row.keys() if k not in _HIDDEN}
         d["progress"] = d["done_blocks"] / d["total_blocks"] if d["total_blocks"] else 0.0
         if d["started_at"] is not None and d["finished_at"] is not None:
             d["seconds"] = d["finished_at"] - d["started_at"]
         return cls(**d)
 
 
-class JobStoreError(RuntimeError):
-    """The job database refused a write or has gone; the message says why (one line)."""
+class KeyInUse(Exception):
+    """:meth:`JobStore.add`: the ``Idempotency-Key`` names an earlier job (``job_id``, ``spec_hash``)."""
+
+    def __init__(self, job_id: str, spec_hash: str):
+        super().__init__(job_id)
+        self.job_id, self.spec_hash = job_id, spec_hash
 
 
-class JobStore:
-    """Thread-safe job records in one SQLite file (WAL mode).
+class JobStore(Leased):
+    """Thread-safe job records (module notes; claims, leases and cancels: :class:`.leases.Leased`).
 
     Parameters
     ----------
-    path : path-like
-        The database file; its directory is created.
+    target : path-like or str
+        An SQLite file (its directory is created), or a ``postgresql://`` URL.
+    replica : str
+        This service process's name: the ``owner`` of the jobs it claims.
+    lease : float
+        Seconds a claim lasts without :meth:`heartbeat` (several replicas only).
     """
 
-    def __init__(self, path):
-        self.path = Path(path)
-        self.path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
-        self._lock = threading.Lock()
-        self._write_error: str | None = None
-        old = os.umask(0o077)  # the db and its -wal/-shm files: owner only
-        try:
-            self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30)
-            self._db.execute("PRAGMA user_version").fetchone()  # create the file now, under this umask
-        finally:
-            os.umask(old)
-        os.chmod(self.path, 0o600)
-        self._inode = self._file_id()
-        self._db.row_factory = sqlite3.Row
-        mode = self._db.execute("PRAGMA journal_mode=WAL").fetchone()[0]
-        if mode.lower() != "wal":
-            raise RuntimeError(f"jobs: {self.path} cannot use WAL mode (got {mode}); put the data root on a local disk")
-        self._db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: durable across a process kill
-        self._db.executescript(_SCHEMA)
+    def __init__(self, target, replica: str = "local", lease: float = LEASE_SECONDS):
+        self._leased_init(open_database(target, _SCHEMA), replica, lease)
+        self.path = getattr(self.db, "path", None)
+
+    table, order, claim_sets, _requeue_sets = "jobs", "priority DESC, seq", "phase='starting', ", ", phase=''"
 
     def close(self) -> None:
-        with self._lock:
-            self._db.close()
-
-    def _file_id(self):
-        try:
-            st = os.stat(self.path)
-        except OSError:
-            return None
-        return (st.st_dev, st.st_ino)
-
-    def _exec(self, sql: str, args=()) -> sqlite3.Cursor:
-        """One write; a refused write raises :class:`JobStoreError` and is remembered for health."""
-        with self._lock:
-            if self._file_id() != self._inode:
-                self._write_error = f"{self.path} was deleted or replaced while the service ran"
-                raise JobStoreError(f"job store: {self._write_error}")
-            try:
-                cur = self._db.execute(sql, args)
-            except sqlite3.Error as exc:
-                self._write_error = f"{type(exc).__name__}: {exc}"
-                raise JobStoreError(f"job store: cannot write {self.path}: {self._write_error}") from None
-            self._write_error = None
-            return cur
+        self.db.close()
 
     def health(self) -> dict:
-        """``{"status": "ok" | "unwritable" | "missing", "error": ...}`` of the database.
+        """``{"status": "ok" | "unwritable" | "missing" | "unreachable", "error": ...}`` of the database.
 
-        ``missing``: the file was deleted or replaced under the running service (its records
-        are rebuilt from the job folders at the next start). ``unwritable``: the last write
-        failed (a probe write is tried again here, so the state clears once the disk is back).
+        ``missing``: the SQLite file was deleted or replaced under the running service (its
+        records are rebuilt from the job folders at the next start). ``unwritable`` /
+        ``unreachable``: the last statement failed (a probe is tried again here, so the state
+        clears once the disk or the server is back).
         """
-        if self._file_id() != self._inode:
-            return {"status": "missing", "error": f"{self.path} was deleted or replaced while the service ran; "
-                                                  "restart the service to rebuild the job records from the job folders"}
-        if self._write_error is not None:
-            try:  # a no-op write: succeeds again once the file/disk is writable
-                self._exec("UPDATE jobs SET seq=seq WHERE 0")
-                self._exec("CREATE TABLE IF NOT EXISTS probe (x INTEGER)")
-                self._exec("DROP TABLE probe")
-            except JobStoreError:
-                return {"status": "unwritable", "error": self._write_error}
-        return {"status": "ok", "error": None}
+        return self.db.health()
+
+    def _exec(self, sql: str, args=()):
+        return self.db.execute(sql, args)
+
     def _one(self, sql: str, args=()) -> Job | None:
-        with self._lock:
-            row = self._db.execute(sql, args).fetchone()
-        return Job.from_row(row) if row is not None else None
+        rows = self._exec(sql, args).rows
+        return Job.from_row(rows[0]) if rows else None
 
     # -- writes -----------------------------------------------------------------------------
     def add(self, job_id: str, name: str, spec: dict, spec_hash: str, pixels: int, total_blocks: int,
-            priority: int = 0) -> Job:
-        self._exec("INSERT INTO jobs (id, name, state, priority, spec, spec_hash, pixels, total_blocks, submitted_at) "
-                   "VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
-                   (job_id, name, priority, json.dumps(spec), spec_hash, pixels, total_blocks, time.time()))
+            priority: int = 0, key: str | None = None) -> Job:
+        """Record a queued job; with ``key`` (an ``Idempotency-Key``) in the same transaction.
+
+        Returns the new job. When ``key`` was already taken (by this or another replica)
+        nothing is recorded and :class:`KeyInUse` names the job first submitted with it (the
+        caller compares its ``spec_hash``).
+        """
+        with self.db.transaction():
+            if key is not None:
+                claimed = self._exec("INSERT INTO idempotency (key, job_id, spec_hash) VALUES (?, ?, ?) "
+                                     "ON CONFLICT (key) DO NOTHING", (key, job_id, spec_hash)).rowcount
+                if claimed != 1:
+                    first = self._exec("SELECT job_id, spec_hash FROM idempotency WHERE key=?", (key,)).rows[0]
+                    raise KeyInUse(first["job_id"], first["spec_hash"])
+            self._exec("INSERT INTO jobs (id, name, state, priority, spec, spec_hash, pixels, total_blocks, "
+                       "submitted_at) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
+                       (job_id, name, priority, json.dumps(spec), spec_hash, pixels, total_blocks, time.time()))
         return self.get(job_id)
 
     def remember_key(self, key: str, job_id: str, spec_hash: str) -> None:
-        """Record the ``Idempotency-Key`` a job was submitted with."""
-        self._exec("INSERT OR IGNORE INTO idempotency (key, job_id, spec_hash) VALUES (?, ?, ?)", (key, job_id, spec_hash))
+        """Record the ``Idempotency-Key`` a job was submitted with (prefer ``add(..., key=)``)."""
+        self._exec("INSERT INTO idempotency (key, job_id, spec_hash) VALUES (?, ?, ?) ON CONFLICT (key) DO NOTHING",
+                   (key, job_id, spec_hash))
 
     def job_for_key(self, key: str) -> tuple[str, str] | None:
         """``(job_id, spec_hash)`` of the job first submitted with ``key``, or None."""
-        with self._lock:
-            row = self._db.execute("SELECT job_id, spec_hash FROM idempotency WHERE key=?", (key,)).fetchone()
-        return (row["job_id"], row["spec_hash"]) if row is not None else None
+        rows = self._exec("SELECT job_id, spec_hash FROM idempotency WHERE key=?", (key,)).rows
+        return (rows[0]["job_id"], rows[0]["spec_hash"]) if rows else None
 
     def claim(self) -> Job | None:
-        """Mark the next queued job (highest priority, then oldest) running and return it."""
-        with self._lock:
-            row = self._db.execute("SELECT id FROM jobs WHERE state='queued' ORDER BY priority DESC, seq LIMIT 1"
-                                   ).fetchone()
-        if row is None:
-            return None
-        cur = self._exec("UPDATE jobs SET state='running', phase='starting', attempts=attempts+1, started_at=?, "
-                         "finished_at=NULL, error=NULL WHERE id=? AND state='queued'", (time.time(), row["id"]))
-        return self.get(row["id"]) if cur.rowcount == 1 else None
+        """Mark the next queued job (highest priority, then oldest) running, owned by this replica; return it."""
+        row = self._claim_row()
+        return Job.from_row(row) if row is not None else None
 
     def progress(self, job_id: str, done: int, total: int, computed: int | None = None,
                  resumed: int | None = None) -> None:
@@ -229,34 +216,22 @@ class JobStore:
 
     def cancel_queued(self, job_id: str) -> bool:
         """Cancel a job that has not started; False if it is no longer queued."""
-        cur = self._exec("UPDATE jobs SET state='cancelled', finished_at=? WHERE id=? AND state='queued'",
-                         (time.time(), job_id))
-        return cur.rowcount == 1
+        return self._exec("UPDATE jobs SET state='cancelled', finished_at=? WHERE id=? AND state='queued'",
+                          (time.time(), job_id)).rowcount == 1
 
     def requeue(self, job_id: str) -> None:
         """Put a running job back in the queue (service shutdown); it resumes at the next start."""
         self._exec("UPDATE jobs SET state='queued', phase='' WHERE id=? AND state='running'", (job_id,))
 
-    def reconcile(self) -> list[str]:
-        """At startup: jobs left ``running`` by a killed service go back to ``queued``.
-
-        They keep their place (priority, submission order); the runner then skips every
-        block whose ``done`` flag is set in the store, so only missing blocks are resubmitted.
-        """
-        with self._lock:
-            rows = self._db.execute("SELECT id FROM jobs WHERE state='running'").fetchall()
-        self._exec("UPDATE jobs SET state='queued', phase='' WHERE state='running'")
-        return [r["id"] for r in rows]
-
     def ids(self) -> set[str]:
-        with self._lock:
-            return {r["id"] for r in self._db.execute("SELECT id FROM jobs").fetchall()}
+        return {r["id"] for r in self._exec("SELECT id FROM jobs").rows}
 
     def restore(self, job_id: str, name: str, spec: dict, spec_hash: str, pixels: int, total_blocks: int,
                 state: State, done_blocks: int, submitted_at: float, error: str | None = None) -> None:
         """Re-create a lost record (rebuilt from a job folder at startup)."""
-        self._exec("INSERT OR IGNORE INTO jobs (id, name, state, spec, spec_hash, pixels, done_blocks, total_blocks, "
-                   "submitted_at, finished_at, error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        self._exec("INSERT INTO jobs (id, name, state, spec, spec_hash, pixels, done_blocks, total_blocks, "
+                   "submitted_at, finished_at, error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
+                   "ON CONFLICT (id) DO NOTHING",
                    (job_id, name, state, json.dumps(spec), spec_hash, pixels, done_blocks, total_blocks, submitted_at,
                     time.time() if state in TERMINAL else None, error))
 
@@ -265,21 +240,31 @@ class JobStore:
         return self._one("SELECT * FROM jobs WHERE id=?", (job_id,))
 
     def spec(self, job_id: str) -> dict | None:
-        with self._lock:
-            row = self._db.execute("SELECT spec FROM jobs WHERE id=?", (job_id,)).fetchone()
-        return json.loads(row["spec"]) if row is not None else None
+        rows = self._exec("SELECT spec FROM jobs WHERE id=?", (job_id,)).rows
+        return json.loads(rows[0]["spec"]) if rows else None
 
     def list(self, state: str | None = None, limit: int = 100, offset: int = 0) -> list[Job]:
         """Newest first."""
         where, args = ("WHERE state=?", [state]) if state else ("", [])
-        with self._lock:
-            rows = self._db.execute(f"SELECT * FROM jobs {where} ORDER BY seq DESC LIMIT ? OFFSET ?",
-                                    (*args, limit, offset)).fetchall()
+        rows = self._exec(f"SELECT * FROM jobs {where} ORDER BY seq DESC LIMIT ? OFFSET ?", (*args, limit, offset)).rows
         return [Job.from_row(r) for r in rows]
 
     def counts(self) -> dict[str, int]:
-        with self._lock:
-            rows = self._db.execute("SELECT state, COUNT(*) AS n FROM jobs GROUP BY state").fetchall()
+        rows = self._exec("SELECT state, COUNT(*) AS n FROM jobs GROUP BY state").rows
         out = {s: 0 for s in ("queued", "running", "done", "failed", "cancelled")}
         out.update({r["state"]: r["n"] for r in rows})
         return out
+
+
+def check_job_database(settings) -> None:
+    """Before serving: raise ``RuntimeError`` (one line) when the job records cannot be used.
+
+    SQLite: another service holds the file (its lock stays with this process from here on).
+    Postgres: the server is unreachable or refuses the schema.
+    """
+    target = settings.job_database
+    if isinstance(target, str):
+        JobStore(target).close()
+    else:
+        target.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        check_single_replica(target)

@@ -41,7 +41,8 @@ from pathlib import Path
 from mission.campaign.spec import parse_spec
 
 from .admission import admit
-from .jobs import Job, JobStore, JobStoreError
+from .jobs import Job, JobStore, JobStoreError, KeyInUse
+from .leases import LeaseKeeper
 from .recovery import (
     STORE_NAME,
     cancel_requested,
@@ -106,11 +107,11 @@ class JobQueue:
         self._cond = threading.Condition()
         self._running: dict[str, tuple[threading.Event, TrackingClient]] = {}
         self._stopping = False
-        self._unrecorded: dict[str, tuple] = {}
-        self._submit_lock = threading.Lock()  # final states the store refused
+        self._unrecorded: dict[str, tuple] = {}  # final states the store refused
         self._pool = ThreadPoolExecutor(max_workers=settings.max_jobs, thread_name_prefix="technomap-job")
         self._plot_lock = threading.Lock()  # matplotlib's pyplot is not thread-safe
         self._dispatcher = threading.Thread(target=self._dispatch, name="technomap-dispatch", daemon=True)
+        self._leases = LeaseKeeper(store, self._cancelled_elsewhere, "jobs")
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> list[str]:
@@ -121,13 +122,16 @@ class JobQueue:
         rebuilt = self.rebuild()
         if rebuilt:
             log.warning("job store: rebuilt %d lost record(s) from the job folders: %s", len(rebuilt), ", ".join(rebuilt))
-        for job in self.store.list("queued", limit=10**6) + self.store.list("running", limit=10**6):
+        mine = [j for j in self.store.list("running", limit=10**6) if not self.store.shared or j.owner == self.store.replica]
+        for job in self.store.list("queued", limit=10**6) + mine:
             if self._cancel_requested(job.id):
                 self.store.finish(job.id, "cancelled", "cancelled on request (honoured at restart)")
         resumed = self.store.reconcile()
         if resumed:
             log.info("resuming %d job(s) left running: %s", len(resumed), ", ".join(resumed))
         self._dispatcher.start()
+        if self.store.shared:
+            self._leases.start()
         return resumed
 
     def stop(self, timeout: float = 30.0) -> None:
@@ -144,10 +148,15 @@ class JobQueue:
                 pass
         self._pool.shutdown(wait=True, cancel_futures=True)
         self._dispatcher.join(timeout)
+        self._leases.stop(timeout)
 
     def rebuild(self) -> list[str]:
-        """Re-create the records the database lost from the job folders (see :mod:`.recovery`)."""
-        return rebuild_records(self.store, self.root)
+        """Re-create the records the database lost from the job folders (see :mod:`.recovery`).
+
+        With several replicas, a folder younger than a minute may be another replica's
+        submission between its folder and its record: it is left alone.
+        """
+        return rebuild_records(self.store, self.root, min_age=60.0 if self.store.shared else 0.0)
 
     def _cancel_requested(self, job_id: str) -> bool:
         return cancel_requested(self.root, job_id)
@@ -176,18 +185,11 @@ class JobQueue:
         Nothing is left behind by a refused submission: a job folder whose spec or record
         cannot be written (disk full: 507; job store unwritable: 503) is removed. A retried
         request with the same ``key`` (the ``Idempotency-Key`` header) gets the first job back
-        instead of a duplicate (``job.existing`` is then True); the same key with another spec
-        is 422.
+        instead of a duplicate (``job.existing`` is then True), also when the first went to
+        another replica (the key and the job are recorded in one transaction); the same key
+        with another spec is 422.
         """
-        if key is not None:
-            with self._submit_lock:  # one keyed submission at a time from check to record
-                seen = self.store.job_for_key(key)
-                if seen is not None:
-                    return self._same_key(key, seen, plan.spec_hash)
-                job = self._record_new(spec, plan, priority)
-                self.store.remember_key(key, job.id, plan.spec_hash)
-                return job
-        return self._record_new(spec, plan, priority)
+        return self._record_new(spec, plan, priority, key)
 
     def _same_key(self, key: str, seen: tuple[str, str], spec_hash: str) -> Job:
         job_id, first_hash = seen
@@ -199,7 +201,7 @@ class JobQueue:
             raise Rejected(422, [f"Idempotency-Key: {key!r} names job {job_id}, which no longer exists; use a new key"])
         return job.model_copy(update={"existing": True})
 
-    def _record_new(self, spec, plan, priority: int) -> Job:
+    def _record_new(self, spec, plan, priority: int, key: str | None = None) -> Job:
         if self.store.counts()["queued"] >= self.settings.max_queued:
             raise Rejected(429, [f"queue: {self.settings.max_queued} jobs are already waiting; retry later"])
         job_id = new_job_id()
@@ -210,7 +212,10 @@ class JobQueue:
             folder.mkdir(mode=0o700, parents=True)
             (folder / "spec.json").write_text(dump_spec(spec, "json"))
             job = self.store.add(job_id, spec.name, spec.model_dump(mode="json"), plan.spec_hash, plan.pixels,
-                                 plan.n_blocks, priority)
+                                 plan.n_blocks, priority, key=key)
+        except KeyInUse as seen:
+            shutil.rmtree(folder, ignore_errors=True)
+            return self._same_key(key, (seen.job_id, seen.spec_hash), plan.spec_hash)
         except (OSError, JobStoreError) as exc:
             shutil.rmtree(folder, ignore_errors=True)
             full = isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)
@@ -238,13 +243,19 @@ class JobQueue:
             entry = self._running.get(job_id)
             if entry is not None:
                 entry[0].set()
+            elif self.store.shared:  # queued: cancelled now; running on another replica: its owner stops it
+                self.store.request_cancel(job_id)
             else:
                 self.store.cancel_queued(job_id)
         if entry is not None:
-            with _logged(f"job {job_id}: recording the cancelling phase"):
-                self.store.set_phase(job_id, "cancelling")
-            entry[1].cancel_all()
+            self._interrupt(job_id, entry)
         return self.store.get(job_id)
+
+    def _interrupt(self, job_id: str, entry) -> None:
+        entry[0].set()
+        with _logged(f"job {job_id}: recording the cancelling phase"):
+            self.store.set_phase(job_id, "cancelling")
+        entry[1].cancel_all()
 
     def unrecorded(self) -> dict[str, str]:
         """Jobs whose final state the job store has not yet accepted (``{id: state}``)."""
@@ -276,6 +287,14 @@ class JobQueue:
             return list(self._running)
 
     # -- workers --------------------------------------------------------------------------------
+    def _cancelled_elsewhere(self, job_id: str) -> None:
+        """The lease keeper found a cancel another replica recorded for a job running here."""
+        with self._cond:
+            entry = self._running.get(job_id)
+        if entry is not None and not entry[0].is_set():
+            log.info("job %s: cancel requested through another replica", job_id)
+            self._interrupt(job_id, entry)
+
     def _dispatch(self) -> None:
         while True:
             if self._unrecorded:

@@ -59,12 +59,14 @@ def done_flags(store) -> int:
         return 0
 
 
-def rebuild_records(store: JobStore, root: Path) -> list[str]:
+def rebuild_records(store: JobStore, root: Path, min_age: float = 0.0) -> list[str]:
     """Re-create the records of job folders the database does not know; return their ids.
 
     A folder's ``spec.json`` gives the spec; its store gives the state: every block done and
     verified with a ``map`` group → ``done``; a cancel request → ``cancelled``; otherwise
     ``queued`` (it resumes from its verified blocks). Oldest folder first, so queue order holds.
+    Folders whose ``spec.json`` is younger than ``min_age`` seconds are left alone (another
+    replica may be between writing the folder and recording the job).
     """
     from mission.campaign.spec import parse_spec
 
@@ -75,6 +77,8 @@ def rebuild_records(store: JobStore, root: Path) -> list[str]:
     for folder in folders:
         spec_file = folder / "spec.json"
         if len(folder.name) != 32 or not spec_file.is_file() or spec_file.is_symlink():
+            continue
+        if min_age and time.time() - spec_file.stat().st_mtime < min_age:
             continue
         try:
             spec = parse_spec(json.loads(spec_file.read_text()), f"job {folder.name}")

@@ -56,6 +56,15 @@ class Settings(BaseSettings):
                                 description="planning budget of one submission [s]; a campaign that takes longer "
                                             "to plan gets 413 (env TECHNOMAP_PLAN_SECONDS; a 400-night campaign "
                                             "plans in about 3 s on an idle core)")
+    database_url: SecretStr | None = Field(None, description="job records in PostgreSQL, postgresql://USER@HOST:PORT/DB "
+                                       "(env TECHNOMAP_DATABASE_URL; default: SQLite at <data>/jobs.sqlite, one replica "
+                                       "only); needed for several API replicas")
+    replica: str | None = Field(None, min_length=1, max_length=200,
+                                description="this replica's name, the owner of the jobs it runs (env "
+                                            "TECHNOMAP_REPLICA; default host:port; keep it across restarts)")
+    lease_seconds: float = Field(30.0, ge=1, le=3600, allow_inf_nan=False,
+                                 description="with PostgreSQL: a replica that has not renewed its running jobs "
+                                             "for this long is taken as dead and its jobs run elsewhere [s]")
     tls_ca_file: Path | None = Field(None, description="CA certificate of the Dask cluster's TLS (env TECHNOMAP_TLS_CA_FILE)")
     tls_cert: Path | None = Field(None, description="this client's certificate for the Dask scheduler (TECHNOMAP_TLS_CERT)")
     tls_key: Path | None = Field(None, description="this client's private key for the Dask scheduler (TECHNOMAP_TLS_KEY)")
@@ -80,6 +89,27 @@ class Settings(BaseSettings):
             raise ValueError(f"host: binding {self.host} exposes the service beyond this machine; set a bearer "
                              "token in TECHNOMAP_TOKEN or TECHNOMAP_TOKEN_FILE, or bind 127.0.0.1")
         return self
+
+    @model_validator(mode="after")
+    def _database(self):
+        from .db import is_postgres_url
+
+        if self.database_url is not None and not is_postgres_url(self.database_url.get_secret_value()):
+            raise ValueError("database_url: expected postgresql://USER[:PASSWORD]@HOST[:PORT]/DATABASE "
+                             "(unset it to keep the SQLite job records under the data root)")
+        return self
+
+    @property
+    def job_database(self):
+        """What :class:`.jobs.JobStore` opens: the Postgres URL, or ``<data>/jobs.sqlite``."""
+        return self.database_url.get_secret_value() if self.database_url else self.data_root / "jobs.sqlite"
+
+    @property
+    def replica_name(self) -> str:
+        """``replica``, or ``host:port`` of this process (stable across restarts of the same replica)."""
+        import socket
+
+        return self.replica or f"{socket.gethostname()}:{self.port}"
 
     @property
     def tls(self) -> tuple | None:

@@ -7,8 +7,9 @@
   :data:`MAX_POINTS`, and every point is planned (:func:`mission.study.plan_study`) before a
   study is recorded. Routes sit on the token-protected router of :mod:`.app`, so the token
   rules are the campaigns'.
-* **Records**: ``<data>/studies.sqlite`` (WAL), one row per study: state, progress over grid
-  points (done/total, computed by this service, found done at the last start), attempts.
+* **Records** (:mod:`.study_records`): ``<data>/studies.sqlite`` (WAL), or the shared Postgres
+  database of ``TECHNOMAP_DATABASE_URL`` (claims, leases and cancels across replicas as for
+  jobs), one row per study: state, progress over grid points, attempts.
   The study store is ``<data>/studies/<id>/study.zarr``.
 * **Running**: one study at a time on the shared Dask client (a study already keeps many
   points in flight: :func:`mission.study.run_study`'s bounded window), through a
@@ -24,9 +25,7 @@ from __future__ import annotations
 
 import json
 import logging
-import sqlite3
 import threading
-import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,9 +33,10 @@ from typing import Any, Literal
 
 from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request
 from fastapi.responses import FileResponse
-from pydantic import BaseModel, Field
 
+from .leases import LeaseKeeper
 from .security import Rejected, check_job_id, check_size, check_spec_policy, estimate_size, new_job_id, under_root
+from .study_records import StudyJob, StudyRecords
 
 log = logging.getLogger("technomap.service")
 
@@ -46,120 +46,6 @@ MAX_POINTS = 5000
 #: the plots a finished study offers
 PLOTS = ("quality_vs_nights.png", "requirements.png")
 FLUSH_EVERY = 4  # points: a cancelled or killed run loses at most this many
-
-StudyState = Literal["queued", "running", "done", "failed", "cancelled"]
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS studies (
-    seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQUE, name TEXT NOT NULL, state TEXT NOT NULL,
-    spec TEXT NOT NULL, spec_hash TEXT NOT NULL, done_points INTEGER NOT NULL DEFAULT 0,
-    total_points INTEGER NOT NULL, computed_points INTEGER NOT NULL DEFAULT 0,
-    resumed_points INTEGER NOT NULL DEFAULT 0, forward_products INTEGER NOT NULL,
-    attempts INTEGER NOT NULL DEFAULT 0, submitted_at REAL NOT NULL, started_at REAL, finished_at REAL, error TEXT
-);
-"""
-
-
-class StudyJob(BaseModel):
-    """One study as the API shows it (times are Unix seconds, UTC)."""
-
-    id: str = Field(description="opaque study id (32 hex digits)")
-    name: str
-    state: StudyState
-    spec_hash: str
-    done_points: int = Field(description="grid points whose metrics are in the store")
-    total_points: int
-    computed_points: int = Field(0, description="points computed by this service (all runs)")
-    resumed_points: int = Field(0, description="points found done when the last run started")
-    forward_products: int = Field(description="noise-free forward products the points share")
-    attempts: int = 0
-    submitted_at: float
-    started_at: float | None = None
-    finished_at: float | None = None
-    error: str | None = None
-    progress: float = Field(0.0, description="done_points / total_points")
-
-    @classmethod
-    def from_row(cls, row) -> "StudyJob":
-        d = {k: row[k] for k in row.keys() if k not in ("seq", "spec")}
-        d["progress"] = d["done_points"] / d["total_points"] if d["total_points"] else 0.0
-        return cls(**d)
-
-
-class StudyRecords:
-    """Study rows in ``<data>/studies.sqlite`` (thread-safe; WAL, durable across a kill)."""
-
-    def __init__(self, path: Path):
-        self._lock = threading.Lock()
-        self._db = sqlite3.connect(path, check_same_thread=False, isolation_level=None, timeout=30)
-        self._db.row_factory = sqlite3.Row
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        self._db.executescript(_SCHEMA)
-
-    def _exec(self, sql, args=()):
-        with self._lock:
-            return self._db.execute(sql, args).fetchall()
-
-    def close(self):
-        with self._lock:
-            self._db.close()
-
-    def add(self, study_id, spec, total, n_forward) -> StudyJob:
-        self._exec("INSERT INTO studies (id, name, state, spec, spec_hash, total_points, forward_products, "
-                   "submitted_at) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?)",
-                   (study_id, spec.name, json.dumps(spec.model_dump(mode="json")), spec.spec_hash(), total,
-                    n_forward, time.time()))
-        return self.get(study_id)
-
-    def get(self, study_id) -> StudyJob | None:
-        rows = self._exec("SELECT * FROM studies WHERE id=?", (study_id,))
-        return StudyJob.from_row(rows[0]) if rows else None
-
-    def spec(self, study_id) -> dict:
-        return json.loads(self._exec("SELECT spec FROM studies WHERE id=?", (study_id,))[0]["spec"])
-
-    def list(self, limit=100, offset=0) -> list[StudyJob]:
-        return [StudyJob.from_row(r) for r in
-                self._exec("SELECT * FROM studies ORDER BY seq DESC LIMIT ? OFFSET ?", (limit, offset))]
-
-    def claim(self) -> StudyJob | None:
-        with self._lock:
-            row = self._db.execute("SELECT id FROM studies WHERE state='queued' ORDER BY seq LIMIT 1").fetchone()
-            if row is None:
-                return None
-            self._db.execute("UPDATE studies SET state='running', attempts=attempts+1, started_at=?, finished_at=NULL, "
-                             "error=NULL WHERE id=?", (time.time(), row["id"]))
-        return self.get(row["id"])
-
-    def progress(self, study_id, done, computed=None, resumed=None):
-        sets, args = ["done_points=?"], [done]
-        for col, val in (("computed_points", computed), ("resumed_points", resumed)):
-            if val is not None:
-                sets.append(f"{col}=?")
-                args.append(val)
-        self._exec(f"UPDATE studies SET {', '.join(sets)} WHERE id=?", (*args, study_id))
-
-    def finish(self, study_id, state, error=None):
-        self._exec("UPDATE studies SET state=?, error=?, finished_at=? WHERE id=?", (state, error, time.time(), study_id))
-
-    def cancel_queued(self, study_id) -> None:
-        self._exec("UPDATE studies SET state='cancelled', finished_at=? WHERE id=? AND state='queued'",
-                   (time.time(), study_id))
-
-    def requeue(self, study_id) -> None:
-        """A study interrupted by a graceful shutdown goes back to the queue (it resumes at the next start)."""
-        self._exec("UPDATE studies SET state='queued' WHERE id=? AND state='running'", (study_id,))
-
-    def requeue_running(self) -> list[str]:
-        """Studies left ``running`` (by a killed service) back to ``queued``; return their ids."""
-        with self._lock:
-            ids = [r["id"] for r in self._db.execute("SELECT id FROM studies WHERE state='running'").fetchall()]
-            self._db.execute("UPDATE studies SET state='queued' WHERE state='running'")
-        if ids:
-            log.info("resuming %d study(ies) left running: %s", len(ids), ", ".join(ids))
-        return ids
-
 
 def _as_422(where: str, fn, *args, **kwargs):
     """``fn(*args)``, with a spec or plan error (or any error of a validator) turned into a 422."""
@@ -217,7 +103,9 @@ class StudyQueue:
     def __init__(self, root: Path, client, settings):
         self.root, self.client, self.settings = Path(root), client, settings
         (self.root / "studies").mkdir(parents=True, exist_ok=True)
-        self.records = StudyRecords(self.root / "studies.sqlite")
+        db = settings.database_url.get_secret_value() if settings.database_url else self.root / "studies.sqlite"
+        self.records = StudyRecords(db, replica=settings.replica_name, lease=settings.lease_seconds)
+        self._leases = LeaseKeeper(self.records, self._cancelled_elsewhere, "studies")
         self._cond = threading.Condition()
         self._running: dict[str, _Running] = {}
         self._stopping = False
@@ -228,8 +116,12 @@ class StudyQueue:
 
     def start(self) -> list[str]:
         """Queue again the studies a killed service left running (they resume), then start; return their ids."""
-        resumed = self.records.requeue_running()
+        resumed = self.records.reconcile()
+        if resumed:
+            log.info("resuming %d study(ies) left running: %s", len(resumed), ", ".join(resumed))
         self._thread.start()
+        if self.records.shared:
+            self._leases.start()
         return resumed
 
     def stop(self, timeout: float = 30.0) -> None:
@@ -244,6 +136,7 @@ class StudyQueue:
             except Exception:  # noqa: BLE001 - the scheduler may already be gone
                 log.warning("study %s: could not cancel its tasks at shutdown", study_id)
         self._thread.join(timeout)
+        self._leases.stop()
         self.records.close()
 
     def submit(self, data) -> StudyJob:
@@ -262,11 +155,19 @@ class StudyQueue:
     def cancel(self, study_id: str) -> StudyJob | None:
         """Cancel a queued or running study (the running one: its event, then its Dask tasks); return it."""
         run = self._running.get(study_id)
-        if run is None:
-            self.records.cancel_queued(study_id)
-        else:
+        if run is not None:
             run.interrupt()
+        elif self.records.shared:  # queued: cancelled now; running on another replica: its owner stops it
+            self.records.request_cancel(study_id)
+        else:
+            self.records.cancel_queued(study_id)
         return self.records.get(study_id)
+
+    def _cancelled_elsewhere(self, study_id: str) -> None:
+        run = self._running.get(study_id)
+        if run is not None and not run.cancel.is_set():
+            log.info("study %s: cancel requested through another replica", study_id)
+            run.interrupt()
 
     def _loop(self) -> None:
         from .queue import TrackingClient
