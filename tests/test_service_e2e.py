@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from test_service_support import DaskProcesses, Service, read_group, small_spec, submit_concurrently, wait_job
+from test_service_support import DaskProcesses, Service, db_env, read_group, small_spec, submit_concurrently, wait_job
 
 pytestmark = [pytest.mark.cluster, pytest.mark.timeout(600)]
 TOKEN = "t0ken-for-tests-only-0123456789"
@@ -193,12 +193,14 @@ def _chunk_mtimes(store, blocks):
     return {b: (store / "power" / "c" / str(b) / "0" / "0").stat().st_mtime_ns for b in blocks}
 
 
-def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_path):
+@pytest.mark.parametrize("job_db", ["sqlite", pytest.param("postgres", marks=pytest.mark.slow)], indirect=True)
+def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_path, job_db):
     """SIGKILL the service mid-job (workers frozen so the kill lands mid-job), restart it: the job
     finishes, no block done before the restart is recomputed (chunk files untouched, the runner
-    reports them as resumed), every block counts as computed once, and the products equal an uninterrupted run's bit for bit."""
+    reports them as resumed), every block counts as computed once, and the products equal an
+    uninterrupted run's bit for bit. On both job stores (SQLite, PostgreSQL)."""
     spec = small_spec(nights=24, channels=300, time_step=60.0, seed=7)
-    svc = Service(tmp_path / "data", cluster.address).start()
+    svc = Service(tmp_path / "data", cluster.address, env=db_env(job_db)).start()
     try:
         with svc.http() as h:
             job = h.post("/campaigns", json=spec).json()
@@ -216,8 +218,15 @@ def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_p
     while not cluster.idle():
         assert time.monotonic() < deadline
         time.sleep(0.2)
-    time.sleep(0.5)
-    done_before = np.flatnonzero(read_group(store, None, "done"))
+    # a task the scheduler forgot with the dead client may still be finishing in a worker thread
+    # (Dask does not interrupt running tasks): wait until the done flags stop changing
+    done_before, stable_since = None, time.monotonic()
+    while time.monotonic() - stable_since < 3.0:
+        now = np.flatnonzero(read_group(store, None, "done"))
+        if done_before is None or not np.array_equal(now, done_before):
+            done_before, stable_since = now, time.monotonic()
+        assert time.monotonic() < deadline + 30
+        time.sleep(0.2)
     assert 3 <= done_before.size < 24, done_before
     mtimes = _chunk_mtimes(store, done_before)
     svc.start()

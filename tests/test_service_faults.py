@@ -18,6 +18,7 @@ import pytest
 from test_service_support import (
     DaskProcesses,
     Service,
+    db_env,
     read_group,
     small_spec,
     submit_concurrently,
@@ -136,9 +137,9 @@ def test_deleted_job_database_is_detected_and_rebuilt_from_the_job_folders(clust
 
 
 @pytest.mark.parametrize("run", [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)])
-def test_cancel_acknowledged_then_sigkill_is_honoured_after_restart(cluster, tmp_path, run):
-    """Before: after the restart the job finished ``done`` in 4 of 5 runs."""
-    svc = Service(tmp_path / "data", cluster.address).start()
+def test_cancel_acknowledged_then_sigkill_is_honoured_after_restart(cluster, tmp_path, run, job_db):
+    """Before: after the restart the job finished ``done`` in 4 of 5 runs. On both job stores."""
+    svc = Service(tmp_path / "data", cluster.address, env=db_env(job_db)).start()
     try:
         with svc.http() as h, frozen(cluster):
             job = h.post("/campaigns", json=small_spec(nights=4, seed=50 + run)).json()
@@ -152,25 +153,27 @@ def test_cancel_acknowledged_then_sigkill_is_honoured_after_restart(cluster, tmp
         svc.stop()
 
 
-def test_cancel_never_lost_to_a_concurrent_claim(tmp_path):
+def test_cancel_never_lost_to_a_concurrent_claim(tmp_path, job_db):
     """The dispatcher claims the job while a cancel is between its "is it running?" check and
     its "cancel if queued" update (widened here to 0.5 s). Before: the cancel was lost (the
-    job ran, its cancel event unset). In-process queue, no Dask: the race is in the queue."""
+    job ran, its cancel event unset). In-process queue, no Dask: the race is in the queue.
+    On both job stores (with Postgres the update is the cross-replica ``request_cancel``)."""
     import threading
 
     from mission.service.jobs import JobStore
     from mission.service.queue import JobQueue, job_store_path
     from mission.service.settings import Settings
 
-    store = JobStore(tmp_path / "jobs.sqlite")
+    store = JobStore(job_db)
     q = JobQueue(store, tmp_path, client=None, settings=Settings(data=tmp_path))
     started = []
     q._pool.submit = lambda fn, job, event, tracker: started.append((job.id, event))
     jid = "ab" * 16
     job_store_path(tmp_path, jid).parent.mkdir(parents=True)
     store.add(jid, "race", {}, "h", 1, 1)
-    orig = store.cancel_queued
-    store.cancel_queued = lambda job_id: (time.sleep(0.5), orig(job_id))[1]
+    update = "request_cancel" if store.shared else "cancel_queued"
+    orig = getattr(store, update)
+    setattr(store, update, lambda job_id: (time.sleep(0.5), orig(job_id))[1])
     canceller = threading.Thread(target=q.cancel, args=(jid,))
     canceller.start()
     time.sleep(0.1)

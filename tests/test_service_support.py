@@ -96,8 +96,9 @@ class Service:
     """A real ``technomap serve`` process on loopback."""
 
     def __init__(self, data: Path, scheduler: str | None = None, env: dict | None = None, port: int | None = None,
-                 token: str | None = None, extra_args: tuple = ()):
+                 token: str | None = None, extra_args: tuple = (), name: str | None = None):
         self.data, self.scheduler, self.token = Path(data), scheduler, token
+        self.name = name or self.data.name  # of the log files: two replicas may share one data root
         self.port = port or free_port()
         self.url = f"http://{HOST}:{self.port}"
         self.env = _env(env)
@@ -117,7 +118,7 @@ class Service:
     def start(self, timeout: float = 90) -> "Service":
         self.data.mkdir(parents=True, exist_ok=True)
         self.starts += 1
-        log = open(self.data.parent / f"{self.data.name}-serve-{self.starts}.log", "wb")
+        log = open(self.data.parent / f"{self.name}-serve-{self.starts}.log", "wb")
         self.proc = subprocess.Popen(self.command(), env=self.env, stdout=log, stderr=subprocess.STDOUT,
                                      start_new_session=True)
         deadline = time.monotonic() + timeout
@@ -133,7 +134,7 @@ class Service:
         raise RuntimeError(f"technomap serve did not come up in {timeout} s:\n{self.log()}")
 
     def log(self) -> str:
-        path = self.data.parent / f"{self.data.name}-serve-{self.starts}.log"
+        path = self.data.parent / f"{self.name}-serve-{self.starts}.log"
         return path.read_text(errors="replace")[-4000:] if path.exists() else ""
 
     def http(self, token: str | None = "default") -> httpx.Client:
@@ -158,6 +159,11 @@ class Service:
         # an embedded LocalCluster's processes share the session; make sure none outlive the test
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(self.proc.pid, signal.SIGKILL)
+
+
+def db_env(job_db) -> dict:
+    """The service environment for the ``job_db`` fixture: nothing for SQLite, the URL for Postgres."""
+    return {"TECHNOMAP_DATABASE_URL": job_db} if isinstance(job_db, str) else {}
 
 
 def small_spec(nights: int = 3, channels: int = 100, seed: int = 0, **observation) -> dict:
