@@ -73,3 +73,15 @@ def s3_server():
     mp.undo()
     fsspec.config.conf.pop("s3", None)  # workers.storage.configure registered the endpoint
     server.close()
+
+
+@pytest.fixture(scope="module")
+def isolated_cluster(s3_server):
+    """Real ``dask scheduler`` + 2 ``dask worker`` processes, each in its own empty directory with
+    only the S3 settings (tests/objectstore.py ``IsolatedCluster``)."""
+    from objectstore import IsolatedCluster
+
+    c = IsolatedCluster(s3_server.env, n_workers=2)
+    c.wait()
+    yield c
+    c.close()

@@ -10,7 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from test_service_support import DaskProcesses, Service, db_env, read_group, small_spec, submit_concurrently, wait_job
+from test_service_support import (DaskProcesses, Service, db_env, read_group, settle_done, small_spec,
+                                  submit_concurrently, submit_until_blocks, wait_job)
 
 pytestmark = [pytest.mark.cluster, pytest.mark.timeout(600)]
 TOKEN = "t0ken-for-tests-only-0123456789"
@@ -203,11 +204,7 @@ def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_p
     svc = Service(tmp_path / "data", cluster.address, env=db_env(job_db)).start()
     try:
         with svc.http() as h:
-            job = h.post("/campaigns", json=spec).json()
-            deadline = time.monotonic() + 120
-            while h.get(f"/jobs/{job['id']}").json()["done_blocks"] < 3:
-                assert time.monotonic() < deadline
-                time.sleep(0.02)
+            job = submit_until_blocks(h, spec, 3, timeout=120)
             cluster.signal_workers(signal.SIGSTOP)
         svc.kill()
     finally:
@@ -218,15 +215,7 @@ def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_p
     while not cluster.idle():
         assert time.monotonic() < deadline
         time.sleep(0.2)
-    # a task the scheduler forgot with the dead client may still be finishing in a worker thread
-    # (Dask does not interrupt running tasks): wait until the done flags stop changing
-    done_before, stable_since = None, time.monotonic()
-    while time.monotonic() - stable_since < 3.0:
-        now = np.flatnonzero(read_group(store, None, "done"))
-        if done_before is None or not np.array_equal(now, done_before):
-            done_before, stable_since = now, time.monotonic()
-        assert time.monotonic() < deadline + 30
-        time.sleep(0.2)
+    done_before = settle_done(lambda: read_group(store, None, "done"))
     assert 3 <= done_before.size < 24, done_before
     mtimes = _chunk_mtimes(store, done_before)
     svc.start()

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from test_service_support import DaskProcesses, Service, read_group, small_spec, wait_job
+from test_service_support import DaskProcesses, Service, read_group, small_spec, submit_until_blocks, wait_job
 
 pytestmark = [pytest.mark.cluster, pytest.mark.timeout(900)]
 LEASE = 3.0  # seconds: a SIGKILLed replica's jobs move within a few seconds
@@ -81,11 +81,7 @@ def test_replica_sigkilled_mid_job_its_job_finishes_on_the_other_without_recompu
     a, b = replicas
     spec = small_spec(nights=24, channels=300, time_step=60.0, seed=64)
     with a.http() as ha, b.http() as hb:
-        job = ha.post("/campaigns", json=spec).json()
-        deadline = time.monotonic() + 120
-        while (j := ha.get(f"/jobs/{job['id']}").json())["done_blocks"] < 3:
-            assert time.monotonic() < deadline, j
-            time.sleep(0.05)
+        job = j = submit_until_blocks(ha, spec, 3, timeout=120)
         victim, survivor, hs = (a, b, hb) if j["owner"] == _replica(a) else (b, a, ha)
         cluster.signal_workers(signal.SIGSTOP)
         try:

@@ -96,8 +96,10 @@ class Service:
     """A real ``technomap serve`` process on loopback."""
 
     def __init__(self, data: Path, scheduler: str | None = None, env: dict | None = None, port: int | None = None,
-                 token: str | None = None, extra_args: tuple = (), name: str | None = None):
+                 token: str | None = None, extra_args: tuple = (), name: str | None = None,
+                 data_url: str | None = None):
         self.data, self.scheduler, self.token = Path(data), scheduler, token
+        self.data_url = data_url  # --data on object storage (self.data then only holds the logs)
         self.name = name or self.data.name  # of the log files: two replicas may share one data root
         self.port = port or free_port()
         self.url = f"http://{HOST}:{self.port}"
@@ -109,10 +111,11 @@ class Service:
         self.starts = 0
 
     def command(self) -> list[str]:
+        data = self.data_url or self.data
         if self.scheduler:
-            cmd = API_CMD.format(host=HOST, port=self.port, data=self.data, scheduler=self.scheduler).split()
+            cmd = API_CMD.format(host=HOST, port=self.port, data=data, scheduler=self.scheduler).split()
         else:
-            cmd = ["technomap", "serve", "--host", HOST, "--port", str(self.port), "--data", str(self.data)]
+            cmd = ["technomap", "serve", "--host", HOST, "--port", str(self.port), "--data", str(data)]
         return cmd + list(self.extra_args)
 
     def start(self, timeout: float = 90) -> "Service":
@@ -164,6 +167,32 @@ class Service:
 def db_env(job_db) -> dict:
     """The service environment for the ``job_db`` fixture: nothing for SQLite, the URL for Postgres."""
     return {"TECHNOMAP_DATABASE_URL": job_db} if isinstance(job_db, str) else {}
+
+
+def submit_until_blocks(http: httpx.Client, spec: dict, blocks: int = 3, timeout: float = 300) -> dict:
+    """POST ``spec`` and poll until ``blocks`` of its blocks are done; the job record then."""
+    job_id = http.post("/campaigns", json=spec).json()["id"]
+    deadline = time.monotonic() + timeout
+    while (job := http.get(f"/jobs/{job_id}").json())["done_blocks"] < blocks:
+        assert time.monotonic() < deadline, job
+        time.sleep(0.02)
+    return job
+
+
+def settle_done(read_done, timeout: float = 90, quiet: float = 3.0):
+    """The indices of the done flags once they stop changing for ``quiet`` s: after a SIGKILL of the
+    service, tasks the scheduler forgot with the dead client may still be finishing in a worker
+    thread (Dask does not interrupt running tasks). ``read_done()`` gives the flags."""
+    import numpy as np
+
+    done, since, deadline = None, time.monotonic(), time.monotonic() + timeout
+    while time.monotonic() - since < quiet:
+        now = np.flatnonzero(read_done())
+        if done is None or not np.array_equal(now, done):
+            done, since = now, time.monotonic()
+        assert time.monotonic() < deadline, "done flags still changing"
+        time.sleep(0.2)
+    return done
 
 
 def small_spec(nights: int = 3, channels: int = 100, seed: int = 0, **observation) -> dict:

@@ -20,16 +20,17 @@ from typing import Any, Literal
 from fastapi import APIRouter, Body, Depends, FastAPI, Header, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 from pydantic import BaseModel, Field
 
+from . import remote_root
 from .admission import start_planner
 from .details import router as details_router
 from .docs import install_docs
 from .jobs import Job, JobStore, State
-from .queue import STORE_NAME, JobQueue
+from .queue import STORE_NAME, JobQueue, job_store_path
 from .security import (
     BodySizeLimit,
     Rejected,
@@ -124,17 +125,28 @@ def group_netcdf(store: Path, group: str, dest: Path) -> Path:
 
     with xr.open_zarr(store, group=group, consolidated=False) as src:
         ds = src.load()
-    root = xr.open_zarr(store, consolidated=False).attrs  # provenance: software version, spec, seed
+    write_netcdf4(ds, dest, _provenance(xr.open_zarr(store, consolidated=False).attrs, group))
+    return dest
+
+
+def _provenance(root: dict, group: str) -> dict:
+    """The netCDF download's provenance from the store's root attributes: software version, spec, seed."""
     prov = {k: root[k] for k in ("Conventions", "title", "history", "software_version", "spec", "spec_hash")
             if k in root}
     if "spec" in root:
         prov["seed"] = json.loads(root["spec"]).get("seed")
     prov["source_group"] = group
-    write_netcdf4(ds, dest, prov)
-    return dest
+    return prov
 
 
-def list_products(root: Path, job_id: str) -> list[Product]:
+def list_products(root, job_id: str) -> list[Product]:
+    if isinstance(root, str):  # the data root on object storage
+        check_job_id(job_id)
+        store = job_store_path(root, job_id)
+        return [Product(name=f"{g}.nc", kind="netcdf", group=g, media_type="application/x-netcdf",
+                        url=f"/jobs/{job_id}/products/{g}.nc") for g in remote_root.store_groups(store, PRODUCT_GROUPS)
+                ] + [Product(name=n, kind="png", media_type="image/png", url=f"/jobs/{job_id}/products/{n}")
+                     for n in remote_root.pngs(root, job_id)]
     folder = job_dir(root, job_id)
     store = folder / STORE_NAME
     out = []
@@ -271,6 +283,8 @@ def download_product(job_id: str, name: str, settings: Settings = Depends(get_se
     product = offered.get(name)
     if product is None:
         raise HTTPException(404, "no such product")
+    if isinstance(root, str):
+        return _remote_download(root, job_id, product)
     if product.kind == "png":
         return FileResponse(regular_file_under(root, "jobs", job_id, name), media_type=product.media_type)
     store_path = plain_tree_under(root, "jobs", job_id, STORE_NAME, product.group).parent
@@ -282,6 +296,22 @@ def download_product(job_id: str, name: str, settings: Settings = Depends(get_se
         raise HTTPException(409, f"product {name} is being written; retry ({type(exc).__name__})") from None
     return FileResponse(regular_file_under(root, "jobs", job_id, "products", name), media_type=product.media_type,
                         filename=f"{job_id}_{name}")
+
+
+def _remote_download(root: str, job_id: str, product: Product):
+    """A product from the object store, streamed (PNG: read in 1 MiB pieces; netCDF: built in memory)."""
+    headers = {"content-disposition": f'attachment; filename="{job_id}_{product.name}"'}
+    if product.kind == "png":
+        url = f"{remote_root.job_folder(root, job_id)}/{product.name}"
+        n = remote_root.size(url)
+        if n is not None:
+            headers["content-length"] = str(n)
+        return StreamingResponse(remote_root.stream(url), media_type=product.media_type, headers=headers)
+    try:
+        data = remote_root.group_netcdf_bytes(job_store_path(root, job_id), product.group, _provenance)
+    except (OSError, ValueError, KeyError) as exc:
+        raise HTTPException(409, f"product {product.name} is being written; retry ({type(exc).__name__})") from None
+    return Response(data, media_type=product.media_type, headers=headers)
 
 
 @api.get("/telescopes", tags=["catalogs"])
@@ -308,8 +338,13 @@ async def lifespan(app: FastAPI):
 
     settings: Settings = app.state.settings
     root = settings.data_root
-    root.mkdir(mode=0o700, parents=True, exist_ok=True)
-    (root / "jobs").mkdir(mode=0o700, exist_ok=True)
+    if settings.data_remote:  # object storage: refuse to start on a bad endpoint, bucket or credentials
+        from workers.storage import check_storage
+
+        await asyncio.to_thread(check_storage, f"{root}/jobs/probe")
+    else:
+        root.mkdir(mode=0o700, parents=True, exist_ok=True)
+        (root / "jobs").mkdir(mode=0o700, exist_ok=True)
     store = JobStore(settings.job_database, replica=settings.replica_name, lease=settings.lease_seconds)
     stack = contextlib.ExitStack()
     # the client's context manager sets a context variable: enter and exit it in one Context

@@ -82,5 +82,5 @@ def job_details(job_id: str, request: Request) -> dict[str, Any]:
         raise HTTPException(404, "no such job")
     spec = store.spec(job_id)
     path = job_store_path(request.app.state.settings.data_root, job_id)
-    return {"spec": json.loads(spec) if isinstance(spec, str) else spec, "store": str(path.resolve()),
+    return {"spec": json.loads(spec) if isinstance(spec, str) else spec, "store": path if isinstance(path, str) else str(path.resolve()),
             "map": map_summary(path)}

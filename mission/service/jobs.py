@@ -260,8 +260,16 @@ def check_job_database(settings) -> None:
     """Before serving: raise ``RuntimeError`` (one line) when the job records cannot be used.
 
     SQLite: another service holds the file (its lock stays with this process from here on).
-    Postgres: the server is unreachable or refuses the schema.
+    Postgres: the server is unreachable or refuses the schema. A data root on object storage:
+    the probe object cannot be written, read and deleted (:func:`workers.storage.check_storage`).
     """
+    if settings.data_remote:
+        from workers.storage import StorageError, check_storage
+
+        try:
+            check_storage(f"{settings.data_root}/jobs/probe")
+        except StorageError as exc:
+            raise RuntimeError(f"data: {exc}") from None
     target = settings.job_database
     if isinstance(target, str):
         JobStore(target).close()

@@ -30,6 +30,7 @@ The Dask client is passed in (the app's lifespan builds it); the queue never cre
 from __future__ import annotations
 
 import errno
+import functools
 import logging
 import shutil
 import threading
@@ -40,6 +41,7 @@ from pathlib import Path
 
 from mission.campaign.spec import parse_spec
 
+from . import remote_root
 from .admission import admit
 from .jobs import Job, JobStore, JobStoreError, KeyInUse
 from .leases import LeaseKeeper
@@ -103,7 +105,8 @@ class JobQueue:
     """
 
     def __init__(self, store: JobStore, root: Path, client, settings):
-        self.store, self.root, self.client, self.settings = store, Path(root), client, settings
+        self.store, self.client, self.settings = store, client, settings
+        self.root = root if isinstance(root, str) else Path(root)  # a URL: the data root on object storage
         self._cond = threading.Condition()
         self._running: dict[str, tuple[threading.Event, TrackingClient]] = {}
         self._stopping = False
@@ -205,19 +208,24 @@ class JobQueue:
         if self.store.counts()["queued"] >= self.settings.max_queued:
             raise Rejected(429, [f"queue: {self.settings.max_queued} jobs are already waiting; retry later"])
         job_id = new_job_id()
-        folder = job_store_path(self.root, job_id).parent
         from mission.campaign.spec import dump_spec
 
+        remote = isinstance(self.root, str)
+        folder = remote_root.job_folder(self.root, job_id) if remote else job_store_path(self.root, job_id).parent
+        remove = remote_root.remove_folder if remote else functools.partial(shutil.rmtree, ignore_errors=True)
         try:
-            folder.mkdir(mode=0o700, parents=True)
-            (folder / "spec.json").write_text(dump_spec(spec, "json"))
+            if remote:
+                remote_root.write_text(f"{folder}/spec.json", dump_spec(spec, "json"))
+            else:
+                folder.mkdir(mode=0o700, parents=True)
+                (folder / "spec.json").write_text(dump_spec(spec, "json"))
             job = self.store.add(job_id, spec.name, spec.model_dump(mode="json"), plan.spec_hash, plan.pixels,
                                  plan.n_blocks, priority, key=key)
         except KeyInUse as seen:
-            shutil.rmtree(folder, ignore_errors=True)
+            remove(folder)
             return self._same_key(key, (seen.job_id, seen.spec_hash), plan.spec_hash)
         except (OSError, JobStoreError) as exc:
-            shutil.rmtree(folder, ignore_errors=True)
+            remove(folder)
             full = isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)
             if full or "full" in str(exc).lower():
                 raise Rejected(507, [f"storage: the data root is full ({exc}); free space and retry"]) from None

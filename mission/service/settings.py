@@ -41,7 +41,11 @@ class Settings(BaseSettings):
 
     host: str = Field("127.0.0.1", description="address to bind; anything but loopback needs a token")
     port: int = Field(8000, ge=0, le=65535, description="TCP port")
-    data: Path = Field(Path("technomap-data"), description="data root: jobs.sqlite and jobs/<id>/campaign.zarr")
+    data: Path | str = Field(Path("technomap-data"), description="data root: a directory, or an fsspec URL such as "
+                             "s3://bucket/prefix (object storage: settings from TECHNOMAP_S3_*/AWS_*); holds "
+                             "jobs/<id>/campaign.zarr (and jobs.sqlite when local)")
+    records: Path | None = Field(None, description="directory of jobs.sqlite/studies.sqlite when the data root is a "
+                                                   "URL and no database_url is set [default: ./technomap-records]")
     scheduler: str | None = Field(None, description="Dask scheduler address (default: an embedded LocalCluster)")
     n_workers: int = Field(2, ge=1, le=64, description="workers of the embedded LocalCluster")
     token: SecretStr | None = Field(None, description="bearer token (env TECHNOMAP_TOKEN)")
@@ -102,7 +106,14 @@ class Settings(BaseSettings):
     @property
     def job_database(self):
         """What :class:`.jobs.JobStore` opens: the Postgres URL, or ``<data>/jobs.sqlite``."""
-        return self.database_url.get_secret_value() if self.database_url else self.data_root / "jobs.sqlite"
+        return self.database_url.get_secret_value() if self.database_url else self.records_dir / "jobs.sqlite"
+
+    @property
+    def records_dir(self) -> Path:
+        """Where the SQLite record files live: the data root, or ``records`` when the data root is a URL."""
+        if self.records is not None:
+            return Path(self.records).expanduser().resolve()
+        return Path("technomap-records").resolve() if self.data_remote else self.data_root
 
     @property
     def replica_name(self) -> str:
@@ -131,9 +142,21 @@ class Settings(BaseSettings):
         return self.token.get_secret_value() if self.token is not None else None
 
     @property
-    def data_root(self) -> Path:
-        """The data root as an absolute, resolved path (every download must stay under it)."""
-        return Path(self.data).expanduser().resolve()
+    def data_remote(self) -> bool:
+        """True when the data root is an fsspec URL (object storage), not a directory."""
+        from workers.storage import is_remote
+
+        return isinstance(self.data, str) and is_remote(self.data)
+
+    @property
+    def data_root(self):
+        """The data root: an absolute, resolved path (every download must stay under it), or the
+        URL (``s3://bucket/prefix``, no trailing slash) when :attr:`data_remote`."""
+        if self.data_remote:
+            return str(self.data).rstrip("/")
+        from workers.storage import normalize
+
+        return Path(normalize(str(self.data))).expanduser().resolve()
 
 
 def _check_token_file(path: Path) -> None:

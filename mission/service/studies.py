@@ -101,8 +101,11 @@ class StudyQueue:
     """Runs recorded studies one at a time on the shared Dask client (module notes)."""
 
     def __init__(self, root: Path, client, settings):
-        self.root, self.client, self.settings = Path(root), client, settings
-        (self.root / "studies").mkdir(parents=True, exist_ok=True)
+        self.client, self.settings = client, settings
+        self.remote = isinstance(root, str)  # studies need a local data root in this version (POST gives 503)
+        self.root = Path(settings.records_dir if self.remote else root)
+        if not self.remote:
+            (self.root / "studies").mkdir(parents=True, exist_ok=True)
         db = settings.database_url.get_secret_value() if settings.database_url else self.root / "studies.sqlite"
         self.records = StudyRecords(db, replica=settings.replica_name, lease=settings.lease_seconds)
         self._leases = LeaseKeeper(self.records, self._cancelled_elsewhere, "studies")
@@ -140,6 +143,9 @@ class StudyQueue:
         self.records.close()
 
     def submit(self, data) -> StudyJob:
+        if self.remote:
+            raise Rejected(503, ["studies: this service's data root is on object storage, where the service does not "
+                                 "run studies yet; run them with `technomap study run --out s3://...`"])
         spec, plan = admit_study(data, self.settings)
         study_id = new_job_id()
         folder = self.root / "studies" / study_id
