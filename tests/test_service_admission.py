@@ -114,3 +114,28 @@ def test_normal_campaign_still_goes_through(service):
         r = h.post("/campaigns", json=ground_spec(2))  # a ground campaign well inside the budget
         assert r.status_code == 201, r.text
         h.post(f"/jobs/{r.json()['id']}/cancel")
+
+
+def ground_study(nights: list[int]) -> dict:
+    from mission.campaign.spec import dump_spec
+    from mission.study import example_study
+
+    spec = json.loads(dump_spec(example_study("ground"), "json"))
+    spec["axes"] = {"nights": nights}
+    return spec
+
+
+def test_study_over_the_planning_budget_is_refused_in_time(tight_service):
+    """``POST /studies`` plans in the same killable process as campaigns, within the same budget.
+    Before: the study was planned in the request thread with no budget (201 after the plan)."""
+    service, BUDGET = tight_service, TIGHT_BUDGET  # noqa: N806
+    with service.http() as h:
+        t0 = time.monotonic()
+        r = h.post("/studies", json=ground_study([20, 30]), timeout=120)
+        elapsed = time.monotonic() - t0
+        assert r.status_code == 413, r.text
+        lines = r.json()["detail"]
+        assert len(lines) == 1 and lines[0].startswith("axes: planning this study takes longer than"), lines
+        assert f"{BUDGET:g} s" in lines[0] and "TECHNOMAP_PLAN_SECONDS" in lines[0]
+        assert elapsed < BUDGET + 4, elapsed
+        assert h.get("/studies").json() == []

@@ -10,7 +10,8 @@
   (``TECHNOMAP_PLAN_SECONDS``). Over budget is **413** (the campaign is too large for this
   service to plan), with one ``observation.nights: ...`` line; the planner's own refusals are 422.
   The request thread waits, the event loop never does, and no planning outlives its budget.
-* :func:`admit` is both, then the plan's size against the limits again.
+* :func:`admit` is both, then the plan's size against the limits again. Trade studies
+  (``POST /studies``) are planned the same way (``what="study"``, :func:`.studies.admit_study`).
 
 Only the plan's size and hash come back (:class:`PlanSize`): the job runner plans again when
 the job starts.
@@ -29,7 +30,7 @@ from mission.campaign.spec import SpecError, parse_spec
 from .security import Rejected, check_size, check_spec_policy, estimate_size
 
 log = logging.getLogger("technomap.service")
-_PRELOAD = ["mission.service.admission", "mission.service.planner_warm"]
+_PRELOAD = ["mission.service.admission", "mission.service.planner_warm", "mission.study"]
 #: planner processes at once: submissions wait their turn (outside their budget) rather than
 #: share the cores and all run out of time together
 _planners = threading.BoundedSemaphore(max(1, (os.cpu_count() or 2) // 2))
@@ -84,13 +85,37 @@ def check_campaign(data, settings):
     return spec
 
 
-def _plan_child(data: dict, conn) -> None:
-    """In the planner process: plan and send back ``("ok", PlanSize)`` or ``("error", line)``."""
-    from mission.campaign.planner import PlanError, plan_campaign
+@dataclass(frozen=True)
+class StudyPlanSize:
+    """What admission keeps of a study's plan: its points and each shared geometry's block count."""
+
+    n_points: int
+    geometry_blocks: tuple[int, ...]
+
+
+def _campaign_size(data: dict) -> PlanSize:
+    from mission.campaign.planner import plan_campaign
+
+    plan = plan_campaign(parse_spec(data, "request"))
+    return PlanSize(plan.spec_hash, plan.n_blocks, plan.pixels)
+
+
+def _study_size(data: dict) -> StudyPlanSize:
+    from mission.study import StudySpec, plan_study
+
+    plan = plan_study(parse_spec(data, "request", model=StudySpec))
+    return StudyPlanSize(plan.n_points, tuple(g.n_blocks for g in plan.geometries.values()))
+
+
+_SIZERS = {"campaign": _campaign_size, "study": _study_size}
+
+
+def _plan_child(data: dict, conn, what: str = "campaign") -> None:
+    """In the planner process: plan and send back ``("ok", size)`` or ``("error", line)``."""
+    from mission.campaign.planner import PlanError
 
     try:
-        plan = plan_campaign(parse_spec(data, "request"))
-        conn.send(("ok", PlanSize(plan.spec_hash, plan.n_blocks, plan.pixels)))
+        conn.send(("ok", _SIZERS[what](data)))
     except PlanError as exc:
         conn.send(("error", str(exc)))
     except Exception as exc:  # noqa: BLE001 - reported as a one-line 422, never a traceback
@@ -99,20 +124,28 @@ def _plan_child(data: dict, conn) -> None:
         conn.close()
 
 
-def _run_planner(spec, seconds: float):
+#: the 413 line when planning runs out of budget, per kind of spec
+_OVER_BUDGET = {
+    "campaign": "observation.nights: planning this campaign takes longer than this service's budget of {s:g} s "
+                "(TECHNOMAP_PLAN_SECONDS); reduce nights or the time resolution (time_step), or plan and run it "
+                "with `technomap campaign run`",
+    "study": "axes: planning this study takes longer than this service's budget of {s:g} s (TECHNOMAP_PLAN_SECONDS); "
+             "sweep fewer night counts or a coarser time_step, or run it with `technomap study run`",
+}
+
+
+def _run_planner(spec, seconds: float, what: str = "campaign"):
     """``(kind, value)`` from :func:`_plan_child`; the process is killed at ``seconds`` (413)."""
     ctx = _context()
     recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_plan_child, args=(spec.model_dump(mode="json"), send), daemon=True,
+    proc = ctx.Process(target=_plan_child, args=(spec.model_dump(mode="json"), send, what), daemon=True,
                        name="technomap-plan")
     t0 = time.monotonic()
     proc.start()
     send.close()
     try:
         if not recv.poll(seconds):
-            raise Rejected(413, [f"observation.nights: planning this campaign takes longer than this service's "
-                                 f"budget of {seconds:g} s (TECHNOMAP_PLAN_SECONDS); reduce nights or the time "
-                                 "resolution (time_step), or plan and run it with `technomap campaign run`"])
+            raise Rejected(413, [_OVER_BUDGET[what].format(s=seconds)])
         try:
             kind, value = recv.recv()
         except EOFError:
@@ -126,10 +159,11 @@ def _run_planner(spec, seconds: float):
     return kind, value
 
 
-def plan_within_budget(spec, seconds: float) -> PlanSize:
-    """Plan ``spec`` in a separate process; kill it and raise 413 after ``seconds``."""
+def plan_within_budget(spec, seconds: float, what: str = "campaign"):
+    """Plan ``spec`` (a campaign, or ``what="study"``) in a separate process; kill it and raise
+    413 after ``seconds``. A :class:`PlanSize` or :class:`StudyPlanSize`."""
     with _planners:
-        kind, value = _run_planner(spec, seconds)
+        kind, value = _run_planner(spec, seconds, what)
     if kind != "ok":
         raise Rejected(422, [value])
     return value

@@ -5,7 +5,8 @@
   same policy as ``POST /campaigns`` (:func:`.security.check_spec_policy`), every night count
   of the grid by the same size limits (:func:`.security.check_size`), the grid by
   :data:`MAX_POINTS`, and every point is planned (:func:`mission.study.plan_study`) before a
-  study is recorded. Routes sit on the token-protected router of :mod:`.app`, so the token
+  study is recorded, in a separate process killed after ``plan_seconds`` (413), as campaigns
+  are (:func:`.admission.plan_within_budget`). Routes sit on the token-protected router of :mod:`.app`, so the token
   rules are the campaigns'.
 * **Records** (:mod:`.study_records`): ``<data>/studies.sqlite`` (WAL), or the shared Postgres
   database of ``TECHNOMAP_DATABASE_URL`` (claims, leases and cancels across replicas as for
@@ -34,6 +35,7 @@ from typing import Any, Literal
 from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request
 from fastapi.responses import FileResponse
 
+from .admission import plan_within_budget
 from .leases import LeaseKeeper
 from .security import Rejected, check_job_id, check_size, check_spec_policy, estimate_size, new_job_id, under_root
 from .study_records import StudyJob, StudyRecords
@@ -66,7 +68,7 @@ def _as_422(where: str, fn, *args, **kwargs):
 def admit_study(data, settings):
     """Validate, police, size-check and plan a submitted study; return ``(spec, plan)`` or raise :class:`Rejected`."""
     from mission.campaign.spec import parse_spec
-    from mission.study import StudySpec, plan_study
+    from mission.study import StudySpec
 
     if not isinstance(data, dict):
         raise Rejected(422, ["<root>: the study spec must be a JSON object"])
@@ -79,9 +81,9 @@ def admit_study(data, settings):
     for nights in sorted(set(spec.axes.nights or [obs.nights])):  # the campaigns' limits, at every night count
         point = spec.base.model_copy(update={"observation": obs.model_copy(update={"nights": nights})})
         check_size(*estimate_size(point), settings, estimated=True)
-    plan = _as_422("plan", plan_study, spec)
-    for g in plan.geometries.values():
-        check_size(g.n_blocks, 0, settings, estimated=False)
+    plan = plan_within_budget(spec, settings.plan_seconds, "study")  # killable, like campaigns (.admission)
+    for n_blocks in plan.geometry_blocks:
+        check_size(n_blocks, 0, settings, estimated=False)
     return spec, plan
 
 
@@ -152,7 +154,7 @@ class StudyQueue:
         folder.mkdir(parents=True)
         (folder / "spec.json").write_text(json.dumps(spec.model_dump(mode="json"), indent=1))
         self._wake()
-        return self.records.add(study_id, spec, plan.n_points, len(plan.geometries))
+        return self.records.add(study_id, spec, plan.n_points, len(plan.geometry_blocks))
 
     def _wake(self) -> None:
         with self._cond:
