@@ -93,20 +93,34 @@ def test_service_on_s3_restart_mid_job_recomputes_no_done_block_and_serves_the_s
     assert all(p.startswith("records/") or p.endswith(".log") for p in on_api_disk), on_api_disk
 
 
-@pytest.mark.parametrize("case", ["bucket", "endpoint"])
+@pytest.mark.parametrize("case", ["bucket", "endpoint", "credentials"])
 def test_bad_storage_refuses_to_start_in_one_line_and_writes_nothing(s3_server, tmp_path, case):
+    """Before: ``--data s3://...`` was taken as a local directory named ``s3:`` and the service started."""
+    from objectstore import MotoServer
+
     env = {**s3_server.env, "TECHNOMAP_RECORDS": str(tmp_path / "records")}
-    url = f"s3://{BUCKET}/svc-bad"
+    url, server = f"s3://{BUCKET}/svc-bad", s3_server
     if case == "bucket":
         url = "s3://no-such-bucket/svc"
-    else:
+    elif case == "endpoint":
         env["TECHNOMAP_S3_ENDPOINT_URL"] = f"http://127.0.0.1:{free_port()}"  # nothing listens
-    keys = s3_server.stored_keys()
+    else:  # a server that checks credentials and knows none of ours
+        server = MotoServer(auth=True)
+        env.update(TECHNOMAP_S3_ENDPOINT_URL=server.endpoint, AWS_ENDPOINT_URL=server.endpoint)
+    try:
+        _refused(server, url, env, tmp_path, {"bucket": "does not exist", "endpoint": "cannot reach the S3 endpoint",
+                                              "credentials": "access denied"}[case])
+    finally:
+        if server is not s3_server:
+            server.close()
+
+
+def _refused(server, url, env, tmp_path, expected):
+    keys = server.stored_keys()
     r = subprocess.run(["technomap", "serve", "--port", str(free_port()), "--data", url], capture_output=True,
                        text=True, timeout=120, env={**__import__("os").environ, **env})
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1, r.stderr
-    expected = "does not exist" if case == "bucket" else "cannot reach the S3 endpoint"
     assert lines[0].startswith("technomap serve: data: storage: ") and expected in lines[0], lines[0]
-    assert s3_server.stored_keys() == keys  # nothing written
+    assert server.stored_keys() == keys  # nothing written
     assert not (tmp_path / "records").exists()
