@@ -84,10 +84,21 @@ def test_service_on_s3_restart_mid_job_recomputes_no_done_block_and_serves_the_s
             np.testing.assert_array_equal(nc["folded_power"].values, _read(store, "stack", "folded_power"))
             details = h.get(f"/jobs/{job['id']}/details").json()
             assert details["store"] == store
+            # a small trade study on the same data root: its store and plots are objects too
+            from test_service_studies import study_spec, wait_study
+
+            study = h.post("/studies", json=study_spec(seed=72, replicates=1)).json()
+            assert wait_study(h, study["id"], timeout=600)["state"] == "done"
+            assert h.get(f"/studies/{study['id']}/report").status_code == 200
+            plots = h.get(f"/studies/{study['id']}/products").json()
+            assert plots, "no study plots"
+            key = f"svc/studies/{study['id']}/{plots[0]['name']}"
+            assert h.get(plots[0]["url"]).content == s3.get_object(Bucket=BUCKET, Key=key)["Body"].read()
     finally:
         svc.stop()
     assert _read(store, None, "done").all()
     assert s3.head_object(Bucket=BUCKET, Key=f"svc/jobs/{job['id']}/spec.json")["ContentLength"] > 0
+    assert s3.head_object(Bucket=BUCKET, Key=f"svc/studies/{study['id']}/spec.json")["ContentLength"] > 0
     assert isolated.stray_files() == []  # the workers wrote nothing on their disks
     on_api_disk = sorted(p.relative_to(local).as_posix() for p in local.rglob("*") if p.is_file())
     assert all(p.startswith("records/") or p.endswith(".log") for p in on_api_disk), on_api_disk

@@ -11,7 +11,8 @@
 * **Records** (:mod:`.study_records`): ``<data>/studies.sqlite`` (WAL), or the shared Postgres
   database of ``TECHNOMAP_DATABASE_URL`` (claims, leases and cancels across replicas as for
   jobs), one row per study: state, progress over grid points, attempts.
-  The study store is ``<data>/studies/<id>/study.zarr``.
+  The study store is ``<data>/studies/<id>/study.zarr``, its plots beside it (keys under the
+  URL when the data root is on object storage, :mod:`.remote_root`).
 * **Running**: one study at a time on the shared Dask client (a study already keeps many
   points in flight: :func:`mission.study.run_study`'s bounded window), through a
   :class:`.queue.TrackingClient`, so cancelling drops the study's tasks and no one else's.
@@ -33,8 +34,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, StreamingResponse
 
+from . import remote_root
 from .admission import plan_within_budget
 from .leases import LeaseKeeper
 from .security import Rejected, check_job_id, check_size, check_spec_policy, estimate_size, new_job_id, under_root
@@ -104,11 +106,11 @@ class StudyQueue:
 
     def __init__(self, root: Path, client, settings):
         self.client, self.settings = client, settings
-        self.remote = isinstance(root, str)  # studies need a local data root in this version (POST gives 503)
-        self.root = Path(settings.records_dir if self.remote else root)
+        self.remote = isinstance(root, str)  # the data root on object storage: folders are keys under the URL
+        self.root = root if self.remote else Path(root)
         if not self.remote:
             (self.root / "studies").mkdir(parents=True, exist_ok=True)
-        db = settings.database_url.get_secret_value() if settings.database_url else self.root / "studies.sqlite"
+        db = settings.database_url.get_secret_value() if settings.database_url else settings.records_dir / "studies.sqlite"
         self.records = StudyRecords(db, replica=settings.replica_name, lease=settings.lease_seconds)
         self._leases = LeaseKeeper(self.records, self._cancelled_elsewhere, "studies")
         self._cond = threading.Condition()
@@ -116,8 +118,20 @@ class StudyQueue:
         self._stopping = False
         self._thread = threading.Thread(target=self._loop, name="technomap-studies", daemon=True)
 
-    def folder(self, study_id: str) -> Path:
+    def folder(self, study_id: str):
+        """``<data>/studies/<id>``: a contained local path, or a URL on object storage."""
+        if self.remote:
+            return f"{self.root}/studies/{check_job_id(study_id)}"
         return under_root(self.root, "studies", check_job_id(study_id))
+
+    def store(self, study_id: str) -> str:
+        return f"{self.folder(study_id)}/{STUDY_STORE}"
+
+    def has(self, study_id: str, name: str) -> bool:
+        """Whether the study folder holds ``name`` (a plot) as a regular file or object."""
+        if self.remote:
+            return remote_root.is_object(f"{self.folder(study_id)}/{name}")
+        return (self.folder(study_id) / name).is_file()
 
     def start(self) -> list[str]:
         """Queue again the studies a killed service left running (they resume), then start; return their ids."""
@@ -145,14 +159,15 @@ class StudyQueue:
         self.records.close()
 
     def submit(self, data) -> StudyJob:
-        if self.remote:
-            raise Rejected(503, ["studies: this service's data root is on object storage, where the service does not "
-                                 "run studies yet; run them with `technomap study run --out s3://...`"])
         spec, plan = admit_study(data, self.settings)
         study_id = new_job_id()
-        folder = self.root / "studies" / study_id
-        folder.mkdir(parents=True)
-        (folder / "spec.json").write_text(json.dumps(spec.model_dump(mode="json"), indent=1))
+        text = json.dumps(spec.model_dump(mode="json"), indent=1)
+        if self.remote:
+            remote_root.write_text(f"{self.folder(study_id)}/spec.json", text)
+        else:
+            folder = self.root / "studies" / study_id
+            folder.mkdir(parents=True)
+            (folder / "spec.json").write_text(text)
         self._wake()
         return self.records.add(study_id, spec, plan.n_points, len(plan.geometry_blocks))
 
@@ -200,8 +215,7 @@ class StudyQueue:
         from mission.study import StudyCancelled, StudySpec, answer, open_study, run_study
         from mission.study.plots import plot_quality_vs_nights, plot_requirements
 
-        folder = self.folder(job.id)
-        store = str(folder / STUDY_STORE)
+        folder, store = str(self.folder(job.id)), self.store(job.id)
         base, first = job.computed_points, {}
 
         def progress(done: int, total: int) -> None:
@@ -217,10 +231,10 @@ class StudyQueue:
                       flush_every=FLUSH_EVERY, flush_seconds=2.0)
             ds = open_study(store)
             if "nights" in ds.dims:
-                plot_quality_vs_nights(ds, str(folder / PLOTS[0]), "map_correlation", 0.9)
+                plot_quality_vs_nights(ds, f"{folder}/{PLOTS[0]}", "map_correlation", 0.9)
                 ans = answer(ds, "map_correlation", 0.9, store)
                 if ans["eirp_axis"]:
-                    plot_requirements(ans, str(folder / PLOTS[1]))
+                    plot_requirements(ans, f"{folder}/{PLOTS[1]}")
             self.records.finish(job.id, "done")
         except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
             if self._stopping:
@@ -296,27 +310,27 @@ def study_report(study_id: str, metric: Literal["map_correlation", "peaks_recove
     import math
 
     from mission.study import answer, open_study, summary_rows
+    from workers import storage
 
     job = _study_or_404(q, study_id)
-    store = q.folder(study_id) / STUDY_STORE
-    if job.done_points == 0 or not (store / "zarr.json").is_file():
+    store = q.store(study_id)
+    if job.done_points == 0 or not storage.exists(storage.join(store, "zarr.json")):
         raise HTTPException(409, "no grid point has finished yet; retry")
-    ds = open_study(str(store))
+    ds = open_study(store)
 
     def clean(v):
         return None if isinstance(v, float) and not math.isfinite(v) else v
 
     rows = [{k: clean(v) for k, v in r.items()} for r in summary_rows(ds)]
-    return {"study": job.model_dump(), "rows": rows, "requirements": answer(ds, metric, threshold, str(store))}
+    return {"study": job.model_dump(), "rows": rows, "requirements": answer(ds, metric, threshold, store)}
 
 
 @router.get("/studies/{study_id}/products", responses={404: {"description": "no such study"}})
 def study_products(study_id: str, q: StudyQueue = Depends(get_studies)) -> list[dict[str, str]]:
     """The plots written so far (PNG)."""
     _study_or_404(q, study_id)
-    folder = q.folder(study_id)
     return [{"name": n, "kind": "png", "media_type": "image/png", "url": f"/studies/{study_id}/products/{n}"}
-            for n in PLOTS if (folder / n).is_file()]
+            for n in PLOTS if q.has(study_id, n)]
 
 
 @router.get("/studies/{study_id}/products/{name}", responses={200: {"content": {"image/png": {}}},
@@ -324,6 +338,8 @@ def study_products(study_id: str, q: StudyQueue = Depends(get_studies)) -> list[
 def study_product(study_id: str, name: str, q: StudyQueue = Depends(get_studies)):
     """Download one plot listed by ``/studies/{id}/products`` (any other name is 404)."""
     _study_or_404(q, study_id)
-    if name not in PLOTS or not (q.folder(study_id) / name).is_file():
+    if name not in PLOTS or not q.has(study_id, name):
         raise HTTPException(404, "no such product")
+    if q.remote:  # streamed from the object store
+        return StreamingResponse(remote_root.stream(f"{q.folder(study_id)}/{name}"), media_type="image/png")
     return FileResponse(q.folder(study_id) / name, media_type="image/png")
