@@ -25,7 +25,8 @@ from .evidence import EvidenceModel
 from .intervals import Curve, Estimate, _density, _sample, check_estimates_inside
 from .periodogram import Periodogram, harmonic_periodogram
 from .rows import RestFrameRows, blas_threads
-from .scans import _Cached, _curve, _maximize
+from .calibration import residual_temperatures
+from .scans import _Cached, _maximize, _smooth_curve
 
 #: coarse grid of sub-observer latitudes [deg] searched before the profile is refined
 COARSE_LATITUDES_DEG = (0.0, 12.0, 24.0, 36.0, 48.0, 60.0, 72.0, 84.0)
@@ -51,7 +52,7 @@ class PlanetInference:
 
 def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period: float | None = None,
                  n_samples: int = 20000, seed: int = 0, coarse_latitudes=COARSE_LATITUDES_DEG,
-                 default_lmax: int = 20) -> PlanetInference:
+                 default_lmax: int = 20, calibrate: bool = True) -> PlanetInference:
     """Infer rotation period, Doppler span, inclination and radius from rest-frame rows.
 
     Parameters
@@ -93,10 +94,10 @@ def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period:
     and the intervals.
     """
     with blas_threads(1):
-        return _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax)
+        return _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate)
 
 
-def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax):
+def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate):
     auto = lmax is None
     if not auto and not (isinstance(lmax, (int, np.integer)) and 1 <= lmax):
         raise ValueError(f"lmax: must be an integer >= 1, got {lmax!r}")
@@ -172,25 +173,40 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
         spacing = float(np.min(np.diff(coarse))) if len(coarse) > 1 else math.radians(10.0)
         lat1, slat = _maximize(fl, best, 0.5 * spacing, lo=0.0, hi=MAX_LATITUDE, mirror=True, width="parabola",
                                xatol=0.05 * spacing)
-        lat_grid, lat_vals = _curve(fl, lat1, max(slat, math.radians(0.1)), lo=0.0, hi=MAX_LATITUDE, n=9)
-        i = int(np.argmax(lat_vals))
-        if lat_vals[i] > fl(lat1):
-            lat1 = float(lat_grid[i])
+        fl(lat1)
+    # 3. structure above lmax: sandwich temperatures from the residual at the maximum (.calibration)
+    s_e = e_at[round(lat1, 12)][1]
+    s_e = s_e if math.isfinite(s_e) and s_e > 0 else h_e
+    temps = {"rotation_period": 1.0, "edge_offset": 1.0, "tilt": 1.0}
+    if calibrate:
+        e_h = e_at[round(lat1, 12)][0]
+        steps = {"edge_offset": ((0.0, 1.0, 0.0), s_e)}
+        if period is None:
+            steps["rotation_period"] = ((1.0, 0.0, 0.0), max(sP, 1e-7 * P1))
+        if not known:
+            h_l = float(np.clip(slat if math.isfinite(slat) else 0.0, math.radians(0.1), math.radians(5.0)))
+            fl(lat1 + h_l), fl(abs(lat1 - h_l))
+            slope = (e_at[round(lat1 + h_l, 12)][0] - e_at[round(abs(lat1 - h_l), 12)][0]) / (2 * h_l)
+            steps["tilt"] = ((0.0, slope, 1.0), h_l)
+        temps.update(residual_temperatures(ev, (P1, e_h, lat1), steps))
+    # 4. calibrated curves on grids refined until smooth; estimates at their global maxima
+    if not known:
+        lat_grid, lat_vals = _smooth_curve(fl, lat1, max(slat, math.radians(0.1)) if math.isfinite(slat)
+                                           else math.radians(1.0), lo=0.0, hi=MAX_LATITUDE, temp=temps["tilt"],
+                                           max_points=19)
+        lat1 = float(lat_grid[np.argmax(lat_vals)])
         fl(lat1)
         curves["tilt"] = Curve("tilt", lat_grid, lat_vals - lat_vals.max(), "profile")
-    e_hat, s_e, _ = e_at[round(lat1, 12)]
-    # 3. conditional curves of the edge and the period at the maximum
+    e_ridge = e_at[round(lat1, 12)][0]
     fe2 = _Cached(lambda e: ev.log_evidence(P1, e, lat1))
-    e_grid, e_vals = _curve(fe2, e_hat, s_e if math.isfinite(s_e) else h_e, lo=e_lo, hi=e_hi, n=11)
-    if e_vals.max() > fe2(e_hat):
-        e_hat = float(e_grid[np.argmax(e_vals)])
+    e_grid, e_vals = _smooth_curve(fe2, e_ridge, s_e, lo=e_lo, hi=e_hi, temp=temps["edge_offset"])
+    e_hat = float(e_grid[np.argmax(e_vals)])
     curves["edge_offset"] = Curve("edge_offset", e_grid, e_vals - e_vals.max(), "conditional")
     if period is None:
         fP2 = _Cached(lambda p: ev.log_evidence(p, e_hat, lat1))
-        P_grid, P_vals = _curve(fP2, P1, sP, lo=P_lo, hi=P_hi, n=11)
+        P_grid, P_vals = _smooth_curve(fP2, P1, sP, lo=P_lo, hi=P_hi, temp=temps["rotation_period"])
+        P1 = float(P_grid[np.argmax(P_vals)])
         curves["rotation_period"] = Curve("rotation_period", P_grid, P_vals - P_vals.max(), "conditional")
-        if P_vals.max() > fP2(P1):
-            P1 = float(P_grid[np.argmax(P_vals)])
     # --- Monte Carlo over the approximate posterior --------------------------------------
     rng = np.random.default_rng(seed)
     fxe, pe = _density(e_grid, e_vals)
@@ -199,12 +215,12 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
         e_s = _sample(fxe, pe, rng, n_samples)
         kap_s = np.full(n_samples, ev.kappa(lat1))
     else:
-        fx, p = _density(lat_grid, lat_vals, mirror=True)
+        fx, p = _density(lat_grid, lat_vals)
         lat_s = _sample(fx, p, rng, n_samples)
         keys = np.array(sorted(e_at))
         eh = np.array([e_at[k][0] for k in keys])
         # e | β ~ ê(β) (the profile's ridge) + the conditional spread at the maximum
-        e_s = np.interp(lat_s, keys, eh) - e_hat + _sample(fxe, pe, rng, n_samples)
+        e_s = np.interp(lat_s, keys, eh) - e_ridge + _sample(fxe, pe, rng, n_samples)
         kap_s = np.cos(lat_s)
     if period is None:
         fxp, pp = _density(P_grid, P_vals)
@@ -236,5 +252,5 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
             "span_s": rows.span,
             "axis": ("known per row (planner geometry); tilt and sub-observer latitude given" if known
                      else "unknown, fixed (tilt = |sub-observer latitude|)"),
-            "edge_start": e0, "period_start": P0}
+            "edge_start": e0, "period_start": P0, "temperatures": temps}
     return PlanetInference(est, curves, pgram, info)

@@ -145,19 +145,24 @@ class EvidenceModel:
         return [(k * KERNEL_NODE_SPACING, np.flatnonzero(node == k)) for k in np.unique(node)]
 
     # sufficient statistics --------------------------------------------------------------
+    def _phi(self, omega):
+        """Time functions Φ (n, 2 l_max + 1) at Ω = ``omega`` (module notes)."""
+        L = self.lmax
+        mu = np.arange(1, L + 1)
+        ph = omega * self._t + self._chi
+        sinc = np.sinc(mu * omega * self.rows.step / (2 * math.pi))
+        E = np.exp(-1j * ph[:, None] * mu[None, :]) * sinc[None, :]
+        Phi = np.empty((self.rows.n, 2 * L + 1))
+        Phi[:, 0] = 1.0
+        Phi[:, 1::2] = 2 * E.real
+        Phi[:, 2::2] = -2 * E.imag
+        return Phi
+
     def _stats(self, omega, segments):
         """Per segment: G = Φᵀ W Φ and Y = Φᵀ W d of the time functions Φ (module notes)."""
         S = self._scache.get(omega)
         if S is None:
-            L = self.lmax
-            mu = np.arange(1, L + 1)
-            ph = omega * self._t + self._chi
-            sinc = np.sinc(mu * omega * self.rows.step / (2 * math.pi))
-            E = np.exp(-1j * ph[:, None] * mu[None, :]) * sinc[None, :]
-            Phi = np.empty((self.rows.n, 2 * L + 1))
-            Phi[:, 0] = 1.0
-            Phi[:, 1::2] = 2 * E.real
-            Phi[:, 2::2] = -2 * E.imag
+            Phi = self._phi(omega)
             S = []
             for _, sel in segments:
                 Pg = Phi if sel is None else Phi[sel]
@@ -227,6 +232,44 @@ class EvidenceModel:
     def log_evidence(self, period, edge, tilt) -> float:
         """log evidence at trial (P [s], e [1], θ [rad]); constant terms dropped."""
         return self.posterior(period, edge, tilt)[1]
+
+    # the fitted map as an image (for the residual calibration of :mod:`.calibration`) -----------
+    def map_mean(self, period, edge, tilt) -> np.ndarray | None:
+        """Posterior-mean map x̂ (packed real slots, a_00 included) at a trial point, or None."""
+        ne = self.normal_equations(period, edge, tilt)
+        post, _ = self.posterior(period, edge, tilt)
+        if post is None:
+            return None
+        x = np.array(post.mean, float)
+        x[0] = (ne.rhs[0] - ne.H[0, 1:] @ x[1:]) / ne.H[0, 0]  # the flat-prior mean brightness
+        return x
+
+    def predict(self, period, edge, tilt, x) -> np.ndarray:
+        """Model image A(P, e, β) x, shape (n_rows, n_chan), for packed real slots ``x``."""
+        b = edge / self.kappa(tilt)
+        Phi = self._phi(2 * math.pi / period)
+        out = np.zeros((self.rows.n, self.rows.freqs.n))
+        for node, sel in self._segments(tilt):
+            KR, KI = self._kernel(b, node)
+            Pg = Phi if sel is None else Phi[sel]
+            img = Pg[:, self._aR] @ (x[:, None] * KR.T) + Pg[:, self._aI] @ ((self._sI * x)[:, None] * KI.T)
+            if sel is None:
+                out = img
+            else:
+                out[sel] = img
+        return out
+
+    def adjoint(self, period, edge, tilt, image) -> np.ndarray:
+        """Aᵀ W v of an image v (n_rows, n_chan): the right-hand side it would give as data."""
+        b = edge / self.kappa(tilt)
+        Phi = self._phi(2 * math.pi / period)
+        v = np.asarray(image, float) * self._w[:, None]
+        out = np.zeros(self._aR.size)
+        for node, sel in self._segments(tilt):
+            Pg, vg = (Phi, v) if sel is None else (Phi[sel], v[sel])
+            out += self._project(Pg.T @ vg, b, node)
+        return out
+
 
     def select_prior_slope(self, period, edge, tilt) -> float:
         """Choose the prior slope by evidence at one point and keep it fixed afterwards."""

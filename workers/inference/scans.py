@@ -164,3 +164,50 @@ def _vertex_value(xs, ys, v):
     A = np.vstack([np.asarray(xs) ** 2, xs, np.ones(3)]).T
     a, b, c = np.linalg.solve(A, ys)
     return float(a * v * v + b * v + c)
+
+
+def _smooth_curve(f, x, s, lo=-math.inf, hi=math.inf, temp=1.0, n=11, depth=8.0, max_step=0.5, max_points=27):
+    """The calibrated curve g = f/``temp`` on a grid around x fine enough that g is smooth there.
+
+    How the grid is chosen: n points over ±4.5 σ_g (σ_g = s √temp, the calibrated width),
+    widened (×2, up to 64×) until g has dropped by ``depth`` below its maximum at both ends
+    (or a bound is hit); then, wherever g is within ``depth`` of its maximum, any two
+    neighbours whose g differ by more than ``max_step`` get a point between them (bisection,
+    up to ``max_points`` in all). The maximum is the largest evaluated point — the global
+    maximum over everything evaluated, not the starting x. Returns (grid, g) sorted.
+    """
+    half = 4.5 * s * math.sqrt(temp)
+    pts = {}
+
+    def g(z):
+        z = float(z)
+        if z not in pts:
+            pts[z] = f(z) / temp
+        return pts[z]
+
+    for _ in range(7):
+        a, b = max(x - half, lo), min(x + half, hi)
+        for z in np.linspace(a, b, n):
+            g(z)
+        top = max(pts.values())
+        xs = sorted(pts)
+        ok_lo = a <= lo or pts[xs[0]] < top - depth
+        ok_hi = b >= hi or pts[xs[-1]] < top - depth
+        if ok_lo and ok_hi:
+            break
+        x = max(pts, key=pts.get)  # widen about the best point so far
+        half *= 2.0
+    while len(pts) < max_points:
+        xs = np.array(sorted(pts))
+        ys = np.array([pts[z] for z in xs])
+        top = ys.max()
+        gap = np.abs(np.diff(ys)) > max_step
+        near = np.maximum(ys[:-1], ys[1:]) > top - depth
+        wide = np.diff(xs) > 1e-9 * max(abs(x), 1e-300)
+        todo = np.flatnonzero(gap & near & wide)
+        if todo.size == 0:
+            break
+        for i in todo[np.argsort(-np.maximum(ys[todo], ys[todo + 1]))][: max_points - len(pts)]:
+            g(0.5 * (xs[i] + xs[i + 1]))
+    xs = np.array(sorted(pts))
+    return xs, np.array([pts[z] for z in xs])

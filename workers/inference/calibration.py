@@ -1,0 +1,152 @@
+r"""Structure above l_max in the planet likelihood: a sandwich calibration from the residuals.
+
+Why. :class:`~.evidence.EvidenceModel` marginalises a map of degree ≤ l_max and treats
+everything else in the data as white noise of the recorded σ. A real map (cities: point
+sources) has power at every l. At high SNR that structure dominates the residual, and it is
+*not* white: it is coherent over many channels and time bins, and repeats every rotation. The
+evidence then moves by thousands of units between trial points, so its curvature gives
+intervals 3–30× too narrow, and its cusps make secondary peaks (issue 14).
+
+Model. Treat the residual structure as a zero-mean random field r(t, u) whose covariance is
+estimated from the data's own residual at the maximum (noise plus structure above l_max). For
+a parameter θ the estimate's spread under that field is the *sandwich* H_θ⁻¹ J_θ H_θ⁻¹ of
+misspecified likelihoods [1]_, where H_θ = xᵀ W x is the curvature the white-noise evidence
+uses and J_θ = Σ_{ij} x_i x_j w_i^{1/2} w_j^{1/2} C(i − j) the variance of the score under the
+field, with x = ∂μ/∂θ the model's derivative *projected off* what the map can absorb (the
+efficient score: the map is marginalised, so only the part of ∂μ/∂θ no map of degree ≤ l_max
+reproduces carries information on θ). With the residual's (biased, hence positive
+semi-definite) autocovariance Ĉ(k) = Σ_i R_i R_{i+k} / N of the whitened residual R = w^{1/2} r
+on the (time, channel) lattice,
+
+.. math:: T_\theta = \frac{J_\theta}{H_\theta} = \frac{\sum_f |\hat X(f)|^2\,|\hat R(f)|^2}
+          {N \sum_f |\hat X(f)|^2},
+
+(X = w^{1/2} x; hats: 2-D FFTs zero-padded to twice the lattice, so the correlations are
+linear, not circular; N pixels). For a white residual of the recorded σ, E|R̂(f)|² = N and
+T = 1: the evidence is used as it is. Otherwise log Z(θ)/T_θ is the calibrated log
+likelihood of θ: its curvature is the sandwich's, and the fine structure that the unmodelled
+field puts into log Z shrinks by the same factor. T is floored at 1 (the calibration never
+narrows an interval). The lattice keeps lags of a full rotation and more, so a residual that
+repeats every rotation is counted with its true coherence: it moves the inclination and the
+edge coherently (large T) but hardly the period, whose efficient score (t − t̄)·∂μ/∂φ sums to
+nothing over repeated rotations.
+
+This is the "empirically calibrated noise inflation" option of issue 14; the "C_l × kernels"
+option (fitting an internal l_max ≈ 2.4 l_max as :mod:`workers.inversion` does) costs
+O((2.4 l_max)⁶) per trial point when trial periods couple the harmonics — ~10 s at l_max 20 —
+and still leaves point sources above it. Measured effect: ``benchmarks/bench_infer.py``.
+
+Units: the temperatures are dimensionless; parameters SI/radians as in :mod:`.evidence`.
+
+References
+----------
+.. [1] White, H. (1982), "Maximum likelihood estimation of misspecified models",
+   Econometrica 50, 1 (the sandwich covariance).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.fft import next_fast_len, rfft2
+
+
+def _lattice_index(rows):
+    t = np.asarray(rows.time, float)
+    idx = np.rint((t - t.min()) / rows.step).astype(np.int64)
+    return idx, int(idx.max()) + 1
+
+
+def _power2(img, idx, n_t):
+    """|FFT|² (rfft half) of an image placed on the time lattice (zeros in gaps), zero-padded ×2."""
+    lat = np.zeros((n_t, img.shape[1]))
+    lat[idx] = img
+    shape = (next_fast_len(2 * n_t), next_fast_len(2 * img.shape[1]))
+    F = rfft2(lat, s=shape)
+    return F.real ** 2 + F.imag ** 2
+
+
+def _half_weights(n_cols, n_full):
+    """Multiplicity of each rfft column in the full spectrum (Hermitian symmetry)."""
+    w = np.full(n_cols, 2.0)
+    w[0] = 1.0
+    if n_full % 2 == 0:
+        w[-1] = 1.0
+    return w
+
+
+def temperature(residual, templates, rows) -> dict:
+    """Sandwich temperatures T_θ ≥ 1 (module notes) of whitened-residual ``residual``.
+
+    Parameters
+    ----------
+    residual : ndarray (n_rows, n_chan)
+        d − A x̂ at the maximum [power units].
+    templates : dict name → ndarray (n_rows, n_chan)
+        Efficient-score templates ∂μ/∂θ (projected off the map's span) [power units per θ unit].
+    rows : RestFrameRows
+        For the weights and the time lattice.
+
+    Returns
+    -------
+    dict name → float
+    """
+    sw = np.sqrt(rows.weights)[:, None]
+    idx, n_t = _lattice_index(rows)
+    R2 = _power2(np.asarray(residual, float) * sw, idx, n_t)
+    wf = _half_weights(R2.shape[1], next_fast_len(2 * residual.shape[1]))[None, :]
+    N = residual.size
+    out = {}
+    for name, x in templates.items():
+        X2 = _power2(np.asarray(x, float) * sw, idx, n_t)
+        den = float(np.sum(wf * X2))
+        t = float(np.sum(wf * X2 * R2)) / (N * den) if den > 0 else 1.0
+        out[name] = max(1.0, t) if math.isfinite(t) else 1.0
+    return out
+
+
+def efficient_template(ev, point, direction, h):
+    """Projected ∂μ/∂θ at ``point`` = (P, e, β): central difference along ``direction`` (a 3-vector
+    of parameter steps per unit θ) with step ``h``, the map held at its posterior mean, minus its
+    regularized map fit (the part a map of degree ≤ l_max absorbs). Returns the image or None."""
+    x = ev.map_mean(*point)
+    if x is None:
+        return None
+    p = np.asarray(point, float)
+    d = np.asarray(direction, float)
+    v = (ev.predict(*(p + h * d), x) - ev.predict(*(p - h * d), x)) / (2 * h)
+    return v - ev.predict(*point, _map_fit(ev, point, v))
+
+
+def _map_fit(ev, point, image):
+    """Posterior-mean map of ``image`` taken as data (same prior, flat-prior a_00)."""
+    ne = ev.normal_equations(*point)
+    post, _ = ev.posterior(*point)
+    beta = 1.0 / post.noise_scale ** 2
+    prec = 1.0 / np.asarray(post.prior_var, float)
+    prec[0] = 0.0
+    A = beta * ne.H + np.diag(prec)
+    rhs = beta * ev.adjoint(*point, image)
+    return np.linalg.lstsq(A, rhs, rcond=1e-12)[0]
+
+
+def residual_temperatures(ev, point, steps) -> dict:
+    """T for ``rotation_period``, ``edge_offset`` and the inclination profile ``tilt`` at ``point``.
+
+    ``steps``: name → (direction 3-vector, step h). The ``tilt`` direction should follow the
+    profile ridge (dê/dβ in its edge component), the others are conditional.
+    """
+    x = ev.map_mean(*point)
+    if x is None:
+        return {k: 1.0 for k in steps}
+    residual = np.asarray(ev.rows.power, float) - ev.predict(*point, x)
+    temps = {}
+    templates = {}
+    for name, (direction, h) in steps.items():
+        v = efficient_template(ev, point, direction, h)
+        if v is None or not np.any(v):
+            temps[name] = 1.0
+        else:
+            templates[name] = v
+    temps.update(temperature(residual, templates, ev.rows))
+    return temps
