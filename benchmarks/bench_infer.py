@@ -11,7 +11,15 @@ on it. Figures printed:
   ``NormalEquations.add_block`` on all rows, which is what a straightforward implementation
   would do per trial point;
 * the whole inference (default l_max 20 and l_max 10), evaluations used, and the recovered
-  values against the injected truth.
+  values against the injected truth;
+* coverage (issue 14): ``--injections N`` city-map injections at SNR 10 and 100 (random
+  period, axis, phase; the simulator's point-source forward model; l_max 5), the fraction
+  of 68 % / 95 % intervals holding the truth, with the structure-above-l_max calibration
+  (``calibrate=True``, the default) and without it (the plain evidence, as before issue 14)
+  in the same run, and the time per inference of each.
+
+Run it with ``PYTHONPATH=<old checkout>`` to measure the code before a change: options the
+old ``infer_planet`` lacks are skipped.
 """
 from __future__ import annotations
 
@@ -53,7 +61,13 @@ def main(argv=None):
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--rotations", type=int, default=30)
+    ap.add_argument("--injections", type=int, default=12, help="city-map injections per SNR (0: skip)")
+    ap.add_argument("--skip-campaign", action="store_true", help="only the coverage figures")
     args = ap.parse_args(argv)
+    if args.injections:
+        coverage(args.injections)
+    if args.skip_campaign:
+        return
     with tempfile.TemporaryDirectory() as tmp:
         store = os.path.join(tmp, "bench.zarr")
         t0 = time.perf_counter()
@@ -100,6 +114,52 @@ def main(argv=None):
                 print(f"  {name:16s} {e.value * fac:.6g} +- {e.sigma * fac:.3g} {unit}  truth {t:.6g} "
                       f"(pull {(e.value * fac - t) / (e.sigma * fac):+.2f}, {'in' if inside else 'OUTSIDE'} 95%)")
         del np
+
+
+QUANTITIES = ("rotation_period", "doppler_span", "tilt", "radius", "edge_offset")
+
+
+def coverage(n_inj, snrs=(10, 100), lmax=5):
+    """Coverage of the 68 % / 95 % intervals on city-map injections (module notes)."""
+    import inspect
+    import sys
+
+    import numpy as np
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+    from test_infer import inject_city  # the tests' injection: the simulator, not the inference code
+    from workers.emission import HorizonBeam
+    from workers.inference import PeriodNotFound, infer_planet
+    from workers.inference.intervals import IntervalRefused
+
+    modes = [("calibrated", {"calibrate": True}), ("plain evidence", {"calibrate": False})]
+    if "calibrate" not in inspect.signature(infer_planet).parameters:
+        modes = [("this checkout", {})]
+    for snr in snrs:
+        for label, kw in modes:
+            hits = {q: [0, 0] for q in QUANTITIES}
+            n = refused = 0
+            t0 = time.perf_counter()
+            for i in range(n_inj):
+                rows, truth = inject_city(snr, 7000 + 1000 * snr + i)
+                try:
+                    res = infer_planet(rows, HorizonBeam(), lmax, **kw)
+                except PeriodNotFound:  # not counted
+                    continue
+                except IntervalRefused:  # counted, covering nothing
+                    refused += 1
+                    n += 1
+                    continue
+                n += 1
+                for q in QUANTITIES:
+                    e, t = res.estimates[q], truth[q]
+                    hits[q][0] += e.interval68[0] <= t <= e.interval68[1]
+                    hits[q][1] += e.interval95[0] <= t <= e.interval95[1]
+            dt = (time.perf_counter() - t0) / n_inj
+            cells = "  ".join(f"{q} {h[0]}/{n} {h[1]}/{n}" for q, h in hits.items())
+            print(f"coverage SNR {snr:g}, {label} ({dt:.1f} s per inference, {refused} refused): "
+                  f"68%/95% {cells}")
+    del np
 
 
 if __name__ == "__main__":

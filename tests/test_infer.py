@@ -63,6 +63,38 @@ def inject(period_h, tilt_deg, snr, seed, n_rot=4, n_per=64, n_chan=48, radius_m
     return rows, truth
 
 
+_CITIES = {}
+
+
+def inject_city(snr, seed, n_rot=4, n_per=64, n_chan=48, model=HorizonBeam()):
+    """Noisy rows of the GeoNames city map (point sources: power at every l) and the truth.
+
+    Random per seed: period log-uniform in 10–100 h, axis isotropic within 60° of the sky plane
+    (cos tilt uniform), rotation phase uniform, and the map mirrored in the equator half the
+    time. Made by the simulator's point-source forward model (:func:`workers.spectrogram.
+    synthesize`), independently of the inference code."""
+    from workers.spectrogram import synthesize
+    from workers.transmitters import cities
+
+    tx = _CITIES.setdefault("tx", cities(100_000))
+    rng = np.random.default_rng(seed)
+    period_h = float(np.exp(rng.uniform(math.log(10.0), math.log(100.0))))
+    tilt = float(np.arccos(rng.uniform(math.cos(math.radians(60.0)), 1.0)))
+    phase0 = float(rng.uniform(0.0, 2 * math.pi))
+    lat = -tx.lat if rng.random() < 0.5 else tx.lat
+    planet = Planet(6.371e6, period_h * 3600.0, tilt, 0.0)
+    times = TimeGrid(0.0, planet.period / n_per, n_rot * n_per)
+    b = planet.doppler_span
+    freqs = FrequencyGrid.symmetric(1.25 * b, n_chan)
+    signal = synthesize(lat, tx.lon, tx.power / tx.power.sum(), model, planet, times, freqs, phase0=phase0)
+    sigma = signal.max() / snr
+    rows = RestFrameRows(signal + rng.normal(0.0, sigma, signal.shape), times.centers, times.step, freqs,
+                         np.full(times.n, sigma))
+    truth = {"rotation_period": planet.period, "doppler_span": b, "tilt": tilt, "radius": 6.371e6,
+             "edge_offset": b * math.cos(tilt)}
+    return rows, truth
+
+
 def run_trials(cases, lmax=5, **kw):
     """Inference on each (period_h, tilt_deg, snr, seed): hits in 68/95 % intervals, pulls, failures.
 
@@ -74,8 +106,8 @@ def run_trials(cases, lmax=5, **kw):
     pulls = {q: [] for q in QUANTITIES}
     rel = {q: [] for q in QUANTITIES}
     failed = 0
-    for period_h, tilt_deg, snr, seed in cases:
-        rows, truth = inject(period_h, tilt_deg, snr, seed, **kw)
+    for case in cases:
+        rows, truth = inject_city(*case) if len(case) == 2 else inject(*case, **kw)
         try:
             res = infer_planet(rows, HorizonBeam(), lmax)
         except PeriodNotFound:
@@ -196,35 +228,37 @@ def test_coverage_within_sampling_error_at_moderate_snr():
         assert abs(np.mean(pulls[q])) < 3 / math.sqrt(n), (q, np.mean(pulls[q]))
 
 
-HIGH_SNR_INTERVALS = ("issue 14, open: at SNR 30 the evidence curves are jagged on the trial grid, so intervals "
-                      "are too narrow or exclude their estimate (refused loudly now); measured rotation_period "
-                      "95% coverage 25/36")
+def coverage_table(snr, hits68, hits95, pulls, rel, n):
+    print(f"SNR {snr}: {n} injections")
+    for q in QUANTITIES:
+        unit = "rad" if q == "tilt" else "relative"
+        print(f"  {q:16s} coverage 68% {hits68[q]}/{n}  95% {hits95[q]}/{n}  mean pull {np.mean(pulls[q]):+.2f}  "
+              f"rms pull {np.sqrt(np.mean(np.square(pulls[q]))):.2f}  bias {np.mean(rel[q]):+.2e} ({unit})")
+
+
+#: injections per SNR of the city-map grid (binomial bounds at 99.8 %: 68 % → [n·0.42, n·0.90])
+N_CITY_INJECTIONS = 24
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("snr", [3, 8, pytest.param(30, marks=pytest.mark.xfail(strict=True,
-                                                                                reason=HIGH_SNR_INTERVALS))])
+@pytest.mark.parametrize("snr", [10, 100])
 def test_injection_recovery_grid(snr):
-    """Periods 10–100 h × inclinations 0–60° at one SNR: coverage and bias table (pytest -s).
-
-    At SNR ≥ 8 every quantity's 95 % intervals must cover within binomial error; a trial whose
-    inference refuses to report intervals counts as a miss."""
-    grid = list(itertools.product([10, 30, 100], [0, 20, 40, 60]))
+    """City-map injections (random period 10–100 h, axis, phase; seeds varied), lmax 5: the map has
+    power far above lmax, so this tests the structure-above-lmax calibration (issue 14). 68 % and
+    95 % intervals of period, Doppler span, tilt and radius must cover within binomial error
+    (two-sided for 68 %, one-sided for 95 %: over-coverage there is safe); a refused interval
+    counts as a miss. Table: pytest -s."""
     print()
-    cases = [(p, t, snr, 5000 + 100 * snr + 12 * r + i) for r in range(3) for i, (p, t) in enumerate(grid)]
+    cases = [(snr, 7000 + 1000 * snr + i) for i in range(N_CITY_INJECTIONS)]
     hits68, hits95, pulls, rel, failed = run_trials(cases)
     n = len(cases) - failed
-    print(f"SNR {snr}: {n}/{len(cases)} periods found")
+    coverage_table(snr, hits68, hits95, pulls, rel, n)
+    assert failed <= 1, f"{failed} period searches failed at SNR {snr}"
+    lo68, hi68 = binomial_bounds(n, 0.6827, 0.001)
+    lo95, _ = binomial_bounds(n, 0.9545, 0.001)
     for q in QUANTITIES:
-        bias = np.mean(rel[q])
-        unit = "rad" if q == "tilt" else "relative"
-        print(f"  {q:16s} coverage 68% {hits68[q] / n:.2f}  95% {hits95[q] / n:.2f}  mean pull "
-              f"{np.mean(pulls[q]):+.2f}  rms pull {np.sqrt(np.mean(np.square(pulls[q]))):.2f}  "
-              f"bias {bias:+.2e} ({unit})")
-    if snr >= 8:
-        lo95, _ = binomial_bounds(n, 0.9545, 0.001)
-        for q in QUANTITIES:
-            assert hits95[q] >= lo95, (snr, q, hits95[q], n)
+        assert lo68 <= hits68[q] <= hi68, (snr, q, "68%", hits68[q], n)
+        assert hits95[q] >= lo95, (snr, q, "95%", hits95[q], n)
 
 
 # ------------------------------------------------------------------ CLI and stores
@@ -359,6 +393,91 @@ def test_estimate_outside_its_own_interval_fails_loudly():
 
     bad = {"edge_offset": Estimate(1.4543e-6, 2e-10, (1.4497e-6, 1.4503e-6), (1.44957e-6, 1.45039e-6)),
            "rotation_period": Estimate.given(86164.0)}
-    with pytest.raises(ValueError, match=r"edge_offset: the estimate 1\.4543e-06 lies outside its own 95% interval"):
+    with pytest.raises(ValueError, match=r"edge_offset: the estimate 1\.4543e-06 lies outside its own 68% interval"):
         check_estimates_inside(bad)
+    inside68 = {"tilt": Estimate(0.30, 0.01, (0.29, 0.31), (0.31, 0.33))}  # a 95 % one that misses it
+    with pytest.raises(ValueError, match=r"tilt: the estimate 0\.3 lies outside its own 95% interval"):
+        check_estimates_inside(inside68)
     check_estimates_inside({"edge_offset": Estimate(1.45e-6, 2e-10, (1.4497e-6, 1.4503e-6), (1.449e-6, 1.451e-6))})
+
+
+# ------------------------------------------------------------------ issue 14: calibration, grids, intervals
+
+def test_predict_and_adjoint_match_the_inversion():
+    """The model image A x and Aᵀ W v of the evidence model against NormalEquations.add_block on
+    response_kernel (outside reference): Aᵀ W (A x) = H x and Aᵀ W d = rhs."""
+    rows, truth = inject(24, 25, 5, 0, n_rot=3)
+    P, lat, lmax = truth["rotation_period"], truth["tilt"], 5
+    times = TimeGrid(rows.time[0] - rows.step / 2, rows.step, rows.n)
+    kernel = response_kernel(lmax, Planet(6.371e6, P, lat, 0.0), HorizonBeam(), rows.freqs)
+    ref = NormalEquations(lmax).add_block(rows.power, times, kernel, noise_sigma=rows.noise_sigma[0])
+    ev = EvidenceModel(rows, HorizonBeam(), lmax)
+    x = np.random.default_rng(3).normal(size=ref.H.shape[0])
+    e = truth["edge_offset"]
+    HX = ref.H @ x
+    np.testing.assert_allclose(ev.adjoint(P, e, lat, ev.predict(P, e, lat, x)), HX, atol=1e-5 * np.abs(HX).max())
+    np.testing.assert_allclose(ev.adjoint(P, e, lat, rows.power), ref.rhs, atol=1e-5 * np.abs(ref.rhs).max())
+
+
+def _rows_like(shape, step=1.0):
+    return RestFrameRows(np.zeros(shape), np.arange(shape[0]) * step, step, FrequencyGrid.symmetric(1.0, shape[1]),
+                         np.ones(shape[0]))
+
+
+@pytest.mark.parametrize("L", [1, 4, 9])
+def test_temperature_is_the_long_run_variance_of_the_residual(L):
+    """Closed form: a residual that is white noise averaged over L time bins (unit variance)
+    has autocovariance (L − |k|)/L, summing to L; for a template smooth in time on that scale
+    (and white across channels, so many periodogram bins average) the sandwich ratio J/H is
+    L. White residual (L = 1): 1."""
+    from workers.inference.calibration import temperature
+
+    rng = np.random.default_rng(L)
+    shape = (2048, 32)
+    z = rng.normal(size=(shape[0] + L - 1, shape[1]))
+    r = np.stack([z[i:i + shape[0]] for i in range(L)]).sum(0) / math.sqrt(L)
+    t = np.linspace(0, 1, shape[0])[:, None]
+    smooth = np.sin(2 * math.pi * 3 * t) * rng.choice([-1.0, 1.0], shape[1])[None, :]
+    T = temperature(r, {"smooth": smooth}, _rows_like(shape))["smooth"]
+    assert T == pytest.approx(L, rel=0.1)
+
+
+def test_smooth_curve_finds_the_global_maximum_and_is_smooth_there():
+    """A curve with a tall narrow secondary peak far from the start and cusps: the grid ends at
+    the global maximum and neighbouring values differ by ≤ 0.5 near it."""
+    from workers.inference.scans import _smooth_curve
+
+    def f(x):  # broad peak at 0 (height 0), narrower higher peak at 3 (height 5), cusps every 0.25
+        return max(-0.5 * x * x, 5 - 2.0 * (x - 3) ** 2) - 0.3 * abs(math.sin(4 * math.pi * x))
+
+    grid, vals = _smooth_curve(f, 0.0, 1.0, max_points=80)
+    assert grid[np.argmax(vals)] == pytest.approx(3.0, abs=0.3) and vals.max() >= 5.0 - 0.5
+    near = vals > vals.max() - 8
+    assert np.all(np.abs(np.diff(vals))[near[:-1] & near[1:]] <= 0.5 + 1e-12)
+
+
+def test_shortest_interval_always_contains_the_value():
+    rng = np.random.default_rng(1)
+    s = rng.normal(size=50_000)
+    assert shortest_interval(s, 0.6827, 0.0) == pytest.approx(shortest_interval(s, 0.6827), abs=0.02)
+    lo, hi = shortest_interval(s, 0.6827, 2.5)  # a value in the tail: stretched to it, still ≥ 68 %
+    assert hi >= 2.5 and lo <= 2.5 and np.mean((s >= lo) & (s <= hi)) >= 0.6827 - 1e-3
+    lo, hi = shortest_interval(s, 0.9545, -9.0)  # beyond every draw
+    assert lo == -9.0 and np.mean(s <= hi) >= 0.9545 - 1e-3
+
+
+@pytest.mark.slow
+def test_issue_case_every_estimate_inside_its_own_intervals(tmp_path):
+    """Issue 14: `simulate --tilt 20deg --times 1800 --rotations 3 --channels 300 --snr 10` gave an
+    edge_offset interval that excluded its estimate. Now every estimate lies inside its own 68 %
+    and 95 % intervals, and the truth of the injection inside the 95 % ones."""
+    path = tmp_path / "s.zarr"
+    run("simulate", "--out", path, "--tilt", "20deg", "--times", "1800", "--rotations", "3", "--channels", "300",
+        "--snr", "10")
+    doc = json.loads(run("infer", path, "--format", "json").stdout)
+    for name in ("rotation_period", "radius", "tilt", "doppler_span", "edge_offset"):
+        e = doc[name]
+        assert e["interval95"][0] <= e["interval68"][0] <= e["value"] <= e["interval68"][1] <= e["interval95"][1], \
+            (name, e)
+    for name in ("rotation_period", "radius", "tilt", "doppler_span"):
+        assert doc[name]["interval95"][0] <= doc["truth"][name] <= doc[name]["interval95"][1], (name, doc[name])

@@ -53,7 +53,10 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
                      "noise_scale": info["noise_scale"], "evaluations": info["n_evaluations"],
                      "rows": info["n_rows"], "channels": info["n_channels"], "span_h": info["span_s"] / 3600.0,
                      "axis": info["axis"], "blocks": inp.n_blocks, "skipped_blocks": inp.skipped_blocks,
-                     "intervals": "shortest (highest-density) intervals of the evidence posterior with flat priors"}
+                     "intervals": ("shortest (highest-density) intervals, containing the estimate, of the evidence "
+                                   "posterior with flat priors, each curve divided by its temperature (the residual's "
+                                   "sandwich ratio: structure above lmax, workers/inference/calibration.py)"),
+                     "temperatures": dict(info.get("temperatures", {}))}
     if not info["noise_known"]:
         doc["method"]["note"] = ("no noise sigma recorded: the evidence fits one white-noise scale to the residual, "
                                  "which for noise-free data is the structure above lmax; intervals are then lower "
@@ -81,6 +84,11 @@ def report_lines(doc: dict) -> list[str]:
         p = doc["periodogram"]
         lines.append(f"periodogram: {p['period']:.6g} h at {p['significance_sigma']:.1f} sigma "
                      f"({p['harmonics']} harmonics)")
+    temps = doc["method"].get("temperatures") or {}
+    if temps:
+        lines.append("calibration (structure above lmax): temperature " + ", ".join(
+            f"{k} {v:.3g}" for k, v in temps.items()) + ("  (above 10: intervals may under-cover, see README)"
+                                                          if max(temps.values()) > 10 else ""))
     if "note" in doc["method"]:
         lines.append(f"note: {doc['method']['note']}")
     truth = doc.get("truth", {})

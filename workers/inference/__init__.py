@@ -34,20 +34,21 @@ Method, one module per step
 3. **Evidence**, :mod:`.evidence` (:class:`EvidenceModel`), on the kernels of
    :mod:`.kernel_family` (:class:`KernelFamily`: K̃_lm,j for any b from one tabulation).
 4. **Maximisation and curves**, :mod:`.scans` (bracketing + bounded Brent, profiles).
-5. **Intervals**, :mod:`.intervals` (:class:`Curve`, :class:`Estimate`, shortest / HPD intervals).
+5. **Calibration**, :mod:`.calibration` (structure above l_max: residual temperatures).
+6. **Intervals**, :mod:`.intervals` (:class:`Curve`, :class:`Estimate`, shortest / HPD intervals).
 
 :mod:`.driver` (:func:`infer_planet` → :class:`PlanetInference`) runs the steps in order.
 Imports go one way only: rows → periodogram, edge, evidence (← kernel_family) → driver
-(← scans, intervals); kernel_family, scans and intervals import no sibling.
+(← scans, calibration, intervals); kernel_family, scans, calibration and intervals import no sibling.
 
-Limits. The intervals are statistical, for a map of degree ≤ l_max: structure above l_max
-(point-like cities) is not modelled and, once the noise is far below it, biases the
-estimates beyond their intervals (distant example: l_max 10 misses by ~2σ, l_max 20 does
-not; a 30-rotation campaign at l_max 20 leaves the inclination 2.6σ high). The emission
-edge is the edge of the *emission*: with no transmitter on the equator it sits inside bκ
-(cities: −0.06 %). Injection–recovery with random maps whose power falls as (l+1)⁻² — the
-prior's family — gives nominal coverage (tests/test_infer.py); very sparse maps at low SNR
-can tilt the inclination through the Occam factor.
+Limits. The evidence models a map of degree ≤ l_max; the structure above it (point-like
+cities) is not white noise. :mod:`.calibration` measures from the residual how much it
+inflates each parameter's spread (the temperature T, the sandwich ratio) and the curves are
+divided by it, which brought coverage back at SNR 10 on city maps. Where T is in the hundreds
+(SNR 100, l_max 5) the emission edge itself is biased by the unmodelled structure and the
+Doppler span, radius and tilt intervals still under-cover (figures in
+benchmarks/bench_infer.py and the README). The emission edge is the edge of the *emission*:
+with no transmitter on the equator it sits inside bκ (cities: −0.06 %).
 
 Units: SI and radians throughout (times [s], offsets fractional, radius [m]).
 """

@@ -51,6 +51,11 @@ import numpy as np
 from scipy.fft import next_fast_len, rfft2
 
 
+#: periodogram smoothing [padded frequency bins per axis]: 9 padded bins ≈ 4.5 independent ones,
+#: so a template confined to a few bins still averages ≳ 20 independent periodogram values
+SMOOTHING_BINS = 9
+
+
 def _lattice_index(rows):
     t = np.asarray(rows.time, float)
     idx = np.rint((t - t.min()) / rows.step).astype(np.int64)
@@ -64,6 +69,15 @@ def _power2(img, idx, n_t):
     shape = (next_fast_len(2 * n_t), next_fast_len(2 * img.shape[1]))
     F = rfft2(lat, s=shape)
     return F.real ** 2 + F.imag ** 2
+
+
+def _smooth_periodogram(p, width=SMOOTHING_BINS):
+    """Box average of a periodogram over ``width`` × ``width`` (padded) frequency bins: a single
+    residual's periodogram scatters by 100 % per bin, and a template that occupies few bins (a
+    slow modulation) would otherwise see that scatter; the average is a lag window on Ĉ(k)."""
+    from scipy.ndimage import uniform_filter
+
+    return uniform_filter(p, size=(width, width), mode=("wrap", "reflect"))
 
 
 def _half_weights(n_cols, n_full):
@@ -93,7 +107,7 @@ def temperature(residual, templates, rows) -> dict:
     """
     sw = np.sqrt(rows.weights)[:, None]
     idx, n_t = _lattice_index(rows)
-    R2 = _power2(np.asarray(residual, float) * sw, idx, n_t)
+    R2 = _smooth_periodogram(_power2(np.asarray(residual, float) * sw, idx, n_t))
     wf = _half_weights(R2.shape[1], next_fast_len(2 * residual.shape[1]))[None, :]
     N = residual.size
     out = {}

@@ -1,14 +1,21 @@
-"""The host-planet inference driver: :func:`infer_planet` runs steps 1–5 on rest-frame rows.
+"""The host-planet inference driver: :func:`infer_planet` runs steps 1–6 on rest-frame rows.
 
 Starting values from the periodogram (:mod:`.periodogram`) and the edge (:mod:`.edge`); then
 the evidence (:mod:`.evidence`) is maximised in the period and the edge and profiled in the
-inclination (:mod:`.scans`), and Monte Carlo draws over the approximate posterior give every
-estimate a σ and intervals (:mod:`.intervals`): posteriors ∝ exp(logZ) with flat priors on P,
-e and β_obs ∈ [0°, 89°]; draws β ~ profile posterior, e | β ~ ê(β) + the conditional spread of
-e, P ~ its curve give every estimate (and the derived b and R) a σ and shortest 68 % / 95 %
-intervals (highest-density on the grid for the inclination). The Doppler span and radius
-invert B ≡ f0 R Ω / c (paper Sec. 3, Eq. 9) at the sub-observer latitude:
-b = e / cos β_obs, R = c b / Ω (:mod:`.edge`). Returns a :class:`PlanetInference`.
+inclination (:mod:`.scans`). At that maximum the residual gives each parameter a temperature
+T ≥ 1 (:mod:`.calibration`: the sandwich ratio of the structure above l_max), and each curve
+log Z/T is tabulated on a grid refined until it is smooth (:func:`~.scans._smooth_curve`:
+±4.5 calibrated σ, widened until it has dropped by 8 at both ends, bisected wherever two
+neighbours within 8 of the maximum differ by more than 0.5); the estimate is the curve's
+*global* maximum on that grid. Monte Carlo draws over the approximate posterior give every
+estimate a σ and intervals (:mod:`.intervals`): posteriors ∝ exp(log Z/T) (log-linear between
+grid nodes) with flat priors on P, e and β_obs ∈ [0°, 89°]; draws β ~ profile posterior,
+e | β ~ ê(β) + the conditional spread of e, P ~ its curve give every estimate (and the derived
+b and R) a σ and 68 % / 95 % intervals: highest-density sets on the grid for the inclination
+(the estimate is the density's maximum, so it is inside), shortest intervals of the draws that
+contain the estimate for the rest. The Doppler span and radius invert B ≡ f0 R Ω / c (paper
+Sec. 3, Eq. 9) at the sub-observer latitude: b = e / cos β_obs, R = c b / Ω (:mod:`.edge`).
+Returns a :class:`PlanetInference`.
 
 Units: SI and radians throughout (times [s], offsets fractional, radius [m]).
 """
@@ -40,8 +47,9 @@ class PlanetInference:
 
     ``estimates`` maps ``rotation_period`` [s], ``doppler_span`` [1] (b = RΩ/c),
     ``edge_offset`` [1] (e = b cos β_obs), ``tilt`` [rad], ``sub_observer_latitude`` [rad],
-    ``radius`` [m] to :class:`Estimate`. ``curves`` holds the log-evidence curves, ``periodogram``
-    the harmonic periodogram (None when the period was given), ``info`` the settings.
+    ``radius`` [m] to :class:`Estimate`. ``curves`` holds the calibrated log-likelihood curves
+    (log Z/T − max), ``periodogram`` the harmonic periodogram (None when the period was given),
+    ``info`` the settings, with ``temperatures`` (T per curve).
     """
 
     estimates: dict
@@ -76,6 +84,10 @@ def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period:
         Sub-observer latitudes [deg] of the initial inclination search.
     default_lmax : int
         See ``lmax``.
+    calibrate : bool
+        Divide each log-evidence curve by its residual temperature (:mod:`.calibration`; the
+        structure-above-l_max term). False: the plain evidence (as before issue 14: intervals
+        too narrow at high SNR); kept for benchmarks/bench_infer.py.
 
     Returns
     -------
@@ -193,7 +205,7 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
     if not known:
         lat_grid, lat_vals = _smooth_curve(fl, lat1, max(slat, math.radians(0.1)) if math.isfinite(slat)
                                            else math.radians(1.0), lo=0.0, hi=MAX_LATITUDE, temp=temps["tilt"],
-                                           max_points=19)
+                                           max_points=15)
         lat1 = float(lat_grid[np.argmax(lat_vals)])
         fl(lat1)
         curves["tilt"] = Curve("tilt", lat_grid, lat_vals - lat_vals.max(), "profile")

@@ -5,8 +5,8 @@ The period and the edge are maximised conditionally, by bracketing and bounded B
 kernel crosses a channel boundary, so parabolas alone are unsafe); the inclination is
 *profiled* (the edge re-maximised at each trial latitude, giving the ridge ê(β)). logZ is
 even in β_obs (mirror symmetry), so the profile is symmetric about 0 and the interval may be
-one-sided [0, x] (``mirror``). :func:`_curve` tabulates a curve until it has dropped by a set
-depth at both ends; :class:`_Cached` memoises evaluations; :func:`_ridge` maximises a
+one-sided [0, x] (``mirror``). :func:`_smooth_curve` tabulates a (calibrated) curve until it has dropped by a set
+depth at both ends and is smooth near its global maximum (issue 14); :class:`_Cached` memoises evaluations; :func:`_ridge` maximises a
 near-quadratic function by 3-point parabolas. The functions are generic: f is any 1-D callable.
 """
 from __future__ import annotations
@@ -118,23 +118,6 @@ def _maximize(f, x0, h, lo=-math.inf, hi=math.inf, mirror=False, max_iter=60, wi
     return float(x), float(max(s, 1e-300))
 
 
-def _curve(f, x, s, lo=-math.inf, hi=math.inf, n=15, depth=6.0):
-    """f on a grid of ``n`` points covering ±4.5σ around x, clipped to [lo, hi] and widened
-    (up to 8×) until f has dropped by ``depth`` at both ends."""
-    half = 4.5 * s
-    for _ in range(4):
-        a, b = max(x - half, lo), min(x + half, hi)
-        grid = np.linspace(a, b, n)
-        vals = np.array([f(g) for g in grid])
-        top = vals.max()
-        ok_lo = a <= lo or vals[0] < top - depth
-        ok_hi = b >= hi or vals[-1] < top - depth
-        if ok_lo and ok_hi:
-            break
-        half *= 2.0
-    return grid, vals
-
-
 def _ridge(f, x0, h, lo=-math.inf, hi=math.inf, max_iter=4):
     """Maximum of a near-quadratic f by 3-point parabolas of half-width h: (x̂, σ̂, f(x̂)).
 
@@ -166,7 +149,7 @@ def _vertex_value(xs, ys, v):
     return float(a * v * v + b * v + c)
 
 
-def _smooth_curve(f, x, s, lo=-math.inf, hi=math.inf, temp=1.0, n=11, depth=8.0, max_step=0.5, max_points=27):
+def _smooth_curve(f, x, s, lo=-math.inf, hi=math.inf, temp=1.0, n=11, depth=8.0, max_step=0.5, max_points=21):
     """The calibrated curve g = f/``temp`` on a grid around x fine enough that g is smooth there.
 
     How the grid is chosen: n points over ±4.5 σ_g (σ_g = s √temp, the calibrated width),
