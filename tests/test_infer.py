@@ -427,19 +427,22 @@ def _rows_like(shape, step=1.0):
 @pytest.mark.parametrize("L", [1, 4, 9])
 def test_temperature_is_the_long_run_variance_of_the_residual(L):
     """Closed form: a residual that is white noise averaged over L time bins (unit variance)
-    has autocovariance (L − |k|)/L, summing to L; for a template smooth in time on that scale
-    (and white across channels, so many periodogram bins average) the sandwich ratio J/H is
-    L. White residual (L = 1): 1."""
+    has autocovariance C(k) = (L − |k|)/L; for a template x the sandwich ratio is
+    J/H = Σ_k C(k) R_x(k)/R_x(0), computed here by a direct sum over lags (R_x the template's
+    autocorrelation in time; white across channels). White residual (L = 1): 1."""
     from workers.inference.calibration import temperature
 
     rng = np.random.default_rng(L)
-    shape = (2048, 32)
+    shape = (2048, 64)
     z = rng.normal(size=(shape[0] + L - 1, shape[1]))
     r = np.stack([z[i:i + shape[0]] for i in range(L)]).sum(0) / math.sqrt(L)
-    t = np.linspace(0, 1, shape[0])[:, None]
-    smooth = np.sin(2 * math.pi * 3 * t) * rng.choice([-1.0, 1.0], shape[1])[None, :]
-    T = temperature(r, {"smooth": smooth}, _rows_like(shape))["smooth"]
-    assert T == pytest.approx(L, rel=0.1)
+    u = rng.normal(size=(shape[0] + 63, 1))
+    slow = np.stack([u[i:i + shape[0]] for i in range(64)]).sum(0)  # correlated over 64 bins
+    x = slow * rng.choice([-1.0, 1.0], shape[1])[None, :]
+    R0 = np.sum(x * x)
+    expected = 1.0 + 2 * sum((L - k) / L * np.sum(x[:-k] * x[k:]) / R0 for k in range(1, L))
+    T = temperature(r, {"x": x}, _rows_like(shape))["x"]
+    assert T == pytest.approx(max(expected, 1.0), rel=0.1), expected
 
 
 def test_smooth_curve_finds_the_global_maximum_and_is_smooth_there():

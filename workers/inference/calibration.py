@@ -22,7 +22,13 @@ on the (time, channel) lattice,
           {N \sum_f |\hat X(f)|^2},
 
 (X = w^{1/2} x; hats: 2-D FFTs zero-padded to twice the lattice, so the correlations are
-linear, not circular; N pixels). For a white residual of the recorded σ, E|R̂(f)|² = N and
+linear, not circular; N pixels). The field is *locally* stationary: its variance differs
+between channels (structure piles up near the limb, where the edge template lives too), so
+C_ij = s_i s_j ρ(i − j) with s² the residual's mean square per channel, and the formula is
+applied to R/s and X·s. The periodogram |R̂|² is averaged over :data:`SMOOTHING_BINS` channel
+frequencies (a lag window: one residual's periodogram scatters by 100 % per bin) but not
+along time: a residual that repeats every rotation has sharp harmonic lines in time
+frequency, exactly where the templates' power is, and smoothing them away would hide it. For a white residual of the recorded σ, E|R̂(f)|² = N and
 T = 1: the evidence is used as it is. Otherwise log Z(θ)/T_θ is the calibrated log
 likelihood of θ: its curvature is the sandwich's, and the fine structure that the unmodelled
 field puts into log Z shrinks by the same factor. T is floored at 1 (the calibration never
@@ -51,8 +57,7 @@ import numpy as np
 from scipy.fft import next_fast_len, rfft2
 
 
-#: periodogram smoothing [padded frequency bins per axis]: 9 padded bins ≈ 4.5 independent ones,
-#: so a template confined to a few bins still averages ≳ 20 independent periodogram values
+#: periodogram smoothing [padded channel-frequency bins]: 9 padded bins ≈ 4.5 independent ones
 SMOOTHING_BINS = 9
 
 
@@ -72,12 +77,10 @@ def _power2(img, idx, n_t):
 
 
 def _smooth_periodogram(p, width=SMOOTHING_BINS):
-    """Box average of a periodogram over ``width`` × ``width`` (padded) frequency bins: a single
-    residual's periodogram scatters by 100 % per bin, and a template that occupies few bins (a
-    slow modulation) would otherwise see that scatter; the average is a lag window on Ĉ(k)."""
+    """Box average of a periodogram over ``width`` (padded) channel-frequency bins (module notes)."""
     from scipy.ndimage import uniform_filter
 
-    return uniform_filter(p, size=(width, width), mode=("wrap", "reflect"))
+    return uniform_filter(p, size=(1, width), mode=("wrap", "reflect"))
 
 
 def _half_weights(n_cols, n_full):
@@ -107,13 +110,17 @@ def temperature(residual, templates, rows) -> dict:
     """
     sw = np.sqrt(rows.weights)[:, None]
     idx, n_t = _lattice_index(rows)
-    R2 = _smooth_periodogram(_power2(np.asarray(residual, float) * sw, idx, n_t))
+    R = np.asarray(residual, float) * sw
+    s_c = np.sqrt(np.mean(R * R, axis=0))  # residual rms per channel [recorded σ]
+    s_c = np.where(s_c > 0, s_c, 1.0)
+    R2 = _smooth_periodogram(_power2(R / s_c[None, :], idx, n_t))
     wf = _half_weights(R2.shape[1], next_fast_len(2 * residual.shape[1]))[None, :]
     N = residual.size
     out = {}
     for name, x in templates.items():
-        X2 = _power2(np.asarray(x, float) * sw, idx, n_t)
-        den = float(np.sum(wf * X2))
+        X = np.asarray(x, float) * sw
+        X2 = _power2(X * s_c[None, :], idx, n_t)
+        den = float(np.sum(wf * _power2(X, idx, n_t)))
         t = float(np.sum(wf * X2 * R2)) / (N * den) if den > 0 else 1.0
         out[name] = max(1.0, t) if math.isfinite(t) else 1.0
     return out
