@@ -14,6 +14,9 @@ tests), and :meth:`~workers.inversion.NormalEquations.solve` returns the log evi
 the map marginalised and τ² at its evidence maximum (prior slope fixed once, so the curves are
 smooth; the mean brightness a_00 gets a flat prior, see :meth:`EvidenceModel.posterior`).
 Kernels, Gram matrices and sufficient statistics are cached per trial value.
+:meth:`~EvidenceModel.map_mean`, :meth:`~EvidenceModel.predict` (A x) and
+:meth:`~EvidenceModel.adjoint` (Aᵀ W v) give the fitted map as an image, for the residual
+calibration of :mod:`.calibration` (checked against ``add_block``'s H and r in the tests).
 
 Units: SI and radians (period [s], edge fractional, tilt [rad]).
 
