@@ -245,7 +245,7 @@ N_CITY_INJECTIONS = 24
 HIGH_SNR_INTERVALS = ("issue 14, open at SNR 100: the period covers (68% 23/24, 95% 24/24) but the structure above "
                       "lmax biases the emission edge itself (a band-limited map cannot reproduce where point-like "
                       "cities stop) beyond the sandwich calibration: measured 95% coverage 16/24 for Doppler span, "
-                      "tilt and radius, 68% 7/24 for tilt (before the calibration: 0/12)")
+                      "tilt and radius, 68% 7/24 for tilt (before the calibration: 0–1/24)")
 
 
 @pytest.mark.slow
