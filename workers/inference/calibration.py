@@ -126,29 +126,30 @@ def temperature(residual, templates, rows) -> dict:
     return out
 
 
-def efficient_template(ev, point, direction, h):
+def efficient_template(ev, point, direction, h, x=None, fit=None):
     """Projected ∂μ/∂θ at ``point`` = (P, e, β): central difference along ``direction`` (a 3-vector
-    of parameter steps per unit θ) with step ``h``, the map held at its posterior mean, minus its
-    regularized map fit (the part a map of degree ≤ l_max absorbs). Returns the image or None."""
-    x = ev.map_mean(*point)
+    of parameter steps per unit θ) with step ``h``, the map held at its posterior mean ``x``, minus
+    its regularized map fit ``fit`` (the part a map of degree ≤ l_max absorbs; default
+    :func:`_map_fitter`). Returns the image, or None where no map could be fitted."""
+    x = ev.map_mean(*point) if x is None else x
     if x is None:
         return None
+    fit = _map_fitter(ev, point) if fit is None else fit
     p = np.asarray(point, float)
     d = np.asarray(direction, float)
     v = (ev.predict(*(p + h * d), x) - ev.predict(*(p - h * d), x)) / (2 * h)
-    return v - ev.predict(*point, _map_fit(ev, point, v))
+    return v - ev.predict(*point, fit(v))
 
 
-def _map_fit(ev, point, image):
-    """Posterior-mean map of ``image`` taken as data (same prior, flat-prior a_00)."""
+def _map_fitter(ev, point):
+    """image → posterior-mean map of that image taken as data (same prior; flat-prior a_00)."""
     ne = ev.normal_equations(*point)
     post, _ = ev.posterior(*point)
     beta = 1.0 / post.noise_scale ** 2
     prec = 1.0 / np.asarray(post.prior_var, float)
     prec[0] = 0.0
-    A = beta * ne.H + np.diag(prec)
-    rhs = beta * ev.adjoint(*point, image)
-    return np.linalg.lstsq(A, rhs, rcond=1e-12)[0]
+    inv = np.linalg.pinv(beta * ne.H + np.diag(prec), rcond=1e-12, hermitian=True)
+    return lambda image: inv @ (beta * ev.adjoint(*point, image))
 
 
 def residual_temperatures(ev, point, steps) -> dict:
@@ -161,10 +162,11 @@ def residual_temperatures(ev, point, steps) -> dict:
     if x is None:
         return {k: 1.0 for k in steps}
     residual = np.asarray(ev.rows.power, float) - ev.predict(*point, x)
+    fit = _map_fitter(ev, point)
     temps = {}
     templates = {}
     for name, (direction, h) in steps.items():
-        v = efficient_template(ev, point, direction, h)
+        v = efficient_template(ev, point, direction, h, x, fit)
         if v is None or not np.any(v):
             temps[name] = 1.0
         else:
