@@ -52,50 +52,85 @@ def corr(a, t, sel, lmax):
     return float(np.sum(w * (a * np.conj(t)).real) / np.sqrt(np.sum(w * abs(a) ** 2) * np.sum(w * abs(t) ** 2)))
 
 
-def main(quick=False):
-    tx, model = cities(), HorizonBeam()
-    freqs = FrequencyGrid.symmetric(2e-6, 600)
-    snrs = (5, 20, 50, 200, None)
-    for tilt in ((30,) if quick else (0, 20, 30)):
+def fixed_rule(lmax):
+    """The previous session's internal degree, ⌈2.4·lmax⌉ ≤ 48 (the in-run baseline)."""
+    return min(math.ceil(2.4 * lmax), 48)
+
+
+def correlation_rows(tx, model, freqs, tilts, lmaxes, snrs=(5, 20, 50, 200, None), seed=11):
+    """{(tilt, lmax): (current, fixed-rule, band-limited correlations per SNR, fitted degrees)}."""
+    out = {}
+    for tilt in tilts:
         planet = Planet(tilt=math.radians(tilt))
         times = TimeGrid.rotations(planet.period, 1200)
         clean = synthesize_catalog(tx, model, planet, times, freqs)
-        for lmax in ((20,) if quick else (10, 20)):
+        K = response_kernel(default_fit_lmax(max(lmaxes), times, freqs, planet), planet, model, freqs)
+        for lmax in lmaxes:
             T, sel = truth(tx, lmax), visible(lmax, tilt)
-            fl = default_fit_lmax(lmax, times, freqs, planet)
-            K = response_kernel(fl, planet, model, freqs)
-            new, old = [], []
+            new, fixed, old, fls = [], [], [], []
             for snr in snrs:
                 sig = brightest_pixel_sigma(clean, snr) if snr else None
-                d = add_noise(clean, sig, 11) if snr else clean
+                d = add_noise(clean, sig, seed) if snr else clean
                 r = invert_regularized(d, times, freqs, planet, model, lmax, noise_sigma=sig, kernel=K)
+                f = invert_regularized(d, times, freqs, planet, model, lmax, noise_sigma=sig, kernel=K,
+                                       fit_lmax=fixed_rule(lmax))
                 b = invert_regularized(d, times, freqs, planet, model, lmax, noise_sigma=sig, kernel=K,
                                        fit_lmax=lmax, noise_scale="known")
                 new.append(corr(r.alm, T, sel, lmax))
+                fixed.append(corr(f.alm, T, sel, lmax))
                 old.append(corr(b.alm, T, sel, lmax))
-            mono = all(b >= a - 0.005 for a, b in zip(new, new[1:]))
-            print(f"tilt {tilt:2d}, lmax {lmax} (fit {fl}): SNR 5/20/50/200/noise-free "
-                  f"{' '.join(f'{c:.3f}' for c in new)}  non-decreasing (0.005 slack): {mono}; "
-                  f"band-limited baseline {' '.join(f'{c:.3f}' for c in old)}", flush=True)
-    lmax = 20
+                fls.append(r.info["fit_lmax"])
+            out[tilt, lmax] = new, fixed, old, fls
+    return out
+
+
+def non_decreasing(c, slack=0.005):
+    return all(b >= a - slack for a, b in zip(c, c[1:]))
+
+
+def coverage(tx, model, freqs, tilt, lmax, seeds, snr=50, fit_lmax=None):
+    """|z| of the constrained real components (Re and Im of m > 0, a_l0) over ``seeds``."""
+    planet = Planet(tilt=math.radians(tilt))
+    times = TimeGrid.rotations(planet.period, 1200)
+    clean = synthesize_catalog(tx, model, planet, times, freqs)
+    T = truth(tx, lmax)
+    K = response_kernel(fit_lmax or default_fit_lmax(lmax, times, freqs, planet), planet, model, freqs)
+    sig = brightest_pixel_sigma(clean, snr)
+    _, m = lm(lmax)
+    z = []
+    for seed in seeds:
+        r = invert_regularized(add_noise(clean, sig, seed), times, freqs, planet, model, lmax,
+                               noise_sigma=sig, kernel=K, fit_lmax=fit_lmax)
+        c = r.constrained & (m >= 0)
+        s = np.where(m == 0, r.alm_sigma, r.alm_sigma / np.sqrt(2))  # σ of each real component
+        z += [((r.alm - T).real / s)[c], ((r.alm - T).imag / s)[c & (m > 0)]]
+    return np.abs(np.concatenate(z))
+
+
+def main(quick=False):
+    tx, model = cities(), HorizonBeam()
+    freqs = FrequencyGrid.symmetric(2e-6, 600)
+    rows = correlation_rows(tx, model, freqs, (30,) if quick else (0, 20, 30), (10,) if quick else (10, 20))
+    ok = True
+    for (tilt, lmax), (new, fixed, old, fls) in rows.items():
+        mono = non_decreasing(new)
+        ok &= mono
+        print(f"tilt {tilt:2d}, lmax {lmax}: SNR 5/20/50/200/noise-free {' '.join(f'{c:.3f}' for c in new)} "
+              f"(internal degree {'/'.join(map(str, fls))}); non-decreasing (0.005 slack): {mono} "
+              f"[fixed {fixed_rule(lmax)}: {' '.join(f'{c:.3f}' for c in fixed)} "
+              f"{non_decreasing(fixed)}; band-limited: {' '.join(f'{c:.3f}' for c in old)}]", flush=True)
+    if (30, 20) in rows:
+        print(f"tilt 30, lmax 20, SNR 200: {rows[30, 20][0][3]:.3f} (goal >= 0.85)")
+    print(f"never falls as SNR rises, all rows: {ok}")
+    seeds = range(2) if quick else range(4)
     for tilt in (0, 30):
-        planet = Planet(tilt=math.radians(tilt))
-        times = TimeGrid.rotations(planet.period, 1200)
-        clean = synthesize_catalog(tx, model, planet, times, freqs)
-        T = truth(tx, lmax)
-        K = response_kernel(default_fit_lmax(lmax, times, freqs, planet), planet, model, freqs)
-        sig = brightest_pixel_sigma(clean, 50)
-        z = []
-        _, m = lm(lmax)
-        for seed in range(2 if quick else 4):
-            r = invert_regularized(add_noise(clean, sig, seed), times, freqs, planet, model, lmax,
-                                   noise_sigma=sig, kernel=K)
-            c = r.constrained & (m >= 0)
-            s = np.where(m == 0, r.alm_sigma, r.alm_sigma / np.sqrt(2))  # σ of each real component
-            z += [((r.alm - T).real / s)[c], ((r.alm - T).imag / s)[c & (m > 0)]]
-        z = np.abs(np.concatenate(z))
-        print(f"coverage, tilt {tilt}, SNR 50, lmax 20: {100 * np.mean(z < 1):.1f}% within 1 sigma, "
-              f"{100 * np.mean(z < 2):.1f}% within 2 sigma (goal 60-78%, >= 90%), {z.size} components", flush=True)
+        for lmax in ((10,) if quick else (10, 20)):
+            z = coverage(tx, model, freqs, tilt, lmax, seeds)
+            zf = coverage(tx, model, freqs, tilt, lmax, seeds, fit_lmax=fixed_rule(lmax))
+            print(f"coverage, tilt {tilt}, SNR 50, lmax {lmax}, {len(seeds)} seeds: {100 * np.mean(z < 1):.1f}% within "
+                  f"1 sigma, {100 * np.mean(z < 2):.1f}% within 2 sigma (goal 60-78%, >= 90%), {z.size} components "
+                  f"[fixed {fixed_rule(lmax)}: {100 * np.mean(zf < 1):.1f}% / {100 * np.mean(zf < 2):.1f}%]",
+                  flush=True)
 
 
 if __name__ == "__main__":

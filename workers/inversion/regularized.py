@@ -66,33 +66,24 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..geometry import Planet
 from ..grids import FrequencyGrid, TimeGrid
 from ..harmonics import lm_arrays, n_coeffs
+from .fit_degree import FIT_LMAX_CAP, FIT_LMAX_FACTOR, default_fit_lmax, select_fit_lmax, sub_kernel
 from .posterior import Posterior, coupling_blocks, solve_one
 from .kernels import (InversionResult, ResponseKernel, _check_lmax, _column_factors,
                       _kernel_pos, real_to_alm, response_kernel)
 
 __all__ = ["NormalEquations", "Posterior", "invert_regularized", "solve_map", "default_fit_lmax", "sub_kernel",
-           "PRIOR_SLOPES"]
+           "PRIOR_SLOPES", "FIT_LMAX_CAP", "FIT_LMAX_FACTOR"]
 
 #: prior slopes p tried by ``prior_slope="auto"``
 PRIOR_SLOPES = (0.0, 1.0, 2.0, 3.0)
 CONSTRAINED_RATIO = 0.5
-#: internal degree / reported degree. Measured on the city map (tilt 30°, lmax 20, SNR 50,
-#: 4 seeds): 2.0 leaves 66% / 86% of the components within 1σ / 2σ; 2.4 gives 74% / 92%
-#: (tilt 0: 73% / 97%), and the truth correlation then no longer falls from SNR 50 to 200
-FIT_LMAX_FACTOR = 2.4
-#: (known limit: at lmax 10 the factor gives 24, and the tilt-30° correlation still falls from
-#: 0.982 at SNR 50 to 0.966 noise-free; a floor of 40 gave 0.987 → 0.981 but over-fitted a
-#: band-limited test map on a coarse grid to 4.5σ, so it is not the default)
-#: largest internal degree :func:`default_fit_lmax` picks (cost grows as fit_lmax⁴ in memory
-#: of the covariance and ~fit_lmax³ in the kernel build)
-FIT_LMAX_CAP = 48
 
 
 def _weights(noise_sigma, shape, power):
@@ -259,17 +250,17 @@ class NormalEquations:
 
     merge = __add__
 
-    def solve(self, prior_slope="auto", *, constrained_ratio: float = CONSTRAINED_RATIO,
-              noise_scale: str | None = None) -> "Posterior":
-        """Evidence-optimal posterior (module notes). ``prior_slope``: p ≥ 0 or ``"auto"``.
+    def truncate(self, lmax: int) -> "NormalEquations":
+        """The normal equations of the same data fitted at degree ``lmax`` ≤ ``self.lmax``
+        (l-major packing: the leading (lmax+1)² block of H and slots of AᵀWd; dᵀWd, N kept)."""
+        _check_lmax(lmax, self.lmax)
+        n = n_coeffs(lmax)
+        return NormalEquations(lmax, self.H[:n, :n].copy(), self.rhs[:n].copy(), self.dWd, self.n_data,
+                               self.noise_known, self._empty)
 
-        ``noise_scale``: ``"known"`` trusts W = 1/σ² exactly; ``"fit"`` profiles a common
-        scale s (W → W/s², s² = Q/N); ``"auto"`` fits it only when that raises the log
-        evidence by more than ½ ln N (one extra parameter, the BIC penalty) — i.e. when the
-        residuals are not consistent with the recorded σ, as at high SNR where structure the
-        model cannot represent dominates them. None: ``"known"`` if the blocks carried σ,
-        else ``"fit"``.
-        """
+    def best_model(self, prior_slope="auto", *, noise_scale: str | None = None):
+        """(log evidence, prior slope, noise mode "known"/"fit") of the evidence-optimal model,
+        with the blocks and eigen-decompositions to solve it (:meth:`solve`)."""
         if self._empty or self.n_data == 0:
             raise ValueError("normal equations: no data accumulated (add_block first)")
         if prior_slope == "auto":
@@ -288,13 +279,27 @@ class NormalEquations:
         best, cache = {}, {}  # mode -> (log evidence, slope); eigen-decompositions per slope
         for mode in modes:
             for p in slopes:
-                z = solve_one(self, p, blocks, constrained_ratio, mode == "fit", evidence_only=True, cache=cache)
+                z = solve_one(self, p, blocks, CONSTRAINED_RATIO, mode == "fit", evidence_only=True, cache=cache)
                 if mode not in best or z > best[mode][0]:
                     best[mode] = (z, p)
         mode = modes[-1]
         if len(best) == 2 and best["fit"][0] - best["known"][0] <= 0.5 * math.log(self.n_data):
             mode = "known"
-        return solve_one(self, best[mode][1], blocks, constrained_ratio, mode == "fit", cache=cache)
+        return best[mode][0], best[mode][1], mode, blocks, cache
+
+    def solve(self, prior_slope="auto", *, constrained_ratio: float = CONSTRAINED_RATIO,
+              noise_scale: str | None = None) -> "Posterior":
+        """Evidence-optimal posterior (module notes). ``prior_slope``: p ≥ 0 or ``"auto"``.
+
+        ``noise_scale``: ``"known"`` trusts W = 1/σ² exactly; ``"fit"`` profiles a common
+        scale s (W → W/s², s² = Q/N); ``"auto"`` fits it only when that raises the log
+        evidence by more than ½ ln N (one extra parameter, the BIC penalty) — i.e. when the
+        residuals are not consistent with the recorded σ, as at high SNR where structure the
+        model cannot represent dominates them. None: ``"known"`` if the blocks carried σ,
+        else ``"fit"``.
+        """
+        _, p, mode, blocks, cache = self.best_model(prior_slope, noise_scale=noise_scale)
+        return solve_one(self, p, blocks, constrained_ratio, mode == "fit", cache=cache)
 
 
 def _representatives(lmax, key):
@@ -337,27 +342,6 @@ def _check_regularized_input(power, times, freqs, planet, lmax):
                          f"got lmax={lmax}")
 
 
-def default_fit_lmax(lmax: int, times: TimeGrid, freqs: FrequencyGrid, planet: Planet) -> int:
-    """Internal degree the map is fitted at: ⌈2.4·lmax⌉ (:data:`FIT_LMAX_FACTOR`), capped at :data:`FIT_LMAX_CAP` (cost) and
-    by what the grids resolve (Nyquist in time, channels inside ±B), never below ``lmax``.
-
-    Why: a real map (a city catalogue) has power at every l. Fitted at l ≤ lmax only, that
-    power leaks into the reported modes as a bias that grows relative to σ with the SNR
-    (issue 14: truth correlation 0.93 → 0.08 from SNR 50 to 200 at tilt 30°). Fitting the
-    band lmax < l ≤ fit_lmax with the same evidence-chosen prior spectrum and integrating it
-    out (:meth:`Posterior.truncate`) keeps that structure out of the reported modes and
-    inside their σ.
-    """
-    nyq = int(math.floor(planet.period / (2 * times.step) - 1e-9))
-    n_in = int(np.sum(np.abs(freqs.centers) < planet.doppler_span))
-    return max(lmax, min(math.ceil(FIT_LMAX_FACTOR * lmax), FIT_LMAX_CAP, nyq, n_in - 1))
-
-
-def sub_kernel(kernel: ResponseKernel, lmax: int) -> ResponseKernel:
-    """The rows l ≤ ``lmax`` of a kernel (l-major packing: the first (lmax+1)² rows)."""
-    return replace(kernel, lmax=lmax, values=kernel.values[:n_coeffs(lmax)])
-
-
 def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Planet, model,
                        lmax: int = 20, *, noise_sigma=None, mask=None, phase0: float = 0.0,
                        prior_slope="auto", kernel: ResponseKernel | None = None,
@@ -365,9 +349,10 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
                        noise_scale: str = "auto") -> InversionResult:
     """Bayesian (evidence-regularized) least-squares map for any beam, axis and time coverage.
 
-    The map is fitted at ``fit_lmax`` (default :func:`default_fit_lmax`, ≈2.4·lmax) and the
-    modes l ≤ ``lmax`` are reported with the higher ones integrated out, so structure above
-    lmax neither biases the reported modes nor is missing from their σ.
+    The map is fitted at an internal degree L > lmax chosen by the evidence
+    (:mod:`.fit_degree`: up to 48) and the modes l ≤ ``lmax`` are reported with the higher
+    ones integrated out, so structure above lmax neither biases the reported modes nor is
+    missing from their σ.
 
     Parameters
     ----------
@@ -393,13 +378,14 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
         p of the per-l prior variance shape (l+1)^(−p); "auto" picks from
         :data:`PRIOR_SLOPES` by evidence.
     kernel : ResponseKernel, optional
-        Pre-built kernel (reused across calls), for lmax ≥ ``fit_lmax``; default
-        :func:`~.kernels.response_kernel` at ``fit_lmax``. Without ``fit_lmax`` a kernel
-        sets it to ``min(kernel.lmax, default)``.
+        Pre-built kernel (reused across calls); default :func:`~.kernels.response_kernel` at
+        :func:`~.fit_degree.default_fit_lmax` (or ``fit_lmax``). A kernel built at a lower
+        degree lowers the internal degrees tried to its lmax.
     constrained_ratio : float
         Posterior/prior variance below which a mode counts as constrained (default 0.5).
     fit_lmax : int, optional
-        Internal degree (≥ lmax); ``fit_lmax = lmax`` is the old, band-limited model.
+        Fixed internal degree (≥ lmax); ``fit_lmax = lmax`` is the old, band-limited model.
+        None: chosen by the evidence (:func:`~.fit_degree.select_fit_lmax`).
     noise_scale : {"auto", "known", "fit"}
         With ``noise_sigma``: trust it, fit a common scale, or fit it when the evidence
         calls for it (:meth:`NormalEquations.solve`). Ignored without ``noise_sigma``.
@@ -410,46 +396,57 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
         ``alm`` posterior mean, ``alm_sigma`` posterior σ, ``constrained`` mask,
         ``regularization`` = τ², ``covariance`` of the real parameters, ``power_spectrum``
         of the data (whole uniform rotations) or else of the posterior model
-        (``info["power_spectrum_source"]``), ``info["fit_lmax"]``.
+        (``info["power_spectrum_source"]``), ``info["fit_lmax"]`` (the internal degree used).
     """
     _check_regularized_input(power, times, freqs, planet, lmax)
     if fit_lmax is None:
-        fit_lmax = default_fit_lmax(lmax, times, freqs, planet)
+        top, choose = default_fit_lmax(lmax, times, freqs, planet), "auto"
         if kernel is not None:
-            fit_lmax = max(lmax, min(fit_lmax, kernel.lmax))
+            top = max(lmax, min(top, kernel.lmax))
     else:
         _check_lmax(fit_lmax)
         if fit_lmax < lmax:
             raise ValueError(f"fit_lmax: must be >= lmax = {lmax}, got {fit_lmax}")
         _check_regularized_input(power, times, freqs, planet, fit_lmax)
+        top, choose = fit_lmax, None
     if kernel is None:
-        kernel = response_kernel(fit_lmax, planet, model, freqs, phase0=phase0)
-    elif kernel.lmax < fit_lmax or kernel.freqs != freqs:
+        kernel = response_kernel(top, planet, model, freqs, phase0=phase0)
+    elif kernel.lmax < top or kernel.freqs != freqs:
         raise ValueError(f"kernel: built for lmax {kernel.lmax} or another frequency grid; needs lmax >= "
-                         f"{fit_lmax} on these channels")
-    kernel = sub_kernel(kernel, fit_lmax) if kernel.lmax > fit_lmax else kernel
-    ne = NormalEquations(fit_lmax).add_block(power, times, kernel, noise_sigma=noise_sigma, mask=mask)
+                         f"{top} on these channels")
+    kernel = sub_kernel(kernel, top) if kernel.lmax > top else kernel
+    ne = NormalEquations(top).add_block(power, times, kernel, noise_sigma=noise_sigma, mask=mask)
     return solve_map(ne, kernel, lmax, prior_slope=prior_slope, constrained_ratio=constrained_ratio,
-                     noise_scale=noise_scale, power=power, times=times, planet=planet, model=model, mask=mask)
+                     noise_scale=noise_scale, power=power, times=times, planet=planet, model=model, mask=mask,
+                     fit_lmax=choose)
 
 
 def solve_map(ne: NormalEquations, kernel: ResponseKernel, lmax: int, *, prior_slope="auto",
               constrained_ratio: float = CONSTRAINED_RATIO, noise_scale: str | None = None, power=None,
-              times=None, planet=None, model=None, mask=None) -> InversionResult:
-    """The map l ≤ ``lmax`` from normal equations fitted at ``ne.lmax`` ≥ ``lmax``: the
+              times=None, planet=None, model=None, mask=None, fit_lmax: str | None = "auto") -> InversionResult:
+    """The map l ≤ ``lmax`` from normal equations accumulated at ``ne.lmax`` ≥ ``lmax``: the
     evidence-optimal posterior (:meth:`NormalEquations.solve`; ``noise_scale`` None follows
-    ``ne.noise_known``), the modes above ``lmax`` integrated out (:meth:`Posterior.truncate`).
+    ``ne.noise_known``) at the internal degree L ≤ ``ne.lmax`` of largest evidence
+    (``fit_lmax="auto"``, :func:`~.fit_degree.select_fit_lmax`; None: L = ``ne.lmax``), the
+    modes above ``lmax`` integrated out (:meth:`Posterior.truncate`).
 
     The one solve behind every map: :func:`invert_regularized`, a campaign's map
-    (:func:`mission.campaign.mapping.invert_to_store`) and a trade-study point
-    (:func:`mission.study.point.solve_point`, from cached normal equations), so a study
-    point is the map its campaign makes. ``kernel``: built at ≥ ``lmax`` (rows above are
-    dropped). ``power``, ``times``, ``planet``, ``model``, ``mask``: the data, optional, for
-    the data power spectrum and phase coverage of :func:`result_from_posterior`.
+    (:func:`mission.campaign.mapping.invert_to_store`, fixed or varying geometry) and a
+    trade-study point (:func:`mission.study.point.solve_point`, from cached normal
+    equations), so a study point is the map its campaign makes. ``kernel``: built at ≥
+    ``lmax`` (rows above are dropped). ``power``, ``times``, ``planet``, ``model``, ``mask``:
+    the data, optional, for the data power spectrum and phase coverage of
+    :func:`result_from_posterior`.
     """
     if ne.lmax < lmax:
         raise ValueError(f"lmax: the normal equations are fitted at {ne.lmax} < lmax = {lmax}")
-    post = ne.solve(prior_slope, constrained_ratio=constrained_ratio, noise_scale=noise_scale)
+    if fit_lmax not in ("auto", None):
+        raise ValueError(f"fit_lmax: must be 'auto' or None, got {fit_lmax!r}")
+    if fit_lmax == "auto":
+        ne, (_, p, mode, blocks, cache) = select_fit_lmax(ne, lmax, prior_slope=prior_slope, noise_scale=noise_scale)
+    else:
+        _, p, mode, blocks, cache = ne.best_model(prior_slope, noise_scale=noise_scale)
+    post = solve_one(ne, p, blocks, constrained_ratio, mode == "fit", cache=cache)
     if ne.lmax > lmax:
         post = post.truncate(lmax)
     kernel = sub_kernel(kernel, lmax) if kernel.lmax > lmax else kernel
