@@ -32,6 +32,21 @@ from .grids import FrequencyGrid, TimeGrid
 from .harmonics import lm_arrays
 
 
+#: largest internal degree of a varying-geometry map. The per-row normal equations cost
+#: O(n_nodes n² n_chan) with n = (L+1)² and one exact kernel per node, so the fixed-geometry
+#: cap (48) would cost ~(49/25)⁴ ≈ 15× the cap used here
+FIT_LMAX_CAP = 24
+
+
+def varying_fit_lmax(lmax: int, times, freqs, planet) -> int:
+    """Degree to accumulate varying-geometry normal equations at (the map's internal degree
+    is then chosen ≤ this by the evidence, :func:`workers.inversion.fit_degree.select_fit_lmax`):
+    :func:`~workers.inversion.fit_degree.default_fit_lmax` capped at :data:`FIT_LMAX_CAP`."""
+    from workers.inversion.fit_degree import default_fit_lmax
+
+    return max(lmax, min(default_fit_lmax(lmax, times, freqs, planet), FIT_LMAX_CAP))
+
+
 def axis_phase(tilt, azimuth):
     """β = atan2(sin φ, cos θ cos φ) [rad]: the phase the axis orientation adds (geometry.track)."""
     return np.arctan2(np.sin(azimuth), np.cos(tilt) * np.cos(azimuth))
@@ -64,8 +79,9 @@ def varying_normal_equations(rows, t, step: float, lmax: int, model, rest: Frequ
     parametrisation of ``workers.inversion``): node kernels K_a with the axis phase removed,
     linear weights w_ia between the two nodes around t_i, and column factors c of the
     row's time shifted by its own phase (β + ψ₀)/Ω, which applies e^{−im(β+ψ₀)} exactly.
-    Then AᵀWA = Σ_ab Σ_XY (Σ_i W_i w_ia w_ib c_X,i c_Y,iᵀ) ∘ (K_X,aᵀ K_Y,b): one pair of
-    n×n products per pair of neighbouring nodes instead of one per row (O(n_nodes·n²·n_chan)).
+    Then AᵀWA = Σ_ab Σ_XY (Σ_i W_i w_ia w_ib c_X,i c_Y,iᵀ) ∘ (K_X,aᵀ K_Y,b): four n×n
+    products per pair of neighbouring nodes instead of one set per row (O(n_nodes·n²·n_chan)),
+    each pair formed once (the (b, a) term is the transpose of the (a, b) one).
     """
     from workers.inversion import NormalEquations, response_kernel
     from workers.inversion.kernels import _column_factors, _kernel_pos
@@ -101,16 +117,25 @@ def varying_normal_equations(rows, t, step: float, lmax: int, model, rest: Frequ
     n = CR.shape[1]
     H, rhs = np.zeros((n, n)), np.zeros(n)
     weights = [(j, 1 - w)] + ([(j + 1, w)] if n_nodes > 1 else [])
+    M = {}  # node pair (a ≤ b) -> time-factor Grams M_XY = Σ_i W_i w_ia w_ib c_X,i c_Y,iᵀ (X, Y ∈ R, I)
     for a_idx, a_w in weights:
         for a in np.unique(a_idx):
             sel = a_idx == a
             rhs += (wt[sel, None] * a_w[sel, None] * (CR[sel] * (rows[sel] @ KR[a]) + CI[sel] * (rows[sel] @ KI[a]))).sum(0)
             for b_idx, b_w in weights:
                 for b in np.unique(b_idx[sel]):
+                    if b < a:  # the (b, a) term is the transpose of (a, b): formed once below
+                        continue
                     s2 = sel & (b_idx == b)
                     f = (wt * a_w * b_w)[s2, None]
-                    H += ((f * CR[s2]).T @ CR[s2]) * (KR[a].T @ KR[b]) + ((f * CR[s2]).T @ CI[s2]) * (KR[a].T @ KI[b]) \
-                        + ((f * CI[s2]).T @ CR[s2]) * (KI[a].T @ KR[b]) + ((f * CI[s2]).T @ CI[s2]) * (KI[a].T @ KI[b])
+                    fR, fI = f * CR[s2], f * CI[s2]
+                    g = (fR.T @ CR[s2], fR.T @ CI[s2], fI.T @ CR[s2], fI.T @ CI[s2])
+                    M[a, b] = g if (a, b) not in M else tuple(x + y for x, y in zip(M[a, b], g))
+    for (a, b), (mRR, mRI, mIR, mII) in M.items():
+        RI = KR[a].T @ KI[b]
+        IR = RI.T if a == b else KI[a].T @ KR[b]
+        term = mRR * (KR[a].T @ KR[b]) + mRI * RI + mIR * IR + mII * (KI[a].T @ KI[b])
+        H += term if a == b else term + term.T
     return NormalEquations(lmax, H, rhs, float(np.sum(wt[:, None] * rows * rows)), int(rows.size),
                            noise_sigma is not None, False)
 

@@ -58,8 +58,9 @@ def normal_equations_partial(store: str, block: int, lmax: int, rest_args: tuple
                                     radius, period, blk["noise_sigma"] if noise_known else None)
 
 
-def reduce_normal_equations(plan: CampaignPlan, store: str, client):
-    """Sum the per-block normal equations on Dask (pairwise on the workers)."""
+def reduce_normal_equations(plan: CampaignPlan, store: str, client, fit_lmax: int | None = None):
+    """Sum the per-block normal equations on Dask (pairwise on the workers), accumulated at
+    degree ``fit_lmax`` (default: the reported lmax)."""
     spec = plan.spec
     em = spec.emission
     kw = {"beam_width": math.radians(em.beam_width), "line_sigma": em.line_width}
@@ -67,7 +68,8 @@ def reduce_normal_equations(plan: CampaignPlan, store: str, client):
         kw["profile"] = em.beam_profile
     rest_args = (plan.rest.start, plan.rest.step, plan.rest.n)
     known = plan.noise_convention != "none"
-    futs = [client.submit(normal_equations_partial, store, b.index, spec.inversion.lmax, rest_args, (em.model, kw),
+    fit_lmax = spec.inversion.lmax if fit_lmax is None else fit_lmax
+    futs = [client.submit(normal_equations_partial, store, b.index, fit_lmax, rest_args, (em.model, kw),
                           (plan.planet.radius, plan.planet.period), b.distance_m.tolist(), known, pure=False)
             for b in plan.blocks]
     return tree_reduce(client, futs, operator.add)
@@ -93,10 +95,12 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
     known = plan.spec.inversion.noise_scale == "known" and plan.noise_convention != "none"
     if varying_geometry(plan) and client is not None:
         from workers.inversion import response_kernel
+        from workers.varying_geometry import varying_fit_lmax
 
-        ne = reduce_normal_equations(plan, store, client)
+        # fitted above lmax, the internal degree chosen by the evidence (workers.inversion.fit_degree)
+        ne = reduce_normal_equations(plan, store, client, varying_fit_lmax(lmax, times, freqs, planet))
         ne.noise_known = known  # block σ set the relative weights; 'estimated' fits their scale
-        kernel = response_kernel(lmax, planet, plan.model, freqs, phase0=phase0)
+        kernel = response_kernel(lmax, planet, plan.model, freqs, phase0=phase0)  # packaging only (l ≤ lmax)
         result = solve_map(ne, kernel, lmax)
         method = "regularized (per-block geometry)"
     elif method == "regularized":
