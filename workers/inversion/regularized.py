@@ -29,20 +29,28 @@ Structure above lmax, the noise scale, and what the posterior means
 -------------------------------------------------------------------
 A real map has power at every l; the data see it. Fitted at l ≤ lmax alone, that power is
 forced into the reported modes, a bias that grows relative to σ with the SNR (issue 14). So
-the map is fitted at ``fit_lmax`` ≈ 2.4·lmax (:func:`default_fit_lmax`) with the same prior
-spectrum, and the reported l ≤ lmax are the *marginal* posterior (:meth:`Posterior.truncate`):
-the higher modes are integrated out, their leakage sits in the reported σ. What remains
-above fit_lmax is absorbed by the noise scale, which is fitted whenever that gains more
-than ½ ln N of evidence over the recorded σ (:meth:`NormalEquations.solve`, ``"auto"``).
+the normal equations are accumulated at a higher degree (:func:`default_fit_lmax`, 48 where
+the grids allow), the map is fitted at the internal degree L of largest evidence among
+lmax, ⌈2.4·lmax⌉, 48 and their midpoint (:mod:`.fit_degree`; L = 48 on the city map at every
+SNR, L = lmax on a map with no power above lmax), with the same prior spectrum, and the
+reported l ≤ lmax are the *marginal* posterior (:meth:`Posterior.truncate`): the higher modes
+are integrated out, their leakage sits in the reported σ. What remains above L is absorbed
+by the noise scale, which is fitted whenever that gains more than ½ ln N of evidence over
+the recorded σ (:meth:`NormalEquations.solve`, ``"auto"``; on the city map at SNR 50 it is
+1.11 × the recorded σ at L = 48).
 
 The posterior is Gaussian: mean = E[a | d] under the prior N(0, τ² F), σ = its marginal
 standard deviation. It is a *shrinkage* estimate: each eigen-direction of the data is
-scaled by e/(e + λ) (module notes above), so poorly measured modes are pulled toward 0 —
-on the city map at SNR 5 issue 14 measured amplitudes of 0.64× (tilt 0) and 0.43× (tilt
-30°) the truth with the band-limited model — and come back to ≈ 1× once e ≫ λ. Then |mean − truth| includes this bias, which σ covers
-only as well as the prior's spectrum describes the map. Trust it where ``constrained``
-(data dominate the prior) and the SNR is high; on the city map at SNR 50 the constrained
-real components fall within 1σ / 2σ for 73% / 97% (tilt 0) and 74% / 92% (tilt 30°).
+scaled by e/(e + λ) (module notes above), so poorly measured modes are pulled toward 0.
+Measured on the city map (lmax 20, horizon beam, one rotation; slope of the recovered a_lm
+regressed on the truth over the visible modes, ``benchmarks/bench_high_snr.py``'s truth):
+0.74 (tilt 0) and 0.38 (tilt 30°) at SNR 5, 0.98 / 0.84 at SNR 20, 1.00 / 0.96 at SNR 50.
+|mean − truth| includes this bias, which σ covers only as well as the prior's spectrum
+describes the map. Trust it where ``constrained`` (data dominate the prior) and the SNR is
+≳ 20; on the city map at SNR 50 (4 seeds) the constrained real components fall within
+1σ / 2σ for 72.8% / 96.9% (tilt 0, lmax 20), 71.6% / 97.0% (tilt 0, lmax 10), 74.4% / 92.5%
+(tilt 30°, lmax 20) and 81.2% / 96.6% (tilt 30°, lmax 10: σ somewhat conservative, the band
+11 ≤ l ≤ 48 integrated out under the prior's single slope).
 
 Null space
 ----------
