@@ -5,11 +5,13 @@ independent truth (a_lm = Σ p conj Y_lm with ``scipy.special.sph_harm_y`` direc
 
 * the truth correlation over the modes the geometry can see (l ≥ 1, not the delta-limit null
   space) at SNR 5, 20, 50, 200 and noise-free, tilt 0/20/30°, lmax 10 and 20, for the
-  current model (fitted at the internal lmax, noise scale auto) beside the band-limited
-  baseline of the same run (``fit_lmax = lmax``, σ trusted: the pre-issue-14 model);
-  goal: never falls as the SNR rises; tilt 30°, lmax 20, SNR 200 ≥ 0.85;
-* the coverage of the constrained real components at SNR 50, tilt 0 and 30°, over 4 seeds;
-  goal: 60–78% within 1σ and ≥ 90% within 2σ.
+  current model (internal degree chosen by evidence, noise scale auto) beside two baselines
+  of the same run: the fixed internal degree ⌈2.4·lmax⌉ (the previous rule) and the
+  band-limited model (``fit_lmax = lmax``, σ trusted: the pre-issue-14 model); goal: never
+  falls as the SNR rises (0.005 slack: one noise realisation per SNR); tilt 30°, lmax 20,
+  SNR 200 ≥ 0.85;
+* the coverage of the constrained real components at SNR 50, tilt 0 and 30°, lmax 10 and 20,
+  over 4 seeds, beside the fixed-degree rule; goal: 60–78% within 1σ and ≥ 90% within 2σ.
 """
 from __future__ import annotations
 

@@ -2,8 +2,9 @@
 
 Figures printed:
 * analytic recipe, lmax 20 on 1200 × 600 (goal ≤ 50 ms), vs a plain midpoint-sum recipe;
-* regularized, lmax 20 fitted at the internal lmax (≈2.4·lmax = 48, issue 14), kernel build
-  included (goal ≤ 2 s), vs the band-limited fit at lmax 20 and a naive dense
+* regularized, lmax 20 fitted at the internal degree the evidence picks among 20 and 48
+  (48 on the city map, issue 14; kernel and normal equations at 48), kernel build included
+  (goal ≤ 2 s), vs the band-limited fit at lmax 20 and a naive dense
   least-squares solve (explicit design matrix + ``numpy.linalg.lstsq``) on a reduced
   problem, extrapolated by its O(N_pix n²) scaling;
 * lmax 60 (must work);
@@ -55,7 +56,7 @@ def main():
     t_band, _ = best(lambda: invert_regularized(d, times, freqs, planet, model, 20, fit_lmax=20), 3)
     t_kf, _ = best(lambda: response_kernel(fl, planet, model, freqs), 3)
     t_k, K = best(lambda: response_kernel(20, planet, model, freqs), 3)
-    print(f"regularized lmax 20 (fitted at internal lmax {fl}) incl. kernel: {t_reg:.2f} s (goal <= 2 s); "
+    print(f"regularized lmax 20 (fitted at internal lmax {fl}, chosen by evidence) incl. kernel: {t_reg:.2f} s (goal <= 2 s); "
           f"kernel at {fl} alone {t_kf:.2f} s; band-limited baseline (fit_lmax 20, the pre-issue-14 model) "
           f"{t_band:.2f} s, ratio {t_reg / t_band:.1f}")
     # naive baseline: explicit design matrix + lstsq on 1/10 of the time bins, scaled x10
