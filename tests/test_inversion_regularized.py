@@ -220,3 +220,33 @@ def test_high_snr_tilt_30_within_sigma_of_truth():
     # truth: the kernel's own ~0.1% discretisation error is not white noise
     t00 = np.sum(tx.power) / np.sqrt(4 * np.pi)
     assert abs(r.alm[0] - t00) < 3 * r.alm_sigma[0], (r.alm[0], t00, r.alm_sigma[0])
+
+
+def test_truncated_normal_equations_equal_a_direct_build():
+    """The internal degrees tried (workers.inversion.fit_degree) reuse the leading block of the
+    normal equations: it must be what a kernel built at the lower degree gives directly."""
+    planet = Planet(tilt=TILT30, azimuth=0.2)
+    freqs = FrequencyGrid.symmetric(2e-6, 40)
+    times = TimeGrid.rotations(planet.period, 36)
+    d = np.random.default_rng(1).normal(size=(times.n, freqs.n))
+    big = NormalEquations(6).add_block(d, times, response_kernel(6, planet, HorizonBeam(), freqs), noise_sigma=0.7)
+    small = NormalEquations(3).add_block(d, times, response_kernel(3, planet, HorizonBeam(), freqs), noise_sigma=0.7)
+    t = big.truncate(3)
+    assert t.lmax == 3 and t.n_data == small.n_data and np.isclose(t.dWd, small.dWd)
+    np.testing.assert_allclose(t.H, small.H, rtol=1e-10, atol=1e-12 * np.abs(small.H).max())
+    np.testing.assert_allclose(t.rhs, small.rhs, rtol=1e-10, atol=1e-12 * np.abs(small.rhs).max())
+
+
+def test_band_limited_map_is_fitted_at_lmax():
+    """A map with no power above l = 2 gains no evidence from modes above lmax, so the degree
+    chosen by evidence is lmax itself and the reported modes stay within 3σ of the truth
+    (the truth from scipy.special.sph_harm_y on the grid map). Before (fixed ⌈2.4·lmax⌉ = 10):
+    fit_lmax 10, a_21 off by 1.7σ at SNR 100 and by 10.5σ at SNR 1e4."""
+    from scipy.special import sph_harm_y
+
+    r, _ = _single("2,1,re+0,0,0.5", TILT30)
+    assert r.info["fit_lmax"] == 4
+    tx = ylm_map("2,1,re+0,0,0.5", LatLonGrid(360, 720))
+    for l, m in [(0, 0), (2, 1), (2, 2)]:
+        t = np.sum(tx.power * np.conj(sph_harm_y(l, m, np.pi / 2 - tx.lat, tx.lon)))
+        assert abs(r.alm[lm_index(l, m)] - t) < 3 * r.alm_sigma[lm_index(l, m)], (l, m)
