@@ -218,6 +218,9 @@ def test_accuracy_rows(run, quick_products):
     acc = {a["key"]: a for a in report["accuracy"]}
     for key, (res, sel) in rows.items():
         assert acc[key]["n_modes"] == int(sel.sum()), key
+        if not sel.any():  # an empty mode set is reported as "no number", not as a number
+            assert acc[key]["mode_correlation"] is None and acc[key]["rms_rel_error"] is None, key
+            continue
         assert acc[key]["mode_correlation"] == pytest.approx(corr(res.alm, sel), rel=1e-9), key
         assert acc[key]["rms_rel_error"] == pytest.approx(rms(res.alm, sel), rel=1e-9), key
     # noise-free: the analytic recipe is exact up to lmax truncation; the tilted axis reveals odd modes
@@ -231,10 +234,15 @@ def test_accuracy_rows(run, quick_products):
         res, sel = rows[key]
         assert limit - 0.1 < corr(res.alm, sel) <= 1.0, (key, corr(res.alm, sel), limit)
         assert 0.4 < z2(res, sel) < 2.0, (key, z2(res, sel))
+    # the tilted axis reveals odd l+m, m != 0 modes, with honest sigma over all of them: the map is
+    # fitted above lmax (issue 14), so at SNR 5 their posterior variance stays above half the prior
+    # (none "constrained" in the quick run; 8 of 32 before) but the recovery and z^2 are unchanged
     tilt = r["regularized_tilt_noisy"]
-    assert rows["fig8b_tilt_odd_constrained"][1].sum() > 0
-    assert 0.4 < z2(tilt, odd_m & tilt.constrained) < 2.0
-    assert corr(tilt.alm, odd_m & tilt.constrained) > 0.6 and corr(tilt.alm, odd_m) > 0.4  # measured 0.77, 0.68
+    odd1 = odd_m & (l >= 1)
+    assert 0.4 < z2(tilt, odd1) < 2.0, z2(tilt, odd1)  # measured 1.63 (quick run; fixed degree: 1.41)
+    assert corr(tilt.alm, odd_m) > 0.5  # measured 0.66 (fixed degree: 0.68)
+    if (odd_m & tilt.constrained).any():
+        assert corr(tilt.alm, odd_m & tilt.constrained) >= corr(tilt.alm, odd_m) - 0.05
     # a tilted axis breaks the north-south mirror: the full map correlates better
     assert acc["fig8b_tilt_even"]["full_map_correlation"] > acc["fig8a_regularized_even"]["full_map_correlation"]
 

@@ -168,7 +168,8 @@ def write_figures(out_dir, products: Products, config: PaperConfig, accuracy: li
              f"regularized, tilt {config.tilt_deg:g}°, SNR {config.snr:g}: same modes"),
             f"Fig. 8b: odd l+m (m ≠ 0) modes recovered with the axis tilted {config.tilt_deg:g}°: "
             f"mode corr. {ao['mode_correlation']:.3f} over all {ao['n_modes']} such modes, "
-            f"{aoc['mode_correlation']:.3f} over the {aoc['n_modes']} constrained ones")
+            + (f"{aoc['mode_correlation']:.3f} over the {aoc['n_modes']} constrained ones" if aoc["n_modes"]
+               else "none of them constrained (posterior variance above half the prior's)"))
     af = acc["fig8b_tilt_even"]
     compare("fig8b_tilt30_full_map.png", masks["all"], r["regularized_tilt_noisy"], None,
             (f"truth, ℓ ≤ {lmax}, all modes", f"regularized, tilt {config.tilt_deg:g}°, SNR {config.snr:g}"),

@@ -31,6 +31,11 @@ def _fmt(v, unit="") -> str:
     return f"{v:.4g}" if a >= 1 else f"{v:.3f}"
 
 
+def _corr(v) -> str:
+    """A correlation or relative error to 3 decimals; "—" for an empty mode set (None)."""
+    return "—" if v is None or not math.isfinite(v) else f"{v:.3f}"
+
+
 def _cell(text) -> str:
     """A Markdown table cell: pipes escaped, newlines flattened."""
     return str(text).replace("|", "\\|").replace("\n", " ")
@@ -102,8 +107,8 @@ def render_markdown(report: dict) -> str:
     L.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for a in report["accuracy"]:
         L.append(f"| {a['figure']} `{a['key']}` | {_cell(a['data'])} | {_cell(a['method'])} | {_cell(a['modes'])} | {a['n_modes']} | "
-                 f"{a['mode_correlation']:.3f} | {a['map_correlation']:.3f} | {a['rms_rel_error']:.3f} | "
-                 f"{a['full_map_correlation']:.3f} |")
+                 f"{_corr(a['mode_correlation'])} | {_corr(a['map_correlation'])} | {_corr(a['rms_rel_error'])} | "
+                 f"{_corr(a['full_map_correlation'])} |")
     L.append("")
     L.append("At tilt 0 no method can see odd l + m (the two equal-Doppler limb points are mirror images "
              "in the equator: the paper's north–south degeneracy), so the maps of Figs. 7 and 8a are "

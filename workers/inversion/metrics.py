@@ -75,6 +75,8 @@ def mode_errors(alm, truth, mask=None, *, lmax: int) -> dict:
     """
     alm, truth, sel, _, _ = _mask(alm, truth, mask, lmax, 0)
     err = np.where(sel, np.abs(alm - truth), np.nan)
+    if not np.any(sel):  # an empty mode set has no error, not a warning
+        return {"abs": err, "rel": err, "max_rel": float("nan"), "rms_rel": float("nan")}
     scale = np.max(np.abs(truth[sel])) if np.any(sel) else np.nan
     rms_t = np.sqrt(np.mean(np.abs(truth[sel]) ** 2)) if np.any(sel) else np.nan
     return {"abs": err, "rel": err / scale, "max_rel": float(np.nanmax(err) / scale),
