@@ -120,6 +120,8 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
         Share and persist forward products (default). False recomputes every point's forward
         product from its blocks, as independent campaigns would (for benchmarks).
     on_progress : callable(done, total), optional
+        ``done`` counts the points whose metrics are in the store (flushed), so a reader of the
+        count never sees a point that a crash of this process would lose; called as it changes.
     on_phase : callable(name), optional
         Called as each of :data:`PHASES` starts: the grid points, then the replicate summary
         (also after a cancel or failure, since finished points are always summarised).
@@ -198,11 +200,11 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
             computed.append(flat)
             finished += 1
             fill()  # keep the window full before any client-side work
-            if len(buffer) >= flush_every or time.monotonic() - last_flush > flush_seconds:
+            if len(buffer) >= flush_every or time.monotonic() - last_flush > flush_seconds or finished == total:
                 _flush(store, buffer)
                 buffer, last_flush = [], time.monotonic()
-            if on_progress:
-                on_progress(finished, total)
+                if on_progress:
+                    on_progress(finished, total)  # every finished point is now stored
             if cancel is not None and cancel.is_set():
                 raise StudyCancelled(f"study cancelled after {finished}/{total} points")
     except BaseException:
