@@ -49,6 +49,12 @@ class Result:
     rowcount: int
 
 
+def _is_write(sql: str) -> bool:
+    """Whether a statement can change the database (not a SELECT or a PRAGMA query)."""
+    word = sql.lstrip().split(None, 1)[0].upper() if sql.strip() else ""
+    return word not in ("SELECT", "PRAGMA", "WITH", "EXPLAIN")
+
+
 def is_postgres_url(target) -> bool:
     return isinstance(target, str) and target.split("://", 1)[0] in ("postgresql", "postgres")
 
@@ -86,8 +92,12 @@ class Database:
             except Exception as exc:  # noqa: BLE001 - every driver error becomes one line
                 self._error = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
                 raise JobStoreError(f"job store: cannot write {self.where}: {self._error}") from None
-            if not getattr(self._tx, "active", False):
-                self._error = None
+            if _is_write(sql) and n != 0:  # only a write that changed something proves the store writable:
+                # reads, and updates matching no row, succeed on a read-only file
+                if getattr(self._tx, "active", False):
+                    self._tx.changed = True
+                else:
+                    self._error = None
             return Result(rows, n)
 
     @contextlib.contextmanager
@@ -95,10 +105,12 @@ class Database:
         """Statements inside run in one transaction (committed at the end, rolled back on error)."""
         with self._lock:
             self._check()
-            self._tx.active = True
+            self._tx.active, self._tx.changed = True, False
             try:
                 with self._begin():
                     yield self
+                if self._tx.changed:
+                    self._error = None  # a committed transaction that wrote
             except JobStoreError:
                 raise
             except Exception as exc:
@@ -116,6 +128,7 @@ class Database:
                 self.probe()
             except JobStoreError:
                 return {"status": self.failed_status, "error": self._error}
+            self._error = None
         return {"status": "ok", "error": None}
 
     failed_status = "unwritable"
