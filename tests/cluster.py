@@ -58,14 +58,18 @@ class LocalProcessCluster:
         self.workers[i].kill()
 
     def close(self):
+        """SIGTERM everything, then SIGKILL what has not exited after 3 s in all: a worker still
+        running a leftover task ignores the TERM until it ends (teardowns of 10-20 s before)."""
         for p in self.workers + [self.scheduler]:
             if p.poll() is None:
                 p.terminate()
+        deadline = time.monotonic() + 3.0
         for p in self.workers + [self.scheduler]:
             try:
-                p.wait(10)
+                p.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait()
 
 
 def wait_until_settled(client, prefix: str, timeout: float = 120.0) -> None:

@@ -245,9 +245,11 @@ def test_sigkill_mid_job_then_restart_resumes_without_recomputing(cluster, tmp_p
         svc.stop()
 
 
-def test_twenty_concurrent_submissions_all_finish(service):
-    ids = submit_concurrently(service, 20, 20, 100, nights=2, channels=60)
-    assert len(set(ids)) == 20
+def test_concurrent_submissions_all_finish(service):
+    """Eight POSTs at once from eight connections: distinct ids, every job done (the slow suite's
+    test_many_concurrent_jobs_all_finish_once runs 30 and checks each ran once)."""
+    ids = submit_concurrently(service, 8, 8, 100, nights=2, channels=60)
+    assert len(set(ids)) == 8
     with service.http() as h:
         jobs = [wait_job(h, i, timeout=600) for i in ids]
-    assert [j["state"] for j in jobs] == ["done"] * 20
+    assert [j["state"] for j in jobs] == ["done"] * 8
