@@ -791,3 +791,21 @@ def test_a_ceiling_that_noisy_points_beat_is_not_called_a_bound():
     ceil = xr.DataArray(np.full((2, 3), 0.041), dims=dims)
     assert not _ceiling_is_bound(xr.DataArray([[0.60, 0.52, 0.0], [0.66, 0.0, 0.03]], dims=dims), std, ceil)
     assert _ceiling_is_bound(xr.DataArray([[0.03, 0.04, 0.05], [0.02, 0.04, 0.041]], dims=dims), std, ceil)
+
+
+@pytest.mark.cluster
+def test_progress_never_counts_a_point_the_store_does_not_hold(client, tmp_path):
+    """The service shows ``done_points`` from this callback as "grid points whose metrics are in
+    the store": at every call the store's own ``done`` flags (read back with zarr, not through the
+    runner) must hold at least that many points, or a crash right after loses points the user saw
+    done. Before: 4 shown, 2 stored (the service's SIGKILL test)."""
+    seen = []
+
+    def on_progress(done, total):
+        g = zarr.open_group(store, mode="r")
+        seen.append((done, int(np.count_nonzero(g["done"][...])), total))
+
+    store = str(tmp_path / "p.zarr")
+    run_study(small_study(), store, client, batch=2, on_progress=on_progress, flush_every=3, flush_seconds=1e9)
+    assert seen and seen[-1][0] == seen[-1][2] == 8
+    assert all(stored >= done for done, stored, _ in seen), seen
