@@ -242,10 +242,11 @@ def coverage_table(snr, hits68, hits95, pulls, rel, n):
 N_CITY_INJECTIONS = 24
 
 
-HIGH_SNR_INTERVALS = ("issue 14, open at SNR 100: the period covers (68% 23/24, 95% 24/24) but the structure above "
-                      "lmax biases the emission edge itself (a band-limited map cannot reproduce where point-like "
-                      "cities stop) beyond the sandwich calibration: measured 95% coverage 16/24 for Doppler span, "
-                      "tilt and radius, 68% 7/24 for tilt (before the calibration: 0–1/24)")
+HIGH_SNR_INTERVALS = ("issue 14, open at SNR 100: the period covers (68% 23/24, 95% 24/24) but point-like structure "
+                      "above lmax biases the emission edge one way (inward by 0.3-0.8 channel, mean pull -4.9) and the "
+                      "tilt up, which neither the sandwich temperature nor its Student t (a variance) removes: "
+                      "measured 95% coverage 18/24 for Doppler span and radius, 16/24 for tilt, 68% 8/24 for tilt "
+                      "(plain evidence: 0-1/24; temperature alone: 16/24 and 7/24)")
 
 
 @pytest.mark.slow
@@ -452,6 +453,52 @@ def test_temperature_is_the_long_run_variance_of_the_residual(L):
     expected = 1.0 + 2 * sum((L - k) / L * np.sum(x[:-k] * x[k:]) / R0 for k in range(1, L))
     T = temperature(r, {"x": x}, _rows_like(shape))["x"]
     assert T == pytest.approx(max(expected, 1.0), rel=0.1), expected
+
+
+@pytest.mark.parametrize("L, period", [(9, None), (1, 32), (4, 16)])
+def test_calibration_degrees_of_freedom_match_the_scatter_of_the_temperature(L, period):
+    """Outside reference: the scatter of T over 200 residual realisations (a Monte Carlo of the
+    estimator itself). Satterthwaite's ν must match 2 E[T]²/Var T within the factor its
+    assumptions allow (the periodogram smoothing lowers Var T, so ν may be conservative):
+    a wrong padding count (×4) or a missing pair factor (×2) fails. Residuals: white noise
+    averaged over L bins, plus (``period``) structure repeating every ``period`` bins, as a
+    residual that repeats every rotation does."""
+    from workers.inference.calibration import sandwich_terms
+
+    rng = np.random.default_rng(5)
+    shape = (512, 32)
+    u = rng.normal(size=(shape[0] + 31, 1))
+    x = np.stack([u[i:i + shape[0]] for i in range(32)]).sum(0) * rng.choice([-1.0, 1.0], shape[1])[None, :]
+    Ts, nus = [], []
+    for _ in range(200):
+        z = rng.normal(size=(shape[0] + L - 1, shape[1]))
+        r = np.stack([z[i:i + shape[0]] for i in range(L)]).sum(0) / math.sqrt(L)
+        if period:
+            r = r + np.tile(3.0 * rng.normal(size=(period, shape[1])), (shape[0] // period, 1))
+        T, nu = sandwich_terms(r, {"x": x}, _rows_like(shape))["x"]
+        Ts.append(T)
+        nus.append(nu)
+    Ts = np.array(Ts)
+    nu_mc = 2 * Ts.mean() ** 2 / Ts.var()
+    assert 0.35 * nu_mc <= np.median(nus) <= 1.5 * nu_mc, (np.median(nus), nu_mc)
+
+
+@pytest.mark.parametrize("nu", [2.0, 5.0, 30.0])
+def test_student_curve_is_the_t_density(nu):
+    """Closed form: a Gaussian log-likelihood curve −x²/2 with ν degrees of freedom in its
+    temperature becomes scipy's Student t density (scipy.stats.t) once normalised."""
+    from scipy.stats import t as student_t
+
+    from workers.inference.driver import _depth, _student
+    from workers.inference.intervals import _density
+
+    depth = _depth(nu)
+    x = np.linspace(-math.sqrt(2 * depth), math.sqrt(2 * depth), 2001)
+    fx, p = _density(x, _student(-0.5 * x * x, nu), n=20001)
+    ref = student_t.pdf(fx, nu)
+    mass = student_t.cdf(x[-1], nu) - student_t.cdf(x[0], nu)
+    np.testing.assert_allclose(p * mass, ref, rtol=2e-3, atol=1e-6)
+    assert _student(-0.5 * x * x, math.inf) == pytest.approx(-0.5 * x * x)  # the Gaussian limit
 
 
 def test_smooth_curve_finds_the_global_maximum_and_is_smooth_there():

@@ -55,8 +55,12 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
                      "axis": info["axis"], "blocks": inp.n_blocks, "skipped_blocks": inp.skipped_blocks,
                      "intervals": ("shortest (highest-density) intervals, containing the estimate, of the evidence "
                                    "posterior with flat priors, each curve divided by its temperature (the residual's "
-                                   "sandwich ratio: structure above lmax, workers/inference/calibration.py)"),
-                     "temperatures": dict(info.get("temperatures", {}))}
+                                   "sandwich ratio: structure above lmax, workers/inference/calibration.py) and "
+                                   "turned into a Student t of the temperature's effective degrees of freedom"),
+                     "temperatures": dict(info.get("temperatures", {})),
+                     # null: infinite (no calibration: the Gaussian limit); JSON has no infinity
+                     "degrees_of_freedom": {k: (v if math.isfinite(v) else None)
+                                            for k, v in info.get("degrees_of_freedom", {}).items()}}
     if not info["noise_known"]:
         doc["method"]["note"] = ("no noise sigma recorded: the evidence fits one white-noise scale to the residual, "
                                  "which for noise-free data is the structure above lmax; intervals are then lower "
@@ -85,10 +89,11 @@ def report_lines(doc: dict) -> list[str]:
         lines.append(f"periodogram: {p['period']:.6g} h at {p['significance_sigma']:.1f} sigma "
                      f"({p['harmonics']} harmonics)")
     temps = doc["method"].get("temperatures") or {}
+    dof = doc["method"].get("degrees_of_freedom") or {}
     if temps:
         lines.append("calibration (structure above lmax): temperature " + ", ".join(
-            f"{k} {v:.3g}" for k, v in temps.items()) + ("  (above 10: intervals may under-cover, see README)"
-                                                          if max(temps.values()) > 10 else ""))
+            f"{k} {v:.3g}" + (f" (t, {dof[k]:.0f} dof)" if dof.get(k) else "") for k, v in temps.items())
+            + ("  (above 10: intervals may under-cover, see README)" if max(temps.values()) > 10 else ""))
     if "note" in doc["method"]:
         lines.append(f"note: {doc['method']['note']}")
     truth = doc.get("truth", {})

@@ -37,6 +37,18 @@ repeats every rotation is counted with its true coherence: it moves the inclinat
 edge coherently (large T) but hardly the period, whose efficient score (t − t̄)·∂μ/∂φ sums to
 nothing over repeated rotations.
 
+How sure is T. J_θ is estimated from one residual, and the structure above l_max that sets it
+is concentrated on the few time-frequency lines where the template's power is (harmonics of
+the rotation) — so T rests on few effective degrees of freedom: Satterthwaite's
+ν = 2 (Σ c)² / Σ c² over the independent ordinates of c(f) = |X̂(f)|² S(f) (:func:`sandwich_terms`;
+measured 8–170 on the city-map injections of ``tests/test_infer.py``, white noise ≫ 100).
+Treating T as a scaled-inverse-χ²_ν estimate of the true ratio and marginalising it turns the
+calibrated likelihood exp(ΔlogZ/T) into a Student-t kernel (1 − 2ΔlogZ/(Tν))^(−(ν+1)/2)
+(:func:`~.driver._student`): intervals widen where T is uncertain and are unchanged in the
+white-noise limit. What it cannot do: the field is treated as zero-mean, but point-like
+sources near the limb bias the emission edge *one way* (inward, 0.3–0.8 channel at SNR 100
+for the city map at l_max 5: mean edge pull −4.9), which no variance term removes.
+
 This is the "empirically calibrated noise inflation" option of issue 14; the "C_l × kernels"
 option (fitting an internal l_max ≈ 2.4 l_max as :mod:`workers.inversion` does) costs
 O((2.4 l_max)⁶) per trial point when trial periods couple the harmonics — ~10 s at l_max 20 —
@@ -59,6 +71,8 @@ from scipy.fft import next_fast_len, rfft2
 
 #: periodogram smoothing [padded channel-frequency bins]: 9 padded bins ≈ 4.5 independent ones
 SMOOTHING_BINS = 9
+#: padded ordinates per independent one (×2 zero-padding in time and in channel)
+PADDING_DOF = 4.0
 
 
 def _lattice_index(rows):
@@ -108,6 +122,20 @@ def temperature(residual, templates, rows) -> dict:
     -------
     dict name → float
     """
+    return {k: t for k, (t, _) in sandwich_terms(residual, templates, rows).items()}
+
+
+def sandwich_terms(residual, templates, rows) -> dict:
+    """(T_θ, ν_θ) per template: the temperature of :func:`temperature` and the effective degrees
+    of freedom of the score variance it rests on (module notes, "How sure is T").
+
+    ν is Satterthwaite's: J_θ is a sum over (padded) frequency ordinates of c_f = |X̂(f)|² S(f)
+    (S the smoothed residual periodogram), each independent complex ordinate contributing an
+    exponential (2-dof) variable, so ν = 2 (Σ c)² / Σ c², divided by the 4 of the ×2 padding
+    in both axes (padded ordinates are not independent). A white residual spreads J over all
+    ordinates (ν ≫ 1, the Gaussian limit); structure that repeats every rotation concentrates
+    it on a few harmonic lines (ν of a few). ν = inf where T is the floor 1 (no calibration).
+    """
     sw = np.sqrt(rows.weights)[:, None]
     idx, n_t = _lattice_index(rows)
     R = np.asarray(residual, float) * sw
@@ -119,10 +147,15 @@ def temperature(residual, templates, rows) -> dict:
     out = {}
     for name, x in templates.items():
         X = np.asarray(x, float) * sw
-        X2 = _power2(X * s_c[None, :], idx, n_t)
+        c = _power2(X * s_c[None, :], idx, n_t) * R2
         den = float(np.sum(wf * _power2(X, idx, n_t)))
-        t = float(np.sum(wf * X2 * R2)) / (N * den) if den > 0 else 1.0
-        out[name] = max(1.0, t) if math.isfinite(t) else 1.0
+        t = float(np.sum(wf * c)) / (N * den) if den > 0 else 1.0
+        if not (math.isfinite(t) and t > 1.0):
+            out[name] = (1.0, math.inf)
+            continue
+        half = 0.5 * wf  # each ordinate's share of an independent conjugate pair
+        nu = 2.0 * float(np.sum(half * c)) ** 2 / float(np.sum(half * c * c)) / PADDING_DOF
+        out[name] = (t, nu)
     return out
 
 
@@ -168,8 +201,8 @@ def residual_temperatures(ev, point, steps) -> dict:
     for name, (direction, h) in steps.items():
         v = efficient_template(ev, point, direction, h, x, fit)
         if v is None or not np.any(v):
-            temps[name] = 1.0
+            temps[name] = (1.0, math.inf)
         else:
             templates[name] = v
-    temps.update(temperature(residual, templates, ev.rows))
+    temps.update(sandwich_terms(residual, templates, ev.rows))
     return temps

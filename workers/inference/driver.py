@@ -3,8 +3,9 @@
 Starting values from the periodogram (:mod:`.periodogram`) and the edge (:mod:`.edge`); then
 the evidence (:mod:`.evidence`) is maximised in the period and the edge and profiled in the
 inclination (:mod:`.scans`). At that maximum the residual gives each parameter a temperature
-T ≥ 1 (:mod:`.calibration`: the sandwich ratio of the structure above l_max), and each curve
-log Z/T is tabulated on a grid refined until it is smooth (:func:`~.scans._smooth_curve`:
+T ≥ 1 (:mod:`.calibration`: the sandwich ratio of the structure above l_max) resting on ν
+effective degrees of freedom, and each curve log Z/T (a Student t of ν dof once T is
+marginalised, :func:`_student`) is tabulated on a grid refined until it is smooth (:func:`~.scans._smooth_curve`:
 ±4.5 calibrated σ, widened until it has dropped by 8 at both ends, bisected wherever two
 neighbours within 8 of the maximum differ by more than 0.5); the estimate is the curve's
 *global* maximum on that grid. Monte Carlo draws over the approximate posterior give every
@@ -39,6 +40,29 @@ from .scans import _Cached, _maximize, _smooth_curve
 COARSE_LATITUDES_DEG = (0.0, 12.0, 24.0, 36.0, 48.0, 60.0, 72.0, 84.0)
 #: latitude ceiling [rad] of the inclination search (the kernel degenerates at the pole)
 MAX_LATITUDE = math.radians(89.0)
+
+
+#: floor of the calibration's effective degrees of freedom (below 2 a Student t has no variance)
+MIN_DOF = 2.0
+#: how far [log posterior] each curve must drop at both ends of its grid
+CURVE_DEPTH = 8.0
+
+
+def _student(g, nu):
+    """Log posterior of a calibrated curve g = log Z/T whose temperature T rests on ν effective
+    degrees of freedom: T marginalised (scaled-inverse-χ²_ν about its estimate) turns
+    exp(g − g_max) into the Student-t kernel (1 − 2(g − g_max)/ν)^(−(ν+1)/2) (module notes)."""
+    d = np.asarray(g, float) - np.max(g)
+    if not math.isfinite(nu):
+        return d
+    return -0.5 * (nu + 1.0) * np.log1p(-2.0 * d / nu)
+
+
+def _depth(nu):
+    """Drop of g = log Z/T at which :func:`_student` has fallen by :data:`CURVE_DEPTH`."""
+    if not math.isfinite(nu):
+        return CURVE_DEPTH
+    return 0.5 * nu * math.expm1(2.0 * CURVE_DEPTH / (nu + 1.0))
 
 
 @dataclass(frozen=True)
@@ -190,6 +214,7 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
     s_e = e_at[round(lat1, 12)][1]
     s_e = s_e if math.isfinite(s_e) and s_e > 0 else h_e
     temps = {"rotation_period": 1.0, "edge_offset": 1.0, "tilt": 1.0}
+    dof = {k: math.inf for k in temps}
     if calibrate:
         e_h = e_at[round(lat1, 12)][0]
         steps = {"edge_offset": ((0.0, 1.0, 0.0), s_e)}
@@ -200,23 +225,29 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
             fl(lat1 + h_l), fl(abs(lat1 - h_l))
             slope = (e_at[round(lat1 + h_l, 12)][0] - e_at[round(abs(lat1 - h_l), 12)][0]) / (2 * h_l)
             steps["tilt"] = ((0.0, slope, 1.0), h_l)
-        temps.update(residual_temperatures(ev, (P1, e_h, lat1), steps))
+        for k, (t, nu) in residual_temperatures(ev, (P1, e_h, lat1), steps).items():
+            temps[k], dof[k] = t, max(nu, MIN_DOF)
     # 4. calibrated curves on grids refined until smooth; estimates at their global maxima
     if not known:
         lat_grid, lat_vals = _smooth_curve(fl, lat1, max(slat, math.radians(0.1)) if math.isfinite(slat)
                                            else math.radians(1.0), lo=0.0, hi=MAX_LATITUDE, temp=temps["tilt"],
-                                           max_points=15)
+                                           max_points=15, depth=_depth(dof["tilt"]))
+        lat_vals = _student(lat_vals, dof["tilt"])
         lat1 = float(lat_grid[np.argmax(lat_vals)])
         fl(lat1)
         curves["tilt"] = Curve("tilt", lat_grid, lat_vals - lat_vals.max(), "profile")
     e_ridge = e_at[round(lat1, 12)][0]
     fe2 = _Cached(lambda e: ev.log_evidence(P1, e, lat1))
-    e_grid, e_vals = _smooth_curve(fe2, e_ridge, s_e, lo=e_lo, hi=e_hi, temp=temps["edge_offset"])
+    e_grid, e_vals = _smooth_curve(fe2, e_ridge, s_e, lo=e_lo, hi=e_hi, temp=temps["edge_offset"],
+                                   depth=_depth(dof["edge_offset"]))
+    e_vals = _student(e_vals, dof["edge_offset"])
     e_hat = float(e_grid[np.argmax(e_vals)])
     curves["edge_offset"] = Curve("edge_offset", e_grid, e_vals - e_vals.max(), "conditional")
     if period is None:
         fP2 = _Cached(lambda p: ev.log_evidence(p, e_hat, lat1))
-        P_grid, P_vals = _smooth_curve(fP2, P1, sP, lo=P_lo, hi=P_hi, temp=temps["rotation_period"])
+        P_grid, P_vals = _smooth_curve(fP2, P1, sP, lo=P_lo, hi=P_hi, temp=temps["rotation_period"],
+                                       depth=_depth(dof["rotation_period"]))
+        P_vals = _student(P_vals, dof["rotation_period"])
         P1 = float(P_grid[np.argmax(P_vals)])
         curves["rotation_period"] = Curve("rotation_period", P_grid, P_vals - P_vals.max(), "conditional")
     # --- Monte Carlo over the approximate posterior --------------------------------------
@@ -264,5 +295,5 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
             "span_s": rows.span,
             "axis": ("known per row (planner geometry); tilt and sub-observer latitude given" if known
                      else "unknown, fixed (tilt = |sub-observer latitude|)"),
-            "edge_start": e0, "period_start": P0, "temperatures": temps}
+            "edge_start": e0, "period_start": P0, "temperatures": temps, "degrees_of_freedom": dof}
     return PlanetInference(est, curves, pgram, info)
