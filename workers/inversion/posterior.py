@@ -116,9 +116,17 @@ def solve_one(ne, p, blocks, ratio_cut, fit_noise=False, evidence_only=False, ca
             return occam + 0.5 * Q
         return occam + 0.5 * N * math.log(Q / N) + 0.5 * N
 
+    def neg_log_ev_grid(loglams):  # neg_log_ev at many λ at once (one (n_λ, n_modes) pass)
+        lam = np.exp(loglams)[:, None]
+        Q = np.maximum(ne.dWd - np.sum(c_all ** 2 / (e_all + lam), axis=1), max(1e-300, 1e-15 * ne.dWd))
+        occam = 0.5 * np.sum(np.log1p(e_all / lam), axis=1)
+        if not fit_noise:
+            return occam + 0.5 * Q
+        return occam + 0.5 * N * np.log(Q / N) + 0.5 * N
+
     lo, hi = math.log(emax * 1e-15), math.log(emax * 1e4)
     grid = np.linspace(lo, hi, 121)
-    vals = np.array([neg_log_ev(g) for g in grid])
+    vals = neg_log_ev_grid(grid)
     i = int(np.argmin(vals))
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
     res = minimize_scalar(neg_log_ev, bounds=(a, b), method="bounded", options={"xatol": 1e-4})
