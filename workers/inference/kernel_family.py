@@ -111,7 +111,8 @@ class KernelFamily:
                 fi = self._f(inner, s, x0, rho, sign).reshape(fb.shape[0], npan, gx.size)
                 panel = 0.5 * hp * (fi * gwt[None, None, :]).sum(2)
                 A = np.concatenate([np.zeros((fb.shape[0], 1), complex), np.cumsum(panel, axis=1)], axis=1)
-                self._nodes.append((rho, sign, g, A, fb))
+                # stored transposed, (panel edge, row): a gather of nodes copies whole rows
+                self._nodes.append((rho, sign, g, np.ascontiguousarray(A.T), np.ascontiguousarray(fb.T)))
 
     def _f(self, eta, s, x0, rho, sign):
         sa = np.clip(s * x0 + rho * np.sin(eta), -1.0, 1.0)
@@ -125,26 +126,37 @@ class KernelFamily:
         return lam * zp[self._mr]
 
     def _A(self, A, fb, eta):
-        """Cubic Hermite interpolation of the tabulated antiderivative at ``eta``."""
+        """Cubic Hermite interpolation of the tabulated antiderivative at ``eta``: shape
+        (eta.size, rows), from the transposed tables ``A``, ``fb`` (panel edge, row)."""
         hp = self._hp
         x = (eta + math.pi / 2) / hp
-        i = np.clip(np.floor(x).astype(int), 0, A.shape[1] - 2)
-        t = x - i
-        h00, h10 = 2 * t ** 3 - 3 * t ** 2 + 1, t ** 3 - 2 * t ** 2 + t
-        h01, h11 = -2 * t ** 3 + 3 * t ** 2, t ** 3 - t ** 2
-        return A[:, i] * h00 + fb[:, i] * (hp * h10) + A[:, i + 1] * h01 + fb[:, i + 1] * (hp * h11)
+        i = np.clip(np.floor(x).astype(int), 0, A.shape[0] - 2)
+        t = (x - i)[:, None]
+        t2, t3 = t * t, t * t * t
+        h00, h10 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t
+        h01, h11 = -2 * t3 + 3 * t2, t3 - t2
+        return A[i] * h00 + fb[i] * (hp * h10) + A[i + 1] * h01 + fb[i + 1] * (hp * h11)
 
     def __call__(self, b: float):
         """(K_R, K_I), each (n_chan, (l_max+1)²), in the packed real-slot layout."""
         ncell = self.edges.size - 1
-        K = np.zeros((self._rows.size, ncell), complex)
+        K = np.zeros((ncell, self._rows.size), complex)  # (cell, row): transposed
+        n = self.edges.size
+        G = np.empty((n, self._rows.size), complex)
         for rho, sign, g, A, fb in self._nodes:
-            v = np.clip(sign * self.edges / (b * rho), 0.0, 1.0)
-            eta = np.arccos(v)
-            top, bot = A[:, -1:], A[:, :1]
-            G = (top - self._A(A, fb, eta)) + (self._A(A, fb, -eta) - bot)
-            K += g * sign * np.diff(G, axis=1)
+            v = sign * self.edges / (b * rho)
+            top, bot = A[-1], A[0]
+            # beyond the track (v ≥ 1: η = 0) G is top − bot, behind it (v ≤ 0: η = π/2) 0;
+            # only the edges in between need the interpolation
+            G[v >= 1.0] = top - bot
+            G[v <= 0.0] = 0.0
+            act = np.flatnonzero((v > 0.0) & (v < 1.0))
+            if act.size:
+                eta = np.arccos(v[act])
+                both = self._A(A, fb, np.concatenate([eta, -eta]))  # one gather for ±η
+                G[act] = (top - both[:act.size]) + (both[act.size:] - bot)
+            K += g * sign * np.diff(G, axis=0)
         if self.M is not None:
-            K = K @ self.M
-        vals = K[self._rowpos]
-        return np.ascontiguousarray(vals.real.T), np.ascontiguousarray(vals.imag.T)
+            K = self.M.T @ K
+        vals = K[:, self._rowpos]
+        return np.ascontiguousarray(vals.real), np.ascontiguousarray(vals.imag)
