@@ -250,8 +250,8 @@ HIGH_SNR_INTERVALS = ("issue 14, open at SNR 100: the period covers (68% 23/24, 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("snr", [10, pytest.param(100, marks=pytest.mark.xfail(strict=True,
-                                                                                 reason=HIGH_SNR_INTERVALS))])
+@pytest.mark.parametrize("snr", [10, pytest.param(100, marks=[pytest.mark.open_issue, pytest.mark.xfail(
+    strict=True, reason=HIGH_SNR_INTERVALS)])])
 def test_injection_recovery_grid(snr):
     """City-map injections (random period 10–100 h, axis, phase; seeds varied), lmax 5: the map has
     power far above lmax, so this tests the structure-above-lmax calibration (issue 14). 68 % and

@@ -298,16 +298,16 @@ def test_symlinks_inside_the_data_root_are_never_followed(cluster, tmp_path):
 
 @pytest.mark.slow
 def test_many_concurrent_jobs_all_finish_once(cluster, tmp_path):
-    """30 submissions from 10 threads, at most 4 running: 30 distinct jobs, all done, none lost or
-    duplicated (50 took 127 s of CI for the same property)."""
+    """16 submissions from 8 threads, at most 4 running (a queue 3 times the slots): 16 distinct jobs, all
+    done, none lost or duplicated (30 took 100 s of CI and 50 127 s for the same property)."""
     svc = Service(tmp_path / "data", cluster.address, env={"TECHNOMAP_MAX_JOBS": "4"}).start()
     try:
-        ids = submit_concurrently(svc, 30, 10, 200, nights=1, channels=40)
-        assert len(set(ids)) == 30
+        ids = submit_concurrently(svc, 16, 8, 200, nights=1, channels=40)
+        assert len(set(ids)) == 16
         with svc.http() as h:
             states = [wait_job(h, j, timeout=900)["state"] for j in ids]
-            assert states == ["done"] * 30
-            assert len(h.get("/jobs", params={"limit": 1000}).json()) == 30
+            assert states == ["done"] * 16
+            assert len(h.get("/jobs", params={"limit": 1000}).json()) == 16
         assert sorted(p.name for p in (svc.data / "jobs").iterdir()) == sorted(ids)
     finally:
         svc.stop()
