@@ -320,6 +320,11 @@ def test_cli_infers_a_simulate_product(tmp_path):
     assert doc["radius"]["value"] * 1e3 == pytest.approx(c * B * P / (2 * math.pi), rel=1e-6)
     assert doc["edge_offset"]["value"] == pytest.approx(B * math.cos(math.radians(doc["tilt"]["value"])), rel=1e-6)
     assert (tmp_path / "p_periodogram.png").exists() and (tmp_path / "p_likelihood.png").exists()
+    # every calibrated curve says how sure its temperature is: ν ≥ 2, or null (T = 1: no calibration)
+    method = doc["method"]
+    assert set(method["degrees_of_freedom"]) == set(method["temperatures"]), method
+    for k, nu in method["degrees_of_freedom"].items():
+        assert (nu is None and method["temperatures"][k] == 1.0) or (nu >= 2.0 and method["temperatures"][k] > 1.0)
 
 
 def test_cli_less_than_two_rotations_asks_for_the_period(tmp_path):
