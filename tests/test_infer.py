@@ -325,6 +325,22 @@ def test_cli_infers_a_simulate_product(tmp_path):
     assert set(method["degrees_of_freedom"]) == set(method["temperatures"]), method
     for k, nu in method["degrees_of_freedom"].items():
         assert (nu is None and method["temperatures"][k] == 1.0) or (nu >= 2.0 and method["temperatures"][k] > 1.0)
+    assert "warning" not in method, method  # temperatures ≈ 1.5 here: the intervals cover
+
+
+def test_cli_warns_plainly_where_the_intervals_are_known_to_under_cover(tmp_path):
+    """SNR 200 on the city map at lmax 5: the temperatures reach the hundreds, where the 95 %
+    span/radius/tilt intervals held the truth in only 16–18 of 24 injections (issue 14). The JSON
+    and the text report must say so in words, naming the quantities, not only print T."""
+    path = tmp_path / "h.zarr"
+    run("simulate", "--out", path, "--rotations", "4", "--times", "256", "--sources", "cities", "--tilt", "25deg",
+        "--channels", "48", "--span", "2.2e-6", "--rotation-period", "20h", "--snr", "200", "--seed", "4")
+    doc = json.loads(run("infer", path, "--format", "json", "--lmax", "5").stdout)
+    assert max(doc["method"]["temperatures"].values()) > 10
+    warning = doc["method"]["warning"]
+    assert all(q in warning for q in ("doppler_span", "radius", "tilt", "under-cover")), warning
+    text = run("infer", path, "--lmax", "5").stdout
+    assert any(line.startswith("warning: ") and "under-cover" in line for line in text.splitlines()), text
 
 
 def test_cli_less_than_two_rotations_asks_for_the_period(tmp_path):

@@ -42,6 +42,11 @@ def estimates_dict(result, inp: InferenceInputs) -> dict:
     return out
 
 
+#: calibration temperature above which the edge, span, radius and tilt intervals are known to
+#: under-cover (issue 14: ≈ 2–5 at SNR 10, where they cover; 65–1100 at SNR 100, where they do not)
+HIGH_TEMPERATURE = 10.0
+
+
 def result_json(result, inp: InferenceInputs, path=None) -> dict:
     """The ``--json`` document: estimates, method settings, periodogram summary, truth (if recorded)."""
     doc = {"product": inp.kind, "observer": inp.observer}
@@ -61,6 +66,14 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
                      # null: infinite (no calibration: the Gaussian limit); JSON has no infinity
                      "degrees_of_freedom": {k: (v if math.isfinite(v) else None)
                                             for k, v in info.get("degrees_of_freedom", {}).items()}}
+    temps = doc["method"]["temperatures"]
+    if temps and max(temps.values()) > HIGH_TEMPERATURE:
+        doc["method"]["warning"] = (
+            f"calibration temperature {max(temps.values()):.3g} > {HIGH_TEMPERATURE:g}: the structure above lmax "
+            "dominates the residual; it biases the emission edge inward (measured 0.3-0.8 channel on city maps at "
+            "SNR 100) and the tilt, so the doppler_span, radius, edge_offset and tilt intervals under-cover (95% "
+            "intervals held the truth in 16-18 of 24 injections); read them as lower bounds on the uncertainty "
+            "(README: What the intervals mean)")
     if not info["noise_known"]:
         doc["method"]["note"] = ("no noise sigma recorded: the evidence fits one white-noise scale to the residual, "
                                  "which for noise-free data is the structure above lmax; intervals are then lower "
@@ -93,7 +106,9 @@ def report_lines(doc: dict) -> list[str]:
     if temps:
         lines.append("calibration (structure above lmax): temperature " + ", ".join(
             f"{k} {v:.3g}" + (f" (t, {dof[k]:.0f} dof)" if dof.get(k) else "") for k, v in temps.items())
-            + ("  (above 10: intervals may under-cover, see README)" if max(temps.values()) > 10 else ""))
+            + ("  (above 10: intervals may under-cover, see the warning)" if "warning" in doc["method"] else ""))
+    if "warning" in doc["method"]:
+        lines.append(f"warning: {doc['method']['warning']}")
     if "note" in doc["method"]:
         lines.append(f"note: {doc['method']['note']}")
     truth = doc.get("truth", {})
