@@ -72,8 +72,8 @@ class PlanetInference:
     ``estimates`` maps ``rotation_period`` [s], ``doppler_span`` [1] (b = RΩ/c),
     ``edge_offset`` [1] (e = b cos β_obs), ``tilt`` [rad], ``sub_observer_latitude`` [rad],
     ``radius`` [m] to :class:`Estimate`. ``curves`` holds the calibrated log-likelihood curves
-    (log Z/T − max), ``periodogram`` the harmonic periodogram (None when the period was given),
-    ``info`` the settings, with ``temperatures`` (T per curve).
+    (log Z/T − max, as a Student t of the temperature's ν dof, :func:`_student`), ``periodogram`` the harmonic periodogram (None when the period was given),
+    ``info`` the settings, with ``temperatures`` (T per curve) and ``degrees_of_freedom`` (ν; inf: T = 1).
     """
 
     estimates: dict
