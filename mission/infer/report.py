@@ -66,10 +66,11 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
                      # null: infinite (no calibration: the Gaussian limit); JSON has no infinity
                      "degrees_of_freedom": {k: (v if math.isfinite(v) else None)
                                             for k, v in info.get("degrees_of_freedom", {}).items()}}
-    temps = doc["method"]["temperatures"]
-    if temps and max(temps.values()) > HIGH_TEMPERATURE:
+    # the edge and the tilt are where the structure above lmax biases the estimate (the period covers)
+    t_geo = max((v for k, v in doc["method"]["temperatures"].items() if k in ("edge_offset", "tilt")), default=1.0)
+    if t_geo > HIGH_TEMPERATURE:
         doc["method"]["warning"] = (
-            f"calibration temperature {max(temps.values()):.3g} > {HIGH_TEMPERATURE:g}: the structure above lmax "
+            f"calibration temperature {t_geo:.3g} > {HIGH_TEMPERATURE:g} (edge/tilt): the structure above lmax "
             "dominates the residual; it biases the emission edge inward (measured 0.3-0.8 channel on city maps at "
             "SNR 100) and the tilt, so the doppler_span, radius, edge_offset and tilt intervals under-cover (95% "
             "intervals held the truth in 16-18 of 24 injections); read them as lower bounds on the uncertainty "
