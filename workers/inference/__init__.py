@@ -36,18 +36,22 @@ Method, one module per step
 4. **Maximisation and curves**, :mod:`.scans` (bracketing + bounded Brent, profiles).
 5. **Calibration**, :mod:`.calibration` (structure above l_max: residual temperatures).
 6. **Intervals**, :mod:`.intervals` (:class:`Curve`, :class:`Estimate`, shortest / HPD intervals).
+7. **Injections**, :mod:`.injections` (where the temperatures are high: the estimator's spread over
+   city-like maps injected at the estimate widens the edge, span, radius and tilt intervals).
 
 :mod:`.driver` (:func:`infer_planet` → :class:`PlanetInference`) runs the steps in order.
 Imports go one way only: rows → periodogram, edge, evidence (← kernel_family) → driver
-(← scans, calibration, intervals); kernel_family, scans, calibration and intervals import no sibling.
+(← scans, calibration, intervals, injections); injections imports intervals and rows only (the
+driver hands it the estimator); kernel_family, scans, calibration and intervals import no sibling.
 
 Limits. The evidence models a map of degree ≤ l_max; the structure above it (point-like
 cities) is not white noise. :mod:`.calibration` measures from the residual how much it
 inflates each parameter's spread (the temperature T, the sandwich ratio) and the curves are
 divided by it, which brought coverage back at SNR 10 on city maps. Where T is in the hundreds
-(SNR 100, l_max 5) the emission edge itself is biased by the unmodelled structure and the
-Doppler span, radius and tilt intervals still under-cover (figures in
-benchmarks/bench_infer.py and the README). The emission edge is the edge of the *emission*:
+(SNR 100, l_max 5) the unmodelled structure moves the maximum itself (tilt by 10–30°, edge inward
+by up to 0.8 channel); there ``injections="auto"`` widens the intervals to the estimator's spread
+over injected city-like maps (:mod:`.injections`), which restores coverage of the Doppler span,
+radius and tilt; the edge still under-covers (16/24 at 95 %; figures in the README). The emission edge is the edge of the *emission*:
 with no transmitter on the equator it sits inside bκ (cities: −0.06 %).
 
 Units: SI and radians throughout (times [s], offsets fractional, radius [m]).

@@ -30,6 +30,7 @@ import numpy as np
 from ..geometry import C_LIGHT
 from .edge import edge_estimate
 from .evidence import EvidenceModel
+from .injections import check_injections, injection_errors, widen
 from .intervals import Curve, Estimate, _density, _sample, check_estimates_inside
 from .periodogram import Periodogram, harmonic_periodogram
 from .rows import RestFrameRows, blas_threads
@@ -46,6 +47,11 @@ MAX_LATITUDE = math.radians(89.0)
 MIN_DOF = 2.0
 #: how far [log posterior] each curve must drop at both ends of its grid
 CURVE_DEPTH = 8.0
+#: edge/tilt temperature above which the curve-based intervals under-cover (city maps, lmax 5: 95 %
+#: intervals held the truth in 16–18 of 24 injections at SNR 100, T 40–1100; SNR 10: T ≤ 7, covered)
+HIGH_TEMPERATURE = 10.0
+#: injections run by ``injections="auto"`` where an edge/tilt temperature exceeds HIGH_TEMPERATURE
+AUTO_INJECTIONS = 16
 
 
 def _student(g, nu):
@@ -84,7 +90,8 @@ class PlanetInference:
 
 def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period: float | None = None,
                  n_samples: int = 20000, seed: int = 0, coarse_latitudes=COARSE_LATITUDES_DEG,
-                 default_lmax: int = 20, calibrate: bool = True) -> PlanetInference:
+                 default_lmax: int = 20, calibrate: bool = True, injections: int | str = 0, catalogue=None,
+                 on_progress=None) -> PlanetInference:
     """Infer rotation period, Doppler span, inclination and radius from rest-frame rows.
 
     Parameters
@@ -112,6 +119,17 @@ def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period:
         Divide each log-evidence curve by its residual temperature (:mod:`.calibration`; the
         structure-above-l_max term). False: the plain evidence (as before issue 14: intervals
         too narrow at high SNR); kept for benchmarks/bench_infer.py.
+    injections : int or "auto"
+        K ≥ 4: widen the intervals of the edge, Doppler span, radius and tilt to the spread of
+        the estimator over K injections of a clumpy map at the estimate (:mod:`.injections`:
+        the bias that structure above l_max puts on the maximum, which the temperatures do not
+        see). 0: off. ``"auto"``: :data:`AUTO_INJECTIONS` where an edge or tilt temperature
+        exceeds :data:`HIGH_TEMPERATURE` and the rows allow it (unknown fixed axis, times on
+        one lattice), else off; ``info["injections"]`` says which.
+    catalogue : Transmitters, optional
+        The point-source map family of the injections (default: cities ≥ 100,000).
+    on_progress : callable, optional
+        ``on_progress(k, K)`` after each injection.
 
     Returns
     -------
@@ -129,8 +147,46 @@ def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period:
     See the package notes (:mod:`workers.inference`) for the model, the parametrisation (P, e, β_obs)
     and the intervals.
     """
+    auto = isinstance(injections, str)
+    if auto and injections != "auto":
+        raise ValueError(f"injections: must be 'auto', 0 or an integer >= 4, got {injections!r}")
+    if injections and not auto:
+        check_injections(rows, injections)
     with blas_threads(1):
-        return _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate)
+        res = _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate)
+        if auto:
+            t_geo = max(res.info["temperatures"][k] for k in ("edge_offset", "tilt"))
+            reason = None
+            try:
+                check_injections(rows, AUTO_INJECTIONS)
+            except ValueError as e:
+                reason = str(e)
+            if t_geo <= HIGH_TEMPERATURE or reason:
+                why = reason or f"edge/tilt temperature {t_geo:.3g} <= {HIGH_TEMPERATURE:g}"
+                return PlanetInference(res.estimates, res.curves, res.periodogram,
+                                       dict(res.info, injections={"n": 0, "skipped": why}))
+            injections = AUTO_INJECTIONS
+        if not injections:
+            return res
+        return _with_injections(res, rows, model, period, n_samples, seed, coarse_latitudes, injections,
+                                catalogue, on_progress)
+
+
+def _with_injections(res, rows, model, period, n_samples, seed, coarse_latitudes, injections, catalogue,
+                     on_progress):
+    """``res`` with the intervals widened to the replicate spread of :mod:`.injections`."""
+    lmax = res.info["lmax"]
+
+    def estimator(rep, p):  # the same estimator, period held at the estimate, no temperatures
+        return _infer(rep, model, lmax, p, 2000, seed, coarse_latitudes, lmax, False)
+
+    errors = injection_errors(rows, model, res.estimates, injections, estimator, seed=seed,
+                              catalogue=catalogue, on_progress=on_progress)
+    est = widen(res.estimates, errors, hi_tilt=MAX_LATITUDE)
+    rms = {q: float(np.sqrt(np.mean(d * d))) for q, d in errors.items()}
+    info = dict(res.info, injections={"n": int(injections), "n_used": int(next(iter(errors.values())).size),
+                                      "rms_error": rms, "period_held": True})
+    return PlanetInference(est, res.curves, res.periodogram, info)
 
 
 def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate):
