@@ -133,7 +133,10 @@ def coverage(n_inj, snrs=(10, 100), lmax=5):
     from workers.inference.intervals import IntervalRefused
 
     modes = [("calibrated", {"calibrate": True}), ("plain evidence", {"calibrate": False})]
-    if "calibrate" not in inspect.signature(infer_planet).parameters:
+    if "injections" in inspect.signature(infer_planet).parameters:  # issue 14: the default, auto injections
+        modes = [("calibrated + auto injections", {"injections": "auto"}),
+                 ("calibrated, no injections", {"injections": 0}), ("plain evidence", {"calibrate": False})]
+    elif "calibrate" not in inspect.signature(infer_planet).parameters:
         modes = [("this checkout", {})]
     for snr in snrs:
         for label, kw in modes:

@@ -8,6 +8,23 @@ from .params import QuantityType, friendly_errors
 from .progress import Progress
 
 
+class InjectionsType(click.ParamType):
+    """``auto``, 0 or an integer K >= 4."""
+
+    name = "auto|K"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int) or str(value).strip().lower() == "auto":
+            return value if isinstance(value, int) else "auto"
+        try:
+            k = int(str(value).strip())
+        except ValueError:
+            k = None
+        if k is None or not (k == 0 or k >= 4):
+            self.fail(f"must be 'auto', 0 or an integer >= 4, got {value!r}", param, ctx)
+        return k
+
+
 @click.command()
 @click.argument("store", type=click.Path())
 @format_option
@@ -19,8 +36,13 @@ from .progress import Progress
               help="Degree of the marginalised map [default: 20, capped by the sampling].")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0),
               help="Seed of the Monte Carlo draws behind sigma and the intervals.")
+@click.option("--injections", default="auto", show_default=True, type=InjectionsType(),
+              help="K >= 4: widen the edge, span, radius and tilt intervals to the estimator's spread over K "
+                   "injections of a city-like map at the estimate (costs K more inferences); auto: 16 where an "
+                   "edge/tilt calibration temperature exceeds 10 (high SNR, where the plain intervals "
+                   "under-cover); 0: off.")
 @friendly_errors
-def infer(store, fmt, plot_prefix, period, lmax, seed):
+def infer(store, fmt, plot_prefix, period, lmax, seed, injections):
     """Infer the host planet from STORE: a campaign store, or a `technomap simulate` product
     spanning >= 2 rotations (e.g. `technomap simulate --rotations 6`).
 
@@ -35,8 +57,17 @@ def infer(store, fmt, plot_prefix, period, lmax, seed):
     from mission.infer import infer_product, plot_inference, report_lines, result_json
 
     period_s = period.to_value("s") if period is not None else None
-    with Progress(("read", "infer", "plots") if plot_prefix else ("read", "infer")) as progress:
-        result, inp = infer_product(store, period_s=period_s, lmax=lmax, seed=seed, on_phase=progress.phase)
+    explicit = injections not in ("auto", 0)  # auto runs the phase only where needed (shown unnumbered)
+    phases = ("read", "infer", *(("injections",) if explicit else ()), *(("plots",) if plot_prefix else ()))
+
+    def injected(done, total):
+        if done == 0:
+            progress.phase("injections")
+        progress.advance(done, total, "injections")
+
+    with Progress(phases) as progress:
+        result, inp = infer_product(store, period_s=period_s, lmax=lmax, seed=seed, injections=injections,
+                                    on_phase=progress.phase, on_progress=injected)
         doc = result_json(result, inp, store)
         if plot_prefix:
             progress.phase("plots")

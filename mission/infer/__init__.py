@@ -17,12 +17,14 @@ __all__ = ["DEFAULT_LMAX", "FIELDS", "InferenceInputs", "estimates_dict", "infer
 
 
 def infer_product(path, *, period_s: float | None = None, lmax: int | None = None, seed: int = 0,
-                  on_phase=None):
+                  injections="auto", on_phase=None, on_progress=None):
     """Infer the host planet from a store: (PlanetInference, InferenceInputs).
 
     ``period_s`` [s] fixes the rotation period (needed for data spanning < 2 rotations);
     ``lmax`` defaults to :data:`DEFAULT_LMAX` (Moon stores: the spec's inversion degree, as each
-    geometry node costs a kernel), capped by what the sampling resolves.
+    geometry node costs a kernel), capped by what the sampling resolves. ``injections``: K ≥ 4
+    (or ``"auto"``: 16 where an edge/tilt temperature exceeds 10; 0: off) widens the intervals to the estimator's spread over K injections at the estimate
+    (:mod:`workers.inference.injections`); ``on_progress(k, K)`` after each.
     """
     from workers.inference import infer_planet
 
@@ -33,5 +35,6 @@ def infer_product(path, *, period_s: float | None = None, lmax: int | None = Non
     default = DEFAULT_LMAX
     if inp.rows.axis_known and inp.lmax_hint:  # one kernel per geometry node: keep the spec's degree
         default = int(inp.lmax_hint)
-    result = infer_planet(inp.rows, inp.model, lmax, period=period_s, seed=seed, default_lmax=default)
+    result = infer_planet(inp.rows, inp.model, lmax, period=period_s, seed=seed, default_lmax=default,
+                          injections=injections, on_progress=on_progress)
     return result, inp

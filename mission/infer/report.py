@@ -11,6 +11,8 @@ import os
 
 import numpy as np
 
+from workers.inference.driver import HIGH_TEMPERATURE
+
 from .inputs import InferenceInputs
 
 #: output field → (estimate key, unit, factor from SI/radians)
@@ -42,11 +44,6 @@ def estimates_dict(result, inp: InferenceInputs) -> dict:
     return out
 
 
-#: calibration temperature above which the edge, span, radius and tilt intervals are known to
-#: under-cover (issue 14: ≈ 2–5 at SNR 10, where they cover; 65–1100 at SNR 100, where they do not)
-HIGH_TEMPERATURE = 10.0
-
-
 def result_json(result, inp: InferenceInputs, path=None) -> dict:
     """The ``--json`` document: estimates, method settings, periodogram summary, truth (if recorded)."""
     doc = {"product": inp.kind, "observer": inp.observer}
@@ -68,13 +65,30 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
                                             for k, v in info.get("degrees_of_freedom", {}).items()}}
     # the edge and the tilt are where the structure above lmax biases the estimate (the period covers)
     t_geo = max((v for k, v in doc["method"]["temperatures"].items() if k in ("edge_offset", "tilt")), default=1.0)
-    if t_geo > HIGH_TEMPERATURE:
+    inj = info.get("injections")
+    skipped = inj.get("skipped") if inj else None
+    inj = inj if inj and inj.get("n") else None
+    if inj:
+        deg = {"tilt", "sub_observer_latitude"}
+        doc["method"]["injections"] = {
+            "n": inj["n"], "used": inj["n_used"], "period_held": inj["period_held"],
+            "map_family": "GeoNames cities >= 100,000 under random rotations (workers/inference/injections.py)",
+            "rms_error": {k: (math.degrees(v) if k in deg else v) for k, v in inj["rms_error"].items()},
+            "rms_error_units": {k: ("deg" if k in deg else "relative") for k in inj["rms_error"]}}
+        doc["method"]["intervals"] += ("; the edge, span, radius and tilt intervals then widened to cover the "
+                                       "estimator's spread over the injections (Student-t prediction intervals)")
+    if t_geo > HIGH_TEMPERATURE and inj:
+        doc["method"]["note_injections"] = (
+            f"calibration temperature {t_geo:.3g} > {HIGH_TEMPERATURE:g}: the edge, span, radius and tilt intervals "
+            f"come from {inj['n_used']} injections at the estimate; they assume a map as clumpy as Earth's cities")
+    elif t_geo > HIGH_TEMPERATURE:
         doc["method"]["warning"] = (
             f"calibration temperature {t_geo:.3g} > {HIGH_TEMPERATURE:g} (edge/tilt): the structure above lmax "
             "dominates the residual; it biases the emission edge inward (measured 0.3-0.8 channel on city maps at "
             "SNR 100) and the tilt, so the doppler_span, radius, edge_offset and tilt intervals under-cover (95% "
-            "intervals held the truth in 16-18 of 24 injections); read them as lower bounds on the uncertainty "
-            "(README: What the intervals mean)")
+            "intervals held the truth in 16-18 of 24 injections); read them as lower bounds on the uncertainty"
+            + (f" (no injections: {skipped})" if skipped else "; --injections K >= 4 widens them to the estimator's "
+               "spread on city-like maps") + " (README: What the intervals mean)")
     if not info["noise_known"]:
         doc["method"]["note"] = ("no noise sigma recorded: the evidence fits one white-noise scale to the residual, "
                                  "which for noise-free data is the structure above lmax; intervals are then lower "
@@ -110,6 +124,13 @@ def report_lines(doc: dict) -> list[str]:
             + ("  (above 10: intervals may under-cover, see the warning)" if "warning" in doc["method"] else ""))
     if "warning" in doc["method"]:
         lines.append(f"warning: {doc['method']['warning']}")
+    if "injections" in doc["method"]:
+        j = doc["method"]["injections"]
+        lines.append(f"injections: {j['used']}/{j['n']} at the estimate (period held); rms error "
+                     + ", ".join(f"{k} {v:.3g}{' deg' if j['rms_error_units'][k] == 'deg' else ''}"
+                                 for k, v in j["rms_error"].items()))
+    if "note_injections" in doc["method"]:
+        lines.append(f"note: {doc['method']['note_injections']}")
     if "note" in doc["method"]:
         lines.append(f"note: {doc['method']['note']}")
     truth = doc.get("truth", {})
