@@ -95,16 +95,16 @@ def inject_city(snr, seed, n_rot=4, n_per=64, n_chan=48, model=HorizonBeam()):
     return rows, truth
 
 
-def run_trials(cases, lmax=5, injections=0, **kw):
+def run_trials(cases, lmax=5, injections=0, quantities=QUANTITIES, **kw):
     """Inference on each (period_h, tilt_deg, snr, seed): hits in 68/95 % intervals, pulls, failures.
 
     A trial whose inference refuses to report an interval (an estimate outside its own interval,
     :class:`~workers.inference.intervals.IntervalRefused`) counts as a miss for every quantity:
     a refusal is honest, but it is not coverage."""
-    hits68 = {q: 0 for q in QUANTITIES}
-    hits95 = {q: 0 for q in QUANTITIES}
-    pulls = {q: [] for q in QUANTITIES}
-    rel = {q: [] for q in QUANTITIES}
+    hits68 = {q: 0 for q in quantities}
+    hits95 = {q: 0 for q in quantities}
+    pulls = {q: [] for q in quantities}
+    rel = {q: [] for q in quantities}
     failed = 0
     for case in cases:
         rows, truth = inject_city(*case) if len(case) == 2 else inject(*case, **kw)
@@ -115,7 +115,7 @@ def run_trials(cases, lmax=5, injections=0, **kw):
             continue
         except IntervalRefused:
             continue  # counted in n, covering nothing
-        for q in QUANTITIES:
+        for q in quantities:
             e, t = res.estimates[q], truth[q]
             hits68[q] += e.interval68[0] <= t <= e.interval68[1]
             hits95[q] += e.interval95[0] <= t <= e.interval95[1]
@@ -230,7 +230,7 @@ def test_coverage_within_sampling_error_at_moderate_snr():
 
 def coverage_table(snr, hits68, hits95, pulls, rel, n):
     print(f"SNR {snr}: {n} injections")
-    for q in QUANTITIES:
+    for q in hits68:
         unit = "rad" if q == "tilt" else "relative"
         print(f"  {q:16s} coverage 68% {hits68[q]}/{n}  95% {hits95[q]}/{n}  mean pull {np.mean(pulls[q]):+.2f}  "
               f"rms pull {np.sqrt(np.mean(np.square(pulls[q]))):.2f}  bias {np.mean(rel[q]):+.2e} ({unit})")
@@ -242,11 +242,8 @@ def coverage_table(snr, hits68, hits95, pulls, rel, n):
 N_CITY_INJECTIONS = 24
 
 
-#: what the grid asserts: the issue's four quantities. The emission edge is printed, not asserted,
-#: at SNR 100: its bias on Earth's map (inward by 0.3-0.8 channel, from the equatorial deficit of
-#: cities) is larger than the spread over randomly oriented city maps, so its injected 95 %
-#: interval held the truth in 16/24 (68 %: 9/24); it stays open in issue 14 and in the README.
-GRID_ASSERTED = {10: QUANTITIES, 100: ("rotation_period", "doppler_span", "tilt", "radius")}
+#: the grid's quantities: the issue's four and the emission edge they derive from
+GRID_QUANTITIES = (*QUANTITIES, "edge_offset")
 
 
 @pytest.mark.slow
@@ -256,18 +253,18 @@ def test_injection_recovery_grid(snr):
     power far above lmax, so this tests the structure-above-lmax calibration (issue 14), as a user
     gets it (``injections="auto"``: at SNR 10 every temperature is ≤ 7 and none run; at SNR 100
     they reach 40–1100 and 16 injections at the estimate widen the intervals). 68 % and 95 %
-    intervals of period, Doppler span, tilt and radius must cover within binomial error
+    intervals of period, Doppler span, tilt, radius and emission edge must cover within binomial error
     (two-sided for 68 %, one-sided for 95 %: over-coverage there is safe); a refused interval
     counts as a miss. SNR 100 takes ≈ 12 min (marker ``long``: not in CI). Table: pytest -s."""
     print()
     cases = [(snr, 7000 + 1000 * snr + i) for i in range(N_CITY_INJECTIONS)]
-    hits68, hits95, pulls, rel, failed = run_trials(cases, injections="auto")
+    hits68, hits95, pulls, rel, failed = run_trials(cases, injections="auto", quantities=GRID_QUANTITIES)
     n = len(cases) - failed
     coverage_table(snr, hits68, hits95, pulls, rel, n)
     assert failed <= 1, f"{failed} period searches failed at SNR {snr}"
     lo68, hi68 = binomial_bounds(n, 0.6827, 0.001)
     lo95, _ = binomial_bounds(n, 0.9545, 0.001)
-    for q in GRID_ASSERTED[snr]:
+    for q in GRID_QUANTITIES:
         assert lo68 <= hits68[q] <= hi68, (snr, q, "68%", hits68[q], n)
         assert hits95[q] >= lo95, (snr, q, "95%", hits95[q], n)
 
@@ -288,10 +285,11 @@ SIM = ["--sources", "cities", "--tilt", "25deg", "--channels", "64", "--span", "
 def test_cli_infers_a_simulate_product(tmp_path):
     """Outside reference: the injection (20 h, 6371 km, 25°) and the closed forms B = RΩ/c and
     edge = B cos θ computed here. Each truth must lie within 3σ of the estimate, σ being what the
-    CLI reports, and (except the edge offset, whose intervals are too narrow with cities'
-    structure above lmax 12: measured 2.3σ off, see README) inside the reported 95% interval;
-    σ itself must be smaller than a third of the old hand-set tolerances (2e-3, 3%, 6°), so the
-    bound is tighter than those were. The reported values obey R = cB/Ω and edge = B cos θ."""
+    CLI reports, and inside the reported 95% interval (the edge offset too: 2.3σ off before its
+    half-channel systematic term, see README); σ itself must be smaller than a third of the old
+    hand-set tolerances (2e-3, 3%, 6°), the radius's combined in quadrature with that term's
+    share (½ channel / edge = 2.0 % here, 64 channels), so the bound is tighter than those were.
+    The reported values obey R = cB/Ω and edge = B cos θ."""
     path = tmp_path / "s.zarr"
     run("simulate", "--out", path, "--rotations", "4", "--times", "384", *SIM)
     r = run("infer", path, "--format", "json", "--lmax", "12", "--plot-prefix", tmp_path / "p")
@@ -312,9 +310,10 @@ def test_cli_infers_a_simulate_product(tmp_path):
         e = doc[name]
         assert doc["truth"][name] == pytest.approx(t, rel=1e-9), name  # the store recorded the injection
         assert abs(e["value"] - t) <= 3 * e["sigma"], (name, e, t)
-        if name != "edge_offset":
-            assert e["interval95"][0] <= t <= e["interval95"][1], (name, e, t)
-    assert doc["rotation_period"]["sigma"] < 2e-3 * 20 / 3 and doc["radius"]["sigma"] < 0.03 * 6371 / 3
+        assert e["interval95"][0] <= t <= e["interval95"][1], (name, e, t)
+    floor = 0.5 * (2 * 2.2e-6 / 64) / truth["edge_offset"]  # the edge's systematic σ, relative
+    assert doc["rotation_period"]["sigma"] < 2e-3 * 20 / 3
+    assert doc["radius"]["sigma"] < math.hypot(0.03 / 3, floor) * 6371
     assert doc["tilt"]["sigma"] < 6.0 / 3
     # the reported quantities are one consistent geometry: R = c B P / 2π, edge = B cos θ
     B, P = doc["doppler_span"]["value"], doc["rotation_period"]["value"] * 3600

@@ -130,7 +130,7 @@ def test_injected_intervals_are_deterministic_contain_the_curve_intervals_and_th
     """Same seed → identical output (the replicate maps and noise come from the seed); the
     widened intervals contain the curve-based ones; on a city injection at SNR 100, where the
     curve-based tilt interval misses (the case is one of the 12 in the issue's table), the
-    injected 95 % intervals hold the truth of tilt, span and radius."""
+    injected 95 % intervals hold the truth of tilt, span, radius and emission edge."""
     rows, truth = inject_city(100, 107007)
     base = infer_planet(rows, HorizonBeam(), 5, seed=2)
     a = infer_planet(rows, HorizonBeam(), 5, injections=6, seed=2)
@@ -141,7 +141,6 @@ def test_injected_intervals_are_deterministic_contain_the_curve_intervals_and_th
         assert (ea.interval68, ea.interval95, ea.sigma) == (eb.interval68, eb.interval95, eb.sigma)
         assert ea.value == e0.value
         assert ea.interval95[0] <= e0.interval95[0] and ea.interval95[1] >= e0.interval95[1]
-        if q != "edge_offset":
-            assert ea.interval95[0] <= truth[q] <= ea.interval95[1], (q, ea, truth[q])
+        assert ea.interval95[0] <= truth[q] <= ea.interval95[1], (q, ea, truth[q])
     assert a.info["injections"]["n"] == 6 and a.info["injections"]["n_used"] <= 6
     assert a.estimates["rotation_period"] == base.estimates["rotation_period"]

@@ -58,7 +58,10 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
                      "intervals": ("shortest (highest-density) intervals, containing the estimate, of the evidence "
                                    "posterior with flat priors, each curve divided by its temperature (the residual's "
                                    "sandwich ratio: structure above lmax, workers/inference/calibration.py) and "
-                                   "turned into a Student t of the temperature's effective degrees of freedom"),
+                                   "turned into a Student t of the temperature's effective degrees of freedom; "
+                                   "the emission edge (and through it the span and radius) carries a systematic "
+                                   "sigma of half a channel, its position within its channel"),
+                     "edge_systematic_sigma": info.get("edge_systematic"),
                      "temperatures": dict(info.get("temperatures", {})),
                      # null: infinite (no calibration: the Gaussian limit); JSON has no infinity
                      "degrees_of_freedom": {k: (v if math.isfinite(v) else None)

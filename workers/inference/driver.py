@@ -31,7 +31,7 @@ from ..geometry import C_LIGHT
 from .edge import edge_estimate
 from .evidence import EvidenceModel
 from .injections import check_injections, injection_errors, widen
-from .intervals import Curve, Estimate, _density, _sample, check_estimates_inside
+from .intervals import Curve, Estimate, _density, _sample, check_estimates_inside, shortest_interval
 from .periodogram import Periodogram, harmonic_periodogram
 from .rows import RestFrameRows, blas_threads
 from .calibration import residual_temperatures
@@ -47,6 +47,15 @@ MAX_LATITUDE = math.radians(89.0)
 MIN_DOF = 2.0
 #: how far [log posterior] each curve must drop at both ends of its grid
 CURVE_DEPTH = 8.0
+#: systematic σ [channels] of the emission edge (added to its draws, so the Doppler span and the
+#: radius carry it): the evidence in e has one local maximum per channel (the outermost
+#: channel's share of the edge's pile-up changes steeply as e crosses a channel boundary), and
+#: which wins depends on how much emission the equator puts in that channel, which no
+#: band-limited map models. Measured on city maps (lmax 5): the estimate inside the truth by
+#: 0–0.4 channel, and by one mode (0.6–1.0 channel) in 3/24 at SNR 10 and more at SNR 100, each
+#: with a curve σ of 0.03–0.15 channel (95 % coverage 17/24 at SNR 10 without this term).
+#: Half a channel: the 68 % / 95 % intervals are at least ±½ / ±1 channel.
+EDGE_SYSTEMATIC_CHANNELS = 0.5
 #: edge/tilt temperature above which the curve-based intervals under-cover (city maps, lmax 5: 95 %
 #: intervals held the truth in 16–18 of 24 injections at SNR 100, T 40–1100; SNR 10: T ≤ 7, covered)
 HIGH_TEMPERATURE = 10.0
@@ -153,7 +162,7 @@ def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period:
     if injections and not auto:
         check_injections(rows, injections)
     with blas_threads(1):
-        res = _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate)
+        res, ridge = _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate)
         if auto:
             t_geo = max(res.info["temperatures"][k] for k in ("edge_offset", "tilt"))
             reason = None
@@ -168,25 +177,63 @@ def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period:
             injections = AUTO_INJECTIONS
         if not injections:
             return res
-        return _with_injections(res, rows, model, period, n_samples, seed, coarse_latitudes, injections,
+        return _with_injections(res, ridge, rows, model, n_samples, seed, coarse_latitudes, injections,
                                 catalogue, on_progress)
 
 
-def _with_injections(res, rows, model, period, n_samples, seed, coarse_latitudes, injections, catalogue,
+def _with_injections(res, ridge, rows, model, n_samples, seed, coarse_latitudes, injections, catalogue,
                      on_progress):
-    """``res`` with the intervals widened to the replicate spread of :mod:`.injections`."""
+    """``res`` with the intervals widened to the replicate spread of :mod:`.injections`, then the
+    edge, span and radius marginalised over the widened tilt along the ridge ê(β)."""
     lmax = res.info["lmax"]
 
     def estimator(rep, p):  # the same estimator, period held at the estimate, no temperatures
-        return _infer(rep, model, lmax, p, 2000, seed, coarse_latitudes, lmax, False)
+        return _infer(rep, model, lmax, p, 2000, seed, coarse_latitudes, lmax, False)[0]
 
     errors = injection_errors(rows, model, res.estimates, injections, estimator, seed=seed,
                               catalogue=catalogue, on_progress=on_progress)
     est = widen(res.estimates, errors, hi_tilt=MAX_LATITUDE)
+    est = _along_ridge(est, res, ridge, n_samples, seed, EDGE_SYSTEMATIC_CHANNELS * rows.freqs.step)
     rms = {q: float(np.sqrt(np.mean(d * d))) for q, d in errors.items()}
     info = dict(res.info, injections={"n": int(injections), "n_used": int(next(iter(errors.values())).size),
                                       "rms_error": rms, "period_held": True})
     return PlanetInference(est, res.curves, res.periodogram, info)
+
+
+def _along_ridge(est, res, ridge, n_samples, seed, e_sys, n_nodes=15):
+    """Edge, span and radius intervals joined with their marginal over the *widened* tilt.
+
+    The curve-based draws take e | β from the ridge ê(β) of the profile, but over the narrow
+    curve-based tilt; once the injections widen the tilt, the edge must follow the ridge over
+    that range too: β ~ N(β̂, σ_β²) (σ_β the widened σ, reflected into [0°, 89°]), e = ê(β) −
+    ê(β̂) + e_cond (the edge's conditional draws) + the edge's systematic term (σ ``e_sys``),
+    b = e / cos β, R = c b P̂ / 2π. Intervals are
+    the shortest containing the estimate; each is joined with the one it replaces."""
+    t = est["tilt"]
+    lo, hi = t.interval95
+    nodes = np.union1d(np.linspace(lo, hi, n_nodes), [t.value])
+    e_nodes = np.array([ridge(float(x)) for x in nodes])
+    rng = np.random.default_rng([int(seed), 15])
+    beta = t.value + t.sigma * rng.standard_normal(n_samples)
+    beta = np.abs(beta)
+    beta = np.where(beta > MAX_LATITUDE, 2 * MAX_LATITUDE - beta, beta)
+    beta = np.clip(beta, lo, hi)  # the ridge is tabulated over the widened 95 % interval
+    c = res.curves["edge_offset"]
+    fxe, pe = _density(c.x, c.log_evidence)
+    e_s = np.interp(beta, nodes, e_nodes) - ridge(t.value) + _sample(fxe, pe, rng, n_samples)
+    e_s = e_s + e_sys * rng.standard_normal(n_samples)
+    b_s = e_s / np.cos(beta)
+    P = est["rotation_period"].value
+    draws = {"edge_offset": e_s, "doppler_span": b_s, "radius": C_LIGHT * b_s * P / (2 * math.pi)}
+    out = dict(est)
+    for q, s in draws.items():
+        e = est[q]
+        i68, i95 = shortest_interval(s, 0.6827, e.value), shortest_interval(s, 0.9545, e.value)
+        out[q] = Estimate(e.value, max(e.sigma, float(np.std(s))),
+                          (min(e.interval68[0], i68[0]), max(e.interval68[1], i68[1])),
+                          (min(e.interval95[0], i95[0]), max(e.interval95[1], i95[1])), e.fixed)
+    check_estimates_inside(out)
+    return out
 
 
 def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate):
@@ -321,6 +368,8 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
         # e | β ~ ê(β) (the profile's ridge) + the conditional spread at the maximum
         e_s = np.interp(lat_s, keys, eh) - e_ridge + _sample(fxe, pe, rng, n_samples)
         kap_s = np.cos(lat_s)
+    # the edge's position within its channel (EDGE_SYSTEMATIC_CHANNELS)
+    e_s = e_s + EDGE_SYSTEMATIC_CHANNELS * rows.freqs.step * rng.standard_normal(n_samples)
     if period is None:
         fxp, pp = _density(P_grid, P_vals)
         P_s = _sample(fxp, pp, rng, n_samples)
@@ -351,5 +400,7 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
             "span_s": rows.span,
             "axis": ("known per row (planner geometry); tilt and sub-observer latitude given" if known
                      else "unknown, fixed (tilt = |sub-observer latitude|)"),
-            "edge_start": e0, "period_start": P0, "temperatures": temps, "degrees_of_freedom": dof}
-    return PlanetInference(est, curves, pgram, info)
+            "edge_start": e0, "period_start": P0, "temperatures": temps, "degrees_of_freedom": dof,
+            "edge_systematic": EDGE_SYSTEMATIC_CHANNELS * rows.freqs.step}
+    ridge = None if known else (lambda lat: (fl(lat), e_at[round(lat, 12)][0])[1])  # ê(β) on the profile
+    return PlanetInference(est, curves, pgram, info), ridge

@@ -1,10 +1,10 @@
 """Simulation-based intervals at the estimate: the spread of the estimator on clumpy maps (step 7).
 
 Why. The evidence marginalises a map of degree ≤ l_max. Point-like transmitters (cities) put
-power at every degree, and at high SNR that structure moves the maximum: the tilt by 10–30°
-and the edge by up to 0.8 channel at l_max 5, SNR 100, far beyond what the residual
-temperature of :mod:`.calibration` measures (it sees the residual *after* the fit, where the
-estimate has already absorbed the part along its own template). The bias belongs to the map,
+power at every degree, and at high SNR that structure moves the maximum: the tilt by 10–30° at
+l_max 5, SNR 100, far beyond what the residual temperature of :mod:`.calibration` measures (it
+sees the residual *after* the fit, where the estimate has already absorbed the part along its
+own template). The bias belongs to the map,
 not to the noise, so only maps can measure it.
 
 Method (a parametric bootstrap of the whole estimator). At the estimate (P̂, ê, β̂) the
@@ -22,8 +22,10 @@ r the root-mean-square error of the K replicates (bias included), the intervals 
 
 (a Student-t prediction interval for one more error, K − 1 degrees of freedom), joined with the
 curve-based intervals (the wider of the two at each end), clipped to the physical range of
-the tilt, and σ = max(σ_curve, r). The intervals stay centred on the estimate, so no estimate
-can fall outside them. The rotation period is held at P̂ in the replicates (its curve covers
+the tilt, and σ = max(σ_curve, r). The driver then marginalises the edge, span and radius over
+the widened tilt along the profile's ridge ê(β) (:func:`~.driver._along_ridge`), the edge's
+half-channel systematic term (:data:`~.driver.EDGE_SYSTEMATIC_CHANNELS`) included. Every
+interval contains the estimate (a join of intervals that each contain it). The rotation period is held at P̂ in the replicates (its curve covers
 on its own) and keeps its curve-based interval.
 
 What it assumes, plainly: that the transmitter map is as clumpy as the catalogue (Earth's
