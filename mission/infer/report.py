@@ -90,7 +90,7 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
             "dominates the residual; it biases the emission edge inward (measured 0.3-0.8 channel on city maps at "
             "SNR 100) and the tilt, so the doppler_span, radius, edge_offset and tilt intervals under-cover (95% "
             "intervals held the truth in 16-18 of 24 injections); read them as lower bounds on the uncertainty"
-            + (f" (no injections: {skipped})" if skipped else "; --injections K >= 4 widens them to the estimator's "
+            + (f" (no injections: {skipped.removeprefix('injections: ')})" if skipped else "; --injections K >= 4 widens them to the estimator's "
                "spread on city-like maps") + " (README: What the intervals mean)")
     if not info["noise_known"]:
         doc["method"]["note"] = ("no noise sigma recorded: the evidence fits one white-noise scale to the residual, "
