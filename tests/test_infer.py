@@ -326,6 +326,8 @@ def test_cli_infers_a_simulate_product(tmp_path):
     for k, nu in method["degrees_of_freedom"].items():
         assert (nu is None and method["temperatures"][k] == 1.0) or (nu >= 2.0 and method["temperatures"][k] > 1.0)
     assert "warning" not in method, method  # temperatures ≈ 1.5 here: the intervals cover
+    assert method["injections"]["n"] == 0 and "temperature" in method["injections"]["skipped"], method  # auto: none
+    assert method["edge_systematic_sigma"] == pytest.approx(0.5 * 2 * 2.2e-6 / 64)
 
 
 def test_cli_warns_plainly_where_the_intervals_are_known_to_under_cover(tmp_path):

@@ -80,6 +80,8 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
             "rms_error_units": {k: ("deg" if k in deg else "relative") for k in inj["rms_error"]}}
         doc["method"]["intervals"] += ("; the edge, span, radius and tilt intervals then widened to cover the "
                                        "estimator's spread over the injections (Student-t prediction intervals)")
+    elif skipped:  # auto: why none ran
+        doc["method"]["injections"] = {"n": 0, "skipped": skipped.removeprefix("injections: ")}
     if t_geo > HIGH_TEMPERATURE and inj:
         doc["method"]["note_injections"] = (
             f"calibration temperature {t_geo:.3g} > {HIGH_TEMPERATURE:g}: the edge, span, radius and tilt intervals "
@@ -127,8 +129,10 @@ def report_lines(doc: dict) -> list[str]:
             + ("  (above 10: intervals may under-cover, see the warning)" if "warning" in doc["method"] else ""))
     if "warning" in doc["method"]:
         lines.append(f"warning: {doc['method']['warning']}")
-    if "injections" in doc["method"]:
-        j = doc["method"]["injections"]
+    j = doc["method"].get("injections")
+    if j and not j["n"]:
+        lines.append(f"injections: none ({j['skipped']})")
+    elif j:
         lines.append(f"injections: {j['used']}/{j['n']} at the estimate (period held); rms error "
                      + ", ".join(f"{k} {v:.3g}{' deg' if j['rms_error_units'][k] == 'deg' else ''}"
                                  for k, v in j["rms_error"].items()))
