@@ -144,3 +144,17 @@ def test_injected_intervals_are_deterministic_contain_the_curve_intervals_and_th
         assert ea.interval95[0] <= truth[q] <= ea.interval95[1], (q, ea, truth[q])
     assert a.info["injections"]["n"] == 6 and a.info["injections"]["n_used"] <= 6
     assert a.estimates["rotation_period"] == base.estimates["rotation_period"]
+
+
+def test_replicates_of_rows_without_a_recorded_sigma_take_the_fitted_noise_scale():
+    """Unit-weight rows (no σ recorded): the replicate's noise is the σ the evidence fitted,
+    not the data minus another map's signal (which is mostly signal); none given is an error."""
+    rows, planet, times, freqs = _rows()
+    bare = dataclasses.replace(rows, noise_sigma=None)
+    lat, lon, p = np.array([0.2, -0.4]), np.array([1.0, 2.5]), np.array([0.7, 0.3])
+    ref = synthesize(lat, lon, p, HorizonBeam(), planet, times, freqs)
+    ref *= bare.power.sum() / ref.sum()
+    rep = replicate_rows(bare, HorizonBeam(), planet, lat, lon, p, np.random.default_rng(1), noise_sigma=0.3 * rows.noise_sigma[0])
+    assert np.std(rep.power - ref) == pytest.approx(0.3 * rows.noise_sigma[0], rel=0.05)
+    with pytest.raises(ValueError, match="injections: .*no noise sigma"):
+        replicate_rows(bare, HorizonBeam(), planet, lat, lon, p, np.random.default_rng(1))

@@ -190,8 +190,8 @@ def _with_injections(res, ridge, rows, model, n_samples, seed, coarse_latitudes,
     def estimator(rep, p):  # the same estimator, period held at the estimate, no temperatures
         return _infer(rep, model, lmax, p, 2000, seed, coarse_latitudes, lmax, False)[0]
 
-    errors = injection_errors(rows, model, res.estimates, injections, estimator, seed=seed,
-                              catalogue=catalogue, on_progress=on_progress)
+    errors = injection_errors(rows, model, res.estimates, injections, estimator, seed=seed, catalogue=catalogue,
+                              noise_sigma=res.info["noise_scale"], on_progress=on_progress)
     est = widen(res.estimates, errors, hi_tilt=MAX_LATITUDE)
     est = _along_ridge(est, res, ridge, n_samples, seed, EDGE_SYSTEMATIC_CHANNELS * rows.freqs.step)
     rms = {q: float(np.sqrt(np.mean(d * d))) for q, d in errors.items()}

@@ -80,9 +80,11 @@ def _time_lattice(rows: RestFrameRows):
     return TimeGrid(float(t.min()) - 0.5 * rows.step, rows.step, int(k.max()) + 1), k
 
 
-def replicate_rows(rows: RestFrameRows, model, planet: Planet, lat, lon, power, rng) -> RestFrameRows:
+def replicate_rows(rows: RestFrameRows, model, planet: Planet, lat, lon, power, rng,
+                   noise_sigma: float | None = None) -> RestFrameRows:
     """The rows re-made from point transmitters (lat, lon [rad], power) on ``planet``: the same
-    times, channels and noise σ, the signal scaled to the data's total power."""
+    times, channels and noise σ (the recorded one, else ``noise_sigma``: the noise scale the
+    evidence fitted at the estimate), the signal scaled to the data's total power."""
     grid, k = _time_lattice(rows)
     sig = synthesize(lat, lon, power, model, planet, grid, rows.freqs)[k]
     data_total, sig_total = float(np.sum(rows.power)), float(np.sum(sig))
@@ -91,8 +93,10 @@ def replicate_rows(rows: RestFrameRows, model, planet: Planet, lat, lon, power, 
     sig *= data_total / sig_total
     if rows.noise_sigma is not None:
         sigma = np.asarray(rows.noise_sigma, float)
-    else:  # unit weights: the noise is what the residual left
-        sigma = np.full(rows.n, float(np.std(rows.power - sig)))
+    elif noise_sigma is not None and np.isfinite(noise_sigma) and noise_sigma >= 0:
+        sigma = np.full(rows.n, float(noise_sigma))
+    else:
+        raise ValueError("injections: the rows record no noise sigma and no fitted noise scale was given")
     noisy = sig + rng.normal(0.0, 1.0, sig.shape) * sigma[:, None]
     return dataclasses.replace(rows, power=noisy)
 
@@ -109,12 +113,13 @@ def check_injections(rows: RestFrameRows, n_injections) -> None:
 
 
 def injection_errors(rows: RestFrameRows, model, estimates: dict, n_injections: int, infer, *, seed: int = 0,
-                     catalogue=None, on_progress=None) -> dict:
+                     catalogue=None, noise_sigma: float | None = None, on_progress=None) -> dict:
     """Replicate errors of the estimator at ``estimates`` (module notes): {quantity: array (K,)}.
 
     ``catalogue``: a :class:`~workers.transmitters.Transmitters` (default: cities ≥ 100,000);
     ``infer``: the estimator, ``infer(rows, period) -> PlanetInference`` (:func:`~.driver.infer_planet`
-    passes itself, period held, no temperatures); ``on_progress(k, K)`` before the first (k = 0) and after each replicate.
+    passes itself, period held, no temperatures); ``noise_sigma``: the fitted noise scale, used
+    when the rows record no σ; ``on_progress(k, K)`` before the first (k = 0) and after each replicate.
     """
     check_injections(rows, n_injections)
     if catalogue is None:
@@ -134,7 +139,7 @@ def injection_errors(rows: RestFrameRows, model, estimates: dict, n_injections: 
         on_progress(0, int(n_injections))
     for k in range(int(n_injections)):
         lat, lon = random_orientation(np.asarray(catalogue.lat, float), np.asarray(catalogue.lon, float), rng)
-        rep = replicate_rows(rows, model, planet, lat, lon, power, rng)
+        rep = replicate_rows(rows, model, planet, lat, lon, power, rng, noise_sigma)
         try:
             est = infer(rep, P).estimates
         except ValueError:  # a replicate the estimator refuses counts as no error measured
