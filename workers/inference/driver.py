@@ -207,8 +207,8 @@ def _along_ridge(est, res, ridge, n_samples, seed, e_sys, n_nodes=15):
     curve-based tilt; once the injections widen the tilt, the edge must follow the ridge over
     that range too: β ~ N(β̂, σ_β²) (σ_β the widened σ, reflected into [0°, 89°]), e = ê(β) −
     ê(β̂) + e_cond (the edge's conditional draws) + the edge's systematic term (σ ``e_sys``),
-    b = e / cos β, R = c b P̂ / 2π. Intervals are
-    the shortest containing the estimate; each is joined with the one it replaces."""
+    b = e / cos β, R = c b P̂ / 2π. Intervals are the shortest containing the estimate; each is
+    joined with the one it replaces."""
     t = est["tilt"]
     lo, hi = t.interval95
     nodes = np.union1d(np.linspace(lo, hi, n_nodes), [t.value])
