@@ -142,14 +142,12 @@ def injection_errors(rows: RestFrameRows, model, estimates: dict, n_injections: 
         rep = replicate_rows(rows, model, planet, lat, lon, power, rng, noise_sigma)
         try:
             est = infer(rep, P).estimates
-        except ValueError:  # a replicate the estimator refuses counts as no error measured
+        except ValueError:  # a replicate the estimator refuses: no error measured (reported as n_used)
             failed += 1
-            if on_progress is not None:
-                on_progress(k + 1, int(n_injections))
-            continue
-        for q, t in truth.items():
-            v = est[q].value
-            errors[q].append(v / t - 1.0 if q in RELATIVE else v - t)
+        else:
+            for q, t in truth.items():
+                v = est[q].value
+                errors[q].append(v / t - 1.0 if q in RELATIVE else v - t)
         if on_progress is not None:
             on_progress(k + 1, int(n_injections))
     if int(n_injections) - failed < MIN_INJECTIONS:
