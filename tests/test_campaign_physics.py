@@ -183,6 +183,34 @@ def test_explicit_coordinates_keep_proper_motion_parallax_and_rv():
     np.testing.assert_allclose([b.start_mjd for b in plan.blocks], [b.start_mjd for b in cat.blocks], atol=0.5 / 86400)
 
 
+def test_catalogue_target_with_explicit_coordinates_keeps_its_proper_motion():
+    """Issue 25 item 6: a catalogue name with explicit ra/dec keeps the catalogue's proper motion and RV.
+
+    Reference: astropy's barycentric correction toward Proxima propagated from J2000 with its
+    proper motion (the catalogue values); before the fix the star was held at its J2000
+    position and v_bc was off by 5.5 m/s in March 2027.
+    """
+    import astropy.units as u
+    from astropy.coordinates import SkyCoord
+    from astropy.time import Time
+
+    spec = CampaignSpec.model_validate({
+        "target": {"name": "Proxima Cen b", "ra": PROXIMA["ra"], "dec": PROXIMA["dec"], "orbit": "none"},
+        "observer": {"kind": "ground", "telescope": "SKA1-Mid"},
+        "observation": {"start": "2027-03-01T00:00:00", "nights": 2, "time_step": 1800.0, "channels": 64}})
+    plan = plan_campaign(spec)
+    t = Time(np.concatenate([b.mjd for b in plan.blocks]), format="mjd", scale="utc")
+    site, star = _astropy_site_and_star(t)
+    where = SkyCoord(star.ra, star.dec, distance=star.distance)
+    expect = where.radial_velocity_correction("barycentric", obstime=t, location=site).to_value("m/s")
+    got = np.concatenate([b.v_bary for b in plan.blocks])
+    assert np.max(np.abs(got - expect)) < 0.05, f"v_bc off by {np.max(np.abs(got - expect)):.3g} m/s"
+    # the star held at J2000 is measurably wrong, so the comparison above can fail
+    still = SkyCoord(PROXIMA["ra"] * u.deg, PROXIMA["dec"] * u.deg, distance=star.distance)
+    frozen = still.radial_velocity_correction("barycentric", obstime=t, location=site).to_value("m/s")
+    assert np.max(np.abs(frozen - expect)) > 1.0
+
+
 def test_proper_motion_without_coordinates_is_refused():
     from mission.campaign.spec import SpecError, parse_spec
 

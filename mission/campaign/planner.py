@@ -156,10 +156,31 @@ def _target_coord(spec: CampaignSpec, cat, ra, dec, dist):
             kw["distance"] = dist * u.m
     else:
         kw["distance"] = Distance(parallax=t.parallax * u.mas)
-    if t.pm_ra_cosdec is not None:
-        kw.update(pm_ra_cosdec=t.pm_ra_cosdec * u.mas / u.yr, pm_dec=t.pm_dec * u.mas / u.yr,
-                  radial_velocity=(t.radial_velocity or 0.0) * u.km / u.s, obstime=Time(t.epoch, scale="tdb"))
+    pm = space_motion(t, cat)
+    if pm is not None:
+        pm_ra, pm_dec, rv = pm
+        kw.update(pm_ra_cosdec=pm_ra * u.mas / u.yr, pm_dec=pm_dec * u.mas / u.yr,
+                  radial_velocity=rv * u.km / u.s, obstime=Time(t.epoch, scale="tdb"))
     return SkyCoord(**kw)
+
+
+def space_motion(target, cat) -> tuple[float, float, float] | None:
+    """(pm_ra_cosdec [mas/yr], pm_dec [mas/yr], radial velocity [km/s]) for the target's coordinates, or None.
+
+    The spec's own values win; a catalogue target given with explicit ``ra``/``dec`` keeps the
+    catalogue's proper motion and radial velocity for any the spec leaves out (issue 25: they
+    were dropped, 5.5 m/s of v_bc for Proxima in March 2027), applied from ``target.epoch``.
+    """
+    if target.pm_ra_cosdec is not None:
+        rv = target.radial_velocity
+        if rv is None and cat is not None and cat.rv is not None:
+            rv = cat.rv.to_value("km/s")
+        return float(target.pm_ra_cosdec), float(target.pm_dec), float(rv or 0.0)
+    if cat is None or cat.pmra is None or cat.pmdec is None:
+        return None
+    rv = target.radial_velocity if target.radial_velocity is not None else (
+        cat.rv.to_value("km/s") if cat.rv is not None else 0.0)
+    return cat.pmra.to_value("mas/yr"), cat.pmdec.to_value("mas/yr"), float(rv)
 
 
 def _orbit_velocity(spec: CampaignSpec, cat, mjd: np.ndarray) -> tuple[np.ndarray, float]:
