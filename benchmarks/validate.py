@@ -70,8 +70,11 @@ class Cell:
     def name(self) -> str:
         snr = "inf" if self.snr is None else f"{self.snr:g}"
         bin_min = 1436.0 * self.rotations / self.times
-        return (self.label or f"{self.kind} tilt {self.tilt:g} SNR {snr} lmax {self.lmax} "
-                f"bin {bin_min:.3g} min, {self.channels} ch over ±{self.span:g}")
+        if self.label:
+            return self.label
+        degree = f" lmax {self.lmax}" if self.kind == "map" else ""
+        return (f"{self.kind} tilt {self.tilt:g} SNR {snr}{degree}, bin {bin_min:.3g} min, "
+                f"{self.channels} ch over ±{self.span:g}")
 
 
 @dataclass
@@ -385,7 +388,8 @@ def cells(quick: bool = False) -> list[Cell]:
     # infer over the axis, six rotations at SNR 20
     for tilt in ((60, 85) if quick else (0, 30, 60, 75, 85, 150)):
         out.append(Cell("infer", tilt=tilt, snr=20, seed=4, rotations=6, times=1800))
-    out.append(Cell("refuse", channels=2, span=4e-6, snr=20, label="refuse: 2 channels over ±4e-6 (channel > span)"))
+    out.append(Cell("refuse", channels=2, span=4e-6, snr=20, rotations=6, times=1800,
+                    label="refuse: 2 channels over ±4e-6 (channel > span), 6 rotations"))
     out.append(Cell("moon", channels=300, span=2e-6, label="moon: row centroids vs astropy range rate"))
     return out
 
