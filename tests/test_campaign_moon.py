@@ -35,8 +35,12 @@ def test_moon_campaign_maps_earth_with_per_block_geometry(moon_store):
     m = ds.m.values[None, :]
     odd = ((l + m) % 2 == 1) & (m != 0) & (np.abs(m) <= l)
     assert np.count_nonzero(c[odd] == 1) > 0
-    zonal_odd = ((l % 2) == 1) & (m == 0)
-    assert np.all(c[np.broadcast_to(zonal_odd, c.shape)] == 0)  # Y_10, Y_30, ... stay invisible
+    # Y_10, Y_30, ...: the equal-Doppler limb points of a fixed frame are related by a half-turn,
+    # which hides them; the frame's rotation (the range rate, issue 25) shifts the Doppler along
+    # each thin-beam circle by δ ≈ 0.02 rad and breaks that, but only weakly: at SNR 20 every odd
+    # zonal σ is above 2× every even one (measured: 9.1e7–4.6e8 against 3.6e7–4.4e7)
+    sigma = ds["alm_sigma"].values[:, list(ds.m.values).index(0)]
+    assert sigma[1::2].min() > 1.5 * sigma[2::2].max()
 
 
 @pytest.mark.slow

@@ -584,3 +584,45 @@ def test_issue_case_every_estimate_inside_its_own_intervals(tmp_path):
             (name, e)
     for name in ("rotation_period", "radius", "tilt", "doppler_span"):
         assert doc[name]["interval95"][0] <= doc["truth"][name] <= doc[name]["interval95"][1], (name, doc[name])
+
+
+# ------------------------------------------------------------------ issue 25: bands, geometry, replicate cost
+
+def test_cli_refuses_a_channel_wider_than_the_span_in_one_line_as_invert_does(tmp_path):
+    """Issue 25 item 4: 2 channels over ±4e-6 (each 4e-6 wide) with B/f0 = 1.55e-6 gave a radius of
+    188,000 km with negative interval bounds. `infer` must refuse as a usage error (exit 2), in one
+    line naming the field, no traceback; `invert` refuses the same product; and the shared guard
+    (FrequencyGrid.check_resolves) words it as invert does. An emission that reaches the band's end
+    (band ±1.2e-6 < B/f0) is refused the same way."""
+    path = tmp_path / "c.zarr"
+    run("simulate", "--out", path, "--channels", "2", "--span", "4e-6", "--rotations", "6", "--times", "192",
+        "--snr", "20")
+    r = run("infer", path, ok=False)
+    assert r.exit_code == 2 and "Traceback" not in r.output, r.output
+    err = [line for line in r.output.splitlines() if line.startswith("Error:")]
+    assert len(err) == 1 and "channel_width: 4e-06" in err[0] and "channel_width < e/2" in err[0], r.output
+    inv = run("invert", path, "--lmax", "5", ok=False)
+    assert inv.exit_code != 0 and "channels inside (-B, B) resolve lmax <= 0" in inv.output, inv.output
+    freqs = FrequencyGrid.symmetric(4e-6, 2)
+    with pytest.raises(ValueError) as exc:
+        freqs.check_resolves(1.5496744e-6, 5)
+    assert str(exc.value) in inv.output  # the same words as invert's refusal
+    narrow = tmp_path / "n.zarr"
+    run("simulate", "--out", narrow, "--channels", "100", "--span", "1.2e-6", "--rotations", "6", "--times", "192",
+        "--snr", "20")
+    r = run("infer", narrow, ok=False)
+    assert r.exit_code == 2 and "edge_offset: the emission reaches the band's end" in r.output, r.output
+
+
+def test_positive_quantities_never_get_a_negative_interval_bound():
+    """Issue 25 item 4: a radius or span interval below zero is refused loudly (the guard), and
+    the widening of the injections stops at zero for the relative quantities."""
+    from workers.inference.injections import widen
+    from workers.inference.intervals import Estimate, check_estimates_inside
+
+    with pytest.raises(IntervalRefused, match="radius: a negative interval bound"):
+        check_estimates_inside({"radius": Estimate(4.0e6, 3e7, (-1.8e6, 2.5e7), (-1.9e7, 5.9e7))})
+    est = {"radius": Estimate(4.0e6, 1e5, (3.9e6, 4.1e6), (3.8e6, 4.2e6))}
+    out = widen(est, {"radius": np.array([0.9, -0.8, 1.2, -1.1])})
+    assert out["radius"].interval95[0] == 0.0 and out["radius"].interval68[0] >= 0.0, out
+

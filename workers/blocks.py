@@ -30,7 +30,9 @@ def block_geometry(p: dict, centers: np.ndarray) -> list:
     """The block's fixed-geometry runs: (slice, Planet, ρ = R/D) each (:func:`workers.geometry.geometry_segments`).
 
     ``p`` holds per-sample ``psi``, ``tilt``, ``azimuth`` [rad] and, optionally,
-    ``distance`` [m] (the observer's distance from the planet's centre; absent or inf: far).
+    ``distance`` [m] (the observer's distance from the planet's centre; absent or inf: far)
+    and ``frame_rate`` [rad/s] (the observer frame's rotation rate, ω_f; absent: 0), held at
+    its mean over each run (Earth from the Moon: one run per sample).
     Within a run the geometry is held at the middle of its range, so every surface point is
     within 2e-4 rad of its true direction (beam entries within 2.7 s for Earth); Earth seen
     from the Moon gets one run per sample.
@@ -40,7 +42,8 @@ def block_geometry(p: dict, centers: np.ndarray) -> list:
     dist = np.asarray(p.get("distance", np.full(psi.size, np.inf)), float)
     rho = np.where(np.isfinite(dist), p["radius"] / dist, 0.0)
     offset = np.unwrap(psi - omega * centers)
-    return [(sl, Planet(p["radius"], p["period"], th, ph), off, r)
+    frame = np.asarray(p.get("frame_rate", np.zeros(psi.size)), float)
+    return [(sl, Planet(p["radius"], p["period"], th, ph, float(np.mean(frame[sl]))), off, r)
             for sl, (th, ph, off, r) in geometry_segments(tilt, az, offset, rho)]
 
 

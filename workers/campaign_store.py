@@ -8,7 +8,8 @@ Layout (``technomap_product = "campaign"``)
     ``digest(block)``                   64-bit BLAKE2b digest of the block's float32 chunk
                                         content, written before ``done`` (:func:`block_digest`)
     ``time(block, sample)`` [s], ``mjd(block, sample)`` [d], ``beta``, ``v_bary``,
-    ``v_orbit``, ``v_moon`` [m/s], ``psi``, ``tilt``, ``azimuth``, ``fold_phase`` [rad]
+    ``v_orbit``, ``v_moon`` [m/s], ``psi``, ``tilt``, ``azimuth``, ``fold_phase`` [rad],
+    ``frame_rate`` [rad/s] (the observer frame's rotation rate, the Moon's orbital rate)
     ``frequency(block, channel)``       observed fractional offset of each channel centre
     ``noise_sigma(block)``, ``start_mjd(block)``, ``n_valid(block)``
     groups ``stack``, ``stack_uncorrected``, ``map``, ``truth`` written after the blocks.
@@ -242,6 +243,8 @@ def read_block(store: str, block: int) -> dict:
     out = {"power": np.asarray(data[:n], float)}
     for name in ("time", "beta", "fold_phase", "psi", "tilt", "azimuth"):
         out[name] = np.asarray(g[name][block, :n], float)
+    # ω_f [rad/s]; stores written before it existed had a fixed-frame Doppler model: 0
+    out["frame_rate"] = np.asarray(g["frame_rate"][block, :n], float) if "frame_rate" in g else np.zeros(n)
     out["freq_start"] = float(g["freq_start"][block])
     out["noise_sigma"] = float(g["noise_sigma"][block])
     return out

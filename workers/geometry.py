@@ -195,15 +195,47 @@ class Track:
     For every point, ξ(χ) = A cos χ + C and u(χ)/(R Ω/c) = −A sin χ, where
     χ = Ω t + δ + β. ``A`` ≥ 0, ``beta`` and ``C`` depend on latitude and axis only
     (derived from paper Eqs. 1 and 4: dξ/dψ = v_los / (Ω R)).
+
+    In a rotating frame (Earth seen from the Moon, :attr:`Planet.frame_rate`) the Doppler
+    gains the frame's term: u/(RΩ/c) = −D_s sin χ + D_c cos χ + D₀ (:func:`track`), with
+    ``doppler_sin`` = D_s, ``doppler_cos`` = D_c, ``doppler_offset`` = D₀; all three are None
+    for a fixed frame (D_s = A, D_c = D₀ = 0). ξ(χ), i.e. visibility, is the same in both.
     """
 
     amplitude: np.ndarray  # A, dimensionless
     beta: np.ndarray  # β [rad]
     offset: np.ndarray  # C, dimensionless
+    doppler_sin: np.ndarray | None = None  # D_s, dimensionless (None: A)
+    doppler_cos: np.ndarray | None = None  # D_c, dimensionless (None: 0)
+    doppler_offset: np.ndarray | None = None  # D₀, dimensionless (None: 0)
+
+    def doppler(self, chi, b, idx=slice(None)):
+        """u at track angle ``chi`` [rad] for sources ``idx`` (broadcast with ``chi``), b = RΩ/c.
+
+        A fixed frame evaluates exactly −bA sin χ (bit-identical to the plain track).
+        """
+        if self.doppler_sin is None:
+            return -(b * self.amplitude[idx]) * np.sin(chi)
+        return (-(b * self.doppler_sin[idx]) * np.sin(chi) + (b * self.doppler_cos[idx]) * np.cos(chi)
+                + b * self.doppler_offset[idx])
+
+    def doppler_rate_bound(self, idx=slice(None)):
+        """(D, γ): u = b·(D cos(χ − γ) slope) — |du/dχ| = b D |cos(χ − γ)|, for sub-piece bounds."""
+        if self.doppler_sin is None:
+            return self.amplitude[idx], 0.0
+        ds, dc = self.doppler_sin[idx], self.doppler_cos[idx]
+        return np.hypot(ds, dc), np.arctan2(dc, ds)
 
 
-def track(lat, tilt=0.0, azimuth=0.0) -> Track:
+def track(lat, tilt=0.0, azimuth=0.0, frame_ratio=0.0) -> Track:
     """Track parameters (A, β, C) for latitudes ``lat`` [rad] and axis (θ, φ) [rad].
+
+    Parameters
+    ----------
+    frame_ratio : float
+        ε = ω_f/Ω, the observer frame's rotation rate about its z axis (the lunar orbit
+        normal for Earth seen from the Moon, :attr:`Planet.frame_rate`) over the spin rate.
+        0 (a fixed frame, a distant observer): the plain track, no Doppler fields.
 
     Notes
     -----
@@ -211,6 +243,13 @@ def track(lat, tilt=0.0, azimuth=0.0) -> Track:
     ξ = cos α (cos θ cos φ cos ψ − sin φ sin ψ) + sin θ cos φ sin α
       = A cos(ψ + β) + C with A = cos α √(cos²θ cos²φ + sin²φ),
       β = atan2(sin φ, cos θ cos φ), C = sin θ cos φ sin α.
+
+    Rotating frame (range rate to first order in R/d; README "Doppler terms"): a surface
+    point r̂ moves in the frame with angular velocity w = Ω p̂ − ω_f ẑ, so
+    u = (R/c) x̂·(w × r̂) = b [(ε − cos θ) r̂_y + sin θ sin φ r̂_z] (paper Eqs. 2–4 with the
+    frame's term; ε = 0 gives Eq. 4, −bA sin χ). r̂_y, r̂_z are linear in (cos χ, sin χ, 1),
+    which gives D_s, D_c, D₀. Neglected: terms O((R/d) ξ) ≈ 1e-3 of u (the direction from a
+    surface point to the observer differs from x̂ by ≤ R/d).
     """
     lat = np.asarray(lat, float)
     c1 = np.cos(tilt) * np.cos(azimuth)
@@ -218,7 +257,17 @@ def track(lat, tilt=0.0, azimuth=0.0) -> Track:
     amp = np.cos(lat) * np.hypot(c1, c2)
     beta = np.full_like(lat, np.arctan2(c2, c1))
     offset = np.sin(tilt) * np.cos(azimuth) * np.sin(lat)
-    return Track(amp, beta, offset)
+    if not frame_ratio:
+        return Track(amp, beta, offset)
+    M = axis_rotation_matrix(tilt, azimuth)
+    cb, sb = np.cos(beta), np.sin(beta)
+    ca, sa = np.cos(lat), np.sin(lat)
+    q = (frame_ratio - np.cos(tilt), np.sin(tilt) * np.sin(azimuth))  # u/b = q_y r_y + q_z r_z
+    # r_k = a_k cos χ + b_k sin χ + c_k (ψ = χ − β in the body frame)
+    dc = sum(qk * ca * (M[k, 0] * cb - M[k, 1] * sb) for qk, k in zip(q, (1, 2)))
+    bs = sum(qk * ca * (M[k, 0] * sb + M[k, 1] * cb) for qk, k in zip(q, (1, 2)))
+    d0 = sum(qk * sa * M[k, 2] for qk, k in zip(q, (1, 2)))
+    return Track(amp, beta, offset, -bs, dc, d0)
 
 
 @dataclass(frozen=True)
@@ -227,13 +276,16 @@ class Planet:
 
     Attributes are SI floats and radians. ``phase0`` is the rotation angle at t = 0
     (zero by the time-origin convention; campaigns use it for blocks that do not start at
-    the origin).
+    the origin). ``frame_rate`` ω_f [rad s⁻¹] is the observer frame's rotation rate about its
+    z axis (0: a distant observer, a fixed frame; Earth seen from the Moon: the Moon's orbital
+    rate |r × v|/|r|², ≈ 2.66e-6): the Doppler then follows the range rate (:func:`track`).
     """
 
     radius: float = EARTH_RADIUS
     period: float = SIDEREAL_DAY
     tilt: float = 0.0
     azimuth: float = 0.0
+    frame_rate: float = 0.0
 
     def __post_init__(self):
         if not (np.isfinite(self.radius) and self.radius > 0):
@@ -244,6 +296,8 @@ class Planet:
             raise ValueError(f"tilt: must be within [0, 180] deg, got {np.degrees(self.tilt)!r} deg")
         if not np.isfinite(self.azimuth):
             raise ValueError(f"azimuth: must be a finite angle, got {self.azimuth!r}")
+        if not np.isfinite(self.frame_rate):
+            raise ValueError(f"frame_rate: must be a finite rate in rad/s, got {self.frame_rate!r}")
 
     @property
     def omega(self) -> float:
@@ -254,3 +308,12 @@ class Planet:
     def doppler_span(self) -> float:
         """B/f0 = R Ω / c (dimensionless)."""
         return doppler_span(self.radius, self.period)
+
+    @property
+    def frame_ratio(self) -> float:
+        """ε = ω_f/Ω, the frame's rotation rate over the spin rate (0 for a fixed frame)."""
+        return self.frame_rate / self.omega
+
+    def track(self, lat) -> Track:
+        """:func:`track` of latitudes ``lat`` [rad] at this planet's axis and frame rate."""
+        return track(lat, self.tilt, self.azimuth, self.frame_ratio)

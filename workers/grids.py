@@ -67,3 +67,19 @@ class FrequencyGrid(_UniformGrid):
         if not (np.isfinite(half_span) and half_span > 0):
             raise ValueError(f"frequency_span: must be > 0, got {half_span!r}")
         return cls(-half_span, 2.0 * half_span / n, int(n))
+
+    def channels_inside(self, half_width: float) -> int:
+        """Channels whose centre lies inside (−half_width, half_width): those that resolve a Doppler
+        profile of that half-width (B/f0 = RΩ/c, paper Sec. 2; or an observed emission edge)."""
+        return int(np.sum(np.abs(self.centers) < half_width))
+
+    def check_resolves(self, half_width: float, lmax: int, what: str = "(-B, B)") -> None:
+        """One-line ValueError unless the channels inside ``what`` = (−half_width, half_width)
+        resolve harmonic degree ``lmax`` (l_max + 1 channels: the kernels of degree l change
+        sign l times across the span, paper Eq. 12). The shared refusal of a channel as wide as
+        the Doppler span (``technomap invert`` at the recorded B, ``technomap infer`` at the
+        observed edge)."""
+        n_in = self.channels_inside(half_width)
+        if n_in < lmax + 1:
+            raise ValueError(f"lmax: {n_in} channels inside {what} resolve lmax <= {max(n_in - 1, 0)}, "
+                             f"got lmax={lmax}")

@@ -21,6 +21,11 @@ exact segment overlap (the track is linear within a sub-piece), a Gaussian line 
 channel integral of its profile.
 The delta-function beam (paper Eq. 10) is integrated exactly: each limb crossing at χ_c
 contributes W/(Ω A |sin χ_c|) of power-time at u(χ_c).
+
+In a rotating observer frame (Earth seen from the Moon: ``Planet.frame_rate``) visibility
+is unchanged but the Doppler is the range rate, u = (R/c) dξ/dt with the frame's rotation
+included, u/(RΩ/c) = −D_s sin χ + D_c cos χ + D₀ (:func:`workers.geometry.track`, to first
+order in R/d), and a delta crossing's power-time is W/|dξ/dt| with that true rate.
 """
 from __future__ import annotations
 
@@ -31,7 +36,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from .emission import DeltaModel
-from .geometry import Planet, track
+from .geometry import Planet
 from .grids import FrequencyGrid, TimeGrid
 
 #: sources processed together; bounds the working memory to a few hundred MB
@@ -130,7 +135,7 @@ def _deposit_tone(k, ua, ub, w, src, freqs: FrequencyGrid, line_sigma, deposit="
 def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="overlap", drift=None):
     """Triplets (source, flat pixel, weight) for a beam model (horizon or Gaussian)."""
     omega, b = planet.omega, planet.doppler_span
-    tr = track(lat, planet.tilt, planet.azimuth)
+    tr = planet.track(lat)
     A, C, beta = tr.amplitude, tr.offset, tr.beta
     lo, hi = model.support
     parts = []
@@ -138,7 +143,7 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="o
     pole = np.flatnonzero((A < 1e-12) & (model.gain(C) > 0))
     if pole.size:
         ps, kk = np.repeat(pole, times.n), np.tile(np.arange(times.n), pole.size)
-        zero = np.zeros(kk.size)
+        zero = np.zeros(kk.size) if tr.doppler_sin is None else tr.doppler(0.0, b, ps)  # a frame's D₀
         u0 = zero if drift is None else drift.shift(kk, times.start + (kk + 0.5) * times.step, zero)
         parts.append(_deposit_tone(kk, u0, u0, (power * model.gain(C))[ps], ps, freqs,
                                    model.line_sigma, deposit))
@@ -180,8 +185,9 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="o
     dchi = omega * (pb - pa)
     # subdivide so a tone drifts <= one channel (or sigma_line/2) per sub-piece
     du_tol = freqs.step if model.line_sigma == 0 else 0.5 * min(freqs.step, model.line_sigma)
-    mc = np.minimum(1.0, np.maximum(np.abs(np.cos(chi_a)), np.abs(np.cos(chi_a + dchi))) + dchi)
-    nsub = 1 + np.floor(b * Ap * mc * dchi / du_tol)
+    Dp, gam = tr.doppler_rate_bound(s_p)  # |du/dχ| = b D |cos(χ − γ)| (D = A, γ = 0: fixed frame)
+    mc = np.minimum(1.0, np.maximum(np.abs(np.cos(chi_a - gam)), np.abs(np.cos(chi_a - gam + dchi))) + dchi)
+    nsub = 1 + np.floor(b * Dp * mc * dchi / du_tol)
     if drift is not None:
         nsub = nsub + np.floor(drift.max_rate * (pb - pa) / du_tol)
     if np.isfinite(model.resolution):
@@ -197,8 +203,7 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="o
     w = power[s_i] * (h / omega) / times.step
     if np.isfinite(model.resolution):
         w = w * model.gain(A[s_i] * np.cos(ca + 0.5 * h) + C[s_i])
-    bA = b * A[s_i]
-    ua, ub = -bA * np.sin(ca), -bA * np.sin(ca + h)
+    ua, ub = tr.doppler(ca, b, s_i), tr.doppler(ca + h, b, s_i)
     if drift is not None:
         ta = pa[piece] + within * (h / omega)
         kp = k[piece]
@@ -208,9 +213,14 @@ def _beam_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="o
 
 
 def _delta_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="overlap", drift=None):
-    """Triplets for the delta beam: exact limb crossings, W/(Ω A |sin χ_c|) each."""
+    """Triplets for the delta beam: exact limb crossings, W/|dξ/dt| each.
+
+    |dξ/dt| = (c/R)|u| at the crossing: Ω A |sin χ_c| for a fixed frame; in a rotating frame
+    (:attr:`~workers.geometry.Planet.frame_rate`) the true rate, whose Doppler the tone also
+    gets (range rate to first order in R/d, :func:`workers.geometry.track`).
+    """
     omega, b = planet.omega, planet.doppler_span
-    tr = track(lat, planet.tilt, planet.azimuth)
+    tr = planet.track(lat)
     A, C = tr.amplitude, tr.offset
     with np.errstate(divide="ignore", invalid="ignore"):
         r = -C / A
@@ -226,9 +236,13 @@ def _delta_chunk(lat, lon, power, model, planet, times, freqs, phase0, deposit="
     t = t_c[c] + (n_min[c] + within) * P
     k = np.clip(np.floor((t - times.start) / times.step).astype(np.int64), 0, times.n - 1)
     s = src[c]
-    sin_c = np.sin(chi_c[c])
-    w = power[s] * model.equivalent_width / (omega * A[s] * np.abs(sin_c)) / times.step
-    u = -b * A[s] * sin_c
+    if tr.doppler_sin is None:
+        sin_c = np.sin(chi_c[c])
+        w = power[s] * model.equivalent_width / (omega * A[s] * np.abs(sin_c)) / times.step
+        u = -b * A[s] * sin_c
+    else:
+        u = tr.doppler(chi_c[c], b, s)
+        w = power[s] * model.equivalent_width / (omega * np.abs(u / b)) / times.step
     if drift is not None:
         u = drift.shift(k, t, u)
     return _deposit_tone(k, u, u, w, s, freqs, model.line_sigma, deposit)
@@ -310,7 +324,7 @@ def _chunks(lat, model, planet, times, freqs, max_sources, budget=6_000_000):
     """
     if lat.size == 0:
         return [slice(0, 0)]
-    tr = track(lat, planet.tilt, planet.azimuth)
+    tr = planet.track(lat)
     A, C = tr.amplitude, tr.offset
     n_rot = times.n * times.step / planet.period + 1.0
     stencil = 2.0 if model.line_sigma == 0 else 2.0 * math.ceil(6 * model.line_sigma / freqs.step) + 3
@@ -348,13 +362,18 @@ def visible_power_time(lat, power, model, planet: Planet) -> np.ndarray:
 
     lat = np.asarray(lat, float)
     power = np.asarray(power, float)
-    tr = track(lat, planet.tilt, planet.azimuth)
+    tr = planet.track(lat)
     A, C = tr.amplitude, tr.offset
     omega = planet.omega
     if isinstance(model, DeltaModel):
         with np.errstate(divide="ignore", invalid="ignore"):
             r = -C / A
-            val = np.where(np.abs(r) < 1, 2 * model.equivalent_width / (omega * A * np.sqrt(1 - r * r)), 0.0)
+            if tr.doppler_sin is None:
+                val = np.where(np.abs(r) < 1, 2 * model.equivalent_width / (omega * A * np.sqrt(1 - r * r)), 0.0)
+            else:  # the two crossings' true rates |dξ/dt| = Ω |u/b| differ in a rotating frame
+                ac = np.arccos(np.clip(r, -1, 1))
+                val = sum(model.equivalent_width / (omega * np.abs(tr.doppler(x, 1.0))) for x in (-ac, ac))
+                val = np.where(np.abs(r) < 1, val, 0.0)
         return power * val
     lo, hi = model.support
     out = np.empty_like(A)

@@ -24,6 +24,10 @@ rotations t → t + nP. On an arc,
 For the delta model (g = W δ(ξ)) a crossing is an instant at ξ = 0: t_start = t_end,
 and the drift rate is the instantaneous −B A Ω cos χ_c.
 
+In a rotating observer frame (``Planet.frame_rate``, Earth seen from the Moon) the arcs are
+the same and the offsets follow the range rate, u = −BD sin(χ − γ) + BD₀
+(:meth:`workers.geometry.Track.doppler`): the formulas above with A → D, χ → χ − γ, plus BD₀.
+
 Closed form (tests): an equatorial transmitter at tilt 0 with the box beam has A = 1, C = 0,
 a₁ = π/2 − γ, a₂ = π/2, so each crossing lasts γ/Ω and its offsets span [B cos γ, B]
 (rising) and [−B, −B cos γ] (setting).
@@ -36,7 +40,7 @@ from __future__ import annotations
 import numpy as np
 
 from .emission import DeltaModel
-from .geometry import Planet, track
+from .geometry import Planet
 from .grids import TimeGrid
 
 #: column order of :func:`limb_crossings` (arrays of equal length, one entry per crossing)
@@ -86,7 +90,7 @@ def limb_crossings(lat, lon, model, planet: Planet, times: TimeGrid, phase0: flo
     if lat.shape != lon.shape:
         raise ValueError(f"sources: lat and lon must have equal lengths, got {lat.size}, {lon.size}")
     omega, b, P = planet.omega, planet.doppler_span, planet.period
-    tr = track(lat, planet.tilt, planet.azimuth)
+    tr = planet.track(lat)
     A, C, beta = tr.amplitude, tr.offset, tr.beta
     rows = []
     moving = A >= 1e-12
@@ -102,8 +106,9 @@ def limb_crossings(lat, lon, model, planet: Planet, times: TimeGrid, phase0: flo
         keep = (ta >= times.start) & (ta < times.end)
         arc, n, ta = arc[keep], n[keep], ta[keep]
         s = src[arc]
-        u = -b * A[s] * np.sin(chi[arc])
-        rate = -b * A[s] * omega * np.cos(chi[arc])
+        u = tr.doppler(chi[arc], b, s)
+        D, gam = tr.doppler_rate_bound(s)
+        rate = -b * D * omega * np.cos(chi[arc] - gam)
         rows.append({"source": s, "crossing": np.full(s.size, "limb", dtype=object), "rotation": n,
                      "t_start_s": ta, "t_end_s": ta, "partial": np.zeros(s.size, bool),
                      "u_start": u, "u_end": u, "u_mean": u, "u_min": u, "u_max": u,
@@ -135,13 +140,17 @@ def limb_crossings(lat, lon, model, planet: Planet, times: TimeGrid, phase0: flo
         s = src[arc]
         ca = chi_s[arc] + omega * (ta - ts)
         cb = chi_s[arc] + omega * (tb - ts)
-        bA = b * A[s]
-        ua, ub = -bA * np.sin(ca), -bA * np.sin(cb)
+        ua, ub = tr.doppler(ca, b, s), tr.doppler(cb, b, s)
         umin, umax = np.minimum(ua, ub), np.maximum(ua, ub)
-        # u = −bA sin χ is extremal at χ = −π/2 (max, +bA) and +π/2 (min, −bA)
-        umax = np.where((ca <= -np.pi / 2) & (cb >= -np.pi / 2), bA, umax)
-        umin = np.where((ca <= np.pi / 2) & (cb >= np.pi / 2), -bA, umin)
-        umean = bA * (np.cos(cb) - np.cos(ca)) / (cb - ca)
+        # u = −bD sin(χ − γ) + bD₀ (fixed frame: D = A, γ = D₀ = 0) is extremal at χ − γ = −π/2
+        # (max, bD + bD₀) and +π/2 (min, −bD + bD₀)
+        D, gam = tr.doppler_rate_bound(s)
+        bA = b * D
+        u0 = 0.0 if tr.doppler_offset is None else b * tr.doppler_offset[s]
+        ga, gb = ca - gam, cb - gam
+        umax = np.where((ga <= -np.pi / 2) & (gb >= -np.pi / 2), bA + u0, umax)
+        umin = np.where((ga <= np.pi / 2) & (gb >= np.pi / 2), -bA + u0, umin)
+        umean = bA * (np.cos(gb) - np.cos(ga)) / (cb - ca) + u0
         rows.append({"source": s, "crossing": kind[arc], "rotation": n, "t_start_s": ta,
                      "t_end_s": tb, "partial": (ta > ts) | (tb < te),
                      "u_start": ua, "u_end": ub, "u_mean": umean, "u_min": umin, "u_max": umax,

@@ -5,9 +5,11 @@ rotation phase all change through a block (φ by 3.8e-4 rad per 144-s bin), so n
 kernel fits a long run of rows (3-h segments were off by up to 1.0 of a row). The response
 kernel of paper Eqs. 13-16 depends on the geometry in two ways (``workers.inversion.kernels``):
 
-* through the sub-observer latitude sin θ cos φ and the beam's support in ξ (observer
-  distance, :func:`workers.emission.at_distance`) — smoothly: these are evaluated exactly at
-  nodes ``node_s`` apart and interpolated linearly in time between them;
+* through the sub-observer latitude sin θ cos φ, the beam's support in ξ (observer
+  distance, :func:`workers.emission.at_distance`) and the Doppler of the rotating frame
+  (the range rate: G, δ of :func:`workers.inversion.kernels.frame_doppler`, set by θ, φ and
+  ω_f) — smoothly: these are evaluated exactly at nodes ``node_s`` apart and interpolated
+  linearly in time between them;
 * through the phase factor e^{−im(β + ψ₀)}, β = atan2(sin φ, cos θ cos φ), ψ₀ = ψ − Ωt —
   applied exactly for every row.
 
@@ -54,7 +56,7 @@ def axis_phase(tilt, azimuth):
 
 def varying_normal_equations(rows, t, step: float, lmax: int, model, rest: FrequencyGrid, psi, tilt, azimuth, rho,
                              radius: float, period: float, noise_sigma: float | None = None,
-                             node_s: float = 3600.0):
+                             node_s: float = 3600.0, frame_rate=None):
     """Normal equations of rows (n, rest.n) whose every row has its own geometry.
 
     Parameters
@@ -68,6 +70,10 @@ def varying_normal_equations(rows, t, step: float, lmax: int, model, rest: Frequ
         σ of every pixel (None: unit weights, scale estimated by the evidence).
     node_s : float
         Spacing [s] of the nodes where the kernels are built exactly.
+    frame_rate : ndarray (n,) or None
+        ω_f [rad/s] per row, the observer frame's rotation rate (Earth seen from the Moon:
+        the Moon's orbital rate; :attr:`workers.geometry.Planet.frame_rate`), interpolated to
+        the nodes like the axis; None: 0, a fixed frame.
 
     Returns
     -------
@@ -88,7 +94,8 @@ def varying_normal_equations(rows, t, step: float, lmax: int, model, rest: Frequ
 
     rows = np.asarray(rows, float)
     ok = np.all(np.isfinite(rows), axis=1)
-    t, psi, tilt, rho = (np.asarray(x, float)[ok] for x in (t, psi, tilt, rho))
+    frame = np.zeros(np.shape(t)) if frame_rate is None else frame_rate
+    t, psi, tilt, rho, frame = (np.asarray(x, float)[ok] for x in (t, psi, tilt, rho, frame))
     az = np.unwrap(np.asarray(azimuth, float)[ok])
     rows = rows[ok]
     if t.size == 0:
@@ -100,8 +107,8 @@ def varying_normal_equations(rows, t, step: float, lmax: int, model, rest: Frequ
     _, m = lm_arrays(lmax)
     KR, KI = [], []
     for tn in nodes:
-        th, ph, r = (float(np.interp(tn, t, x)) for x in (tilt, az, rho))
-        k = response_kernel(lmax, Planet(radius, period, th, ph), at_distance(model, r), rest)
+        th, ph, r, fr = (float(np.interp(tn, t, x)) for x in (tilt, az, rho, frame))
+        k = response_kernel(lmax, Planet(radius, period, th, ph, fr), at_distance(model, r), rest)
         kr, ki = _kernel_pos(dataclasses.replace(k, values=k.values * np.exp(1j * m * axis_phase(th, ph))[:, None]))
         KR.append(kr)
         KI.append(ki)

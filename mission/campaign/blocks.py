@@ -36,7 +36,7 @@ def block_payload(plan: CampaignPlan, b) -> dict:
         "t0": b.t0, "time_step": plan.time_step, "n_time": b.n_time, "n_time_max": plan.n_time,
         "freq_start": b.freq_start, "channel_width": plan.rest.step, "n_chan": plan.n_chan,
         "psi": b.psi.tolist(), "tilt": b.tilt.tolist(), "azimuth": b.azimuth.tolist(), "beta": b.beta.tolist(),
-        "distance": b.distance_m.tolist(),
+        "distance": b.distance_m.tolist(), "frame_rate": b.frame_rate.tolist(),
         "noise_sigma": b.noise_sigma, "noise_kind": n.statistics, "noise_dof": dof,
     }
 

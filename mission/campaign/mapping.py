@@ -56,7 +56,8 @@ def normal_equations_partial(store: str, block: int, lmax: int, rest_args: tuple
     dist = np.asarray(distance, float)[:t.size]
     rho = np.where(np.isfinite(dist), radius / dist, 0.0)
     return varying_normal_equations(rows, t, step, lmax, model, rest, blk["psi"], blk["tilt"], blk["azimuth"], rho,
-                                    radius, period, blk["noise_sigma"] if noise_known else None)
+                                    radius, period, blk["noise_sigma"] if noise_known else None,
+                                    frame_rate=blk["frame_rate"])
 
 
 def reduce_normal_equations(plan: CampaignPlan, store: str, client, fit_lmax: int | None = None):

@@ -16,6 +16,9 @@ distant observer) and every time sample it records
                t = ``t_emit``, plus the start phase; from the ephemeris at the emission time
                for Earth seen from the Moon);
 * ``tilt``, ``azimuth``  the axis orientation (θ, φ) (time-varying for the Moon);
+* ``frame_rate``  ω_f [rad/s], the observer frame's rotation rate about its z axis: the
+               Moon's orbital rate |r × v|/|r|² for Earth seen from the Moon (the Doppler is
+               then the range rate, ``workers.geometry.track``), 0 otherwise;
 * ``fold_phase``  rotation phase relative to the observer, minus the sub-observer longitude,
                used for stacking (equal to ψ for a fixed axis with φ = 0);
 * ``beta``     the common Doppler factor of all transmitters, f_obs = f_emit (1 + β):
@@ -76,6 +79,7 @@ class Block:
     light_time_s: np.ndarray | None = None
     paper_tilt: np.ndarray | None = None
     paper_azimuth: np.ndarray | None = None
+    frame_rate: np.ndarray | None = None  # ω_f [rad/s] per sample (0: a fixed frame)
 
 
 @dataclass
@@ -348,6 +352,7 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
         light = view.distance_m / C_M_S  # Earth's orientation when the signal left it
         psi = view.psi_rad - view.psi_rate_rad_s * light
         tilt, azim = view.theta_rad, view.phi_rad
+        frame = view.frame_rate_rad_s
         fold = np.unwrap(-view.sub_observer_lon_rad) - view.psi_rate_rad_s * light
         t_emit = tdb_s - (light - light[0])
         v_moon = view.radial_velocity_ms
@@ -364,6 +369,7 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
         psi = planet.omega * t_emit + math.radians(p.phase_at_start)
         tilt = np.full(all_mjd.size, planet.tilt)
         azim = np.full(all_mjd.size, planet.azimuth)
+        frame = np.zeros(all_mjd.size)
         fold = psi
         v_orbit, gamma = _orbit_velocity(spec, cat, bjd)
     one_plus_beta = (1 + v_bary / C_M_S) / ((1 + v_orbit / C_M_S) * (1 + gamma / C_M_S) * (1 + v_moon / C_M_S))
@@ -385,6 +391,7 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
         blk = Block(j, float(start_mjd), float(t0), n, centers, mjd, psi[sl], tilt[sl], azim[sl], fold[sl], bb,
                     v_bary[sl], v_src, v_moon[sl], lo_edges[-1])
         blk.t_emit, blk.bjd_tdb, blk.light_time_s, blk.distance_m = t_emit[sl], bjd[sl], light[sl], distance[sl]
+        blk.frame_rate = frame[sl]
         if kind == "moon":
             blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
         plan.blocks.append(blk)
@@ -470,7 +477,8 @@ def reference_peak(plan: CampaignPlan) -> float:
     from workers.spectrogram import synthesize_catalog
 
     b = plan.blocks[0]
-    planet = Planet(plan.planet.radius, plan.planet.period, float(np.mean(b.tilt)), float(np.mean(b.azimuth)))
+    planet = Planet(plan.planet.radius, plan.planet.period, float(np.mean(b.tilt)), float(np.mean(b.azimuth)),
+                    float(np.mean(b.frame_rate)) if b.frame_rate is not None else 0.0)
     tx = cached_catalog(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population)
     n = max(8, int(round(planet.period / plan.time_step)))
     model = at_distance(plan.model, plan.planet.radius / float(np.mean(b.distance_m)))

@@ -51,6 +51,8 @@ def template_dataset(plan: CampaignPlan):
             ("psi", "rad", "psi", "rotation phase of the prime meridian"),
             ("tilt", "rad", "tilt", "axis polar angle theta seen by the observer"),
             ("azimuth", "rad", "azimuth", "axis azimuth phi seen by the observer"),
+            ("frame_rate", "rad/s", "frame_rate", "rotation rate of the observer frame about its z axis "
+                                                  "(the Moon's orbital rate; 0: a fixed frame)"),
             ("fold_phase", "rad", "fold_phase", "phase of the fold period")):
         sign = -1.0 if name == "v_bary" else 1.0  # stored receding positive, like v_orbit and v_moon (planner: approaching)
         arr = np.stack([_pad(sign * np.asarray(getattr(b, attr)), nt) for b in plan.blocks])

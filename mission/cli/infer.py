@@ -65,9 +65,14 @@ def infer(store, fmt, plot_prefix, period, lmax, seed, injections):
             progress.phase("injections")
         progress.advance(done, total, "injections")
 
+    from workers.inference import UnresolvedBand
+
     with Progress(phases) as progress:
-        result, inp = infer_product(store, period_s=period_s, lmax=lmax, seed=seed, injections=injections,
-                                    on_phase=progress.phase, on_progress=injected)
+        try:
+            result, inp = infer_product(store, period_s=period_s, lmax=lmax, seed=seed, injections=injections,
+                                        on_phase=progress.phase, on_progress=injected)
+        except UnresolvedBand as exc:  # the product's channels, not the method: a usage error (exit 2)
+            raise click.BadParameter(str(exc), param_hint="STORE") from None
         doc = result_json(result, inp, store)
         if plot_prefix:
             progress.phase("plots")

@@ -6,8 +6,9 @@ Two kinds of input are read (:func:`load_inputs`):
   to the rest frame with its own β(t) (:func:`workers.stacking.correct_rows`, flux
   conserving) and keeps its absolute times, so the rotation phase runs on across blocks and
   gaps. For a Moon observer the planner's per-sample geometry stored with the blocks is
-  used: the axis azimuth φ(t) and the known rotation-phase terms ψ(t) − Ω_planner t (the
-  Moon's motion); the spin period and the axis polar angle θ are then inferred.
+  used: the axis azimuth φ(t), the known rotation-phase terms ψ(t) − Ω_planner t (the
+  Moon's motion) and the frame's rotation rate ω_f(t) (the Doppler is the range rate); the
+  spin period, Doppler span and radius are then inferred.
 * a **spectrogram product** (``technomap simulate``; rest frame, one uniform grid).
 
 The physics is in :mod:`workers.inference` (no store access there). Results are reported
@@ -86,7 +87,7 @@ def _campaign_inputs(store) -> InferenceInputs:
     done = read_done(store)
     if not done.any():
         raise ValueError(f"store: {store} has no finished block yet (see `technomap campaign status`)")
-    power, time, sigma, known, az, tilt = [], [], [], [], [], []
+    power, time, sigma, known, az, tilt, frame = [], [], [], [], [], [], []
     for b in np.flatnonzero(done):
         blk = read_block(store, int(b))
         rows = correct_rows(blk["power"], blk["freq_start"], rest.step, blk["beta"], rest)
@@ -97,12 +98,14 @@ def _campaign_inputs(store) -> InferenceInputs:
         known.append((blk["psi"] - omega_plan * blk["time"])[ok])
         az.append(blk["azimuth"][ok])
         tilt.append(blk["tilt"][ok])
+        frame.append(blk["frame_rate"][ok] / omega_plan)  # ε = ω_f/Ω (0 in stores from before it)
     sig = np.concatenate(sigma)
     noise = sig if np.all(sig > 0) else None
     rows = RestFrameRows(np.concatenate(power), np.concatenate(time), step, rest, noise,
                          known_phase=np.concatenate(known) if moon else None,
                          azimuth=np.concatenate(az) if moon else None,
-                         tilt=np.concatenate(tilt) if moon else None)
+                         tilt=np.concatenate(tilt) if moon else None,
+                         frame_ratio=np.concatenate(frame) if moon else None)
     spec = json.loads(attrs["spec"]) if "spec" in attrs else {}
     planet = spec.get("target", {}).get("planet", {})
     tilt_all = np.concatenate(tilt)
@@ -113,7 +116,12 @@ def _campaign_inputs(store) -> InferenceInputs:
              "tilt": float(np.degrees(np.mean(tilt_all))),
              "sub_observer_latitude": float(np.mean(np.abs(sub))) if not moon else float(np.mean(sub)),
              "doppler_span": float(attrs["doppler_span"])}
-    truth["edge_offset"] = truth["doppler_span"] * float(np.mean(np.cos(np.radians(sub))))
+    gain = 1.0
+    if moon:  # the largest offset of a row is bG cos(lat) in the rotating frame (workers.inference.evidence)
+        from workers.inversion.kernels import frame_gain_phase
+
+        gain = frame_gain_phase(tilt_all, az_all, rows.frame_ratio)[0]
+    truth["edge_offset"] = truth["doppler_span"] * float(np.mean(gain * np.cos(np.radians(sub))))
     if not moon and planet:
         truth["tilt"] = abs(float(np.degrees(np.arcsin(np.sin(math.radians(planet["tilt"]))
                                                        * np.cos(math.radians(planet["azimuth"]))))))

@@ -57,7 +57,7 @@ with no transmitter on the equator it sits inside bκ (cities: −0.06 %).
 Units: SI and radians throughout (times [s], offsets fractional, radius [m]).
 """
 from .driver import COARSE_LATITUDES_DEG, MAX_LATITUDE, PlanetInference, infer_planet
-from .edge import edge_estimate
+from .edge import UnresolvedBand, check_edge_resolved, edge_estimate
 from .evidence import KERNEL_NODE_SPACING, EvidenceModel
 from .intervals import Curve, Estimate, hpd_interval, shortest_interval
 from .kernel_family import KernelFamily
@@ -66,5 +66,6 @@ from .rows import RestFrameRows, blas_threads
 
 __all__ = ["RestFrameRows", "Periodogram", "PeriodNotFound", "Estimate", "Curve", "PlanetInference",
            "EvidenceModel", "KernelFamily", "harmonic_periodogram", "edge_estimate", "infer_planet",
+           "UnresolvedBand", "check_edge_resolved",
            "shortest_interval", "hpd_interval", "blas_threads",
            "KERNEL_NODE_SPACING", "COARSE_LATITUDES_DEG", "MAX_LATITUDE"]

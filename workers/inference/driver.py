@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..geometry import C_LIGHT
-from .edge import edge_estimate
+from .edge import check_edge_resolved, edge_estimate
 from .evidence import EvidenceModel
 from .injections import check_injections, injection_errors, widen
 from .intervals import Curve, Estimate, _density, _sample, check_estimates_inside, shortest_interval
@@ -222,6 +222,8 @@ def _along_ridge(est, res, ridge, n_samples, seed, e_sys, n_nodes=15):
     fxe, pe = _density(c.x, c.log_evidence)
     e_s = np.interp(beta, nodes, e_nodes) - ridge(t.value) + _sample(fxe, pe, rng, n_samples)
     e_s = e_s + e_sys * rng.standard_normal(n_samples)
+    keep = e_s > 0  # the flat prior on e > 0
+    e_s, beta = e_s[keep], beta[keep]
     b_s = e_s / np.cos(beta)
     P = est["rotation_period"].value
     draws = {"edge_offset": e_s, "doppler_span": b_s, "radius": C_LIGHT * b_s * P / (2 * math.pi)}
@@ -241,7 +243,8 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
     if not auto and not (isinstance(lmax, (int, np.integer)) and 1 <= lmax):
         raise ValueError(f"lmax: must be an integer >= 1, got {lmax!r}")
     e0 = edge_estimate(rows, model.line_sigma)
-    n_in = int(np.sum(np.abs(rows.freqs.centers) < e0))
+    check_edge_resolved(rows, e0, None if auto else int(lmax))
+    n_in = rows.freqs.channels_inside(e0)
     if auto:
         lmax = max(1, min(int(default_lmax), n_in - 1))
     known = rows.axis_known
@@ -265,9 +268,6 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
     if lmax > nyq:
         raise ValueError(f"lmax: time bins of {rows.step:g} s resolve harmonics m <= {nyq} of a {P0 / 3600:.3g} h "
                          f"rotation, got lmax={lmax}; lower --lmax")
-    if n_in < lmax + 1:
-        raise ValueError(f"lmax: {n_in} channels inside the emission edge resolve lmax <= {max(n_in - 1, 0)}, "
-                         f"got lmax={lmax}")
     ev = EvidenceModel(rows, model, lmax)
     du = rows.freqs.step
     e_lo, e_hi = 0.2 * e0, rows.freqs.end
@@ -375,6 +375,8 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
         P_s = _sample(fxp, pp, rng, n_samples)
     else:
         P_s = np.full(n_samples, P1)
+    keep = e_s > 0  # the flat prior on e > 0: no negative span or radius
+    e_s, kap_s, P_s = e_s[keep], kap_s[keep], P_s[keep]
     b_s = e_s / kap_s
     R_s = C_LIGHT * b_s * P_s / (2 * math.pi)
     b_hat = e_hat / ev.kappa(lat1)

@@ -18,7 +18,8 @@ with equality at α = 0; inside the horizon beam (0 ≤ ξ ≤ sin γ) |u| = b �
 evidence (:mod:`.evidence`) is evaluated on (P, e, β_obs); :mod:`.driver` derives b and R.
 
 :func:`edge_estimate`: the outermost channel whose time-averaged, ±u-folded power exceeds
-5 σ — a starting value only, refined by the evidence.
+5 σ — a starting value only, refined by the evidence. :func:`check_edge_resolved` refuses rows
+whose channels do not resolve the edge (:class:`UnresolvedBand`).
 
 Units: offsets fractional (u = Δf/f0).
 """
@@ -58,3 +59,39 @@ def edge_estimate(rows: RestFrameRows, line_sigma: float = 0.0, nsigma: float = 
                          "edge (Doppler span) can be inferred")
     e = v[hit[-1]] + 0.5 * freqs.step - 1.5 * line_sigma
     return float(max(e, freqs.step))
+
+
+class UnresolvedBand(ValueError):
+    """The channels cannot resolve the emission edge (a usage error: the product, not the method)."""
+
+
+def check_edge_resolved(rows: RestFrameRows, edge: float, lmax: int | None = None) -> None:
+    """Refuse rows whose band cannot resolve the emission edge ``edge`` (from :func:`edge_estimate`).
+
+    Three one-line refusals (:class:`UnresolvedBand`), in order:
+
+    * the emission lies within one channel of zero offset on each side (the channel is at least
+      as wide as the edge e = B cos β_obs): e, and so B and R = c e/(Ω cos β_obs), are not
+      measured — the draws would run to negative spans;
+    * the emission reaches the band's end: the edge is outside the band (the span and radius
+      would only be lower bounds);
+    * ``lmax`` given: fewer than l_max + 1 channels inside (−e, e) — the same guard as
+      ``technomap invert`` at the recorded B (:meth:`workers.grids.FrequencyGrid.check_resolves`).
+    """
+    freqs = rows.freqs
+    step = freqs.step
+    top = min(freqs.end, -freqs.start)
+    if edge < 1.5 * step:
+        raise UnresolvedBand(
+            f"channel_width: {step:.3g} (fractional) is as wide as the emission (its edge e <= {edge:.3g} lies in "
+            f"the first channel from zero offset), so the Doppler span is not resolved; infer needs the emission "
+            f"across >= 2 channels on each side (channel_width < e/2: more channels or a narrower band)")
+    if edge > top - 0.5 * step:
+        raise UnresolvedBand(
+            f"edge_offset: the emission reaches the band's end (|df/f0| = {top:.3g}), so the Doppler span's edge "
+            f"is outside the band; the band's half-span must exceed the emission edge (a wider band)")
+    if lmax is not None:
+        try:
+            freqs.check_resolves(edge, lmax, "the emission edge (-e, e)")
+        except ValueError as exc:
+            raise UnresolvedBand(str(exc)) from None

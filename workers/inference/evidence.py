@@ -37,6 +37,17 @@ from .rows import RestFrameRows
 
 #: spacing [rad] of the (nearest) kernel nodes when the sub-observer latitude varies per row (known axis)
 KERNEL_NODE_SPACING = math.radians(0.25)
+#: node spacings of a rotating frame's Doppler gain G [1] and phase δ [rad] (Earth seen from the
+#: Moon, :func:`workers.inversion.kernels.frame_doppler`): the nearest node moves the edge by
+#: ≤ 1.25e-4 of b (0.03 channel of the Moon example) and a point's Doppler by ≤ 2.5e-4 bρ
+FRAME_GAIN_SPACING = 2.5e-4
+FRAME_PHASE_SPACING = 5e-4
+#: the η margin [rad] a rotating frame's kernel families tabulate (|δ| ≤ 0.03 for Earth–Moon)
+FRAME_PHASE_MARGIN = 0.1
+
+
+def _node_key(node):
+    return tuple(round(x, 9) for x in node) if isinstance(node, tuple) else round(node, 9)
 
 
 def _slot_maps(lmax):
@@ -97,6 +108,12 @@ class EvidenceModel:
             az, th = np.asarray(rows.azimuth, float), np.asarray(rows.tilt, float)
             self._lat = np.arcsin(np.sin(th) * np.cos(az))
             self._chi = self._chi + np.arctan2(np.sin(az), np.cos(th) * np.cos(az))  # β(θ_k, φ_k)
+        self._gain = self._delta = None
+        if rows.axis_known and rows.frame_ratio is not None and np.any(rows.frame_ratio):
+            # a rotating frame: u = ±bρG cos(η ∓ δ) per row (the range rate, workers.geometry.track)
+            from ..inversion.kernels import frame_gain_phase
+
+            self._gain, self._delta = frame_gain_phase(rows.tilt, rows.azimuth, rows.frame_ratio)
 
     # geometry -------------------------------------------------------------------------
     def sub_observer_latitude(self, tilt: float) -> np.ndarray:
@@ -106,22 +123,31 @@ class EvidenceModel:
         return np.full(self.rows.n, float(tilt))
 
     def kappa(self, tilt: float) -> float:
-        """Weighted mean of cos(sub-observer latitude): edge e = b κ̄."""
-        return float(np.sum(self._w * np.cos(self.sub_observer_latitude(tilt))) / self._w.sum())
+        """Weighted mean of cos(sub-observer latitude): edge e = b κ̄. In a rotating frame the
+        largest offset of a row is bG cos(lat), and κ̄ is the weighted mean of G cos(lat)."""
+        c = np.cos(self.sub_observer_latitude(tilt))
+        if self._gain is not None:
+            c = c * self._gain
+        return float(np.sum(self._w * c) / self._w.sum())
 
     # kernels --------------------------------------------------------------------------
-    def _kernel(self, b: float, lat_node: float):
-        """(K_R, K_I), each (n_chan, n), of K̃_lm(u) at sub-observer latitude ``lat_node``."""
-        key = (round(b / self.rows.freqs.step, 9), round(lat_node, 9))
+    def _kernel(self, b: float, node):
+        """(K_R, K_I), each (n_chan, n), of K̃_lm(u) at ``node``: a sub-observer latitude, or in a
+        rotating frame a tuple (latitude, G, δ) (the kernel at b·G, phase δ)."""
+        lat_node, gain, delta = node if isinstance(node, tuple) else (node, 1.0, 0.0)
+        margin = FRAME_PHASE_MARGIN if isinstance(node, tuple) else 0.0
+        key = (round(b / self.rows.freqs.step, 9), _node_key(node))
         K = self._kcache.get(key)
         if K is None:
-            fam = self._fcache.get(round(lat_node, 9))
+            fkey = round(lat_node, 9) if not margin else (round(lat_node, 9), margin)
+            fam = self._fcache.get(fkey)
             if fam is None:
-                fam = KernelFamily(self.lmax, lat_node, self.model, self.rows.freqs, n_beam=self.n_beam)
+                fam = KernelFamily(self.lmax, lat_node, self.model, self.rows.freqs, n_beam=self.n_beam,
+                                   margin=margin)
                 if len(self._fcache) > 128:
                     self._fcache.clear()
-                self._fcache[round(lat_node, 9)] = fam
-            K = fam(b)
+                self._fcache[fkey] = fam
+            K = fam(b) if not margin else fam(b * gain, delta)
             if len(self._kcache) > 256:
                 self._kcache.clear()
                 self._gcache.clear()
@@ -130,7 +156,7 @@ class EvidenceModel:
 
     def _grams(self, b, na, nb):
         """Channel Gram matrices (K_Rᵀ K'_R, K_Rᵀ K'_I, K_Iᵀ K'_R, K_Iᵀ K'_I) of two kernel nodes."""
-        key = (round(b / self.rows.freqs.step, 9), round(na, 9), round(nb, 9))
+        key = (round(b / self.rows.freqs.step, 9), _node_key(na), _node_key(nb))
         g = self._gcache.get(key)
         if g is None:
             (KR, KI), (LR, LI) = self._kernel(b, na), self._kernel(b, nb)
@@ -142,6 +168,13 @@ class EvidenceModel:
         """Rows sharing a kernel: [(node latitude, rows or None)]; one exact node for a fixed axis,
         nearest nodes every :data:`KERNEL_NODE_SPACING` when the geometry varies per row."""
         lat = self.sub_observer_latitude(tilt)
+        if self._gain is not None:  # nearest nodes in (latitude, G, δ)
+            idx = np.stack([np.rint(lat / KERNEL_NODE_SPACING), np.rint(self._gain / FRAME_GAIN_SPACING),
+                            np.rint(self._delta / FRAME_PHASE_SPACING)], axis=1).astype(int)
+            keys, inv = np.unique(idx, axis=0, return_inverse=True)
+            inv = inv.ravel()
+            return [((k[0] * KERNEL_NODE_SPACING, k[1] * FRAME_GAIN_SPACING, k[2] * FRAME_PHASE_SPACING),
+                     np.flatnonzero(inv == i)) for i, k in enumerate(keys)]
         if not self.rows.axis_known or np.ptp(lat) < 1e-12:
             return [(float(lat[0]), None)]
         node = np.rint(lat / KERNEL_NODE_SPACING).astype(int)

@@ -171,6 +171,8 @@ def widen(estimates: dict, errors: dict, lo_tilt: float = 0.0, hi_tilt: float = 
             a, b = min(a, e.value - w), max(b, e.value + w)
             if q in ("tilt", "sub_observer_latitude"):
                 a, b = max(a, lo_tilt), min(b, hi_tilt)
+            elif q in RELATIVE:  # positive quantities (a relative error below −100 % is no value)
+                a = max(a, 0.0)
             new[name] = (a, b)
         out[q] = Estimate(e.value, max(e.sigma, rms * scale), new["interval68"], new["interval95"], e.fixed)
     check_estimates_inside(out)

@@ -99,6 +99,10 @@ class Estimate:
         return cls(v, 0.0, (v, v), (v, v), True)
 
 
+#: quantities that are positive by definition: no interval bound of theirs may be negative
+POSITIVE = ("rotation_period", "edge_offset", "doppler_span", "radius")
+
+
 class IntervalRefused(ValueError):
     """An estimate fell outside its own interval: no honest interval can be reported."""
 
@@ -111,7 +115,8 @@ def check_estimates_inside(estimates: dict) -> None:
     against a regression, kept loud. Before that construction it happened when the evidence
     curve was jagged or multimodal on the trial grid (the interval sat around another peak;
     issue 14: ``edge_offset`` 1.4543e-6 with a 95 % interval [1.44957e-6, 1.45039e-6]); such
-    intervals must not be reported.
+    intervals must not be reported. Also: no bound of a :data:`POSITIVE` quantity may be negative
+    (their draws are truncated to positive values by the flat priors on P, e > 0).
 
     Raises
     ------
@@ -121,6 +126,9 @@ def check_estimates_inside(estimates: dict) -> None:
     for name, e in estimates.items():
         if e.fixed:
             continue
+        if name in POSITIVE and min(e.interval68[0], e.interval95[0]) < 0:
+            raise IntervalRefused(f"{name}: a negative interval bound ({min(e.interval68[0], e.interval95[0]):.6g}) "
+                                  "for a positive quantity: the draws were not truncated")
         for q, (a, b) in (("68", e.interval68), ("95", e.interval95)):
             tol = 1e-9 * max(abs(a), abs(b), abs(e.value))
             if not (a - tol <= e.value <= b + tol):

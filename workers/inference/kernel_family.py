@@ -57,6 +57,11 @@ class KernelFamily:
     A Gaussian line is applied by one fixed matrix from a tone grid spanning the band.
     The axis phase β is not included (K̃ in the kernel's notation, e^{imβ} undone).
 
+    A rotating observer frame (Earth seen from the Moon) gives u = ±bρG cos(η ∓ δ)
+    (:func:`workers.inversion.kernels.frame_doppler`): the caller passes b·G as b and δ to
+    ``__call__``, and the table then spans η ∈ [−π/2 − margin, π/2 + margin] so that the
+    shifted limits η′ ± δ stay inside it (|δ| ≤ ``margin``).
+
     Parameters
     ----------
     lmax : int
@@ -68,6 +73,9 @@ class KernelFamily:
         Beam nodes (as :func:`~workers.inversion.response_kernel`).
     tone_oversample : int
         Tone cells per min(channel, line σ) when a line width is applied.
+    margin : float
+        Extra η range [rad] tabulated on each side, the largest frame phase |δ| allowed in
+        ``__call__`` (0: a fixed frame, the table of [−π/2, π/2] only).
 
     Notes
     -----
@@ -75,7 +83,7 @@ class KernelFamily:
     """
 
     def __init__(self, lmax: int, lat: float, model, freqs: FrequencyGrid, n_beam: int | None = None,
-                 tone_oversample: int = 4):
+                 tone_oversample: int = 4, margin: float = 0.0):
         from ..inversion.kernels import _beam_nodes
 
         self.lmax, self.lat, self.freqs = int(lmax), float(lat), freqs
@@ -95,10 +103,12 @@ class KernelFamily:
         else:
             self.edges, self.M = freqs.edges, None
         xi0, gw = _beam_nodes(model, n_beam)
-        npan = int(math.ceil(math.pi / (0.2 / max(self.lmax, 4))))
-        hp = math.pi / npan
+        self.margin = float(margin)
+        width = math.pi + 2 * self.margin
+        npan = int(math.ceil(width / (0.2 / max(self.lmax, 4))))
+        hp = width / npan
         self._hp = hp
-        bnd = -math.pi / 2 + hp * np.arange(npan + 1)
+        bnd = -math.pi / 2 - self.margin + hp * np.arange(npan + 1)
         gx, gwt = _GL4
         inner = (bnd[:-1, None] + 0.5 * hp * (gx[None, :] + 1)).ravel()
         self._nodes = []
@@ -129,7 +139,7 @@ class KernelFamily:
         """Cubic Hermite interpolation of the tabulated antiderivative at ``eta``: shape
         (eta.size, rows), from the transposed tables ``A``, ``fb`` (panel edge, row)."""
         hp = self._hp
-        x = (eta + math.pi / 2) / hp
+        x = (eta + math.pi / 2 + self.margin) / hp
         i = np.clip(np.floor(x).astype(int), 0, A.shape[0] - 2)
         t = (x - i)[:, None]
         t2, t3 = t * t, t * t * t
@@ -137,15 +147,25 @@ class KernelFamily:
         h01, h11 = -2 * t3 + 3 * t2, t3 - t2
         return A[i] * h00 + fb[i] * (hp * h10) + A[i + 1] * h01 + fb[i + 1] * (hp * h11)
 
-    def __call__(self, b: float):
-        """(K_R, K_I), each (n_chan, (l_max+1)²), in the packed real-slot layout."""
+    def __call__(self, b: float, delta: float = 0.0):
+        """(K_R, K_I), each (n_chan, (l_max+1)²), in the packed real-slot layout.
+
+        ``b``: the Doppler span (times the frame's gain G); ``delta``: the frame's phase δ [rad]
+        (class notes), |δ| ≤ ``margin``.
+        """
+        if abs(delta) > self.margin + 1e-12:
+            raise ValueError(f"delta: |{delta!r}| rad exceeds the tabulated margin {self.margin!r} rad")
         ncell = self.edges.size - 1
         K = np.zeros((ncell, self._rows.size), complex)  # (cell, row): transposed
         n = self.edges.size
         G = np.empty((n, self._rows.size), complex)
         for rho, sign, g, A, fb in self._nodes:
             v = sign * self.edges / (b * rho)
-            top, bot = A[-1], A[0]
+            shift = sign * delta  # η = η′ ± δ: the limb's half-circle in the table's η
+            if self.margin == 0.0:
+                top, bot = A[-1], A[0]
+            else:
+                top, bot = self._A(A, fb, np.array([math.pi / 2 + shift, -math.pi / 2 + shift]))
             # beyond the track (v ≥ 1: η = 0) G is top − bot, behind it (v ≤ 0: η = π/2) 0;
             # only the edges in between need the interpolation
             G[v >= 1.0] = top - bot
@@ -153,7 +173,8 @@ class KernelFamily:
             act = np.flatnonzero((v > 0.0) & (v < 1.0))
             if act.size:
                 eta = np.arccos(v[act])
-                both = self._A(A, fb, np.concatenate([eta, -eta]))  # one gather for ±η
+                both = self._A(A, fb, np.concatenate([eta, -eta]) + shift if shift else
+                               np.concatenate([eta, -eta]))  # one gather for ±η
                 G[act] = (top - both[:act.size]) + (both[act.size:] - bot)
             K += g * sign * np.diff(G, axis=0)
         if self.M is not None:

@@ -40,6 +40,12 @@ class RestFrameRows:
         Known axis azimuth φ and polar angle θ per row [rad] (Earth seen from the Moon: the
         planner's geometry); None: an unknown, fixed axis, whose |sub-observer latitude| is
         inferred (as θ at φ = 0).
+    frame_ratio : ndarray, shape (n,), or None
+        ε = ω_f/Ω per row (a known axis only): the observer frame's rotation rate about its z
+        axis over the spin rate (Earth seen from the Moon: the Moon's orbital rate over the
+        planner's sidereal Ω, ≈ 0.036), which the Doppler carries as the range rate
+        (:func:`workers.geometry.track`); None or 0: a fixed frame. Taken at the planner's Ω:
+        a trial period differs by ≲ 1e-3, which moves the frame term by < 4e-5 of the Doppler.
     """
 
     power: np.ndarray
@@ -50,6 +56,7 @@ class RestFrameRows:
     known_phase: np.ndarray | None = None
     azimuth: np.ndarray | None = None
     tilt: np.ndarray | None = None
+    frame_ratio: np.ndarray | None = None
 
     def __post_init__(self):
         p = np.asarray(self.power, float)
@@ -62,7 +69,9 @@ class RestFrameRows:
             raise ValueError("power: contains NaN or infinite values (drop gap rows first)")
         if (self.azimuth is None) != (self.tilt is None):
             raise ValueError("azimuth, tilt: give both (a known axis per row) or neither (an unknown axis)")
-        for name in ("time", "noise_sigma", "known_phase", "azimuth", "tilt"):
+        if self.frame_ratio is not None and self.azimuth is None:
+            raise ValueError("frame_ratio: needs the axis per row (azimuth, tilt)")
+        for name in ("time", "noise_sigma", "known_phase", "azimuth", "tilt", "frame_ratio"):
             v = getattr(self, name)
             if v is not None and np.shape(v) != (n,):
                 raise ValueError(f"{name}: expected shape ({n},), got {np.shape(v)}")

@@ -258,6 +258,31 @@ def _deposit(K, vals, cells):
             K[:, c[a:b]] += R[:, a:b]
 
 
+def frame_doppler(planet: Planet) -> tuple[float, float]:
+    """(G, δ) of a rotating observer frame: on a thin-beam circle u = ±bρG cos(η ∓ δ).
+
+    With e1 = p̂_⊥/κ and e2 = x̂ × e1 in the sky plane, the frame's rotation ω_f ẑ
+    (:attr:`Planet.frame_rate`, ε = ω_f/Ω) turns u = ±bρ cos η (paper Eqs. 3–4) into
+    u = ±b g1 ρ cos η + b g2 ρ sin η with g1 = 1 − ε cos θ/κ², g2 = ε sin θ sin φ/κ²
+    (the range rate to first order in R/d, :func:`workers.geometry.track`); G = √(g1² + g2²),
+    δ = atan2(g2, g1). A fixed frame (ε = 0) gives (1, 0) exactly.
+    """
+    eps = planet.frame_ratio
+    if not eps:
+        return 1.0, 0.0
+    return tuple(float(x) for x in frame_gain_phase(planet.tilt, planet.azimuth, eps))
+
+
+def frame_gain_phase(tilt, azimuth, frame_ratio):
+    """(G, δ) of :func:`frame_doppler` for arrays of θ, φ [rad] and ε = ω_f/Ω (per row)."""
+    tilt, azimuth, eps = (np.asarray(x, float) for x in (tilt, azimuth, frame_ratio))
+    s = np.sin(tilt) * np.cos(azimuth)
+    k2 = np.maximum(1.0 - s * s, 1e-300)
+    g1 = 1.0 - eps * np.cos(tilt) / k2
+    g2 = eps * np.sin(tilt) * np.sin(azimuth) / k2
+    return np.hypot(g1, g2), np.arctan2(g2, g1)
+
+
 def response_kernel(lmax: int, planet: Planet, model, freqs: FrequencyGrid, *,
                     phase0: float = 0.0, n_beam: int | None = None) -> ResponseKernel:
     """Build K_lm,j for every packed (l, m) ≤ lmax (module notes; exact thin-beam quadrature).
@@ -284,13 +309,17 @@ def response_kernel(lmax: int, planet: Planet, model, freqs: FrequencyGrid, *,
     Notes
     -----
     Cost O(lmax² · N_beam · (n_chan + lmax)): ~0.1 s for the horizon beam at lmax 20.
+    A rotating observer frame (``planet.frame_rate``) changes only the Doppler each point on
+    a thin-beam circle gets, u = ±bρG cos(η ∓ δ) (:func:`frame_doppler`): the η nodes are
+    laid out in η′ = η ∓ δ, where u = ±bρG cos η′, and the integrand is taken at η.
     """
     _check_lmax(lmax)
     b = planet.doppler_span
     s = math.sin(planet.tilt) * math.cos(planet.azimuth)
     kappa = math.sqrt(max(0.0, 1.0 - s * s))
     beta = math.atan2(math.sin(planet.azimuth), math.cos(planet.tilt) * math.cos(planet.azimuth))
-    edges, M = _tone_grid(freqs, model.line_sigma, b)
+    gain, delta = frame_doppler(planet)
+    edges, M = _tone_grid(freqs, model.line_sigma, b * max(1.0, gain))
     ncell = edges.size - 1
     xi0, gw = _beam_nodes(model, n_beam)
     hmax = 0.5 / max(lmax, 4)
@@ -304,7 +333,9 @@ def response_kernel(lmax: int, planet: Planet, model, freqs: FrequencyGrid, *,
         if rho <= 0 or g == 0:
             continue
         for sign in (1.0, -1.0):
-            eta, wt, cell = _eta_nodes(edges, b * rho, sign, hmax)
+            eta, wt, cell = _eta_nodes(edges, b * rho * gain, sign, hmax)
+            if delta:
+                eta = eta + sign * delta  # u = ±bρG cos(η ∓ δ): the nodes sit at η ∓ δ = η′
             for c0 in range(0, eta.size, chunk):
                 sl = slice(c0, c0 + chunk)
                 e_, w_, j_ = eta[sl], wt[sl] * g, cell[sl]

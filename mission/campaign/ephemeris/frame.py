@@ -19,7 +19,7 @@ used.
 Contents: :func:`_earth_orientation` (GCRS→ITRS rotation and CIP from ERFA and the bundled
 IERS table), :func:`_moon_geocentric` (Moon position and velocity from the builtin
 ephemeris), :func:`_geometry` (θ, φ, ψ of paper Eq. 1, sub-Moon point, distance, radial
-velocity for a flat ``Time`` array) and the small vector helpers they and
+velocity and the frame's rotation rate |r × v|/|r|² for a flat ``Time`` array) and the small vector helpers they and
 :mod:`.moon` share. Rates and the public :class:`~.moon.MoonView` are in :mod:`.moon`.
 """
 
@@ -110,5 +110,6 @@ def _geometry(t: Time) -> dict:
     sub_lon = np.arctan2(m_itrs[:, 1], m_itrs[:, 0])
     return dict(
         theta=theta, phi=phi, psi=psi, sub_lat=sub_lat, sub_lon=sub_lon, dist=dist,
-        vrad=_dot(v, x), x=x, y=y, z=z, pole=pole, extrapolated=extrapolated,
+        vrad=_dot(v, x), frame_rate=np.linalg.norm(np.cross(r, v), axis=-1) / dist**2,
+        x=x, y=y, z=z, pole=pole, extrapolated=extrapolated,
     )

@@ -81,6 +81,11 @@ class MoonView:
         Earth-centre to Moon-centre distance, m.
     radial_velocity_ms : numpy.ndarray
         d|r|/dt, m/s, positive = receding (Moon moving away), within about ±74 m/s.
+    frame_rate_rad_s : numpy.ndarray
+        ω_f = |r × v|/|r|², rad/s: the frame's rotation rate about its z axis (the Moon's
+        orbital angular rate, ≈ 2.66e-6 ± 10 %), ω_f ẑ = x̂ × dx̂/dt exactly. A surface point
+        moves in the frame with angular velocity Ω p̂ − ω_f ẑ, so its range rate to the Moon
+        carries −ω_f besides the spin (``workers.geometry.track``; ≈ 3.7 % of the Doppler).
     source : str
         ``"ephemeris"`` or ``"paper"`` (:func:`paper_moon_approximation`).
     x_hat, y_hat, z_hat, pole : numpy.ndarray or None
@@ -100,6 +105,7 @@ class MoonView:
     apparent_period_s: np.ndarray
     distance_m: np.ndarray
     radial_velocity_ms: np.ndarray
+    frame_rate_rad_s: np.ndarray
     source: str = "ephemeris"
     x_hat: np.ndarray | None = field(default=None, repr=False)
     y_hat: np.ndarray | None = field(default=None, repr=False)
@@ -198,6 +204,7 @@ def moon_view_of_earth(times: Time, *, rate_step_s: float = 60.0) -> MoonView:
         apparent_period_s=shaped(_TWO_PI / np.abs(lon_rate)),
         distance_m=shaped(g["dist"][c]),
         radial_velocity_ms=shaped(g["vrad"][c]),
+        frame_rate_rad_s=shaped(g["frame_rate"][c]),
         source="ephemeris",
         x_hat=shaped(g["x"][c]),
         y_hat=shaped(g["y"][c]),
@@ -225,7 +232,7 @@ def moon_view_interpolated(times: Time, *, node_step_s: float = 1800.0) -> MoonV
     Notes
     -----
     Splines (``scipy.interpolate.CubicSpline``) run through θ, unwrapped φ, the slow residual
-    ψ - Ω⊕ (t - t_node0) (unwrapped), the rates, distance and radial velocity; the
+    ψ - Ω⊕ (t - t_node0) (unwrapped), the rates, distance, radial velocity and frame rate; the
     sub-observer latitude and longitude are recomputed from the interpolated (θ, φ, ψ)
     with asin(sinθ cosφ) and atan2(-sinφ, cosθ cosφ) - ψ, which hold exactly at the nodes.
     Measured against direct evaluation at random times over 30 days with 30-min nodes
@@ -274,6 +281,7 @@ def moon_view_interpolated(times: Time, *, node_step_s: float = 1800.0) -> MoonV
         apparent_period_s=shaped(_TWO_PI / spl(lon_rate)),
         distance_m=shaped(spl(nodes.distance_m)),
         radial_velocity_ms=shaped(spl(nodes.radial_velocity_ms)),
+        frame_rate_rad_s=shaped(spl(nodes.frame_rate_rad_s)),
         source="ephemeris",
     )
 
@@ -307,7 +315,8 @@ def paper_moon_approximation(times: Time, t0: Time) -> MoonView:
       the frame, so ψ advances exactly at the sidereal rate.
     * Sub-observer latitude asin(sinθ cosφ), longitude atan2(-sinφ, cosθ cosφ) - ψ. Its
       mean apparent period is 2π/(Ω⊕ - 2π/P_sid) = 24.84 h.
-    * distance = 384 400 km, radial velocity = 0 (the paper has neither), θ̇ = 0.
+    * distance = 384 400 km, radial velocity = 0 (the paper has neither), θ̇ = 0, frame
+      rate 2π/P_sid.
 
     The approximation is off from the ephemeris by up to ≈ 5° in θ and ≈ 4.6°-5.6° in
     sub-observer latitude (facts.md), and its φ drifts away over days because the real
@@ -341,5 +350,6 @@ def paper_moon_approximation(times: Time, t0: Time) -> MoonView:
         apparent_period_s=_TWO_PI / np.abs(lon_rate),
         distance_m=np.full(dt.shape, _MEAN_EARTH_MOON_M),
         radial_velocity_ms=np.zeros(dt.shape),
+        frame_rate_rad_s=np.full(dt.shape, n_moon),
         source="paper",
     )
