@@ -127,7 +127,10 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
     times = TimeGrid(0.0, plan.planet.period / n_phase, n_phase)
     tilt = float(np.mean(np.concatenate([b.tilt for b in plan.blocks])))
     az = float(np.mean(np.concatenate([b.azimuth for b in plan.blocks])))
-    planet = Planet(plan.planet.radius, plan.planet.period, tilt, az)
+    # the observer frame's mean rotation rate (Earth from the Moon: the Doppler is the range rate)
+    frame = float(np.mean(np.concatenate([b.frame_rate if b.frame_rate is not None else np.zeros(b.n_time)
+                                          for b in plan.blocks])))
+    planet = Planet(plan.planet.radius, plan.planet.period, tilt, az, frame)
     with np.errstate(divide="ignore"):
         sigma = np.where(weight > 0, 1.0 / np.sqrt(weight), np.inf)
     if plan.noise_convention == "none":
