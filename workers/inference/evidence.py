@@ -166,7 +166,9 @@ class EvidenceModel:
 
     def _segments(self, tilt):
         """Rows sharing a kernel: [(node latitude, rows or None)]; one exact node for a fixed axis,
-        nearest nodes every :data:`KERNEL_NODE_SPACING` when the geometry varies per row."""
+        nearest nodes every :data:`KERNEL_NODE_SPACING` when the geometry varies per row, and in a
+        rotating frame nodes (latitude, G, δ) with :data:`FRAME_GAIN_SPACING`, :data:`FRAME_PHASE_SPACING`
+        (the Moon example: 110 nodes for 1863 rows, against 61 latitudes)."""
         lat = self.sub_observer_latitude(tilt)
         if self._gain is not None:  # nearest nodes in (latitude, G, δ)
             idx = np.stack([np.rint(lat / KERNEL_NODE_SPACING), np.rint(self._gain / FRAME_GAIN_SPACING),
