@@ -157,3 +157,23 @@ def test_infer_kernel_family_matches_response_kernel_in_a_rotating_frame():
     FR, FI = KernelFamily(lmax, lat, model, freqs, margin=FRAME_PHASE_MARGIN)(b * gain, delta)
     scale = np.abs(KR).max()
     assert np.abs(FR - KR).max() < 1e-5 * scale and np.abs(FI - KI).max() < 1e-5 * scale
+
+
+def test_frame_rate_is_the_moon_direction_rate():
+    """MoonView.frame_rate_rad_s against astropy: |r × ṙ|/|r|² of get_body("moon") in GCRS, ṙ by central
+    differences (1e-4: astropy's apparent, light-time corrected position against the geometric one);
+    the splined view equals the direct one."""
+    import astropy.units as au
+    from astropy.coordinates import get_body, solar_system_ephemeris
+    from astropy.time import Time
+
+    from mission.campaign.ephemeris import moon_view_interpolated, moon_view_of_earth
+
+    t = Time("2027-01-15T00:00:00", scale="utc") + np.linspace(0, 20, 7) * au.day
+    view = moon_view_of_earth(t)
+    with solar_system_ephemeris.set("builtin"):
+        r, rp, rm = (get_body("moon", t + d * au.s).cartesian.xyz.to_value(au.m).T for d in (0.0, 30.0, -30.0))
+    w = np.linalg.norm(np.cross(r, (rp - rm) / 60.0), axis=1) / np.sum(r * r, axis=1)
+    assert view.frame_rate_rad_s == pytest.approx(w, rel=1e-4)
+    assert np.all((view.frame_rate_rad_s > 2.2e-6) & (view.frame_rate_rad_s < 3.2e-6))  # 2.39–3.08e-6 here
+    assert moon_view_interpolated(t).frame_rate_rad_s == pytest.approx(view.frame_rate_rad_s, rel=1e-8)

@@ -83,7 +83,7 @@ class MoonView:
         d|r|/dt, m/s, positive = receding (Moon moving away), within about ±74 m/s.
     frame_rate_rad_s : numpy.ndarray
         ω_f = |r × v|/|r|², rad/s: the frame's rotation rate about its z axis (the Moon's
-        orbital angular rate, ≈ 2.66e-6 ± 10 %), ω_f ẑ = x̂ × dx̂/dt exactly. A surface point
+        orbital angular rate, ≈ 2.66e-6 ± 13 %), ω_f ẑ = x̂ × dx̂/dt exactly. A surface point
         moves in the frame with angular velocity Ω p̂ − ω_f ẑ, so its range rate to the Moon
         carries −ω_f besides the spin (``workers.geometry.track``; ≈ 3.7 % of the Doppler).
     source : str
