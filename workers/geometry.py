@@ -220,7 +220,8 @@ class Track:
                 + b * self.doppler_offset[idx])
 
     def doppler_rate_bound(self, idx=slice(None)):
-        """(D, γ): u = b·(D cos(χ − γ) slope) — |du/dχ| = b D |cos(χ − γ)|, for sub-piece bounds."""
+        """(D, γ) with u = −bD sin(χ − γ) + bD₀, so |du/dχ| = bD |cos(χ − γ)| (sub-piece bounds,
+        extrema); D = A, γ = 0 for a fixed frame."""
         if self.doppler_sin is None:
             return self.amplitude[idx], 0.0
         ds, dc = self.doppler_sin[idx], self.doppler_cos[idx]
