@@ -177,3 +177,24 @@ def test_frame_rate_is_the_moon_direction_rate():
     assert view.frame_rate_rad_s == pytest.approx(w, rel=1e-4)
     assert np.all((view.frame_rate_rad_s > 2.2e-6) & (view.frame_rate_rad_s < 3.2e-6))  # 2.39–3.08e-6 here
     assert moon_view_interpolated(t).frame_rate_rad_s == pytest.approx(view.frame_rate_rad_s, rel=1e-8)
+
+
+def test_moon_store_from_before_the_frame_term_is_refused(tmp_path):
+    """A Moon store without ``frame_rate`` holds blocks of the old (sidereal-spin-only) Doppler: resuming
+    it would mix two models, so it is refused with the cause; a new one records ω_f in rad/s."""
+    import xarray as xr
+
+    from mission.campaign.planner import plan_campaign
+    from mission.campaign.spec import example_spec
+    from mission.campaign.store import StoreMismatch, check_owner, prepare_store, template_dataset
+    from workers import campaign_store as cs
+
+    plan = plan_campaign(example_spec("moon"))
+    new = str(tmp_path / "new.zarr")
+    prepare_store(plan, new)
+    fr = xr.open_zarr(new, consolidated=False)["frame_rate"]
+    assert fr.attrs["units"] == "rad/s" and 2.2e-6 < float(fr[0, 0]) < 3.2e-6
+    old = str(tmp_path / "old.zarr")
+    cs.create_template(old, template_dataset(plan).drop_vars("frame_rate"), plan.n_time, plan.n_chan)
+    with pytest.raises(StoreMismatch, match="frame's rotation"):
+        check_owner(plan, old)

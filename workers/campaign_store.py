@@ -250,6 +250,13 @@ def read_block(store: str, block: int) -> dict:
     return out
 
 
+def has_variable(store: str, name: str) -> bool:
+    """True when the store has the array ``name`` (e.g. ``frame_rate``, absent from older stores)."""
+    import zarr
+
+    return name in zarr.open_group(storage.zarr_store(store, read_only=True), mode="r", zarr_format=3)
+
+
 def store_attrs(store: str) -> dict:
     import zarr
 

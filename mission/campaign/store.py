@@ -115,6 +115,10 @@ def check_owner(plan: CampaignPlan, store: str) -> bool:
         raise StoreMismatch(f"store: {store} holds campaign {attrs.get('name')!r} with spec hash "
                             f"{str(attrs.get('spec_hash'))[:12]}, not {plan.spec_hash[:12]}; refusing to overwrite "
                             "(choose another --out or delete it)")
+    if attrs.get("observer") == "moon" and not cs.has_variable(store, "frame_rate"):
+        raise StoreMismatch(f"store: {store} was written before the Moon observer's Doppler included the frame's "
+                            "rotation (the range rate, issue 25); its done blocks follow the old model: delete it "
+                            "or choose another --out")
     return True
 
 
