@@ -64,7 +64,10 @@ def test_rank_matches_simulator_svd(tilt):
     if tilt == 0:
         assert "odd l+m" in ds.attrs["null_space"]
     else:
-        assert f"{90 - tilt:.0f} deg" in ds.attrs["null_space"]  # the never-visible cap is named
+        # both never-seen caps are named: south of s − 90° never rises, north of 90° + γ − s
+        # never sets into the horizon beam (γ = 2.9°)
+        assert f"south of -{90 - tilt:.1f} deg (they never rise)" in ds.attrs["null_space"]
+        assert f"north of +{92.9 - tilt:.1f} deg (they always stay above the beam)" in ds.attrs["null_space"]
 
 
 @pytest.mark.parametrize("case", ["quarter", "gaps"])

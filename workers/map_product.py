@@ -8,7 +8,11 @@ Layout (``technomap_product = "map"``)
     ``intensity_sigma(lat, lon)``  pixel σ of the map (from the posterior covariance when available)
     ``power_spectrum(harmonic, frequency)``  |P̃(mΩ, Δf)|² (paper Fig. 5)
     attrs                    method, regularization value and name, lmax, conventions, the null
-                             space of this configuration, truth metrics when a truth was given.
+                             space of this configuration, ``warning`` (plain words, "" when the map
+                             can be trusted as labelled), ``never_seen`` and ``unseen_fraction``
+                             (ground the beam never sees), ``tau2_bounded`` (1: the evidence's
+                             prior scale sat at its bound, nothing constrained), truth metrics
+                             when a truth was given.
 """
 from __future__ import annotations
 
@@ -43,10 +47,23 @@ def null_space_description(tilt_rad: float, method: str, info: dict | None = Non
     cond = info if "effective_rank" in info else None
     if cond is not None:
         cond = {**cond, "n_modes": cond["effective_rank"] + cond["n_near_null"]}
-    return null_space_text(tilt_rad, float(info.get("azimuth", 0.0)), method, cond, info.get("phase_coverage"))
+    return null_space_text(tilt_rad, float(info.get("azimuth", 0.0)), method, cond, info.get("phase_coverage"),
+                           info.get("beam_support"))
 
 
-GEOMETRY_ATTRS = ("effective_rank", "n_near_null", "n_exact_null", "condition_number", "phase_coverage")
+GEOMETRY_ATTRS = ("effective_rank", "n_near_null", "n_exact_null", "condition_number", "phase_coverage",
+                  "unseen_fraction", "tau2_bounded")
+
+
+def trust_attrs(result) -> dict:
+    """Where the map cannot be trusted, as product attributes: ``warning`` (the plain-words
+    warnings joined by "; ", "" when none), ``never_seen`` (the latitudes the beam never
+    sees, :func:`workers.inversion.conditioning.never_seen_caps`) when known."""
+    info = result.info or {}
+    out = {"warning": "; ".join(info.get("warnings") or [])}
+    if "never_seen" in info:
+        out["never_seen"] = info["never_seen"] or "none"
+    return out
 
 
 def map_dataset(result, *, n_lat: int = 181, n_lon: int = 360, freqs=None, tilt: float = 0.0,
@@ -99,9 +116,9 @@ def map_dataset(result, *, n_lat: int = 181, n_lon: int = 360, freqs=None, tilt:
                "regularization": float(result.regularization), "regularization_name": result.regularization_name,
                "conventions": CONVENTIONS, "null_space": null_space_description(tilt, result.method, result.info),
                "n_constrained": int(np.count_nonzero(result.constrained)),
-               **{k: (int(v) if isinstance(v, (int, np.integer)) else float(v))
+               **{k: (int(v) if isinstance(v, (bool, int, np.integer, np.bool_)) else float(v))
                   for k, v in (result.info or {}).items() if k in GEOMETRY_ATTRS},
-               **(attrs or {})})
+               **trust_attrs(result), **(attrs or {})})
     return ds
 
 

@@ -34,7 +34,9 @@ def invert(spectrogram, lmax, method, out, plot_path, spectrum_plot, grid, fmt):
 
     Writes alm(l, m), alm_sigma, constrained, intensity(lat, lon), intensity_sigma and
     power_spectrum(harmonic, frequency), with the method, regularization and null space in
-    the attributes. If the product has a truth group, the correlations with the catalogue
+    the attributes. Where the map cannot be trusted as labelled (nothing constrained, the
+    prior's scale at its bound, ground the beam never sees) a `warning:` line says so and the
+    product's ``warning`` attribute holds the same words. If the product has a truth group, the correlations with the catalogue
     truth (on the constrained modes) are printed and stored.
     """
     from mission.maps import invert_spectrogram_product
@@ -49,4 +51,5 @@ def invert(spectrogram, lmax, method, out, plot_path, spectrum_plot, grid, fmt):
     lines = invert_spectrogram_product(spectrogram, lmax=lmax, method=method, out=out, plot=plot_path,
                                        spectrum_plot=spectrum_plot, n_lat=n_lat, n_lon=n_lon)
     emit(fmt, {"spectrogram": spectrogram, "out": out, "method": method, "lmax": lmax,
-               "plots": [p for p in (plot_path, spectrum_plot) if p], "report": lines}, lines)
+               "plots": [p for p in (plot_path, spectrum_plot) if p], "report": lines,
+               "warnings": [x[len("warning: "):] for x in lines if x.startswith("warning: ")]}, lines)

@@ -22,12 +22,24 @@ def score_lines(result, truth, attrs, prefix="truth") -> list[str]:
     plain-words note when the north–south mirror (odd l+m null space) is in play."""
     from workers.inversion import map_correlation, score
 
+    from workers.harmonics import lm_arrays
+
     s = score(result, truth)
     full = map_correlation(np.where(np.isfinite(result.alm), result.alm, 0), truth, None, lmax=result.lmax)
-    attrs.update(truth_mode_correlation=s.mode_correlation, truth_map_correlation=s.map_correlation,
-                 truth_full_map_correlation=full, truth_rms_rel_error=s.rms_rel_error, truth_n_modes=s.n_modes)
-    lines = [f"{prefix}: mode correlation {s.mode_correlation:.4f}, map correlation {s.map_correlation:.4f} "
-             f"over {s.n_modes} constrained modes; full-map correlation {full:.4f} (every mode <= lmax)"]
+    l, _ = lm_arrays(result.lmax)
+    n_struct = int(np.count_nonzero(result.constrained & (l >= 1) & np.isfinite(result.alm)))
+    attrs.update(truth_full_map_correlation=full, truth_n_modes=s.n_modes)
+    if n_struct == 0:  # no correlation exists over no modes: say so, never "nan"
+        mean = (f"; the mean a_00 is {result.alm[0].real / truth[0].real:.3f} x the truth"
+                if result.constrained[0] and truth[0].real != 0 else "")
+        attrs["truth_note"] = "no mode with l >= 1 is constrained: no mode correlation to score"
+        lines = [f"{prefix}: no mode with l >= 1 is constrained, so there is no mode correlation to score{mean}; "
+                 f"full-map correlation {full:.4f} (every mode <= lmax, prior-dominated)"]
+    else:
+        attrs.update(truth_mode_correlation=s.mode_correlation, truth_map_correlation=s.map_correlation,
+                     truth_rms_rel_error=s.rms_rel_error)
+        lines = [f"{prefix}: mode correlation {s.mode_correlation:.4f}, map correlation {s.map_correlation:.4f} "
+                 f"over {s.n_modes} constrained modes; full-map correlation {full:.4f} (every mode <= lmax)"]
     info = result.info or {}
     if result.method == "analytic" or abs(float(info.get("tilt", 1.0))) < 1e-9:
         lines.append(MIRROR_NOTE)

@@ -40,8 +40,11 @@ def invert_spectrogram_product(path, *, lmax=20, method="regularized", out="map.
     sigma = ds.attrs.get("noise_sigma")
     kw = {"noise_sigma": sigma} if sigma else {}
     result = invert(power, times, freqs, planet, model, lmax, method=method, **kw)
-    lines = [f"{method} inversion, lmax {lmax}: {int(np.count_nonzero(result.constrained))} constrained modes, "
+    n = int(np.count_nonzero(result.constrained))
+    count = "no mode constrained" if n == 0 else f"{n} constrained mode{'s' if n != 1 else ''}"
+    lines = [f"{method} inversion, lmax {lmax}: {count}, "
              f"regularization {result.regularization:.4g} ({result.regularization_name})"]
+    lines += [f"warning: {w}" for w in (result.info or {}).get("warnings") or []]
     attrs = {**source_provenance(ds, path, out), "tilt_deg": math.degrees(planet.tilt)}
     truth_metrics(result, path, lines, attrs)
     mds = map_dataset(result, n_lat=n_lat, n_lon=n_lon, freqs=freqs, tilt=planet.tilt,

@@ -9,15 +9,27 @@ From them (thresholds relative to the largest s):
 * ``n_exact_null``: s_i ≤ :data:`EXACT_NULL` s_max — directions no data of this geometry
   constrain (the delta-limit degeneracies, paper Sec. 3: odd l + m at θ = 0, odd zonal
   modes at any tilt; lifted only weakly by a finite beam);
-* ``n_near_null``: s_i ≤ :data:`NEAR_NULL` s_max — also the never-visible polar cap
-  (|lat| > 90° − |sub-observer latitude| on the far side: those sources never rise) and
-  directions lost to partial phase coverage and gaps;
+* ``n_near_null``: s_i ≤ :data:`NEAR_NULL` s_max — also the ground the beam never sees
+  (:func:`never_seen_caps`: the cap that never rises and the cap that never sets below the
+  beam) and directions lost to partial phase coverage and gaps;
 * ``effective_rank`` = n − ``n_near_null``;
 * ``condition_number`` = s_max / min{s_i > EXACT_NULL s_max}: how much noise is amplified
   along the worst direction outside the exact null space.
 
 These describe the geometry (and weights) only; which modes the *posterior* constrains is
 :attr:`~.posterior.Posterior.constrained` (variance shrink against the prior).
+
+Ground the beam never sees
+--------------------------
+A transmitter at latitude b sees the observer at elevation sine ξ = n·ô, which over a rotation
+runs from −cos(b + s) to cos(b − s) (s the sub-observer latitude, README "Frame":
+sin s = sin θ cos φ). It is received only while ξ is inside the beam's support
+[ξ_lo, ξ_hi] (:attr:`model.support`; horizon beam: [0, sin γ]). So it is never received when
+cos(b − s) < ξ_lo (it never rises into the beam: |b − s| > arccos ξ_lo) or when
+−cos(b + s) > ξ_hi (it never sets into the beam, staying above it: |b + s| > arccos(−ξ_hi)).
+For s > 0 and the horizon beam: south of s − 90° and north of 90° + γ − s (tilt 60°, γ = 2.9°:
+south of −30° and north of +32.9°; tilt 85°: only −5°…+7.9° is ever seen). The data say
+nothing about I there; :func:`cap_projections` gives how much of each Y_lm lies there.
 """
 from __future__ import annotations
 
@@ -25,7 +37,8 @@ import math
 
 import numpy as np
 
-__all__ = ["EXACT_NULL", "NEAR_NULL", "conditioning", "phase_coverage", "null_space_text"]
+__all__ = ["EXACT_NULL", "NEAR_NULL", "conditioning", "phase_coverage", "null_space_text", "sub_observer_latitude",
+           "never_seen_caps", "cap_projections", "caps_text"]
 
 #: relative singular value at or below which a direction counts as exactly unconstrained
 EXACT_NULL = 1e-6
@@ -84,23 +97,102 @@ def phase_coverage(times, period: float, mask=None, n_cells: int = 3600) -> floa
     return float(np.mean(covered))
 
 
+def sub_observer_latitude(tilt: float, azimuth: float) -> float:
+    """Sub-observer latitude s [rad], sin s = sin θ cos φ (README "Frame"; θ, φ [rad])."""
+    return math.asin(max(-1.0, min(1.0, math.sin(tilt) * math.cos(azimuth))))
+
+
+def never_seen_caps(sub_lat: float, support=(0.0, 0.0)) -> list[tuple[float, float, str]]:
+    """Latitude bands [rad] the beam never sees over a whole rotation (module notes).
+
+    ``sub_lat``: sub-observer latitude s [rad]; ``support``: the model's (ξ_lo, ξ_hi)
+    (:attr:`model.support`, sine of the observer's elevation seen from the transmitter).
+    Returns merged, disjoint ``(lat_lo, lat_hi, why)`` with ``why`` "never rise" (into the
+    beam) or "always stay above the beam" (never set into it); empty when every latitude
+    enters the beam.
+    """
+    lo, hi = (float(v) for v in support)
+    a_lo = math.acos(max(-1.0, min(1.0, lo)))  # |b − s| beyond this: ξ never reaches ξ_lo
+    a_hi = math.acos(max(-1.0, min(1.0, -hi)))  # |b + s| beyond this: ξ never falls to ξ_hi
+    half = math.pi / 2
+    bands = [(-half, sub_lat - a_lo, "never rise"), (sub_lat + a_lo, half, "never rise"),
+             (a_hi - sub_lat, half, "always stay above the beam"), (-half, -a_hi - sub_lat, "always stay above the beam")]
+    bands = sorted((max(b0, -half), min(b1, half), why) for b0, b1, why in bands if min(b1, half) > max(b0, -half) + 1e-12)
+    merged: list[list] = []
+    for b0, b1, why in bands:
+        if merged and b0 <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], b1)
+            if why not in merged[-1][2]:
+                merged[-1][2] += f" / {why}"
+        else:
+            merged.append([b0, b1, why])
+    return [(b0, b1, why) for b0, b1, why in merged]
+
+
+def cap_projections(lmax: int, caps) -> tuple[np.ndarray, np.ndarray]:
+    """How much of each Y_lm lies on the never-seen ground ``caps`` (:func:`never_seen_caps`).
+
+    Returns ``(u, y0)``: ``u`` (packed (lmax+1)², per l² + l + m) = ∫_caps |Y_lm|² dΩ, the
+    fraction of the mode's power there (0: all seen, 1: never seen; u_00 = the unseen area
+    fraction), and ``y0`` (lmax+1,) = ∫_caps Y_l0 dΩ [sr^½], the projection of a uniform
+    intensity on the caps onto the zonal modes (∫_caps Y_lm dΩ = 0 for m ≠ 0: the caps are
+    whole rings). Gauss–Legendre in μ = sin(lat) on each band, exact for these polynomials.
+    """
+    from ..harmonics import legendre_table, lm_arrays
+
+    l, m = lm_arrays(lmax)
+    u, y0 = np.zeros(l.size), np.zeros(lmax + 1)
+    x, w = np.polynomial.legendre.leggauss(max(32, lmax + 8))
+    zonal = l * l + l
+    for b0, b1, _ in caps:
+        m0, m1 = math.sin(b0), math.sin(b1)
+        mu, wt = 0.5 * (m1 - m0) * x + 0.5 * (m1 + m0), 0.5 * (m1 - m0) * w
+        lam = legendre_table(lmax, mu)
+        u += 2 * math.pi * (lam ** 2 @ wt)
+        y0 += 2 * math.pi * (lam[zonal[m == 0]] @ wt)
+    return np.clip(u, 0.0, 1.0), y0
+
+
+def caps_text(caps) -> str:
+    """The never-seen bands in words, e.g. "latitudes south of -30.0 deg (they never rise) and
+    north of +32.9 deg (they always stay above the beam)"; "" when there are none."""
+    half = math.pi / 2 - 1e-9
+    parts = []
+    for b0, b1, why in caps:
+        d0, d1 = math.degrees(b0), math.degrees(b1)
+        if b0 <= -half and b1 >= half:
+            where = "every latitude"
+        elif b0 <= -half:
+            where = f"south of {d1:+.1f} deg"
+        elif b1 >= half:
+            where = f"north of {d0:+.1f} deg"
+        else:
+            where = f"between {d0:+.1f} and {d1:+.1f} deg"
+        parts.append(f"{where} (they {why})")
+    return ("latitudes " + " and ".join(parts)) if parts else ""
+
+
 def null_space_text(tilt: float, azimuth: float, method: str, cond: dict | None = None,
-                    coverage: float | None = None) -> str:
+                    coverage: float | None = None, support=None) -> str:
     """The null space of this configuration in plain words (module notes; paper Sec. 3).
 
     ``tilt``, ``azimuth`` [rad] (README "Frame"); ``cond`` from :func:`conditioning`;
-    ``coverage`` from :func:`phase_coverage`.
+    ``coverage`` from :func:`phase_coverage`; ``support`` the beam's (ξ_lo, ξ_hi)
+    (:attr:`model.support`; None: the delta limit (0, 0)), for the never-seen bands
+    (:func:`never_seen_caps`).
     """
-    s_lat = math.degrees(math.asin(math.sin(tilt) * math.cos(azimuth)))
+    s_rad = sub_observer_latitude(tilt, azimuth)
+    s_lat = math.degrees(s_rad)
+    seen = caps_text(never_seen_caps(s_rad, (0.0, 0.0) if support is None else support))
     if method == "analytic" or abs(s_lat) < 1e-7:
         parts = ["delta-limit degeneracy: all odd l+m (axis perpendicular to the line of sight: the two "
                  "equal-Doppler limb points are north-south mirror images, so the map is seen north-south "
                  "symmetrised)"]
     else:
         parts = ["delta-limit degeneracy: m = 0 with odd l (the equal-Doppler limb points are related by a "
-                 "half-turn)",
-                 f"never visible: the polar cap beyond latitude {'-' if s_lat > 0 else '+'}{90 - abs(s_lat):.0f} deg "
-                 "(it never rises)"]
+                 "half-turn)"]
+    if seen:
+        parts.append(f"never seen by the beam: {seen}")
     if coverage is not None and coverage < 0.999:
         parts.append(f"only {100 * coverage:.0f}% of the rotation phase observed (gaps or a partial rotation "
                      "mix the harmonics and leave more directions unconstrained)")

@@ -57,15 +57,16 @@ def fit_lmax_candidates(lmax: int, top: int) -> list[int]:
     return sorted({lmax, lo, (lo + top) // 2, top})
 
 
-def select_fit_lmax(ne, lmax: int, *, prior_slope="auto", noise_scale=None):
+def select_fit_lmax(ne, lmax: int, *, prior_slope="auto", noise_scale=None, bound_tau2=False):
     """The normal equations ``ne`` (fitted at ``ne.lmax``) truncated to the candidate internal
     degree (:func:`fit_lmax_candidates`) of largest log evidence, and that degree's
     (log evidence, slope, noise mode, blocks, cache) from
-    :meth:`~.regularized.NormalEquations.best_model`, so the solve reuses its eigenvectors."""
+    :meth:`~.regularized.NormalEquations.best_model`, so the solve reuses its eigenvectors.
+    ``bound_tau2``: every candidate's τ² bounded (:func:`~.posterior.solve_one`)."""
     best = None
     for fl in fit_lmax_candidates(lmax, ne.lmax):
         sub = ne if fl == ne.lmax else ne.truncate(fl)
-        model = sub.best_model(prior_slope, noise_scale=noise_scale)
+        model = sub.best_model(prior_slope, noise_scale=noise_scale, bound_tau2=bound_tau2)
         if best is None or model[0] > best[1][0]:
             best = (sub, model)
     return best

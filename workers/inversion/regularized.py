@@ -55,7 +55,21 @@ describes the map. Trust it where ``constrained`` (data dominate the prior) and 
 Null space
 ----------
 A mode is *constrained* when its posterior variance is below half its prior variance
-(:data:`CONSTRAINED_RATIO`: the data carry at least as much information on it as the prior).
+(:data:`CONSTRAINED_RATIO`: the data carry at least as much information on it as the prior),
+judged against a prior that may not run away and with what no datum sees in the variance
+(:func:`~.posterior.judge`, issue 25):
+
+* the evidence's τ² is bounded by the largest squared ML amplitude along the directions the
+  data measure well (:func:`~.posterior.solve_one`, ``bound_tau2``). Unbounded, it ran to
+  3.7e25 on the city map at tilt 85° (the truth's a_00² is 6.8e17) and 18 modes looked
+  "constrained", correlating 0.08 with the truth. Where τ² sits *at* the bound the prior is
+  the bound's, not the data's, and no mode is constrained (a ``warnings`` line says why);
+* the ground the beam never sees (:func:`~.conditioning.never_seen_caps`: south of s − 90°
+  never rises, north of 90° + γ − s never sets into the horizon beam, s the sub-observer
+  latitude) has a mean brightness the zero-mean prior sets to 0; its error falls on the zonal
+  modes and is added to their covariance (tilt 60°: a_00 had been "constrained" at half
+  its true value, z = −2.8).
+
 The geometry itself (singular spectrum, effective rank, condition number, phase coverage)
 is summarised by :mod:`.conditioning`.
 Directions with e_i = 0 keep posterior = prior exactly (mean 0, σ = prior σ): never a
@@ -82,7 +96,7 @@ from ..geometry import Planet
 from ..grids import FrequencyGrid, TimeGrid
 from ..harmonics import lm_arrays, n_coeffs
 from .fit_degree import FIT_LMAX_CAP, FIT_LMAX_FACTOR, default_fit_lmax, select_fit_lmax, sub_kernel
-from .posterior import Posterior, coupling_blocks, solve_one
+from .posterior import Posterior, coupling_blocks, judge, solve_one
 from .kernels import (InversionResult, ResponseKernel, _check_lmax, _column_factors,
                       _kernel_pos, real_to_alm, response_kernel)
 
@@ -266,9 +280,10 @@ class NormalEquations:
         return NormalEquations(lmax, self.H[:n, :n].copy(), self.rhs[:n].copy(), self.dWd, self.n_data,
                                self.noise_known, self._empty)
 
-    def best_model(self, prior_slope="auto", *, noise_scale: str | None = None):
+    def best_model(self, prior_slope="auto", *, noise_scale: str | None = None, bound_tau2: bool = False):
         """(log evidence, prior slope, noise mode "known"/"fit") of the evidence-optimal model,
-        with the blocks and eigen-decompositions to solve it (:meth:`solve`)."""
+        with the blocks and eigen-decompositions to solve it (:meth:`solve`); ``bound_tau2``:
+        hold τ² below the data's largest well-measured amplitude (:func:`~.posterior.solve_one`)."""
         if self._empty or self.n_data == 0:
             raise ValueError("normal equations: no data accumulated (add_block first)")
         if prior_slope == "auto":
@@ -287,7 +302,8 @@ class NormalEquations:
         best, cache = {}, {}  # mode -> (log evidence, slope); eigen-decompositions per slope
         for mode in modes:
             for p in slopes:
-                z = solve_one(self, p, blocks, CONSTRAINED_RATIO, mode == "fit", evidence_only=True, cache=cache)
+                z = solve_one(self, p, blocks, CONSTRAINED_RATIO, mode == "fit", evidence_only=True, cache=cache,
+                              bound_tau2=bound_tau2)
                 if mode not in best or z > best[mode][0]:
                     best[mode] = (z, p)
         mode = modes[-1]
@@ -296,7 +312,7 @@ class NormalEquations:
         return best[mode][0], best[mode][1], mode, blocks, cache
 
     def solve(self, prior_slope="auto", *, constrained_ratio: float = CONSTRAINED_RATIO,
-              noise_scale: str | None = None) -> "Posterior":
+              noise_scale: str | None = None, bound_tau2: bool = False) -> "Posterior":
         """Evidence-optimal posterior (module notes). ``prior_slope``: p ≥ 0 or ``"auto"``.
 
         ``noise_scale``: ``"known"`` trusts W = 1/σ² exactly; ``"fit"`` profiles a common
@@ -304,10 +320,11 @@ class NormalEquations:
         evidence by more than ½ ln N (one extra parameter, the BIC penalty) — i.e. when the
         residuals are not consistent with the recorded σ, as at high SNR where structure the
         model cannot represent dominates them. None: ``"known"`` if the blocks carried σ,
-        else ``"fit"``.
+        else ``"fit"``. ``bound_tau2``: the evidence's τ² held below the data's largest
+        well-measured amplitude (:func:`~.posterior.solve_one`), as :func:`solve_map` does.
         """
-        _, p, mode, blocks, cache = self.best_model(prior_slope, noise_scale=noise_scale)
-        return solve_one(self, p, blocks, constrained_ratio, mode == "fit", cache=cache)
+        _, p, mode, blocks, cache = self.best_model(prior_slope, noise_scale=noise_scale, bound_tau2=bound_tau2)
+        return solve_one(self, p, blocks, constrained_ratio, mode == "fit", cache=cache, bound_tau2=bound_tau2)
 
 
 def _representatives(lmax, key):
@@ -450,20 +467,44 @@ def solve_map(ne: NormalEquations, kernel: ResponseKernel, lmax: int, *, prior_s
         raise ValueError(f"lmax: the normal equations are fitted at {ne.lmax} < lmax = {lmax}")
     if fit_lmax not in ("auto", None):
         raise ValueError(f"fit_lmax: must be 'auto' or None, got {fit_lmax!r}")
-    if fit_lmax == "auto":
-        ne, (_, p, mode, blocks, cache) = select_fit_lmax(ne, lmax, prior_slope=prior_slope, noise_scale=noise_scale)
+    if fit_lmax == "auto":  # the prior held to the data's amplitudes (bound_tau2: it may not run away)
+        ne, (_, p, mode, blocks, cache) = select_fit_lmax(ne, lmax, prior_slope=prior_slope, noise_scale=noise_scale,
+                                                          bound_tau2=True)
     else:
-        _, p, mode, blocks, cache = ne.best_model(prior_slope, noise_scale=noise_scale)
-    post = solve_one(ne, p, blocks, constrained_ratio, mode == "fit", cache=cache)
+        _, p, mode, blocks, cache = ne.best_model(prior_slope, noise_scale=noise_scale, bound_tau2=True)
+    post = solve_one(ne, p, blocks, constrained_ratio, mode == "fit", cache=cache, bound_tau2=True)
     if ne.lmax > lmax:
         post = post.truncate(lmax)
+    post, judged = _judge(post, ne, kernel, model, constrained_ratio)
     kernel = sub_kernel(kernel, lmax) if kernel.lmax > lmax else kernel
-    return result_from_posterior(post, kernel, power, times, planet, model, mask=mask)
+    return result_from_posterior(post, kernel, power, times, planet, model, mask=mask, judged=judged)
+
+
+def _judge(post, ne, kernel, model, ratio_cut):
+    """:func:`~.posterior.judge` with this geometry's never-seen ground (the kernel's axis, the
+    model's beam support; none without ``model``) and the seen ground's mean intensity
+    ī = â_00/√(4π), â_00 = (AᵀWd)_00/(AᵀWA)_00 (the uniform map that best fits the data).
+    The mean term is used only when the map was fitted above lmax (the data show structure
+    above it, as point-like transmitters do): a map the evidence finds band-limited at lmax
+    is carried into the caps by its own low modes (a test map Y_21 + Y_00 keeps σ ∝ 1/SNR)."""
+    from .conditioning import never_seen_caps, sub_observer_latitude
+
+    caps, support = [], None
+    if model is not None:
+        support = tuple(float(v) for v in model.support)
+        caps = never_seen_caps(sub_observer_latitude(kernel.tilt, kernel.azimuth), support)
+    h00 = float(ne.H[0, 0])
+    mean_i = abs(float(ne.rhs[0]) / h00) / math.sqrt(4 * math.pi) if h00 > 0 else 0.0
+    if (post.fit_lmax or post.lmax) <= post.lmax:
+        mean_i = 0.0  # a band-limited fit (no power above lmax): its modes carry the caps analytically
+    post, judged = judge(post, ratio_cut, caps, mean_i)
+    return post, {**judged, "caps": caps, "beam_support": support, "ratio_cut": ratio_cut}
 
 
 def result_from_posterior(post: Posterior, kernel: ResponseKernel, power=None, times=None,
-                          planet=None, model=None, mask=None) -> InversionResult:
-    """Package a :class:`Posterior` as an :class:`~.kernels.InversionResult`."""
+                          planet=None, model=None, mask=None, judged: dict | None = None) -> InversionResult:
+    """Package a :class:`Posterior` as an :class:`~.kernels.InversionResult`; ``judged`` from
+    :func:`_judge` adds the never-seen ground and the plain-words ``info["warnings"]``."""
     lmax = post.lmax
     l, m = lm_arrays(lmax)
     alm = real_to_alm(post.mean, lmax)
@@ -504,4 +545,34 @@ def result_from_posterior(post: Posterior, kernel: ResponseKernel, power=None, t
               "noise_scale": post.noise_scale, "null_dim": post.null_dim,
               "fit_lmax": post.fit_lmax if post.fit_lmax is not None else lmax,
               "power_spectrum_source": src,
-              "kernel_model": kernel.model, "tilt": kernel.tilt, "azimuth": kernel.azimuth, **geometry})
+              "kernel_model": kernel.model, "tilt": kernel.tilt, "azimuth": kernel.azimuth, **geometry,
+              **_trust_info(judged, constrained, l)})
+
+
+def _trust_info(judged: dict | None, constrained, l) -> dict:
+    """info entries saying where the map cannot be trusted: ``never_seen`` (text),
+    ``unseen_fraction``, ``beam_support``, ``tau2_bounded`` and ``warnings`` (plain lines);
+    ``constrained``, ``l``: the packed modes' mask and degrees."""
+    from .conditioning import caps_text
+
+    warnings = []
+    out = {}
+    if judged is not None:
+        seen = caps_text(judged["caps"])
+        out = {"never_seen": seen, "unseen_fraction": judged["unseen_fraction"],
+               "beam_support": judged["beam_support"], "tau2_bounded": judged["tau2_bounded"]}
+        if judged["tau2_bounded"]:
+            warnings.append("no mode is constrained: the evidence drives the prior scale tau^2 to its bound (the "
+                            "largest amplitude the data show along any well-measured direction), so the data do not "
+                            "determine the map in this geometry"
+                            + (f" (the beam never sees {seen}, {100 * judged['unseen_fraction']:.0f}% of the sphere)"
+                               if seen else ""))
+    cut = judged["ratio_cut"] if judged is not None else CONSTRAINED_RATIO
+    if not np.any(constrained) and not warnings:
+        warnings.append(f"no mode is constrained: the data bring no mode's variance below {cut:g} of the prior's, "
+                        "so the map is the prior's (mean 0), whatever the effective rank of the geometry")
+    elif np.any(constrained) and not np.any(constrained & (l >= 1)):
+        warnings.append(f"only the mean brightness a_00 is constrained: the data bring no mode with l >= 1 below "
+                        f"{cut:g} of the prior's variance, so the map shows no structure they determine")
+    out["warnings"] = warnings
+    return out
