@@ -18,6 +18,11 @@ on it. Figures printed:
   (``calibrate=True``, the default) and without it (the plain evidence, as before issue 14)
   in the same run, and the time per inference of each.
 
+``--default-product`` (issue 25) instead times ``technomap infer`` on the default ``technomap simulate``
+product at SNR 200 (``--rotations 4 --snr 200``: 1200 × 600, l_max 20), plain (``injections=0``) and
+with auto injections, in the same invocation, and prints both and their ratio:
+``python benchmarks/bench_infer.py --default-product``.
+
 Run it with ``PYTHONPATH=<old checkout>`` to measure the code before a change: options the
 old ``infer_planet`` lacks are skipped.
 """
@@ -63,7 +68,12 @@ def main(argv=None):
     ap.add_argument("--rotations", type=int, default=30)
     ap.add_argument("--injections", type=int, default=12, help="city-map injections per SNR (0: skip)")
     ap.add_argument("--skip-campaign", action="store_true", help="only the coverage figures")
+    ap.add_argument("--default-product", action="store_true",
+                    help="only the default simulate product at SNR 200: infer plain and with auto injections")
     args = ap.parse_args(argv)
+    if args.default_product:
+        default_product()
+        return
     if args.injections:
         coverage(args.injections)
     if args.skip_campaign:
@@ -114,6 +124,35 @@ def main(argv=None):
                 print(f"  {name:16s} {e.value * fac:.6g} +- {e.sigma * fac:.3g} {unit}  truth {t:.6g} "
                       f"(pull {(e.value * fac - t) / (e.sigma * fac):+.2f}, {'in' if inside else 'OUTSIDE'} 95%)")
         del np
+
+
+def default_product(snr=200.0, rotations=4):
+    """Issue 25: ``technomap infer`` on the default simulate product at SNR ``snr``, plain and with
+    auto injections, timed in one run (module notes)."""
+    from click.testing import CliRunner
+
+    from mission.cli import main as cli
+    from mission.infer import infer_product
+
+    with tempfile.TemporaryDirectory() as tmp:
+        store = os.path.join(tmp, "default.zarr")
+        r = CliRunner().invoke(cli, ["simulate", "--out", store, "--rotations", str(rotations), "--snr", str(snr)])
+        assert r.exit_code == 0, r.output
+        times = {}
+        for label, inj in (("plain (injections 0)", 0), ("auto injections", "auto")):
+            t0 = time.perf_counter()
+            res, inp = infer_product(store, injections=inj)
+            times[label] = dt = time.perf_counter() - t0
+            j = res.info.get("injections") or {}
+            t = res.estimates["tilt"]
+            R = res.estimates["radius"]
+            print(f"default product SNR {snr:g}, {label}: {dt:.1f} s, lmax {res.info['lmax']}, injections "
+                  f"{j.get('n', 0)} (replicate lmax {j.get('lmax', '-')}); tilt {math.degrees(t.value):.1f} deg "
+                  f"95% [{math.degrees(t.interval95[0]):.1f}, {math.degrees(t.interval95[1]):.1f}] (truth "
+                  f"{inp.truth['tilt']:g}); radius {R.value / 1e3:.0f} km 95% [{R.interval95[0] / 1e3:.0f}, "
+                  f"{R.interval95[1] / 1e3:.0f}] (truth {inp.truth['radius']:g})", flush=True)
+        a, b = times.values()
+        print(f"auto injections / plain: {b / a:.2f}x ({b:.1f} s / {a:.1f} s)")
 
 
 QUANTITIES = ("rotation_period", "doppler_span", "tilt", "radius", "edge_offset")

@@ -251,8 +251,10 @@ GRID_QUANTITIES = (*QUANTITIES, "edge_offset")
 def test_injection_recovery_grid(snr):
     """City-map injections (random period 10–100 h, axis, phase; seeds varied), lmax 5: the map has
     power far above lmax, so this tests the structure-above-lmax calibration (issue 14), as a user
-    gets it (``injections="auto"``: at SNR 10 every temperature is ≤ 7 and none run; at SNR 100
-    they reach 40–1100 and 16 injections at the estimate widen the intervals). 68 % and 95 %
+    gets it (``injections="auto"``: 16 injections at the estimate widen the intervals wherever an
+    edge/tilt temperature exceeds 2 or the tilt's 95 % interval reaches 60° — at SNR 10 the
+    temperatures are 2–7, and without injections the tilt held the truth in only 9 of the first
+    12 (issue 25); at SNR 100 they reach 40–1100). 68 % and 95 %
     intervals of period, Doppler span, tilt, radius and emission edge must cover within binomial error
     (two-sided for 68 %, one-sided for 95 %: over-coverage there is safe); a refused interval
     counts as a miss. SNR 100 takes ≈ 12 min (marker ``long``: not in CI). Table: pytest -s."""
@@ -626,3 +628,63 @@ def test_positive_quantities_never_get_a_negative_interval_bound():
     out = widen(est, {"radius": np.array([0.9, -0.8, 1.2, -1.1])})
     assert out["radius"].interval95[0] == 0.0 and out["radius"].interval68[0] >= 0.0, out
 
+
+def test_geometry_warning_follows_the_estimated_tilt_interval():
+    """Issue 25 item 3: the near-pole-on warning is decided by the estimate's own 95 % tilt
+    interval (never the truth): reaching 60° warns, naming the geometry; below it, or a given
+    tilt, does not."""
+    from mission.infer.report import geometry_warning
+
+    w = geometry_warning({"value": 68.6, "interval95": [50.8, 86.4]})
+    assert w and "sub-observer latitude >= 60 deg" in w and "within ~39 deg of the equator" in w, w
+    assert all(q in w for q in ("tilt", "doppler_span", "radius", "degenerate")), w
+    assert geometry_warning({"value": 30.0, "interval95": [10.0, 59.9]}) is None
+    assert geometry_warning({"value": 75.0, "interval95": [75.0, 75.0], "fixed": True}) is None
+
+
+def test_replicate_estimator_is_the_data_estimator_and_shares_kernels():
+    """Issue 25 item 6: the injections' replicates use the maximiser of the full estimator
+    without its curves and draws (``point_only``) and one kernel cache for all replicates. Its
+    maxima agree with the full estimator's (which re-takes them on the refined curve grids:
+    tilt within 0.6°, the maximiser's tolerance; edge within 0.1 channel), and a shared cache
+    changes no log evidence."""
+    from workers.inference import driver
+
+    rows, _ = inject_city(20, 7301)
+    full, _ = driver._infer(rows, HorizonBeam(), 5, None, 2000, 0, driver.COARSE_LATITUDES_DEG, 5, False)
+    P = full.estimates["rotation_period"].value
+    full, _ = driver._infer(rows, HorizonBeam(), 5, P, 2000, 0, driver.COARSE_LATITUDES_DEG, 5, False)
+    cache = {}
+    pt, _ = driver._infer(rows, HorizonBeam(), 5, P, 0, 0, driver.COARSE_LATITUDES_DEG, 5, False, point_only=True,
+                          kernels=cache)
+    assert abs(pt.estimates["tilt"].value - full.estimates["tilt"].value) <= math.radians(0.6)
+    assert abs(pt.estimates["edge_offset"].value - full.estimates["edge_offset"].value) <= 0.1 * rows.freqs.step
+    assert cache["families"] and cache["grams"]
+    ev, shared = EvidenceModel(rows, HorizonBeam(), 5, prior_slope=2.0), EvidenceModel(rows, HorizonBeam(), 5,
+                                                                                         prior_slope=2.0)
+    shared.share_kernels(cache)
+    e = pt.estimates["edge_offset"].value
+    for lat in (0.1, pt.estimates["tilt"].value):
+        assert shared.log_evidence(P, e, lat) == ev.log_evidence(P, e, lat)
+
+
+@pytest.mark.slow
+def test_cli_near_pole_on_axis_covers_the_truth_and_names_the_geometry(tmp_path):
+    """Issue 25 item 3, the issue's case: tilt 75°, SNR 20, seed 4, six rotations of the default
+    product. Before: radius 4,519 km (tilt 68.6 ± 0.35°) with the true 6,371 km outside every 95 %
+    interval and nothing printed. Now the tilt's 95 % interval reaches 60°, so auto injections run
+    and a warning names the geometry (decided by the estimate, not the truth); the outside
+    reference, the injected truth, lies inside the tilt, span and radius 95 % intervals."""
+    path = tmp_path / "t75.zarr"
+    run("simulate", "--out", path, "--tilt", "75deg", "--snr", "20", "--seed", "4", "--rotations", "6")
+    r = run("infer", path)
+    warn = [line for line in r.stdout.splitlines() if line.startswith("warning: sub-observer latitude >= 60 deg")]
+    assert len(warn) == 1 and "degenerate" in warn[0], r.stdout
+    doc = json.loads(run("infer", path, "--format", "json").stdout)
+    assert "sub-observer latitude" in doc["method"]["warning_geometry"]
+    assert doc["method"]["injections"]["n"] == 16, doc["method"]
+    c = 299_792_458.0
+    truth = {"tilt": 75.0, "radius": 6371.0, "doppler_span": 6.371e6 * 2 * math.pi / (23.9344696 * 3600) / c}
+    for q, t in truth.items():
+        lo, hi = doc[q]["interval95"]
+        assert lo <= t <= hi and lo >= 0, (q, doc[q], t)

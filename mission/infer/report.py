@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 
-from workers.inference.driver import HIGH_TEMPERATURE
+from workers.inference.driver import AUTO_TEMPERATURE, HIGH_TEMPERATURE, POLAR_LATITUDE
 
 from .inputs import InferenceInputs
 
@@ -82,11 +82,17 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
                                        "estimator's spread over the injections (Student-t prediction intervals)")
     elif skipped:  # auto: why none ran
         doc["method"]["injections"] = {"n": 0, "skipped": skipped.removeprefix("injections: ")}
-    if t_geo > HIGH_TEMPERATURE and inj:
+    if inj:
         doc["method"]["note_injections"] = (
-            f"calibration temperature {t_geo:.3g} > {HIGH_TEMPERATURE:g}: the edge, span, radius and tilt intervals "
-            f"come from {inj['n_used']} injections at the estimate; they assume a map as clumpy as Earth's cities")
-    elif t_geo > HIGH_TEMPERATURE:
+            f"calibration temperature {t_geo:.3g} (injections run above {AUTO_TEMPERATURE:g}, or where the tilt's 95% "
+            f"interval reaches {math.degrees(POLAR_LATITUDE):g} deg): the edge, span, radius and tilt intervals come "
+            f"from {inj['n_used']} injections at the estimate; they assume a map as clumpy as Earth's cities")
+    elif t_geo > AUTO_TEMPERATURE and not skipped:  # injections off by request: state the measured coverage
+        doc["method"]["note_coverage"] = (
+            f"calibration temperature {t_geo:.3g} > {AUTO_TEMPERATURE:g} (edge/tilt) and no injections: on city maps "
+            "the tilt's 95% interval held the truth in 9 of 12 injections at SNR 10 (T 2-7, rms pull 1.33); "
+            "--injections 16 (the default, auto) widens it to the estimator's spread (12 of 12)")
+    if t_geo > HIGH_TEMPERATURE and not inj:
         doc["method"]["warning"] = (
             f"calibration temperature {t_geo:.3g} > {HIGH_TEMPERATURE:g} (edge/tilt): the structure above lmax "
             "dominates the residual; it biases the emission edge inward (measured 0.3-0.8 channel on city maps at "
@@ -94,6 +100,9 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
             "intervals held the truth in 16-18 of 24 injections); read them as lower bounds on the uncertainty"
             + (f" (no injections: {skipped.removeprefix('injections: ')})" if skipped else "; --injections K >= 4 widens them to the estimator's "
                "spread on city-like maps") + " (README: What the intervals mean)")
+    geometry = geometry_warning(doc["tilt"])
+    if geometry:
+        doc["method"]["warning_geometry"] = geometry
     if not info["noise_known"]:
         doc["method"]["note"] = ("no noise sigma recorded: the evidence fits one white-noise scale to the residual, "
                                  "which for noise-free data is the structure above lmax; intervals are then lower "
@@ -105,6 +114,22 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
     if inp.truth:
         doc["truth"] = {"note": "recorded in the store; not used by the inference", **inp.truth}
     return doc
+
+
+def geometry_warning(tilt: dict) -> str | None:
+    """The near-pole-on warning, from the *estimated* tilt (report units, deg): None unless the
+    tilt is inferred and its 95 % interval reaches :data:`~workers.inference.driver.POLAR_LATITUDE`."""
+    lo, hi = tilt["interval95"]
+    polar = math.degrees(POLAR_LATITUDE)
+    if tilt.get("fixed") or hi < polar:
+        return None
+    band = 90.0 - max(lo, 0.0)
+    return (f"sub-observer latitude >= {polar:g} deg is inside the tilt's 95% interval [{lo:.3g}, {hi:.3g}] deg: "
+            f"the limb crossings then sample only latitudes within ~{band:.0f} deg of the equator and their tracks "
+            "barely change with the tilt, so the tilt, doppler_span and radius (R = c e/(Omega cos tilt)) are "
+            "nearly degenerate and point-like sources can pin a biased tilt (measured at truth 75 deg, SNR 20: "
+            "68.6 +- 0.35 deg, radius 4519 km for 6371 km before the injections); the edge_offset and "
+            "rotation_period are still measured (README: Inferring the host planet)")
 
 
 def report_lines(doc: dict) -> list[str]:
@@ -127,8 +152,9 @@ def report_lines(doc: dict) -> list[str]:
         lines.append("calibration (structure above lmax): temperature " + ", ".join(
             f"{k} {v:.3g}" + (f" (t, {dof[k]:.0f} dof)" if dof.get(k) else "") for k, v in temps.items())
             + ("  (above 10: intervals may under-cover, see the warning)" if "warning" in doc["method"] else ""))
-    if "warning" in doc["method"]:
-        lines.append(f"warning: {doc['method']['warning']}")
+    for key in ("warning", "warning_geometry"):
+        if key in doc["method"]:
+            lines.append(f"warning: {doc['method'][key]}")
     j = doc["method"].get("injections")
     if j and not j["n"]:
         lines.append(f"injections: none ({j['skipped']})")
@@ -136,8 +162,9 @@ def report_lines(doc: dict) -> list[str]:
         lines.append(f"injections: {j['used']}/{j['n']} at the estimate (period held); rms error "
                      + ", ".join(f"{k} {v:.3g}{' deg' if j['rms_error_units'][k] == 'deg' else ''}"
                                  for k, v in j["rms_error"].items()))
-    if "note_injections" in doc["method"]:
-        lines.append(f"note: {doc['method']['note_injections']}")
+    for key in ("note_injections", "note_coverage"):
+        if key in doc["method"]:
+            lines.append(f"note: {doc['method'][key]}")
     if "note" in doc["method"]:
         lines.append(f"note: {doc['method']['note']}")
     truth = doc.get("truth", {})

@@ -59,8 +59,29 @@ EDGE_SYSTEMATIC_CHANNELS = 0.5
 #: edge/tilt temperature above which the curve-based intervals under-cover (city maps, lmax 5: 95 %
 #: intervals held the truth in 16–18 of 24 injections at SNR 100, T 40–1100; SNR 10: T ≤ 7, covered)
 HIGH_TEMPERATURE = 10.0
-#: injections run by ``injections="auto"`` where an edge/tilt temperature exceeds HIGH_TEMPERATURE
+#: injections run by ``injections="auto"`` where an edge/tilt temperature exceeds AUTO_TEMPERATURE
 AUTO_INJECTIONS = 16
+#: edge/tilt temperature above which ``injections="auto"`` runs them: the sandwich temperature sees
+#: the residual's scatter, not the bias the structure above l_max puts on the maximum, and that bias
+#: is there well below HIGH_TEMPERATURE. Measured on the first 12 seeds of the SNR-10 city grid
+#: (tests/test_infer.py, l_max 5; T 2.0–6.9): tilt 95 % intervals held the truth in 9/12 (rms pull
+#: 1.33) without injections, 12/12 with 16. Below 2 (the distant example: 1.1–1.3; the CLI test
+#: product: ≈ 1.5) the curves cover on their own.
+AUTO_TEMPERATURE = 2.0
+#: sub-observer latitude [rad] from which the geometry is degenerate: a point at latitude α crosses
+#: the limb only if |α| < 90° − |β_obs| (:mod:`.edge`), so at β_obs ≥ 60° only the band within 30°
+#: of the equator is ever seen, and its limb tracks barely change with β_obs. Measured (SNR 20,
+#: 6 rotations, l_max 20): a smooth map's profile log Z varies by < 4 over β_obs 64–78° (truth 75°),
+#: while on city maps the point sources pin a biased maximum (68.6 ± 0.35° at truth 75°, 78.8 ±
+#: 0.27° at 85°; radius 4519 / 2856 km for 6371, since R ∝ 1/cos β_obs). Where the tilt's 95 %
+#: interval reaches it, ``injections="auto"`` runs the injections and the report warns.
+POLAR_LATITUDE = math.radians(60.0)
+#: degree of the replicates' map (min with the data's l_max). The replicates measure the bias that
+#: structure above l_max puts on the maxima; a lower l_max leaves more structure above it, so their
+#: spread is, if anything, larger (conservative). Measured on the default product at SNR 200
+#: (tilt 0°): replicate tilt errors 9.4, 23.3, 6.8° at l_max 10 against 6.1, 18.3, 8.4° at l_max 20
+#: on the same three maps, at 1/12 of the cost (1–2 s against 12–20 s per replicate, loaded machine)
+INJECTION_LMAX = 10
 
 
 def _student(g, nu):
@@ -133,7 +154,8 @@ def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period:
         the estimator over K injections of a clumpy map at the estimate (:mod:`.injections`:
         the bias that structure above l_max puts on the maximum, which the temperatures do not
         see). 0: off. ``"auto"``: :data:`AUTO_INJECTIONS` where an edge or tilt temperature
-        exceeds :data:`HIGH_TEMPERATURE` and the rows allow it (unknown fixed axis, times on
+        exceeds :data:`AUTO_TEMPERATURE`, or the tilt's 95 % interval reaches
+        :data:`POLAR_LATITUDE`, and the rows allow it (unknown fixed axis, times on
         one lattice), else off; ``info["injections"]`` says which.
     catalogue : Transmitters, optional
         The point-source map family of the injections (default: cities ≥ 100,000).
@@ -170,8 +192,10 @@ def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period:
                 check_injections(rows, AUTO_INJECTIONS)
             except ValueError as e:
                 reason = str(e)
-            if t_geo <= HIGH_TEMPERATURE or reason:
-                why = reason or f"edge/tilt temperature {t_geo:.3g} <= {HIGH_TEMPERATURE:g}"
+            polar = _reaches_polar(res)
+            if (t_geo <= AUTO_TEMPERATURE and not polar) or reason:
+                why = reason or (f"edge/tilt temperature {t_geo:.3g} <= {AUTO_TEMPERATURE:g} and the tilt's 95% "
+                                 f"interval below {math.degrees(POLAR_LATITUDE):g} deg")
                 return PlanetInference(res.estimates, res.curves, res.periodogram,
                                        dict(res.info, injections={"n": 0, "skipped": why}))
             injections = AUTO_INJECTIONS
@@ -181,14 +205,22 @@ def infer_planet(rows: RestFrameRows, model, lmax: int | None = None, *, period:
                                 catalogue, on_progress)
 
 
+def _reaches_polar(res) -> bool:
+    """Whether the estimate's own 95 % tilt interval reaches :data:`POLAR_LATITUDE` (unknown axis)."""
+    t = res.estimates["tilt"]
+    return not t.fixed and t.interval95[1] >= POLAR_LATITUDE
+
+
 def _with_injections(res, ridge, rows, model, n_samples, seed, coarse_latitudes, injections, catalogue,
                      on_progress):
     """``res`` with the intervals widened to the replicate spread of :mod:`.injections`, then the
     edge, span and radius marginalised over the widened tilt along the ridge ê(β)."""
-    lmax = res.info["lmax"]
+    lmax = min(res.info["lmax"], INJECTION_LMAX)
+    kernels: dict = {}  # the replicates share times, channels and model: one kernel cache for all
 
-    def estimator(rep, p):  # the same estimator, period held at the estimate, no temperatures
-        return _infer(rep, model, lmax, p, 2000, seed, coarse_latitudes, lmax, False)[0]
+    def estimator(rep, p):  # the same maximiser, period held at the estimate, no temperatures
+        return _infer(rep, model, lmax, p, 0, seed, coarse_latitudes, lmax, False, point_only=True,
+                      kernels=kernels)[0]
 
     errors = injection_errors(rows, model, res.estimates, injections, estimator, seed=seed, catalogue=catalogue,
                               noise_sigma=res.info["noise_scale"], on_progress=on_progress)
@@ -196,7 +228,7 @@ def _with_injections(res, ridge, rows, model, n_samples, seed, coarse_latitudes,
     est = _along_ridge(est, res, ridge, n_samples, seed, EDGE_SYSTEMATIC_CHANNELS * rows.freqs.step)
     rms = {q: float(np.sqrt(np.mean(d * d))) for q, d in errors.items()}
     info = dict(res.info, injections={"n": int(injections), "n_used": int(next(iter(errors.values())).size),
-                                      "rms_error": rms, "period_held": True})
+                                      "rms_error": rms, "period_held": True, "lmax": lmax})
     return PlanetInference(est, res.curves, res.periodogram, info)
 
 
@@ -238,7 +270,12 @@ def _along_ridge(est, res, ridge, n_samples, seed, e_sys, n_nodes=15):
     return out
 
 
-def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate):
+def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default_lmax, calibrate,
+           point_only=False, kernels=None):
+    """Steps 1–6 (module notes). ``point_only``: the estimator's maxima only, as
+    :meth:`Estimate.given` values (no calibration, curves or draws: the injections' replicates);
+    ``kernels``: a kernel cache shared between :class:`EvidenceModel` instances on the same
+    channels and emission model (:meth:`EvidenceModel.share_kernels`)."""
     auto = lmax is None
     if not auto and not (isinstance(lmax, (int, np.integer)) and 1 <= lmax):
         raise ValueError(f"lmax: must be an integer >= 1, got {lmax!r}")
@@ -269,6 +306,8 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
         raise ValueError(f"lmax: time bins of {rows.step:g} s resolve harmonics m <= {nyq} of a {P0 / 3600:.3g} h "
                          f"rotation, got lmax={lmax}; lower --lmax")
     ev = EvidenceModel(rows, model, lmax)
+    if kernels is not None:
+        ev.share_kernels(kernels)
     du = rows.freqs.step
     e_lo, e_hi = 0.2 * e0, rows.freqs.end
     P_lo, P_hi = 0.5 * P0, 2.0 * P0
@@ -313,6 +352,13 @@ def _infer(rows, model, lmax, period, n_samples, seed, coarse_latitudes, default
         lat1, slat = _maximize(fl, best, 0.5 * spacing, lo=0.0, hi=MAX_LATITUDE, mirror=True, width="parabola",
                                xatol=0.05 * spacing)
         fl(lat1)
+    if point_only:
+        e_pt = e_at[round(lat1, 12)][0]
+        b_pt = e_pt / ev.kappa(lat1)
+        vals = {"rotation_period": P1, "edge_offset": e_pt, "doppler_span": b_pt, "tilt": lat1,
+                "sub_observer_latitude": lat1, "radius": C_LIGHT * b_pt * P1 / (2 * math.pi)}
+        return PlanetInference({q: Estimate.given(v) for q, v in vals.items()}, {}, pgram,
+                               {"lmax": int(lmax), "n_evaluations": ev.n_evaluations}), None
     # 3. structure above lmax: sandwich temperatures from the residual at the maximum (.calibration)
     s_e = e_at[round(lat1, 12)][1]
     s_e = s_e if math.isfinite(s_e) and s_e > 0 else h_e

@@ -115,6 +115,18 @@ class EvidenceModel:
 
             self._gain, self._delta = frame_gain_phase(rows.tilt, rows.azimuth, rows.frame_ratio)
 
+    def share_kernels(self, cache: dict) -> None:
+        """Use ``cache`` (a dict, filled on first use) for the kernel families, kernels and their
+        channel Gram matrices: they depend only on (l_max, channels, emission model, b, latitude),
+        not on the data, so models of replicate rows on the same channels share them."""
+        key = (self.lmax, self.rows.freqs, repr(self.model), self.n_beam)
+        if cache.get("key", key) != key:
+            cache.clear()
+        cache["key"] = key
+        self._fcache = cache.setdefault("families", {})
+        self._kcache = cache.setdefault("kernels", {})
+        self._gcache = cache.setdefault("grams", {})
+
     # geometry -------------------------------------------------------------------------
     def sub_observer_latitude(self, tilt: float) -> np.ndarray:
         """Per-row sub-observer latitude [rad]: θ for an unknown axis, asin(sin θ_k cos φ_k) if known."""
