@@ -38,8 +38,9 @@ from .rows import RestFrameRows
 #: spacing [rad] of the (nearest) kernel nodes when the sub-observer latitude varies per row (known axis)
 KERNEL_NODE_SPACING = math.radians(0.25)
 #: node spacings of a rotating frame's Doppler gain G [1] and phase δ [rad] (Earth seen from the
-#: Moon, :func:`workers.inversion.kernels.frame_doppler`): the nearest node moves the edge by
-#: ≤ 1.25e-4 of b (0.03 channel of the Moon example) and a point's Doppler by ≤ 2.5e-4 bρ
+#: Moon, :func:`workers.inversion.kernels.frame_doppler`): a row's node is within half a spacing,
+#: which moves the edge by ≤ 1.25e-4 of b (0.03 channel of the Moon example) and a point's Doppler
+#: by ≤ 2.5e-4 bρ
 FRAME_GAIN_SPACING = 2.5e-4
 FRAME_PHASE_SPACING = 5e-4
 #: the η margin [rad] a rotating frame's kernel families tabulate (|δ| ≤ 0.03 for Earth–Moon)
@@ -180,19 +181,33 @@ class EvidenceModel:
         """Rows sharing a kernel: [(node latitude, rows or None)]; one exact node for a fixed axis,
         nearest nodes every :data:`KERNEL_NODE_SPACING` when the geometry varies per row, and in a
         rotating frame nodes (latitude, G, δ) with :data:`FRAME_GAIN_SPACING`, :data:`FRAME_PHASE_SPACING`
-        (the Moon example: 110 nodes for 1863 rows, against 61 latitudes)."""
+        (:meth:`_frame_segments`; the Moon example: 61 nodes for 1863 rows, one per latitude)."""
         lat = self.sub_observer_latitude(tilt)
-        if self._gain is not None:  # nearest nodes in (latitude, G, δ)
-            idx = np.stack([np.rint(lat / KERNEL_NODE_SPACING), np.rint(self._gain / FRAME_GAIN_SPACING),
-                            np.rint(self._delta / FRAME_PHASE_SPACING)], axis=1).astype(int)
-            keys, inv = np.unique(idx, axis=0, return_inverse=True)
-            inv = inv.ravel()
-            return [((k[0] * KERNEL_NODE_SPACING, k[1] * FRAME_GAIN_SPACING, k[2] * FRAME_PHASE_SPACING),
-                     np.flatnonzero(inv == i)) for i, k in enumerate(keys)]
+        if self._gain is not None:
+            return self._frame_segments(lat)
         if not self.rows.axis_known or np.ptp(lat) < 1e-12:
             return [(float(lat[0]), None)]
         node = np.rint(lat / KERNEL_NODE_SPACING).astype(int)
         return [(k * KERNEL_NODE_SPACING, np.flatnonzero(node == k)) for k in np.unique(node)]
+
+    def _frame_segments(self, lat):
+        """Nodes (latitude, G, δ) of a rotating frame: per latitude node one (G, δ) at the middle of
+        its rows' range when that spans ≤ one spacing, else the nearest multiples of the spacings;
+        either way every row's G and δ are within half a spacing of its node's."""
+        node = np.rint(lat / KERNEL_NODE_SPACING).astype(int)
+        out = []
+        for k in np.unique(node):
+            sel = np.flatnonzero(node == k)
+            g, d = self._gain[sel], self._delta[sel]
+            if np.ptp(g) <= FRAME_GAIN_SPACING and np.ptp(d) <= FRAME_PHASE_SPACING:
+                parts = [(sel, 0.5 * (g.min() + g.max()), 0.5 * (d.min() + d.max()))]
+            else:
+                idx = np.stack([np.rint(g / FRAME_GAIN_SPACING), np.rint(d / FRAME_PHASE_SPACING)], axis=1)
+                keys, inv = np.unique(idx.astype(int), axis=0, return_inverse=True)
+                parts = [(sel[inv.ravel() == i], q[0] * FRAME_GAIN_SPACING, q[1] * FRAME_PHASE_SPACING)
+                         for i, q in enumerate(keys)]
+            out += [((k * KERNEL_NODE_SPACING, float(gg), float(dd)), rows) for rows, gg, dd in parts]
+        return out
 
     # sufficient statistics --------------------------------------------------------------
     def _phi(self, omega):
