@@ -68,7 +68,8 @@ class MoonView:
     theta_rate_rad_s, phi_rate_rad_s, psi_rate_rad_s : numpy.ndarray
         dθ/dt, dφ/dt, dψ/dt (central differences, see :func:`moon_view_of_earth`).
         dψ/dt is Earth's *sidereal* rate to ~1e-4 (2π/ψ̇ ≈ 23.93 h): the frame's rotation
-        is absorbed by φ. This is the Ω that sets the Doppler scale B = RΩ/c (paper Eq. 3).
+        is absorbed by φ. This is the Ω of B = RΩ/c (paper Eq. 3); the range rate to the
+        Moon also carries the frame's rotation (``frame_rate_rad_s``), 3–4 % of it.
     sub_observer_lat_rad, sub_observer_lon_rad : numpy.ndarray
         Geodetic-sphere latitude and east longitude of the sub-Moon point (Moon direction
         in ITRS). Latitude = asin(sinθ cosφ); longitude = atan2(-sinφ, cosθ cosφ) - ψ.
