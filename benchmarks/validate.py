@@ -222,11 +222,16 @@ def run_map(cell: Cell, work: Path, truth_cache: dict) -> Record:
     ds = xr.open_zarr(work / "m.zarr", consolidated=False)
     if cell.lmax not in truth_cache:
         truth_cache[cell.lmax] = catalogue_truth(cell.lmax)
-    sc = map_scores(ds["alm"].values, ds["alm_sigma"].values, ds["constrained"].values, truth_cache[cell.lmax])
+    return _judge_map(rec, ds, truth_cache[cell.lmax], se + "\n" + report)
+
+
+def _judge_map(rec: Record, ds, truth, text: str) -> Record:
+    """Score a map product against the truth and apply the rule: right within its σ, or flagged."""
+    sc = map_scores(ds["alm"].values, ds["alm_sigma"].values, ds["constrained"].values, truth)
     rec.figures = sc
-    rec.flags = _warnings(se, report) + _attr_warnings(dict(ds.attrs))
+    rec.flags = _warnings(text) + _attr_warnings(dict(ds.attrs))
     if sc["n_constrained"] == 0:
-        said = any(k in (report + se).lower() for k in ("no mode", "nothing is constrained", "none constrained"))
+        said = any(k in text.lower() for k in ("no mode", "nothing is constrained", "none constrained"))
         rec.verdict = "flagged" if said else "FAIL"
         rec.reason = "no mode constrained" + ("" if said else ", and the output does not say so")
         return rec
@@ -351,6 +356,33 @@ def run_moon(cell: Cell, work: Path) -> Record:
     return rec
 
 
+def run_campaign(cell: Cell, work: Path, truth_cache: dict) -> Record:
+    """The map of a campaign example (``technomap campaign example --observer``, cell.label's
+    observer) against the sph_harm_y truth of its catalogue, with the run's own flags."""
+    import xarray as xr
+
+    observer = cell.label.split()[1]  # "campaign ground ..." / "campaign moon ..."
+    rec = Record(cell)
+    rc, so, se = _run(["campaign", "example", "--observer", observer, "--format", "json"], work)
+    spec = json.loads(so)
+    spec.setdefault("inversion", {})["lmax"] = cell.lmax
+    if cell.snr is None:
+        spec["noise"] = {"kind": "none"}
+    else:
+        spec["noise"] = {"kind": "snr", "snr": cell.snr}
+    (work / "c.json").write_text(json.dumps(spec))
+    rc, so, se = _run(["campaign", "run", str(work / "c.json"), "--out", str(work / "c.zarr"), "--workers", "1",
+                       "--no-plots"], work)
+    if rc != 0:
+        why = _refused(rc, so, se)
+        rec.verdict, rec.reason = ("flagged", f"refused: {why}") if why else ("FAIL", "traceback or silent exit")
+        return rec
+    ds = xr.open_zarr(work / "c.zarr", group="map", consolidated=False)
+    if cell.lmax not in truth_cache:
+        truth_cache[cell.lmax] = catalogue_truth(cell.lmax)
+    return _judge_map(rec, ds, truth_cache[cell.lmax], so + "\n" + se)
+
+
 RUNNERS = {"map": run_map, "infer": run_infer, "refuse": run_refuse, "moon": run_moon}
 
 
@@ -358,8 +390,8 @@ def run_cell(cell: Cell, truth_cache: dict | None = None) -> Record:
     truth_cache = {} if truth_cache is None else truth_cache
     with tempfile.TemporaryDirectory(prefix="technomap-validate-") as d:
         try:
-            if cell.kind == "map":
-                return run_map(cell, Path(d), truth_cache)
+            if cell.kind in ("map", "campaign"):
+                return (run_map if cell.kind == "map" else run_campaign)(cell, Path(d), truth_cache)
             return RUNNERS[cell.kind](cell, Path(d))
         except Exception as exc:  # a crash of the harness or the product is a failing cell, reported
             return Record(cell, "FAIL", reason=f"{type(exc).__name__}: {exc}")
@@ -391,6 +423,11 @@ def cells(quick: bool = False) -> list[Cell]:
     out.append(Cell("refuse", channels=2, span=4e-6, snr=20, rotations=6, times=1800,
                     label="refuse: 2 channels over ±4e-6 (channel > span), 6 rotations"))
     out.append(Cell("moon", channels=300, span=2e-6, label="moon: row centroids vs astropy range rate"))
+    # the other observer kinds' maps: the campaign examples (ground: SKA1-Mid on Proxima b; the Moon)
+    for observer in ("moon",) if quick else ("ground", "moon"):
+        for snr in (20,) if quick else (20, None):
+            out.append(Cell("campaign", snr=snr, lmax=10, label=f"campaign {observer} example, SNR "
+                            f"{'inf' if snr is None else snr}, lmax 10"))
     return out
 
 
@@ -398,7 +435,7 @@ def table(records: list[Record]) -> str:
     lines = ["| cell | verdict | figures | flags / reason |", "| --- | --- | --- | --- |"]
     for r in records:
         f = r.figures
-        if r.cell.kind == "map" and "correlation" in f:
+        if r.cell.kind in ("map", "campaign") and "correlation" in f:
             fig = (f"{f['n_constrained']} constrained, corr {f['correlation']:.3f}, "
                    f"{100 * f['coverage1']:.0f}/{100 * f['coverage2']:.0f}% in 1σ/2σ")
         elif r.cell.kind == "infer":
