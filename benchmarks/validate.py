@@ -366,6 +366,7 @@ def run_campaign(cell: Cell, work: Path, truth_cache: dict) -> Record:
     rc, so, se = _run(["campaign", "example", "--observer", observer, "--format", "json"], work)
     spec = json.loads(so)
     spec.setdefault("inversion", {})["lmax"] = cell.lmax
+    spec["seed"] = cell.seed
     if cell.snr is None:
         spec["noise"] = {"kind": "none"}
     else:
