@@ -52,15 +52,17 @@ def null_space_description(tilt_rad: float, method: str, info: dict | None = Non
 
 
 GEOMETRY_ATTRS = ("effective_rank", "n_near_null", "n_exact_null", "condition_number", "phase_coverage",
-                  "unseen_fraction", "tau2_bounded")
+                  "unseen_fraction", "tau2_bounded", "sigma_tail_factor")
 
 
 def trust_attrs(result) -> dict:
     """Where the map cannot be trusted, as product attributes: ``warning`` (the plain-words
-    warnings joined by "; ", "" when none), ``never_seen`` (the latitudes the beam never
+    warnings joined by "; ", "" when none), ``coverage_note`` (the part of them that says why
+    σ under-covers, "" when nothing known does), ``never_seen`` (the latitudes the beam never
     sees, :func:`workers.inversion.conditioning.never_seen_caps`) when known."""
     info = result.info or {}
-    out = {"warning": "; ".join(info.get("warnings") or [])}
+    out = {"warning": "; ".join(info.get("warnings") or []),
+           "coverage_note": "; ".join(info.get("coverage_notes") or [])}
     if "never_seen" in info:
         out["never_seen"] = info["never_seen"] or "none"
     return out

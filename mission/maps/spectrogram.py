@@ -39,6 +39,8 @@ def invert_spectrogram_product(path, *, lmax=20, method="regularized", out="map.
     power = np.asarray(ds["power"].values, float)
     sigma = ds.attrs.get("noise_sigma")
     kw = {"noise_sigma": sigma} if sigma else {}
+    if method == "regularized":
+        kw["caps_mean"] = True  # the never-seen ground's mean brightness in the zonal modes' σ (issue 25)
     result = invert(power, times, freqs, planet, model, lmax, method=method, **kw)
     n = int(np.count_nonzero(result.constrained))
     count = "no mode constrained" if n == 0 else f"{n} constrained mode{'s' if n != 1 else ''}"

@@ -29,7 +29,7 @@ from ..harmonics import n_coeffs
 from .kernels import ResponseKernel
 
 __all__ = ["FIT_LMAX_FACTOR", "FIT_LMAX_CAP", "default_fit_lmax", "fit_lmax_candidates", "select_fit_lmax",
-           "sub_kernel"]
+           "sub_kernel", "truncation_tail", "TAIL_RATIO_MAX"]
 
 #: smallest internal degree tried, as a multiple of the reported lmax. Measured on the city
 #: map (tilt 30°, lmax 20, SNR 50, 4 seeds): 2.0 leaves 66% / 86% of the components within
@@ -75,3 +75,56 @@ def select_fit_lmax(ne, lmax: int, *, prior_slope="auto", noise_scale=None, boun
 def sub_kernel(kernel: ResponseKernel, lmax: int) -> ResponseKernel:
     """The rows l ≤ ``lmax`` of a kernel (l-major packing: the first (lmax+1)² rows)."""
     return replace(kernel, lmax=lmax, values=kernel.values[:n_coeffs(lmax)])
+
+
+#: largest ratio of successive bands' leakage used to sum the tail (:func:`truncation_tail`)
+TAIL_RATIO_MAX = 0.9
+
+
+def _marginal_variances(ne, lmax_fit: int, n: int, p: float, tau2: float, beta: float) -> np.ndarray:
+    """Posterior variances of the first ``n`` real slots when the map is fitted at degree
+    ``lmax_fit`` under fixed hyperparameters (prior τ² (l+1)^(−p), noise precision β)."""
+    from ..harmonics import lm_arrays
+    from .posterior import coupling_blocks
+
+    sub = ne.truncate(lmax_fit) if lmax_fit < ne.lmax else ne
+    l, m = lm_arrays(lmax_fit)
+    prec = beta * sub.H + np.diag(1.0 / (tau2 * (l + 1.0) ** (-p) * np.where(m == 0, 1.0, 0.5)))
+    out = np.zeros(n)
+    for g in coupling_blocks(sub.H, lmax_fit):
+        keep = g < n
+        if np.any(keep):
+            out[g[keep]] = np.diag(np.linalg.inv(prec[np.ix_(g, g)]))[keep]
+    return out
+
+
+def truncation_tail(ne, lmax: int, p: float, tau2: float, beta: float) -> tuple[np.ndarray, float] | None:
+    r"""Variance the structure above the fitted degree L = ``ne.lmax`` adds to the reported
+    slots l ≤ ``lmax`` (real parametrisation), extrapolated from the bands the fit does hold.
+
+    Integrating a band of degrees out widens the reported σ² by that band's leakage into
+    them. With L_mid = ⌊(lmax + L)/2⌋, the two bands (lmax, L_mid] and (L_mid, L] widen it by
+    d₁ and d₂ (same τ², p, β: the fitted ones). The leakage falls from band to band (the beam
+    and the channels smooth high l: median ratio q = d₂/d₁ ≈ 0.4–0.55 on the city map), so
+    the bands above L, which no datum-model holds, add ≈ d₂ q/(1 − q) (a geometric tail; q
+    clipped to [0, :data:`TAIL_RATIO_MAX`]). Measured on the city map (tilt 30°, one rotation,
+    L = 48): within 1σ / 2σ, lmax 20 noise-free 59 / 80 % → 68 / 90 %, SNR 200 60 / 80 % →
+    68 / 90 %, lmax 10 noise-free 63 / 90 % → 68 / 94 %.
+
+    The caller (:func:`~.regularized.solve_map`) weights it by the share of the residual that
+    is structure, 1 − 1/s² for a fitted noise scale s against a recorded σ (1 with unit
+    weights, 0 when the residual is the recorded noise): at SNR 50 (s ≈ 1.1) the unweighted
+    tail made σ conservative (tilt 30°, lmax 20: 80 % within 1σ).
+
+    Returns ``(tail, q)`` (tail per slot [(power sr⁻¹)²], median q over the slots), or None
+    when L − lmax < 2 (no two bands to compare).
+    """
+    if ne.lmax - lmax < 2:
+        return None
+    n = n_coeffs(lmax)
+    mid = (lmax + ne.lmax) // 2
+    v0, v1, v2 = (_marginal_variances(ne, L, n, p, tau2, beta) for L in (lmax, mid, ne.lmax))
+    d1, d2 = np.maximum(v1 - v0, 0.0), np.maximum(v2 - v1, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.clip(np.where(d1 > 0, d2 / d1, 0.0), 0.0, TAIL_RATIO_MAX)
+    return d2 * q / (1.0 - q), float(np.median(q))

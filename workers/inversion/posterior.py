@@ -204,7 +204,8 @@ def solve_one(ne, p, blocks, ratio_cut, fit_noise=False, evidence_only=False, ca
                      null_dim, beta * ne.H, ne.lmax, tau2_max, bounded)
 
 
-def judge(post: Posterior, ratio_cut: float, caps=(), mean_intensity: float = 0.0) -> tuple[Posterior, dict]:
+def judge(post: Posterior, ratio_cut: float, caps=(), mean_intensity: float = 0.0,
+          extra_var=None) -> tuple[Posterior, dict]:
     """What the data determine: the posterior with the never-seen ground's mean brightness in
     its covariance, and ``constrained`` re-judged (module :mod:`.regularized`, "Null space").
 
@@ -222,6 +223,9 @@ def judge(post: Posterior, ratio_cut: float, caps=(), mean_intensity: float = 0.
       near-null combinations: no mode is constrained (tilt 75–85° on the city map: the
       "constrained" modes correlated −0.3…−0.7 with the truth, 3–6σ off).
 
+    * ``extra_var`` (per real slot, optional): variance no fitted mode holds, added to the
+      diagonal (:func:`~.fit_degree.truncation_tail`: the structure above the fitted degree).
+
     Returns the judged posterior and a dict: ``unseen_fraction`` (area fraction of the caps),
     ``tau2_bounded``, ``n_constrained`` (real slots).
     """
@@ -235,6 +239,9 @@ def judge(post: Posterior, ratio_cut: float, caps=(), mean_intensity: float = 0.
     if np.any(sv != 0):
         cov = cov + np.outer(sv, sv)
         ratio = ratio + sv ** 2 / post.prior_var
+    if extra_var is not None:
+        cov = cov + np.diag(extra_var)
+        ratio = ratio + extra_var / post.prior_var
     constrained = (ratio < ratio_cut) & (not post.tau2_bounded)
     out = replace(post, cov=cov, variance_ratio=ratio, constrained=constrained)
     return out, {"unseen_fraction": float(u[0]) if u.size else 0.0, "tau2_bounded": bool(post.tau2_bounded),

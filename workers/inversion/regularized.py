@@ -95,7 +95,8 @@ import numpy as np
 from ..geometry import Planet
 from ..grids import FrequencyGrid, TimeGrid
 from ..harmonics import lm_arrays, n_coeffs
-from .fit_degree import FIT_LMAX_CAP, FIT_LMAX_FACTOR, default_fit_lmax, select_fit_lmax, sub_kernel
+from .fit_degree import (FIT_LMAX_CAP, FIT_LMAX_FACTOR, default_fit_lmax, select_fit_lmax, sub_kernel,
+                         truncation_tail)
 from .posterior import Posterior, coupling_blocks, judge, solve_one
 from .kernels import (InversionResult, ResponseKernel, _check_lmax, _column_factors,
                       _kernel_pos, real_to_alm, response_kernel)
@@ -371,7 +372,7 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
                        lmax: int = 20, *, noise_sigma=None, mask=None, phase0: float = 0.0,
                        prior_slope="auto", kernel: ResponseKernel | None = None,
                        constrained_ratio: float = CONSTRAINED_RATIO, fit_lmax: int | None = None,
-                       noise_scale: str = "auto") -> InversionResult:
+                       noise_scale: str = "auto", caps_mean: bool = False) -> InversionResult:
     """Bayesian (evidence-regularized) least-squares map for any beam, axis and time coverage.
 
     The map is fitted at an internal degree L > lmax chosen by the evidence
@@ -414,6 +415,11 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
     noise_scale : {"auto", "known", "fit"}
         With ``noise_sigma``: trust it, fit a common scale, or fit it when the evidence
         calls for it (:meth:`NormalEquations.solve`). Ignored without ``noise_sigma``.
+    caps_mean : bool
+        Put the unknown mean brightness of the ground the beam never sees in the zonal modes'
+        σ (:func:`~.posterior.judge`; ``technomap invert`` asks for it). Default False, so
+        that this map stays the one a campaign and its study point make (they carry no beam
+        model to find the caps with).
 
     Returns
     -------
@@ -443,12 +449,13 @@ def invert_regularized(power, times: TimeGrid, freqs: FrequencyGrid, planet: Pla
     ne = NormalEquations(top).add_block(power, times, kernel, noise_sigma=noise_sigma, mask=mask)
     return solve_map(ne, kernel, lmax, prior_slope=prior_slope, constrained_ratio=constrained_ratio,
                      noise_scale=noise_scale, power=power, times=times, planet=planet, model=model, mask=mask,
-                     fit_lmax=choose)
+                     fit_lmax=choose, caps_mean=caps_mean)
 
 
 def solve_map(ne: NormalEquations, kernel: ResponseKernel, lmax: int, *, prior_slope="auto",
               constrained_ratio: float = CONSTRAINED_RATIO, noise_scale: str | None = None, power=None,
-              times=None, planet=None, model=None, mask=None, fit_lmax: str | None = "auto") -> InversionResult:
+              times=None, planet=None, model=None, mask=None, fit_lmax: str | None = "auto",
+              caps_mean: bool = False) -> InversionResult:
     """The map l ≤ ``lmax`` from normal equations accumulated at ``ne.lmax`` ≥ ``lmax``: the
     evidence-optimal posterior (:meth:`NormalEquations.solve`; ``noise_scale`` None follows
     ``ne.noise_known``) at the internal degree L ≤ ``ne.lmax`` of largest evidence
@@ -461,26 +468,37 @@ def solve_map(ne: NormalEquations, kernel: ResponseKernel, lmax: int, *, prior_s
     equations), so a study point is the map its campaign makes. ``kernel``: built at ≥
     ``lmax`` (rows above are dropped). ``power``, ``times``, ``planet``, ``model``, ``mask``:
     the data, optional, for the data power spectrum and phase coverage of
-    :func:`result_from_posterior`.
+    :func:`result_from_posterior`. ``caps_mean``: put the never-seen ground's unknown mean
+    brightness in the zonal modes' σ (:func:`~.posterior.judge`; needs ``model``). Only
+    ``technomap invert`` asks for it (through :func:`invert_regularized`): a study point has
+    no beam model, and a campaign's map must stay the map its study point makes.
     """
     if ne.lmax < lmax:
         raise ValueError(f"lmax: the normal equations are fitted at {ne.lmax} < lmax = {lmax}")
     if fit_lmax not in ("auto", None):
         raise ValueError(f"fit_lmax: must be 'auto' or None, got {fit_lmax!r}")
+    top = ne.lmax
     if fit_lmax == "auto":  # the prior held to the data's amplitudes (bound_tau2: it may not run away)
         ne, (_, p, mode, blocks, cache) = select_fit_lmax(ne, lmax, prior_slope=prior_slope, noise_scale=noise_scale,
                                                           bound_tau2=True)
     else:
         _, p, mode, blocks, cache = ne.best_model(prior_slope, noise_scale=noise_scale, bound_tau2=True)
     post = solve_one(ne, p, blocks, constrained_ratio, mode == "fit", cache=cache, bound_tau2=True)
+    tail = truncation_tail(ne, lmax, p, post.tau2, 1.0 / post.noise_scale ** 2)  # structure above L, in σ
+    if tail is not None and ne.noise_known:  # only the residual's excess over the recorded noise is structure
+        tail = (tail[0] * max(0.0, 1.0 - 1.0 / post.noise_scale ** 2), tail[1])
     if ne.lmax > lmax:
         post = post.truncate(lmax)
-    post, judged = _judge(post, ne, kernel, model, constrained_ratio)
+    post, judged = _judge(post, ne, kernel, model, constrained_ratio, None if tail is None else tail[0], caps_mean)
+    judged.update(top_limited=fit_lmax == "auto" and top <= lmax,
+                  tail_q=None if tail is None else tail[1],
+                  tail_sigma_factor=None if tail is None else float(np.median(np.sqrt(
+                      1 + tail[0] / np.maximum(np.diag(post.cov) - tail[0], 1e-300)))))
     kernel = sub_kernel(kernel, lmax) if kernel.lmax > lmax else kernel
     return result_from_posterior(post, kernel, power, times, planet, model, mask=mask, judged=judged)
 
 
-def _judge(post, ne, kernel, model, ratio_cut):
+def _judge(post, ne, kernel, model, ratio_cut, extra_var=None, caps_mean=True):
     """:func:`~.posterior.judge` with this geometry's never-seen ground (the kernel's axis, the
     model's beam support; none without ``model``) and the seen ground's mean intensity
     ī = â_00/√(4π), â_00 = (AᵀWd)_00/(AᵀWA)_00 (the uniform map that best fits the data).
@@ -495,9 +513,9 @@ def _judge(post, ne, kernel, model, ratio_cut):
         caps = never_seen_caps(sub_observer_latitude(kernel.tilt, kernel.azimuth), support)
     h00 = float(ne.H[0, 0])
     mean_i = abs(float(ne.rhs[0]) / h00) / math.sqrt(4 * math.pi) if h00 > 0 else 0.0
-    if (post.fit_lmax or post.lmax) <= post.lmax:
+    if (post.fit_lmax or post.lmax) <= post.lmax or not caps_mean:
         mean_i = 0.0  # a band-limited fit (no power above lmax): its modes carry the caps analytically
-    post, judged = judge(post, ratio_cut, caps, mean_i)
+    post, judged = judge(post, ratio_cut, caps, mean_i, extra_var)
     return post, {**judged, "caps": caps, "beam_support": support, "ratio_cut": ratio_cut}
 
 
@@ -546,21 +564,46 @@ def result_from_posterior(post: Posterior, kernel: ResponseKernel, power=None, t
               "fit_lmax": post.fit_lmax if post.fit_lmax is not None else lmax,
               "power_spectrum_source": src,
               "kernel_model": kernel.model, "tilt": kernel.tilt, "azimuth": kernel.azimuth, **geometry,
-              **_trust_info(judged, constrained, l)})
+              **_trust_info(judged, constrained, l, _coverage_notes(judged, lmax, times, model, kernel.period))})
 
 
-def _trust_info(judged: dict | None, constrained, l) -> dict:
+def _coverage_notes(judged, lmax, times, model, period) -> list[str]:
+    """Why σ under-covers, where it is known to (issue 25 item 5): the map fitted at lmax
+    itself, with no degree above it to hold the map's finer structure, and time bins longer
+    than a limb crossing (the beam's dwell, (arcsin ξ_hi − arcsin ξ_lo)/Ω at the equator)."""
+    notes = []
+    if judged is not None and judged.get("top_limited") and lmax >= 1:
+        notes.append(f"the map is fitted at lmax = {lmax} itself (the internal degree cannot exceed "
+                     f"max(lmax, {FIT_LMAX_CAP}) or what the time bins and channels resolve), so structure above "
+                     "lmax is not in sigma, which under-covers (city map, tilt 30 deg, lmax 60: 46-49% / 65-69% of the "
+                     "constrained components within 1 / 2 sigma)")
+    if times is not None and model is not None:
+        lo, hi = (max(-1.0, min(1.0, float(v))) for v in model.support)
+        dwell = (math.asin(hi) - math.asin(lo)) * period / (2 * math.pi)
+        if dwell > 0 and times.step > dwell:
+            notes.append(f"time bins of {times.step / 60:.3g} min are longer than a limb crossing "
+                         f"({dwell / 60:.3g} min): each bin smears the beam over {360 * times.step / period:.3g} deg "
+                         "of rotation, which the model holds only to the bins' Nyquist degree, so sigma under-covers "
+                         "(city map, tilt 30 deg, 1-h bins, lmax 10: 34% / 59% within 1 / 2 sigma)")
+    return notes
+
+
+def _trust_info(judged: dict | None, constrained, l, coverage_notes=()) -> dict:
     """info entries saying where the map cannot be trusted: ``never_seen`` (text),
-    ``unseen_fraction``, ``beam_support``, ``tau2_bounded`` and ``warnings`` (plain lines);
-    ``constrained``, ``l``: the packed modes' mask and degrees."""
+    ``unseen_fraction``, ``beam_support``, ``tau2_bounded``, ``coverage_notes`` (why σ
+    under-covers, :func:`_coverage_notes`), ``sigma_tail_factor`` (median σ widening by the
+    structure above the fitted degree) and ``warnings`` (plain lines, the coverage notes
+    included); ``constrained``, ``l``: the packed modes' mask and degrees."""
     from .conditioning import caps_text
 
     warnings = []
-    out = {}
+    out = {"coverage_notes": list(coverage_notes)}
+    if judged is not None and judged.get("tail_sigma_factor") is not None:
+        out["sigma_tail_factor"] = judged["tail_sigma_factor"]
     if judged is not None:
         seen = caps_text(judged["caps"])
-        out = {"never_seen": seen, "unseen_fraction": judged["unseen_fraction"],
-               "beam_support": judged["beam_support"], "tau2_bounded": judged["tau2_bounded"]}
+        out.update(never_seen=seen, unseen_fraction=judged["unseen_fraction"],
+                   beam_support=judged["beam_support"], tau2_bounded=judged["tau2_bounded"])
         if judged["tau2_bounded"]:
             warnings.append("no mode is constrained: the evidence drives the prior scale tau^2 to its bound (the "
                             "largest amplitude the data show along any well-measured direction), so the data do not "
@@ -574,5 +617,11 @@ def _trust_info(judged: dict | None, constrained, l) -> dict:
     elif np.any(constrained) and not np.any(constrained & (l >= 1)):
         warnings.append(f"only the mean brightness a_00 is constrained: the data bring no mode with l >= 1 below "
                         f"{cut:g} of the prior's variance, so the map shows no structure they determine")
-    out["warnings"] = warnings
+    out["warnings"] = warnings + list(coverage_notes)
+    if out.get("sigma_tail_factor", 1.0) > 1.0:  # stated, not warned: σ carries it
+        out["coverage_notes"].append(
+            f"sigma includes the structure above the fitted degree, extrapolated (median widening "
+            f"x{out['sigma_tail_factor']:.3g}, workers.inversion.fit_degree.truncation_tail); on the city map "
+            "(tilt 30 deg, lmax 20, noise-free or SNR 200) 65-67% / 88-89% of the constrained components fall "
+            "within 1 / 2 sigma (59-60% / 80% without it)")
     return out
