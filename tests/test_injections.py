@@ -158,3 +158,21 @@ def test_replicates_of_rows_without_a_recorded_sigma_take_the_fitted_noise_scale
     assert np.std(rep.power - ref) == pytest.approx(0.3 * rows.noise_sigma[0], rel=0.05)
     with pytest.raises(ValueError, match="injections: .*no noise sigma"):
         replicate_rows(bare, HorizonBeam(), planet, lat, lon, p, np.random.default_rng(1))
+
+
+def test_span_and_radius_lower_bounds_never_fall_below_the_edge():
+    """Issue 25: b = e / cos(latitude) >= e at any tilt, so a widened span or radius interval may not
+    reach below the edge's own bound (the default product at SNR 200 had a radius 95 % interval
+    [0, 14083] km). Outside reference: R = c e P / 2 pi computed here."""
+    from workers.inference.driver import _span_floor
+
+    c = 299_792_458.0
+    P = Estimate(86164.0, 10.0, (86150.0, 86170.0), (86140.0, 86180.0))
+    e = Estimate(1.5e-6, 1e-9, (1.499e-6, 1.501e-6), (1.498e-6, 1.502e-6))
+    b = Estimate(1.6e-6, 6e-7, (1.0e-6, 2.2e-6), (0.0, 3.0e-6))
+    R = Estimate(6.5e6, 2.5e6, (4.0e6, 9.0e6), (0.0, 1.4e7))
+    out = _span_floor({"rotation_period": P, "edge_offset": e, "doppler_span": b, "radius": R})
+    assert out["doppler_span"].interval95[0] == pytest.approx(1.498e-6)
+    assert out["doppler_span"].interval68 == (1.499e-6, 2.2e-6)
+    assert out["radius"].interval95[0] == pytest.approx(c * 1.498e-6 * 86140.0 / (2 * math.pi))
+    assert out["radius"].interval95[1] == 1.4e7 and out["radius"].value == 6.5e6

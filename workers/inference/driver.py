@@ -226,10 +226,28 @@ def _with_injections(res, ridge, rows, model, n_samples, seed, coarse_latitudes,
                               noise_sigma=res.info["noise_scale"], on_progress=on_progress)
     est = widen(res.estimates, errors, hi_tilt=MAX_LATITUDE)
     est = _along_ridge(est, res, ridge, n_samples, seed, EDGE_SYSTEMATIC_CHANNELS * rows.freqs.step)
+    est = _span_floor(est)
     rms = {q: float(np.sqrt(np.mean(d * d))) for q, d in errors.items()}
     info = dict(res.info, injections={"n": int(injections), "n_used": int(next(iter(errors.values())).size),
                                       "rms_error": rms, "period_held": True, "lmax": lmax})
     return PlanetInference(est, res.curves, res.periodogram, info)
+
+
+def _span_floor(est):
+    """Span and radius lower bounds no lower than the edge's: b = e / cos β_obs ≥ e at any tilt, and
+    R = c b P / 2π ≥ c e P / 2π (paper Sec. 3, Eq. 9). The symmetric widening of :func:`~.injections.widen`
+    in relative error otherwise runs to zero where the replicates' tilt errors are large (default
+    product, SNR 200: radius 95 % [0, 14083] km for a truth of 6371)."""
+    out = dict(est)
+    e, P = est["edge_offset"], est["rotation_period"]
+    for q, scale in (("doppler_span", lambda lo, p: lo), ("radius", lambda lo, p: C_LIGHT * lo * p / (2 * math.pi))):
+        x = est[q]
+        lo68 = max(x.interval68[0], scale(e.interval68[0], P.interval68[0]))
+        lo95 = max(x.interval95[0], scale(e.interval95[0], P.interval95[0]))
+        out[q] = Estimate(x.value, x.sigma, (min(lo68, x.value), x.interval68[1]), (min(lo95, x.value), x.interval95[1]),
+                          x.fixed)
+    check_estimates_inside(out)
+    return out
 
 
 def _along_ridge(est, res, ridge, n_samples, seed, e_sys, n_nodes=15):
