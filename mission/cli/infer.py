@@ -38,9 +38,9 @@ class InjectionsType(click.ParamType):
               help="Seed of the Monte Carlo draws behind sigma and the intervals.")
 @click.option("--injections", default="auto", show_default=True, type=InjectionsType(),
               help="K >= 4: widen the edge, span, radius and tilt intervals to the estimator's spread over K "
-                   "injections of a city-like map at the estimate (costs K more inferences); auto: 16 where an "
-                   "edge/tilt calibration temperature exceeds 10 (high SNR, where the plain intervals "
-                   "under-cover); 0: off.")
+                   "injections of a city-like map at the estimate (costs K replicate fits); auto: 16 where an "
+                   "edge/tilt calibration temperature exceeds 2 or the tilt's 95% interval reaches 60 deg "
+                   "(where the plain intervals under-cover); 0: off.")
 @friendly_errors
 def infer(store, fmt, plot_prefix, period, lmax, seed, injections):
     """Infer the host planet from STORE: a campaign store, or a `technomap simulate` product

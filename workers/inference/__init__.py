@@ -36,8 +36,10 @@ Method, one module per step
 4. **Maximisation and curves**, :mod:`.scans` (bracketing + bounded Brent, profiles).
 5. **Calibration**, :mod:`.calibration` (structure above l_max: residual temperatures).
 6. **Intervals**, :mod:`.intervals` (:class:`Curve`, :class:`Estimate`, shortest / HPD intervals).
-7. **Injections**, :mod:`.injections` (where the temperatures are high: the estimator's spread over
-   city-like maps injected at the estimate widens the edge, span, radius and tilt intervals).
+7. **Injections**, :mod:`.injections` (where an edge/tilt temperature exceeds 2 or the tilt's 95 %
+   interval reaches 60°, the near pole-on geometry where tilt, span and radius are degenerate:
+   the estimator's spread over city-like maps injected at the estimate widens the edge, span,
+   radius and tilt intervals).
 
 :mod:`.driver` (:func:`infer_planet` → :class:`PlanetInference`) runs the steps in order.
 Imports go one way only: rows → periodogram, edge, evidence (← kernel_family) → driver
@@ -47,7 +49,9 @@ driver hands it the estimator); kernel_family, scans, calibration and intervals 
 Limits. The evidence models a map of degree ≤ l_max; the structure above it (point-like
 cities) is not white noise. :mod:`.calibration` measures from the residual how much it
 inflates each parameter's spread (the temperature T, the sandwich ratio) and the curves are
-divided by it, which brought coverage back at SNR 10 on city maps. Where T is in the hundreds
+divided by it. That covers the spread but not the shift of the maximum: at SNR 10 (T 2–7) the
+tilt still held the truth in only 9 of 12 city injections at 95 %, so injections run there too
+(12/12; issue 25). Where T is in the hundreds
 (SNR 100, l_max 5) the unmodelled structure moves the maximum itself (tilt by 10–30°, edge inward
 by up to 0.8 channel); there ``injections="auto"`` widens the intervals to the estimator's spread
 over injected city-like maps (:mod:`.injections`), which restores coverage of the Doppler span,

@@ -13,8 +13,9 @@ rows are re-made K times from a catalogue of point transmitters (default: the Ge
 sphere and mirrored in the equator half the time, through the simulator's point-source forward
 model (:func:`workers.spectrogram.synthesize`, paper Eqs. 1–5 and 10) on the same time rows
 and channels; the signal is scaled to the data's total power and the recorded noise σ is added.
-Each replicate is inferred by the same :func:`~.driver.infer_planet` (period held at P̂, no
-temperatures) and its error against its known truth is kept: absolute for the tilt and the
+Each replicate is inferred by the same maximiser (:func:`~.driver._infer` with ``point_only``:
+period held at P̂, no temperatures, curves or draws, at l_max ≤ :data:`~.driver.INJECTION_LMAX`,
+one kernel cache for all replicates) and its error against its known truth is kept: absolute for the tilt and the
 sub-observer latitude [rad], relative for the edge, the Doppler span and the radius. With
 r the root-mean-square error of the K replicates (bias included), the intervals become
 
@@ -30,8 +31,8 @@ on its own) and keeps its curve-based interval.
 
 What it assumes, plainly: that the transmitter map is as clumpy as the catalogue (Earth's
 cities). A smoother map makes these intervals conservative; a map clumpier than the catalogue
-would still under-cover. Cost: K more inferences (≈ K × 1.5 s at l_max 5, 256 rows × 48
-channels).
+would still under-cover. Cost: K replicate maximisations (≈ 2.4 s each at l_max 10 on the
+default 1200 × 600 product: 16 in 38 s, ``benchmarks/bench_infer.py --default-product``).
 
 Units: SI and radians (as :mod:`.driver`).
 """
