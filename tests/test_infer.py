@@ -677,11 +677,13 @@ def test_cli_near_pole_on_axis_covers_the_truth_and_names_the_geometry(tmp_path)
     reference, the injected truth, lies inside the tilt, span and radius 95 % intervals."""
     path = tmp_path / "t75.zarr"
     run("simulate", "--out", path, "--tilt", "75deg", "--snr", "20", "--seed", "4", "--rotations", "6")
-    r = run("infer", path)
-    warn = [line for line in r.stdout.splitlines() if line.startswith("warning: sub-observer latitude >= 60 deg")]
-    assert len(warn) == 1 and "degenerate" in warn[0], r.stdout
+    from mission.infer.report import report_lines
+
     doc = json.loads(run("infer", path, "--format", "json").stdout)
     assert "sub-observer latitude" in doc["method"]["warning_geometry"]
+    lines = report_lines(doc)  # the text report of the same document
+    warn = [line for line in lines if line.startswith("warning: sub-observer latitude >= 60 deg")]
+    assert len(warn) == 1 and "degenerate" in warn[0], lines
     assert doc["method"]["injections"]["n"] == 16, doc["method"]
     c = 299_792_458.0
     truth = {"tilt": 75.0, "radius": 6371.0, "doppler_span": 6.371e6 * 2 * math.pi / (23.9344696 * 3600) / c}

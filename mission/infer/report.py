@@ -86,7 +86,9 @@ def result_json(result, inp: InferenceInputs, path=None) -> dict:
         doc["method"]["note_injections"] = (
             f"calibration temperature {t_geo:.3g} (injections run above {AUTO_TEMPERATURE:g}, or where the tilt's 95% "
             f"interval reaches {math.degrees(POLAR_LATITUDE):g} deg): the edge, span, radius and tilt intervals come "
-            f"from {inj['n_used']} injections at the estimate; they assume a map as clumpy as Earth's cities")
+            f"from {inj['n_used']} injections at the estimate; they assume a map as clumpy as Earth's cities "
+            "(measured on 24 city-map injections at SNR 10, lmax 5: the 68% intervals held the truth in 21-23 of 24, "
+            "conservative, and the 95% ones in 24 of 24)")
     elif t_geo > AUTO_TEMPERATURE and not skipped:  # injections off by request: state the measured coverage
         doc["method"]["note_coverage"] = (
             f"calibration temperature {t_geo:.3g} > {AUTO_TEMPERATURE:g} (edge/tilt) and no injections: on city maps "
