@@ -180,6 +180,8 @@ def _warnings(*texts) -> list[str]:
 
 
 def _attr_warnings(attrs: dict) -> list[str]:
+    """A product's own flags: its ``warning*`` attributes (a general ``coverage_note``, present on
+    every map whose σ carries an extrapolated tail, is not a flag: it could never fail a cell)."""
     return [f"{k}: {str(v)[:160]}" for k, v in attrs.items() if "warning" in k.lower() and v not in (None, "", [], 0)]
 
 

@@ -107,6 +107,16 @@ __all__ = ["NormalEquations", "Posterior", "invert_regularized", "solve_map", "d
 #: prior slopes p tried by ``prior_slope="auto"``
 PRIOR_SLOPES = (0.0, 1.0, 2.0, 3.0)
 CONSTRAINED_RATIO = 0.5
+#: share of the sphere the beam never sees from which a map warns that its σ may under-cover
+#: (tilt 60°: 48 %; tilt 30°: 12 %): each constrained mode's truth includes the caps' structure,
+#: which σ holds only through the prior (city map, tilt 60°, SNR 50, lmax 10, 600 × 300 grid:
+#: 65 % / 88 % within 1 / 2σ; 68 % / 98 % on the 1200 × 600 grid)
+UNSEEN_WARN_FRACTION = 0.25
+#: σ widening by the extrapolated tail (``sigma_tail_factor``) and degree from which a map warns
+#: that its 2σ intervals under-cover: there σ is mostly that tail, whose errors are heavier-tailed
+#: than a Gaussian (city map, tilt 30°, lmax 20, SNR 200 or noise-free: widening ×1.05–1.07,
+#: 65–67 % / 88–89 % within 1 / 2σ; at lmax 10 the same widening still gives 68 % / 94 %)
+TAIL_WARN_FACTOR, TAIL_WARN_LMAX = 1.03, 16
 
 
 def _weights(noise_sigma, shape, power):
@@ -617,6 +627,18 @@ def _trust_info(judged: dict | None, constrained, l, coverage_notes=()) -> dict:
     elif np.any(constrained) and not np.any(constrained & (l >= 1)):
         warnings.append(f"only the mean brightness a_00 is constrained: the data bring no mode with l >= 1 below "
                         f"{cut:g} of the prior's variance, so the map shows no structure they determine")
+    if (judged is not None and np.any(constrained) and not judged["tau2_bounded"]
+            and judged["unseen_fraction"] >= UNSEEN_WARN_FRACTION):
+        warnings.append(f"the beam never sees {caps_text(judged['caps'])} ({100 * judged['unseen_fraction']:.0f}% "
+                        "of the sphere): each constrained mode's truth includes that ground's structure, which sigma "
+                        "holds only through the prior, so sigma may under-cover (city map, tilt 60 deg, SNR 50, "
+                        "lmax 10: 65% / 88% within 1 / 2 sigma on a 600 x 300 grid)")
+    lmax = int(np.max(l)) if np.size(l) else 0
+    if out.get("sigma_tail_factor", 1.0) >= TAIL_WARN_FACTOR and lmax >= TAIL_WARN_LMAX:
+        warnings.append(f"sigma is mostly the extrapolated structure above the fitted degree (widening "
+                        f"x{out['sigma_tail_factor']:.3g}), whose errors are heavier-tailed than a Gaussian: 2-sigma "
+                        "intervals under-cover (city map, tilt 30 deg, lmax 20, SNR 200 or noise-free: 65-67% / "
+                        "88-89% within 1 / 2 sigma)")
     out["warnings"] = warnings + list(coverage_notes)
     if out.get("sigma_tail_factor", 1.0) > 1.0:  # stated, not warned: σ carries it
         out["coverage_notes"].append(
