@@ -48,7 +48,7 @@ def null_space_description(tilt_rad: float, method: str, info: dict | None = Non
     if cond is not None:
         cond = {**cond, "n_modes": cond["effective_rank"] + cond["n_near_null"]}
     return null_space_text(tilt_rad, float(info.get("azimuth", 0.0)), method, cond, info.get("phase_coverage"),
-                           info.get("beam_support"))
+                           info.get("beam_support"), rotating_frame=bool(info.get("rotating_frame")))
 
 
 GEOMETRY_ATTRS = ("effective_rank", "n_near_null", "n_exact_null", "condition_number", "phase_coverage",

@@ -8,6 +8,7 @@ so no averaging of the geometry is needed.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
 
@@ -21,6 +22,14 @@ from mission.maps.report import draw_map_products
 from .planner import CampaignPlan
 from .plots import plot_base
 from .stacking import stack_inputs, tree_reduce
+
+
+#: what the per-block-geometry map's σ is known to do with noise (validation matrix, issue 25):
+#: measured on the Moon example at SNR 20, lmax 10, seeds 0-3, against the sph_harm_y truth; the
+#: noise-free map holds 61 % / 90 %, and 1-h → 10-min kernel nodes change nothing (seed 1: 49/84 → 50/84)
+VARYING_NOISE_WARNING = ("sigma of a per-block-geometry map with noise under-covers: on the Moon example at SNR 20, "
+                         "lmax 10, 49-68% / 84-94% of the constrained components fall within 1 / 2 sigma over four "
+                         "seeds (cause not yet found; denser kernel nodes do not change it)")
 
 
 def varying_geometry(plan) -> bool:
@@ -105,6 +114,12 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
         kernel = response_kernel(lmax, planet, plan.model, freqs, phase0=phase0)  # packaging only (l ≤ lmax)
         result = solve_map(ne, kernel, lmax)
         method = "regularized (per-block geometry)"
+        info = dict(result.info or {})
+        info["rotating_frame"] = any(b.frame_rate is not None and np.any(b.frame_rate != 0) for b in plan.blocks)
+        if plan.noise_convention != "none":
+            info["warnings"] = list(info.get("warnings") or []) + [VARYING_NOISE_WARNING]
+            info["coverage_notes"] = list(info.get("coverage_notes") or []) + [VARYING_NOISE_WARNING]
+        result = dataclasses.replace(result, info=info)
     elif method == "regularized":
         from workers.inversion import NormalEquations, response_kernel
         from workers.inversion.regularized import default_fit_lmax
@@ -126,6 +141,7 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
     source = "per-block normal equations" if method.endswith("geometry)") else "the stack"
     lines = [f"map: {method} inversion of {source}, lmax {lmax}, {mds.attrs['n_constrained']} constrained modes, "
              f"null space: {mds.attrs['null_space']}"]
+    lines += [f"map: warning: {w}" for w in (result.info or {}).get("warnings", [])]
     try:
         from workers.blocks import cached_catalog
         from workers.harmonics import alm_from_sources

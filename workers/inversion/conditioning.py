@@ -173,13 +173,15 @@ def caps_text(caps) -> str:
 
 
 def null_space_text(tilt: float, azimuth: float, method: str, cond: dict | None = None,
-                    coverage: float | None = None, support=None) -> str:
+                    coverage: float | None = None, support=None, rotating_frame: bool = False) -> str:
     """The null space of this configuration in plain words (module notes; paper Sec. 3).
 
     ``tilt``, ``azimuth`` [rad] (README "Frame"); ``cond`` from :func:`conditioning`;
     ``coverage`` from :func:`phase_coverage`; ``support`` the beam's (ξ_lo, ξ_hi)
     (:attr:`model.support`; None: the delta limit (0, 0)), for the never-seen bands
-    (:func:`never_seen_caps`).
+    (:func:`never_seen_caps`). ``rotating_frame``: the observer's frame turns (Earth seen from the
+    Moon, ``Planet.frame_rate``), whose Doppler shear δ ≈ 0.02 rad weakly breaks the half-turn
+    symmetry, so m = 0 with odd l is constrained there, with a σ 2–10× the even modes'.
     """
     s_rad = sub_observer_latitude(tilt, azimuth)
     s_lat = math.degrees(s_rad)
@@ -190,7 +192,8 @@ def null_space_text(tilt: float, azimuth: float, method: str, cond: dict | None 
                  "symmetrised)"]
     else:
         parts = ["delta-limit degeneracy: m = 0 with odd l (the equal-Doppler limb points are related by a "
-                 "half-turn)"]
+                 "half-turn" + ("; the observer frame's rotation breaks it weakly, so these modes are constrained "
+                                "only with a larger sigma)" if rotating_frame else ")")]
     if seen:
         parts.append(f"never seen by the beam: {seen}")
     if coverage is not None and coverage < 0.999:
