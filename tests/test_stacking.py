@@ -83,3 +83,34 @@ def test_fold_skips_nan_rows_and_bins_phase():
     assert c.tolist() == [1, 0, 1, 1] and w.tolist() == [2, 0, 2, 2]
     stack, weight, cov = finish((s, w, c))
     assert np.isnan(stack[1]).all() and np.all(stack[[0, 2, 3]] == 1)
+
+
+def test_resampling_variance_closed_form_and_monte_carlo():
+    """Issue 25 (validation matrix): the per-channel noise variance of resampled rows.
+
+    A shift by a fraction f of a channel gives every rest channel weights (1 − f, f), so its
+    white-noise variance is (1 − f)² + f² of the input's (closed form, independent of the code);
+    random shifts average 2/3, which a Monte Carlo of white noise through correct_rows matches.
+    The fitted noise scale of such rows came out 0.82 of the white σ before the correction.
+    """
+    import numpy as np
+
+    from workers.grids import FrequencyGrid
+    from workers.stacking import correct_rows, effective_data_count, resampling_variance
+
+    rest = FrequencyGrid.symmetric(2e-6, 200)
+    for f in (0.0, 0.1, 0.25, 0.5, 0.9):
+        # β such that every rest edge falls f of a channel past an observed edge (β ≪ 1: (1 + β) r ≈ r)
+        beta = np.array([f * rest.step])
+        got = resampling_variance(rest.start - 3 * rest.step, rest.step, beta, rest)[0]
+        assert abs(got - ((1 - f) ** 2 + f ** 2)) < 2e-3, (f, got)
+    rng = np.random.default_rng(7)
+    beta = rng.uniform(-4e-8, 4e-8, 3000)
+    start = rest.start - 10 * rest.step
+    noise = rng.normal(size=(beta.size, rest.n + 20))
+    rows = correct_rows(noise, start, rest.step, beta, rest)
+    factor = resampling_variance(start, rest.step, beta, rest)
+    assert abs(np.var(rows) / np.mean(factor) - 1) < 0.02
+    assert 0.6 < np.mean(factor) < 0.72
+    assert effective_data_count(1000, factor) == round(1000 * np.mean(factor))
+    assert effective_data_count(0, []) == 1

@@ -50,6 +50,41 @@ def correct_rows(power: np.ndarray, freq_start: float, channel_width: float, bet
     return out
 
 
+def resampling_variance(freq_start: float, channel_width: float, beta: np.ndarray,
+                        rest: FrequencyGrid) -> np.ndarray:
+    """Per row, the mean over rest channels of Σw²/(Σw)² for :func:`correct_rows`' weights w.
+
+    :func:`correct_rows` gives each rest channel the overlap-weighted sum of the observed
+    channels under it (flux-conserving linear resampling). White noise of variance σ² per
+    observed channel then has variance σ²·Σw² in a rest channel, correlated with its
+    neighbours, while anything smooth across channels — every map mode the kernel resolves —
+    keeps the white-equivalent variance σ²·(Σw)². For a shift by a fraction f of a channel,
+    Σw²/(Σw)² = (1 − f)² + f², 2/3 on average over f. So a noise scale fitted to the
+    residual of resampled rows (``noise_scale = "estimated"``) comes out √(2/3) ≈ 0.82 of the
+    white σ that sets the modes' errors (measured: 0.816 on the Moon example at SNR 20, whose
+    constrained components then fell 49 % / 84 % within 1 / 2σ; 58 % / 91 % with σ known).
+    Scaling the residual's count of independent data by this factor
+    (:func:`effective_data_count`) restores it.
+
+    Returns ndarray (n,), in [0.5, 1] for equal channel widths.
+    """
+    beta = np.asarray(beta, float)[:, None]
+    q = ((1.0 + beta) * rest.edges[None, :] + beta - freq_start) / channel_width  # (n, n_rest+1)
+    qa, qb = q[:, :-1], q[:, 1:]
+    ja, jb = np.floor(qa), np.floor(qb)
+    fa, fb = qa - ja, qb - jb
+    span = jb - ja
+    sq = np.where(span == 0, (qb - qa) ** 2, (1.0 - fa) ** 2 + fb ** 2 + np.maximum(span - 1.0, 0.0))
+    return np.mean(sq / (qb - qa) ** 2, axis=1)
+
+
+def effective_data_count(n_data: int, factors) -> int:
+    """``n_data`` scaled by the mean :func:`resampling_variance` of the rows behind it (≥ 1)."""
+    f = np.asarray(factors, float)
+    f = f[np.isfinite(f)]
+    return max(1, int(round(n_data * (float(np.mean(f)) if f.size else 1.0))))
+
+
 def fold(rows: np.ndarray, phase: np.ndarray, weight: float | np.ndarray, n_phase: int):
     """Partial sums for a phase-folded stack.
 

@@ -24,12 +24,15 @@ from .plots import plot_base
 from .stacking import stack_inputs, tree_reduce
 
 
-#: what the per-block-geometry map's σ is known to do with noise (validation matrix, issue 25):
-#: measured on the Moon example at SNR 20, lmax 10, seeds 0-3, against the sph_harm_y truth; the
-#: noise-free map holds 61 % / 90 %, and 1-h → 10-min kernel nodes change nothing (seed 1: 49/84 → 50/84)
-VARYING_NOISE_WARNING = ("sigma of a per-block-geometry map with noise under-covers: on the Moon example at SNR 20, "
-                         "lmax 10, 49-68% / 84-94% of the constrained components fall within 1 / 2 sigma over four "
-                         "seeds (cause not yet found; denser kernel nodes do not change it)")
+def stack_data_count(n_data: int, plan) -> int:
+    """The stack's count of independent data for a fitted noise scale: ``n_data`` times the mean
+    :func:`workers.stacking.resampling_variance` of every row folded into it (the rows are
+    Doppler-corrected by resampling, whose correlated noise would otherwise make the fitted σ
+    ≈ 0.82 of the white σ; a trade-study point applies the same, ``mission.study.point``)."""
+    from workers.stacking import effective_data_count, resampling_variance
+
+    factors = [resampling_variance(b.freq_start, plan.rest.step, b.beta, plan.rest) for b in plan.blocks]
+    return effective_data_count(n_data, np.concatenate(factors) if factors else [])
 
 
 def varying_geometry(plan) -> bool:
@@ -52,7 +55,7 @@ def normal_equations_partial(store: str, block: int, lmax: int, rest_args: tuple
     """
     from workers.emission import make_model
     from workers.grids import FrequencyGrid
-    from workers.stacking import correct_rows
+    from workers.stacking import correct_rows, effective_data_count, resampling_variance
     from workers.varying_geometry import varying_normal_equations
 
     rest = FrequencyGrid(*rest_args)
@@ -64,9 +67,12 @@ def normal_equations_partial(store: str, block: int, lmax: int, rest_args: tuple
     step = float(t[1] - t[0]) if t.size > 1 else period / 1200
     dist = np.asarray(distance, float)[:t.size]
     rho = np.where(np.isfinite(dist), radius / dist, 0.0)
-    return varying_normal_equations(rows, t, step, lmax, model, rest, blk["psi"], blk["tilt"], blk["azimuth"], rho,
-                                    radius, period, blk["noise_sigma"] if noise_known else None,
-                                    frame_rate=blk["frame_rate"])
+    ne = varying_normal_equations(rows, t, step, lmax, model, rest, blk["psi"], blk["tilt"], blk["azimuth"], rho,
+                                  radius, period, blk["noise_sigma"] if noise_known else None,
+                                  frame_rate=blk["frame_rate"])
+    # resampled rows: their per-channel noise is √(Σw²) of the white σ that sets the modes' errors
+    ne.n_data = effective_data_count(ne.n_data, resampling_variance(blk["freq_start"], rest.step, blk["beta"], rest))
+    return ne
 
 
 def reduce_normal_equations(plan: CampaignPlan, store: str, client, fit_lmax: int | None = None):
@@ -116,9 +122,6 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
         method = "regularized (per-block geometry)"
         info = dict(result.info or {})
         info["rotating_frame"] = any(b.frame_rate is not None and np.any(b.frame_rate != 0) for b in plan.blocks)
-        if plan.noise_convention != "none":
-            info["warnings"] = list(info.get("warnings") or []) + [VARYING_NOISE_WARNING]
-            info["coverage_notes"] = list(info.get("coverage_notes") or []) + [VARYING_NOISE_WARNING]
         result = dataclasses.replace(result, info=info)
     elif method == "regularized":
         from workers.inversion import NormalEquations, response_kernel
@@ -131,6 +134,7 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
         rows_sigma = np.where(good, sigma, 1.0) if plan.noise_convention != "none" else None  # masked rows: any σ
         ne = NormalEquations(fit_lmax).add_block(data, times, kernel, noise_sigma=rows_sigma, mask=good)
         ne.noise_known = known  # the rule a trade-study point follows too (mission.study.point.solve_point)
+        ne.n_data = stack_data_count(ne.n_data, plan)
         result = solve_map(ne, kernel, lmax, power=data, times=times, planet=planet, model=plan.model, mask=good)
     else:
         result = invert(power, times, freqs, planet, plan.model, lmax, method=method, phase0=phase0)

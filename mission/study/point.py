@@ -45,6 +45,18 @@ def stacked_noise(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaus
     return out
 
 
+def _resampling_factors(fp: ForwardProduct) -> np.ndarray:
+    """:func:`workers.stacking.resampling_variance` of every row of the campaign's blocks."""
+    from workers.grids import FrequencyGrid
+    from workers.stacking import resampling_variance
+
+    rest = FrequencyGrid(*fp.rest)
+    b = fp.blocks
+    return np.concatenate([resampling_variance(float(b["freq_start"][j]), rest.step,
+                                               b["beta"][j, :int(b["n_time"][j])], rest)
+                           for j in range(len(b["index"]))] or [np.ones(0)])
+
+
 def solve_point(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussian", dof=None, *,
                 known_noise: bool = False):
     """Map of one grid point, l ≤ ``fp.lmax``: (InversionResult, noise-free stack, row counts).
@@ -52,6 +64,7 @@ def solve_point(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussi
     ``known_noise``: σ taken as exact (a campaign's ``inversion.noise_scale = "known"``); else
     the evidence fits the noise scale (``"estimated"``), as the campaign's map does."""
     from workers.inversion.regularized import solve_map
+    from workers.stacking import effective_data_count
     from workers.study_metrics import noisy_normal_equations
 
     count = fp.count
@@ -62,6 +75,7 @@ def solve_point(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussi
     kernel = fp.kernel()
     ne = noisy_normal_equations(fp.normal_equations(), signal, noise, fp.times(), kernel, count, sigma,
                                 known=known_noise)
+    ne.n_data = effective_data_count(ne.n_data, _resampling_factors(fp))  # as mission.campaign.mapping does
     result = solve_map(ne, kernel, fp.lmax)  # the campaign's solve (mission.campaign.mapping.invert_to_store)
     return result, signal, count
 
