@@ -190,4 +190,37 @@ def test_long_time_bins_warn_that_sigma_under_covers():
     1σ / 2σ at tilt 30°, lmax 10; the map says so (a warning and ``coverage_notes``)."""
     r, _ = _city_map(30, None, n_times=24)
     notes = r.info["coverage_notes"]
-    assert notes and "longer than a limb crossing" in notes[0] and notes[0] in r.info["warnings"]
+    long_bins = [n for n in notes if "longer than a limb crossing" in n]
+    assert long_bins and long_bins[0] in r.info["warnings"]
+
+
+def test_low_snr_shrinkage_warns_and_snr_50_does_not():
+    """Validation matrix (issue 25): at SNR 5 the prior still holds the constrained modes (median
+    posterior/prior variance ≈ 0.36) and σ under-covers the city map against the sph_harm_y truth
+    (55 % / 88 % at tilt 0 on 600 bins); the map says so. At SNR 50 it covers and stays silent."""
+    r, T = _city_map(0, 5, n_times=600)
+    cov = _judge(r, T)[2]
+    assert cov[1] < 0.9  # the flag is earned: the outside truth shows the under-coverage
+    assert any("prior still holds" in w for w in r.info["warnings"]), r.info["warnings"]
+    assert r.info["median_variance_ratio"] >= 0.2
+    r, T = _city_map(0, 50, n_times=600)
+    assert _judge(r, T)[2][1] >= 0.9
+    assert not any("prior still holds" in w for w in r.info["warnings"])
+
+
+def test_channels_limiting_the_internal_degree_warn():
+    """16 channels over ±2e-6 (6 inside ±B/2 per side): the internal degree stops at 11, the
+    evidence takes all of it, and σ under-covers (44 % / 70 % at SNR 50, sph_harm_y truth); the
+    map says so, and the default grid (internal degree 48) does not."""
+    tx, model = cities(), HorizonBeam()
+    planet = Planet()
+    times = TimeGrid.rotations(planet.period, 600)
+    coarse = FrequencyGrid.symmetric(2e-6, 16)
+    clean = synthesize_catalog(tx, model, planet, times, coarse)
+    sig = brightest_pixel_sigma(clean, 50)
+    r = invert_regularized(add_noise(clean, sig, 3), times, coarse, planet, model, 10, noise_sigma=sig)
+    assert r.info["fit_lmax"] == 11
+    assert _judge(r, catalogue_alm(tx, 10))[2][1] < 0.9
+    assert any("the most its time bins and channels resolve" in w for w in r.info["warnings"])
+    r, _ = _city_map(0, 50, n_times=600)
+    assert not any("the most its time bins and channels resolve" in w for w in r.info["warnings"])

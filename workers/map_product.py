@@ -52,7 +52,7 @@ def null_space_description(tilt_rad: float, method: str, info: dict | None = Non
 
 
 GEOMETRY_ATTRS = ("effective_rank", "n_near_null", "n_exact_null", "condition_number", "phase_coverage",
-                  "unseen_fraction", "tau2_bounded", "sigma_tail_factor")
+                  "unseen_fraction", "tau2_bounded", "sigma_tail_factor", "median_variance_ratio")
 
 
 def trust_attrs(result) -> dict:

@@ -117,6 +117,10 @@ UNSEEN_WARN_FRACTION = 0.25
 #: than a Gaussian (city map, tilt 30°, lmax 20, SNR 200 or noise-free: widening ×1.05–1.07,
 #: 65–67 % / 88–89 % within 1 / 2σ; at lmax 10 the same widening still gives 68 % / 94 %)
 TAIL_WARN_FACTOR, TAIL_WARN_LMAX = 1.03, 16
+#: median posterior/prior variance of the constrained modes from which a map warns that the prior
+#: still shapes them (city map, 600 × 300 grid: 0.24–0.40 at SNR 5, where 45–75 % / 86–95 % of the
+#: components fall within 1 / 2σ; ≤ 0.16 at SNR ≥ 20, where σ covers)
+SHRINKAGE_WARN_RATIO = 0.2
 
 
 def _weights(noise_sigma, shape, power):
@@ -500,7 +504,12 @@ def solve_map(ne: NormalEquations, kernel: ResponseKernel, lmax: int, *, prior_s
     if ne.lmax > lmax:
         post = post.truncate(lmax)
     post, judged = _judge(post, ne, kernel, model, constrained_ratio, None if tail is None else tail[0], caps_mean)
+    # the internal degree the grids allow sits below the rule's ⌈2.4·lmax⌉ (≤ the cap) and the
+    # evidence took all of it: the structure above is then in neither the model nor σ
+    wanted = min(FIT_LMAX_CAP, math.ceil(FIT_LMAX_FACTOR * lmax))
     judged.update(top_limited=fit_lmax == "auto" and top <= lmax,
+                  grid_limited=fit_lmax == "auto" and lmax < top < wanted and ne.lmax == top,
+                  fit_top=top,
                   tail_q=None if tail is None else tail[1],
                   tail_sigma_factor=None if tail is None else float(np.median(np.sqrt(
                       1 + tail[0] / np.maximum(np.diag(post.cov) - tail[0], 1e-300)))))
@@ -574,7 +583,8 @@ def result_from_posterior(post: Posterior, kernel: ResponseKernel, power=None, t
               "fit_lmax": post.fit_lmax if post.fit_lmax is not None else lmax,
               "power_spectrum_source": src,
               "kernel_model": kernel.model, "tilt": kernel.tilt, "azimuth": kernel.azimuth, **geometry,
-              **_trust_info(judged, constrained, l, _coverage_notes(judged, lmax, times, model, kernel.period))})
+              **_trust_info(judged, constrained, l, _coverage_notes(judged, lmax, times, model, kernel.period),
+                            post.variance_ratio)})
 
 
 def _coverage_notes(judged, lmax, times, model, period) -> list[str]:
@@ -587,6 +597,11 @@ def _coverage_notes(judged, lmax, times, model, period) -> list[str]:
                      f"max(lmax, {FIT_LMAX_CAP}) or what the time bins and channels resolve), so structure above "
                      "lmax is not in sigma, which under-covers (city map, tilt 30 deg, lmax 60: 46-49% / 65-69% of the "
                      "constrained components within 1 / 2 sigma)")
+    if judged is not None and judged.get("grid_limited"):
+        notes.append(f"the map is fitted at degree {judged['fit_top']}, the most its time bins and channels resolve, "
+                     f"and the evidence took all of it: structure above that degree is in neither the model nor "
+                     "sigma, which under-covers (city map, tilt 0 deg, 16 channels over +-2e-6, lmax 10, internal "
+                     "degree 11, SNR 50: 44% / 70% within 1 / 2 sigma); finer channels or time bins resolve more")
     if times is not None and model is not None:
         lo, hi = (max(-1.0, min(1.0, float(v))) for v in model.support)
         dwell = (math.asin(hi) - math.asin(lo)) * period / (2 * math.pi)
@@ -598,7 +613,7 @@ def _coverage_notes(judged, lmax, times, model, period) -> list[str]:
     return notes
 
 
-def _trust_info(judged: dict | None, constrained, l, coverage_notes=()) -> dict:
+def _trust_info(judged: dict | None, constrained, l, coverage_notes=(), variance_ratio=None) -> dict:
     """info entries saying where the map cannot be trusted: ``never_seen`` (text),
     ``unseen_fraction``, ``beam_support``, ``tau2_bounded``, ``coverage_notes`` (why σ
     under-covers, :func:`_coverage_notes`), ``sigma_tail_factor`` (median σ widening by the
@@ -633,6 +648,14 @@ def _trust_info(judged: dict | None, constrained, l, coverage_notes=()) -> dict:
                         "of the sphere): each constrained mode's truth includes that ground's structure, which sigma "
                         "holds only through the prior, so sigma may under-cover (city map, tilt 60 deg, SNR 50, "
                         "lmax 10: 65% / 88% within 1 / 2 sigma on a 600 x 300 grid)")
+    if variance_ratio is not None and np.any(constrained):
+        shrunk = float(np.median(np.asarray(variance_ratio)[np.asarray(constrained, bool)]))
+        out["median_variance_ratio"] = shrunk
+        if shrunk >= SHRINKAGE_WARN_RATIO:
+            warnings.append(f"the prior still holds much of each constrained mode (median posterior/prior variance "
+                            f"{shrunk:.2f}): amplitudes are shrunk toward 0 and sigma, right for a Gaussian map, "
+                            "under-covers a clumpy one (city map, SNR 5: 45-75% / 86-95% within 1 / 2 sigma over "
+                            "tilts 0-180 deg); read shapes, not amplitudes, or observe longer")
     lmax = int(np.max(l)) if np.size(l) else 0
     if out.get("sigma_tail_factor", 1.0) >= TAIL_WARN_FACTOR and lmax >= TAIL_WARN_LMAX:
         warnings.append(f"sigma is mostly the extrapolated structure above the fitted degree (widening "
