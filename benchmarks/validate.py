@@ -415,11 +415,12 @@ def cells(quick: bool = False) -> list[Cell]:
     out.append(Cell("map", tilt=30, snr=200, lmax=10, times=24, label="map tilt 30 SNR 200 lmax 10, 1-h bins"))
     out.append(Cell("map", tilt=30, snr=200, lmax=20, times=1200, channels=600,
                     label="map tilt 30 SNR 200 lmax 20 (default grid)"))
-    if not quick:
-        out.append(Cell("map", tilt=0, snr=50, lmax=10, channels=16, label="map tilt 0 SNR 50 lmax 10, 16 channels"))
-        out.append(Cell("map", tilt=0, snr=None, lmax=60, times=1200, channels=600,
-                        label="map tilt 0 noise-free lmax 60 (default grid)"))
-        out.append(Cell("map", tilt=30, snr=1, lmax=10, label="map tilt 30 SNR 1 lmax 10"))
+    out.append(Cell("map", tilt=0, snr=50, lmax=10, channels=16, label="map tilt 0 SNR 50 lmax 10, 16 channels"))
+    out.append(Cell("map", tilt=0, snr=None, lmax=60, times=1200, channels=600,
+                    label="map tilt 0 noise-free lmax 60 (default grid)"))
+    out.append(Cell("map", tilt=30, snr=1, lmax=10, label="map tilt 30 SNR 1 lmax 10"))
+    if quick:
+        out.append(Cell("map", tilt=0, snr=5, lmax=10))
     # infer over the axis, six rotations at SNR 20
     for tilt in ((60, 85) if quick else (0, 30, 60, 75, 85, 150)):
         out.append(Cell("infer", tilt=tilt, snr=20, seed=4, rotations=6, times=1800))
@@ -427,7 +428,7 @@ def cells(quick: bool = False) -> list[Cell]:
                     label="refuse: 2 channels over ±4e-6 (channel > span), 6 rotations"))
     out.append(Cell("moon", channels=300, span=2e-6, label="moon: row centroids vs astropy range rate"))
     # the other observer kinds' maps: the campaign examples (ground: SKA1-Mid on Proxima b; the Moon)
-    for observer in ("moon",) if quick else ("ground", "moon"):
+    for observer in ("ground", "moon"):
         for snr in (20,) if quick else (20, None):
             out.append(Cell("campaign", snr=snr, lmax=10, label=f"campaign {observer} example, SNR "
                             f"{'inf' if snr is None else snr}, lmax 10"))
