@@ -430,7 +430,7 @@ def cells(quick: bool = False) -> list[Cell]:
     # the other observer kinds' maps: the campaign examples (ground: SKA1-Mid on Proxima b; the Moon)
     for observer in ("ground", "moon"):
         for snr in (20,) if quick else (20, None):
-            out.append(Cell("campaign", snr=snr, lmax=10, label=f"campaign {observer} example, SNR "
+            out.append(Cell("campaign", snr=snr, lmax=10, seed=0, label=f"campaign {observer} example, SNR "
                             f"{'inf' if snr is None else snr}, lmax 10"))
     return out
 
