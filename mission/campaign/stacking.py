@@ -107,6 +107,14 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
     return out
 
 
+def mean_frame_rate(plan: CampaignPlan) -> float:
+    """The observer frame's mean rotation rate ω_f [rad/s] over every sample (Earth from the
+    Moon: the Doppler is the range rate; 0 for distant and ground observers), the one a stack's
+    single kernel takes (here and in a trade study's forward product)."""
+    return float(np.mean(np.concatenate([b.frame_rate if b.frame_rate is not None else np.zeros(b.n_time)
+                                         for b in plan.blocks])))
+
+
 def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
     """The stack as a one-rotation spectrogram: (power, TimeGrid, FrequencyGrid, planet, σ per row, phase0).
 
@@ -127,10 +135,7 @@ def stack_inputs(plan: CampaignPlan, store: str, group: str = "stack"):
     times = TimeGrid(0.0, plan.planet.period / n_phase, n_phase)
     tilt = float(np.mean(np.concatenate([b.tilt for b in plan.blocks])))
     az = float(np.mean(np.concatenate([b.azimuth for b in plan.blocks])))
-    # the observer frame's mean rotation rate (Earth from the Moon: the Doppler is the range rate)
-    frame = float(np.mean(np.concatenate([b.frame_rate if b.frame_rate is not None else np.zeros(b.n_time)
-                                          for b in plan.blocks])))
-    planet = Planet(plan.planet.radius, plan.planet.period, tilt, az, frame)
+    planet = Planet(plan.planet.radius, plan.planet.period, tilt, az, mean_frame_rate(plan))
     with np.errstate(divide="ignore"):
         sigma = np.where(weight > 0, 1.0 / np.sqrt(weight), np.inf)
     if plan.noise_convention == "none":

@@ -31,12 +31,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from mission.campaign.spec import CampaignSpec
+from mission.campaign.stacking import mean_frame_rate
 
 #: bump when the forward product's content or layout changes (part of every forward key)
 #: (2: the noise-free quality ceiling, dimension names on every array; 3: CF units and long_name
 #: on every array, ``count`` stored as ``row_count``; 4: kernel and normal equations at the
-#: campaign's internal degree ``fit_lmax``, not lmax)
-FORWARD_VERSION = 4
+#: campaign's internal degree ``fit_lmax``, not lmax; 5: blocks and kernel with the observer
+#: frame's rotation, the Moon's range-rate Doppler)
+FORWARD_VERSION = 5
 #: quality metrics whose noise-free value (the ceiling) each forward product keeps
 CEILING_METRICS = ("map_correlation", "peaks_recovered")
 
@@ -177,6 +179,7 @@ def forward_info(plan, geom: Geometry) -> dict:
         "n_phase": geom.n_phase, "n_chan": plan.n_chan, "period": plan.planet.period,
         "radius": plan.planet.radius, "tilt": float(np.mean(np.concatenate([b.tilt for b in plan.blocks]))),
         "azimuth": float(np.mean(np.concatenate([b.azimuth for b in plan.blocks]))), "phase0": phase0,
+        "frame_rate": mean_frame_rate(plan),  # as the campaign's stack_inputs takes it
         "model": em.model, "model_kwargs": kw, "catalog": spec.transmitters.catalog_spec(),
         "min_population": spec.transmitters.min_population, "mirror": geom.mirror,
         "blocks": {"index": np.array([b.index for b in plan.blocks]), "n_time": np.array([b.n_time for b in plan.blocks]),
@@ -217,7 +220,7 @@ def forward_task(store: str | None, info: dict, *parts) -> ForwardProduct:
 
     sum_x, _, count = sum_partials_task(*parts)
     rest = FrequencyGrid(*info["rest"])
-    planet = Planet(info["radius"], info["period"], info["tilt"], info["azimuth"])
+    planet = Planet(info["radius"], info["period"], info["tilt"], info["azimuth"], info.get("frame_rate", 0.0))
     model = make_model(info["model"], **info["model_kwargs"])
     times = TimeGrid(0.0, info["period"] / info["n_phase"], info["n_phase"])  # the campaign's stack_inputs grid
     fit_lmax = default_fit_lmax(info["lmax"], times, rest, planet)  # as mission.campaign.mapping.invert_to_store
