@@ -22,6 +22,13 @@ import numpy as np
 from .grids import FrequencyGrid
 
 
+def _observed_edges(freq_start: float, channel_width: float, beta, rest: FrequencyGrid) -> np.ndarray:
+    """Fractional indices (n, rest.n + 1) of the rest edges r on the observed lattice:
+    ((1 + β) r + β − e₀)/Δ, one row per Doppler factor β."""
+    beta = np.asarray(beta, float)[:, None]
+    return ((1.0 + beta) * rest.edges[None, :] + beta - freq_start) / channel_width
+
+
 def correct_rows(power: np.ndarray, freq_start: float, channel_width: float, beta: np.ndarray,
                  rest: FrequencyGrid) -> np.ndarray:
     """Resample observed rows (n, n_obs) with Doppler factors β (n,) onto ``rest`` channels.
@@ -38,8 +45,7 @@ def correct_rows(power: np.ndarray, freq_start: float, channel_width: float, bet
     """
     power = np.asarray(power, float)
     n, n_obs = power.shape
-    beta = np.asarray(beta, float)[:, None]
-    q = ((1.0 + beta) * rest.edges[None, :] + beta - freq_start) / channel_width  # (n, n_rest+1)
+    q = _observed_edges(freq_start, channel_width, beta, rest)
     j0 = np.clip(np.floor(q).astype(np.int64), 0, n_obs - 1)
     frac = np.clip(q - j0, 0.0, 1.0)
     cum = np.concatenate([np.zeros((n, 1)), np.cumsum(power, axis=1)], axis=1)
@@ -68,8 +74,7 @@ def resampling_variance(freq_start: float, channel_width: float, beta: np.ndarra
 
     Returns ndarray (n,), in [0.5, 1] for equal channel widths.
     """
-    beta = np.asarray(beta, float)[:, None]
-    q = ((1.0 + beta) * rest.edges[None, :] + beta - freq_start) / channel_width  # (n, n_rest+1)
+    q = _observed_edges(freq_start, channel_width, beta, rest)
     qa, qb = q[:, :-1], q[:, 1:]
     ja, jb = np.floor(qa), np.floor(qb)
     fa, fb = qa - ja, qb - jb
