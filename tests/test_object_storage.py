@@ -138,8 +138,8 @@ def test_resume_on_s3_recomputes_a_damaged_block_bitwise_and_commit_marks_comple
     storage.write_commit(url, "campaign", plan.spec_hash)
     r = CliRunner().invoke(main, ["campaign", "status", url])
     assert r.exit_code == 0 and "not complete" not in r.output
-    assert json.loads(s3_server.objects(BUCKET, "resume/c.zarr/technomap_commit.json")[
-        "resume/c.zarr/technomap_commit.json"])["hash"] == plan.spec_hash
+    marker = f"resume/c.zarr/{storage.COMMIT}"
+    assert json.loads(s3_server.objects(BUCKET, marker)[marker])["attributes"]["hash"] == plan.spec_hash
     from mission.campaign.pipeline import begin_writing
     from mission.campaign.store import StoreMismatch
 

@@ -18,8 +18,10 @@ Write discipline on object storage (no renames exist there)
       :class:`WriteConflict`. Elsewhere the discipline is documented: every key is written by
       exactly one task (one chunk per block or point) or by the client alone (metadata,
       stacks, map, study metrics), and a single PUT is atomic, so no reader sees a torn object.
-    * **the commit marker** :data:`COMMIT` (``technomap_commit.json`` inside the store) is
-      written last, after the consolidated metadata and the plots; a store without it is not
+    * **the commit marker** :data:`COMMIT` (``technomap_commit/zarr.json`` inside the store: an
+      empty zarr group whose attributes hold the product and its hash, so zarr readers see a
+      valid node and never warn "not recognized as a component of a Zarr hierarchy", as they
+      did for the old bare ``technomap_commit.json``) is written last, after the consolidated metadata and the plots; a store without it is not
       complete (:func:`require_committed`, :func:`incomplete_note`). A run that resumes a
       store drops the marker before its first write (:func:`drop_commit`).
 
@@ -36,8 +38,12 @@ import json
 import os
 import uuid
 
-#: the store-level commit marker, inside the store (a zarr store ignores unknown keys)
-COMMIT = "technomap_commit.json"
+#: the store-level commit marker, inside the store: the metadata document of an empty zarr group
+#: (a bare JSON object there made every member listing warn, zarr 3.1: ZarrUserWarning)
+COMMIT_GROUP = "technomap_commit"
+COMMIT = f"{COMMIT_GROUP}/zarr.json"
+#: the marker stores written before it became a zarr group carry (still read, dropped on resume)
+LEGACY_COMMIT = "technomap_commit.json"
 #: (TECHNOMAP name, AWS name(s), s3fs option) of each setting
 SETTINGS = (("TECHNOMAP_S3_ENDPOINT_URL", ("AWS_ENDPOINT_URL",), "endpoint_url"),
             ("TECHNOMAP_S3_ACCESS_KEY_ID", ("AWS_ACCESS_KEY_ID",), "key"),
@@ -302,24 +308,49 @@ def write_once_class():
 # ---- the commit marker -------------------------------------------------------------------------
 
 def write_commit(store: str, product: str, content_hash: str) -> None:
-    """Write the commit marker (last, after consolidated metadata and plots). Deterministic
-    content, so two runs of one spec write the same bytes."""
-    doc = {"technomap_commit": 1, "product": product, "hash": content_hash}
-    put_once(join(store, COMMIT), (json.dumps(doc, sort_keys=True) + "\n").encode())
+    """Write the commit marker (last, after consolidated metadata and plots): one object, the
+    ``zarr.json`` of an empty group whose attributes are ``{"technomap_commit": 1, "product",
+    "hash"}``. Deterministic content, so two runs of one spec write the same bytes. It is not
+    in the consolidated metadata (written before it), so consolidated readers never see it."""
+    doc = {"zarr_format": 3, "node_type": "group",
+           "attributes": {"technomap_commit": 1, "product": product, "hash": content_hash}}
+    url = join(store, COMMIT)
+    if not is_remote(url):
+        os.makedirs(os.path.dirname(url), exist_ok=True)
+    put_once(url, (json.dumps(doc, sort_keys=True) + "\n").encode())
+
+
+def _read_json(url: str) -> dict:
+    if is_remote(url):
+        return json.loads(read_bytes(url))
+    with open(url, "rb") as f:
+        return json.loads(f.read())
 
 
 def commit_info(store: str) -> dict | None:
-    """The marker's content, or None when the store has no (readable) marker."""
+    """The marker's content (``{"technomap_commit", "product", "hash"}``), or None when the
+    store has no (readable) marker. A store committed before the marker became a zarr group
+    (:data:`LEGACY_COMMIT`) still counts as committed."""
     try:
-        return json.loads(read_bytes(join(store, COMMIT)) if is_remote(store)
-                          else open(join(store, COMMIT), "rb").read())
+        doc = _read_json(join(store, COMMIT))
+        attrs = doc.get("attributes") if isinstance(doc, dict) else None
+        return dict(attrs) if isinstance(attrs, dict) and attrs.get("technomap_commit") else None
+    except (FileNotFoundError, ValueError, OSError):
+        pass
+    try:
+        return _read_json(join(store, LEGACY_COMMIT))
     except (FileNotFoundError, ValueError, OSError):
         return None
 
 
 def drop_commit(store: str) -> None:
-    """Remove the marker before a resumed run writes the store again."""
+    """Remove the marker (and a legacy one) before a resumed run writes the store again; the
+    local group folder goes too, since an empty folder is itself a member zarr warns about."""
     remove(join(store, COMMIT))
+    remove(join(store, LEGACY_COMMIT))
+    if not is_remote(store):
+        with contextlib.suppress(OSError):
+            os.rmdir(join(store, COMMIT_GROUP))
 
 
 def incomplete_note(store: str) -> str | None:
