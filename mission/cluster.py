@@ -8,6 +8,14 @@ certificate when ``TECHNOMAP_TLS_CA_FILE``, ``TECHNOMAP_TLS_CERT`` and ``TECHNOM
 (or the ``tls`` argument) name the files; dask's own ``distributed.comm.tls.*`` configuration
 works too. A ``tls://`` scheduler address without certificates is refused here with a
 one-line error, before any connection is tried.
+
+The embedded ``LocalCluster`` (the default of the CLI and of ``technomap serve``) is closed
+the same way: its scheduler, nanny and worker listeners speak TLS with
+``Security.temporary()``, a CA and certificate made in memory for this process alone and
+handed to the worker processes it starts, with encryption required. Loopback is not a
+boundary on a shared login node: before this, any local user could connect an untokened
+client to the embedded scheduler and run code as the service (issue 26: it read the job
+database, planted a PNG the API served and zeroed a finished map).
 """
 from __future__ import annotations
 
@@ -65,5 +73,15 @@ def dask_client(scheduler: str | None = None, n_workers: int = 2, quiet: bool = 
     # a dead worker's finished tasks rerun; allow a few deaths before a task is declared failed
     with dask.config.set({"distributed.scheduler.allowed-failures": 5}):
         with LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                          dashboard_address="127.0.0.1:0", silence_logs=40) as cluster, Client(cluster) as client:
+                          dashboard_address="127.0.0.1:0", silence_logs=40, protocol="tls://",
+                          security=embedded_security()) as cluster, \
+                Client(cluster, security=cluster.security) as client:
             yield client
+
+
+def embedded_security():
+    """Credentials no other process holds, for the embedded cluster: an in-memory CA and
+    certificate (``distributed.security.Security.temporary``), encryption required."""
+    from distributed.security import Security
+
+    return Security.temporary()
