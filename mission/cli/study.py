@@ -136,6 +136,7 @@ def run(spec, out, scheduler, n_workers, batch, cache, fmt):
 def report(store, csv_path, plots, metric, threshold, fmt):
     """Print the table of STORE (replicate mean ± std), the requirements for a quality, and plots."""
     from mission.study import answer, answer_lines, open_study, summary_rows, write_csv
+    from mission.study.report import missing_summary
     from mission.study.plots import plot_quality_vs_nights, plot_requirements
 
     ds = open_study(store)
@@ -152,6 +153,10 @@ def report(store, csv_path, plots, metric, threshold, fmt):
     n_rep = ds.sizes["replicate"]
     done = int(ds["done"].values.sum())
     lines.append(f"{done}/{ds['done'].size} campaigns done, {n_rep} replicate(s) per point")
+    missing = missing_summary(ds)
+    if missing:
+        lines.append(missing["text"])
+        doc["missing"] = missing
     from workers.storage import sibling
 
     base = sibling(store, "")

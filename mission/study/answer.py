@@ -46,12 +46,15 @@ def fmt_value(v: float, unit: str = "") -> str:
     return f"{txt} {unit}".strip() if unit not in ("", "1") else txt
 
 
-def requirement(x, mean, std, threshold: float, ceiling: float, unit: str, factor: float = 1.0) -> dict:
+def requirement(x, mean, std, threshold: float, ceiling: float, unit: str, factor: float = 1.0,
+                n_done=None) -> dict:
     """One bracketed requirement along x (stored units; printed × ``factor`` in ``unit``).
 
     ``mean``/``std``: replicate mean and sample std of the metric at each x. Returns a
     JSON-ready dict: ``value`` (NaN → None), ``bound`` (module notes), ``lo``/``hi`` (the
-    bracketing grid points: ``x``, ``quality``, ``std``) and ``text``.
+    bracketing grid points: ``x``, ``quality``, ``std``), ``text`` and ``unfinished``: how many
+    grid points along x have no replicate done (``n_done``: replicates done at each x; an
+    interrupted store's bracket is its finished points', and the text says so).
     """
     x = np.asarray(x, float)
     mean, std = np.asarray(mean, float), np.asarray(std, float)
@@ -79,8 +82,11 @@ def requirement(x, mean, std, threshold: float, ceiling: float, unit: str, facto
     else:
         # every point NaN: not run yet, or its metric is undefined (e.g. the geometry constrains no mode l >= 1)
         text = "unknown (no grid point has a defined quality: not yet run, or no constrained mode l >= 1)"
+    unrun = int(np.sum(np.asarray(n_done) == 0)) if n_done is not None else 0
+    if unrun and bound != "unknown":  # an interrupted store: the bracket is the finished points'
+        text += f" [{unrun} of {mean.size} grid points not run yet]"
     return {"value": float(value * factor) if np.isfinite(value) else None, "unit": unit, "bound": bound,
-            "lo": lo_p, "hi": hi_p, "text": text}
+            "lo": lo_p, "hi": hi_p, "text": text, "unfinished": unrun}
 
 
 #: swept settings that change the noise-free ceiling (besides nights)
@@ -182,7 +188,9 @@ def answer(ds, metric: str = "map_correlation", threshold: float = 0.9, store: s
     out = {"study": ds.attrs.get("name"), "metric": metric, "threshold": threshold, "lmax": lmax,
            "observer": spec.base.observer.kind,
            "nights_unit": n_unit, "eirp_axis": e_dim, "eirp_unit": e_unit,
-           "replicates": int(ds.sizes["replicate"]), "groups": []}
+           "replicates": int(ds.sizes["replicate"]), "campaigns_done": int(ds["done"].values.sum()),
+           "campaigns": int(ds["done"].size),
+           "nights_values": [float(v) for v in ds["nights"].values] if n_dim else [], "groups": []}
     for combo in itertools.product(*(range(ds.sizes[d]) for d in groups)):
         sel = dict(zip(groups, combo))
         g_mean, g_std = mean.isel(sel), std.isel(sel)
@@ -202,7 +210,8 @@ def answer(ds, metric: str = "map_correlation", threshold: float = 0.9, store: s
             for j in (range(ds.sizes[e_dim]) if e_dim else [None]):
                 s = {e_dim: j} if e_dim else {}
                 m, sd, c = _along(g_mean, g_std, g_ceil, s, n_dim)
-                req = requirement(x_n, m, sd, threshold, c, n_unit)
+                req = requirement(x_n, m, sd, threshold, c, n_unit,
+                                  n_done=ds["n_done"].isel(sel).isel(s).transpose(n_dim).values)
                 row = {"requirement": req}
                 if e_dim:
                     row["eirp"] = float(ds[e_dim].values[j] * e_fac)
@@ -215,7 +224,8 @@ def answer(ds, metric: str = "map_correlation", threshold: float = 0.9, store: s
             for k in (range(ds.sizes[n_dim]) if n_dim else [None]):
                 s = {n_dim: k} if n_dim else {}
                 m, sd, c = _along(g_mean, g_std, g_ceil, s, e_dim)
-                row = {"requirement": requirement(x_e, m, sd, threshold, c, e_unit, e_fac)}
+                row = {"requirement": requirement(x_e, m, sd, threshold, c, e_unit, e_fac,
+                                                  n_done=ds["n_done"].isel(sel).isel(s).transpose(e_dim).values)}
                 if n_dim:
                     row["nights"] = int(ds[n_dim].values[k])
                     if hours is not None:

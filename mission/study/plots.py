@@ -5,7 +5,9 @@ never from a run; legends sit outside the axes, so no curve hides under them. Bo
 drawn as bounds: a requirement met at the lowest grid value is a downward triangle (the
 true value is at most there), one not met on the grid an upward triangle at the grid's
 edge (at least there), one above the noise-free ceiling a cross at the top. Telescopes are
-dodged by a few percent in EIRP so that equal requirements do not hide one another.
+dodged sideways by a marker width on the page so that equal requirements do not hide one
+another. Log axes are ticked at the grid's own values (nights 1, 3, 9). A store whose run was
+interrupted is drawn from its finished points only, and the title says how many those are.
 """
 from __future__ import annotations
 
@@ -15,7 +17,8 @@ import math
 
 import numpy as np
 
-from .answer import axis_display, fmt_value
+from .answer import axis_display
+from .report import point_label
 
 #: most panels a figure draws (further facet values are left out, and said so)
 MAX_PANELS = 16
@@ -25,17 +28,10 @@ _MEANING = {"interpolated": "interpolated between grid points", "at_most": "≤ 
             "more_than": "> (not met on the grid)", "above_ceiling": "never (threshold above the ceiling)"}
 
 
-def _label(ds, dim, i) -> str:
-    v = ds[dim].values[i]
-    v = v.item() if hasattr(v, "item") else v
-    unit, factor = axis_display(ds, dim)
-    return f"{dim}={fmt_value(v * factor, unit)}" if isinstance(v, float) else f"{dim}={v}"
-
-
 def _facets(ds, skip):
     dims = [d for d in json.loads(ds.attrs["dims"])[:-1] if d not in skip]
     combos = list(itertools.product(*(range(ds.sizes[d]) for d in dims)))
-    out = [({d: i for d, i in zip(dims, c)}, ", ".join(_label(ds, d, i) for d, i in zip(dims, c)))
+    out = [({d: i for d, i in zip(dims, c)}, ", ".join(point_label(ds, d, i) for d, i in zip(dims, c)))
            for c in combos[:MAX_PANELS]]
     return out, len(combos) - len(out)
 
@@ -66,8 +62,35 @@ def _finish(fig, path, title, handles, labels, extra_right=2.6):
     return path
 
 
+def _grid_ticks(ax, which: str, values, log: bool) -> None:
+    """Ticks at the grid's own values on axis ``which`` ("x"/"y"), labelled as plain numbers
+    (nights 1, 3, 9 read 1, 3, 9, not 10^0 and 10^1), and limits a little beyond them, so the
+    axis is set even when no point of the panel has run yet."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
+
+    v = np.unique(np.asarray(values, float))
+    v = v[np.isfinite(v) & (v > 0)] if log else v[np.isfinite(v)]
+    if not v.size:
+        return
+    lo, hi = v.min(), v.max()
+    pad = 0.08 * (hi - lo) or 0.5
+    getattr(ax, f"set_{which}scale")("log" if log else "linear")
+    getattr(ax, f"set_{which}lim")(*((lo / 1.3, hi * 1.3) if log else (lo - pad, hi + pad)))
+    axis = getattr(ax, f"{which}axis")
+    axis.set_major_locator(FixedLocator(v))
+    axis.set_major_formatter(FuncFormatter(lambda t, _: f"{t:g}"))
+    axis.set_minor_locator(NullLocator())
+
+
+def _partial_note(done: int, total: int) -> str:
+    return (f"\npartial: {done}/{total} campaigns done; points not yet run are not drawn" if done < total else "")
+
+
 def plot_quality_vs_nights(ds, path, metric: str, threshold: float):
-    """Quality (replicate mean ± std) vs nights per telescope, the threshold and the noise-free ceiling."""
+    """Quality (replicate mean ± std) vs nights per telescope, the threshold and the noise-free ceiling.
+
+    Only finished points are drawn (an interrupted store: the others are NaN, and a panel with
+    none says so)."""
     panels, dropped = _facets(ds, {"telescope", "nights"})
     fig, axes = _grid(len(panels))
     tels = range(ds.sizes["telescope"]) if "telescope" in ds.dims else [None]
@@ -75,10 +98,12 @@ def plot_quality_vs_nights(ds, path, metric: str, threshold: float):
     n_unit, _ = axis_display(ds, "nights")
     ceil = ds.get(f"{metric}_ceiling")
     for ax, (sel, title) in zip(axes, panels):
+        drawn = False
         for k, t in enumerate(tels):
             s = dict(sel, **({"telescope": t} if t is not None else {}))
             mean = ds[f"{metric}_mean"].isel(s).transpose("nights").values
             std = np.nan_to_num(ds[f"{metric}_std"].isel(s).transpose("nights").values)
+            drawn |= bool(np.isfinite(mean).any())
             name = str(ds["telescope"].values[t]) if t is not None else "telescope (fixed)"
             if t is not None and "sefd" in ds:
                 name += f" ({float(ds['sefd'].values[t]):g} Jy)"
@@ -87,7 +112,10 @@ def plot_quality_vs_nights(ds, path, metric: str, threshold: float):
                 ax.plot(x, ceil.isel(s).transpose("nights").values, ls=":", color=f"C{k}", lw=1,
                         label="noise-free ceiling" if k == 0 else None)
         ax.axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g}")
-        ax.set_xscale("log" if x.min() > 0 and x.max() / x.min() >= 4 else "linear")
+        _grid_ticks(ax, "x", x, log=bool(x.min() > 0 and x.max() / x.min() >= 4))
+        if not drawn:
+            ax.text(0.5, 0.5, "no point finished yet", transform=ax.transAxes, ha="center", va="center",
+                    fontsize=8, color="0.4")
         ax.set_xlabel(f"nights [{n_unit}]")
         ax.set_ylabel(f"{metric.replace('_', ' ')} [1]")
         ax.set_title(title or ds.attrs.get("name", ""), fontsize=8)
@@ -96,7 +124,8 @@ def plot_quality_vs_nights(ds, path, metric: str, threshold: float):
     kind = _spec_observer(ds)
     sub = "SEFD only, continuous tracking" if kind != "ground" else "ground sites, real observing windows"
     title = (f"{ds.attrs.get('name')}: {metric.replace('_', ' ')} vs nights (mean ± std over replicates; {sub})"
-             + (f"\n{dropped} panels not shown" if dropped else ""))
+             + (f"\n{dropped} panels not shown" if dropped else "")
+             + _partial_note(int(ds["done"].values.sum()), int(ds["done"].size)))
     return _finish(fig, path, title, handles, labels)
 
 
@@ -104,10 +133,17 @@ def _spec_observer(ds) -> str:
     return json.loads(ds.attrs["study"])["base"]["observer"]["kind"]
 
 
+#: marker size [points] of a requirement, and the gap between telescopes' markers at one EIRP
+MARKER_SIZE, DODGE_GAP = 7.0, 2.0
+
+
 def plot_requirements(ans: dict, path):
-    """Nights needed vs EIRP per telescope (one panel per other group), bounds marked as bounds."""
+    """Nights needed vs EIRP per telescope (one panel per other group), bounds marked as bounds.
+
+    Telescopes at one EIRP are dodged sideways by a fixed distance on the page (a marker width
+    plus a gap, whatever the axis' span), so equal requirements never hide one another."""
     from matplotlib.lines import Line2D
-    from matplotlib.ticker import FuncFormatter
+    from matplotlib.transforms import ScaledTranslation
 
     panels: dict[str, list] = {}
     for g in ans["groups"]:
@@ -117,13 +153,15 @@ def plot_requirements(ans: dict, path):
     fig, axes = _grid(len(keys))
     names: list[str] = []
     n_tel = max(len(v) for v in panels.values()) if panels else 1
+    nights = ans.get("nights_values") or []
     for ax, key in zip(axes, keys):
-        top = 1.0
+        top = max(nights or [1.0])
         for g in panels[key]:
             for r in g["min_nights"]:
                 for p in (r["requirement"]["lo"], r["requirement"]["hi"]):
                     if p:
                         top = max(top, p["x"])
+        drawn = False
         for g in panels[key]:
             name = g["labels"].get("telescope", "")
             if "sefd" in g["labels"]:
@@ -131,7 +169,8 @@ def plot_requirements(ans: dict, path):
             if name not in names:
                 names.append(name)
             color = f"C{names.index(name) % 10}"
-            dodge = 1.0 + 0.07 * (panels[key].index(g) - (n_tel - 1) / 2)  # so no telescope hides another
+            shift = (MARKER_SIZE + DODGE_GAP) * (panels[key].index(g) - (n_tel - 1) / 2) / 72.0  # inches
+            dodged = ax.transData + ScaledTranslation(shift, 0, fig.dpi_scale_trans)
             xs, ys = [], []
             for r in g["min_nights"]:
                 q = r["requirement"]
@@ -142,16 +181,19 @@ def plot_requirements(ans: dict, path):
                 elif q["bound"] in ("more_than", "above_ceiling"):
                     y = q["lo"]["x"] if q["lo"] else top
                 else:
-                    continue
-                ax.plot([r["eirp"] * dodge], [y], marker=MARKERS[q["bound"]], color=color, ls="none", ms=7,
-                        mfc=color if q["bound"] == "interpolated" else "none")
-                xs.append(r["eirp"] * dodge)
+                    continue  # unknown: nothing finished along this line yet
+                drawn = True
+                ax.plot([r["eirp"]], [y], marker=MARKERS[q["bound"]], color=color, ls="none", ms=MARKER_SIZE,
+                        mfc=color if q["bound"] == "interpolated" else "none", transform=dodged)
+                xs.append(r["eirp"])
                 ys.append(y if q["bound"] in ("interpolated", "at_most") else np.nan)
-            ax.plot(xs, ys, color=color, lw=1.2)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))  # nights read as numbers, not 2x10^0
-        ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}" if v in (2, 3, 5, 20, 30, 50) else ""))
+            ax.plot(xs, ys, color=color, lw=1.2, transform=dodged)
+        _grid_ticks(ax, "y", nights or [1.0, top], log=True)  # nights read as the grid's numbers
+        eirps = [r["eirp"] for g in panels[key] for r in g["min_nights"]]
+        _grid_ticks(ax, "x", eirps, log=True)
+        if not drawn:
+            ax.text(0.5, 0.5, "no point finished yet", transform=ax.transAxes, ha="center", va="center",
+                    fontsize=8, color="0.4")
         ax.set_xlabel(f"{ans['eirp_axis']} [{ans['eirp_unit']}]")
         ax.set_ylabel(f"nights needed [{ans['nights_unit']}]")
         ax.set_title(key or ans["study"], fontsize=8)
@@ -162,5 +204,6 @@ def plot_requirements(ans: dict, path):
     labels = names + [_MEANING[b] for b in MARKERS]
     sub = "SEFD only, continuous tracking" if ans["observer"] != "ground" else "ground sites, real observing windows"
     title = (f"{ans['study']}: nights needed for {ans['metric'].replace('_', ' ')} >= {ans['threshold']:g} ({sub})"
-             + (f"; {len(panels) - len(keys)} panels not shown" if len(panels) > len(keys) else ""))
+             + (f"; {len(panels) - len(keys)} panels not shown" if len(panels) > len(keys) else "")
+             + _partial_note(ans.get("campaigns_done", 0), ans.get("campaigns", 0)))
     return _finish(fig, path, title, handles, labels)

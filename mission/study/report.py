@@ -11,6 +11,7 @@ import json
 
 import numpy as np
 
+from workers import storage
 from workers.study_metrics import METRICS
 
 from .store import PRODUCT
@@ -25,7 +26,72 @@ def open_study(store: str):
     if ds.attrs.get("technomap_product") != PRODUCT:
         raise ValueError(f"store: {store} is not a study store (technomap_product "
                          f"{ds.attrs.get('technomap_product')!r})")
-    return ds.drop_vars([v for v in ("intensity", "intensity_sigma") if v in ds]).load()
+    ds = ds.drop_vars([v for v in ("intensity", "intensity_sigma") if v in ds]).load()
+    if storage.commit_info(store) is None:
+        # an interrupted run (killed before its summary) leaves the replicate statistics as the
+        # template wrote them (n = 0): recompute them from ``done`` and the per-replicate metrics
+        from .store import summary_arrays
+
+        for name, values in summary_arrays(store).items():
+            ds[name] = (ds[name].dims, np.asarray(values, ds[name].dtype), ds[name].attrs)
+    return ds
+
+
+def point_label(ds, dim: str, i: int) -> str:
+    """``dim=value`` of grid index ``i`` along ``dim``, the value in the spec's unit."""
+    from .answer import fmt_value
+
+    v = ds[dim].values[i]
+    v = v.item() if hasattr(v, "item") else v
+    unit, factor = axis_display(ds, dim)
+    return f"{dim}={fmt_value(v * factor, unit)}" if isinstance(v, (int, float)) else f"{dim}={v}"
+
+
+#: most unfinished grid points :func:`missing_summary` names one by one
+MAX_NAMED = 4
+
+
+def missing_summary(ds) -> dict | None:
+    """What an unfinished study lacks (None when every campaign is done), JSON-ready.
+
+    ``campaigns_missing`` of ``campaigns``; ``points_incomplete`` grid points (replicates
+    aggregated) lack at least one replicate; ``not_run``: the axis values no campaign of which
+    has run (``{"nights": ["nights=1 blocks", …]}``); ``points``: every other incomplete point
+    with its replicates done; ``text``: all of it in one line.
+    """
+    done = np.asarray(ds["done"].values, bool)
+    if done.all():
+        return None
+    dims = json.loads(ds.attrs["dims"])[:-1]
+    n_rep = done.shape[-1]
+    per = done.sum(axis=-1)
+    incomplete = per < n_rep
+    not_run, covered = {}, np.zeros(per.shape, bool)
+    if dims and not (per == 0).all():
+        for ax, d in enumerate(dims):
+            others = tuple(k for k in range(per.ndim) if k != ax)
+            empty = np.flatnonzero(np.all(per == 0, axis=others)) if others else np.flatnonzero(per == 0)
+            if empty.size:
+                not_run[d] = [point_label(ds, d, int(i)) for i in empty]
+                covered |= np.isin(np.indices(per.shape)[ax], empty)
+    rest = [idx for idx in zip(*np.nonzero(incomplete & ~covered))]
+    points = [{"point": ", ".join(point_label(ds, d, int(i)) for d, i in zip(dims, idx)),
+               "replicates_done": int(per[idx])} for idx in rest]
+    n_miss, n_pts = int(done.size - done.sum()), int(incomplete.sum())
+    parts = []
+    if not dims or (per == 0).all():
+        parts.append("nothing has run yet")
+    parts += [", ".join(v) + " not run at all" for v in not_run.values()]
+    named = [f"{p['point']} ({p['replicates_done']}/{n_rep} replicates)" for p in points[:MAX_NAMED]]
+    if len(points) > MAX_NAMED:
+        named.append(f"{len(points) - MAX_NAMED} more points")
+    if named:
+        parts.append(("also " if not_run else "") + "; ".join(named))
+    text = (f"missing: {n_miss} of {done.size} campaigns ({n_pts} of {per.size} grid points incomplete): "
+            + "; ".join(parts) + ". The table, requirements and plots show finished replicates only; re-run the "
+            "same spec with --out pointing at the store to finish it")
+    return {"campaigns_missing": n_miss, "campaigns": int(done.size), "points_incomplete": n_pts,
+            "points": int(per.size), "not_run": not_run, "incomplete_points": points, "text": text}
 
 
 def summary_rows(ds) -> list[dict]:

@@ -216,24 +216,36 @@ def _write_maps(store: str, index: tuple, result, n_lat: int) -> None:
         arr[index] = values.astype(np.float32)
 
 
-def summarize_store(store: str) -> None:
-    """Write the replicate means, spreads and counts of every metric (done points only)."""
+def summary_arrays(store: str, group=None) -> dict:
+    """The replicate means, spreads and counts of every metric and the noise-free ceilings,
+    computed from ``done`` and the per-replicate metrics (done points only) — what
+    :func:`summarize_store` writes, and what a report of an interrupted store (whose run never
+    reached its summary) computes in memory."""
     import zarr
 
     from workers.study_metrics import replicate_stats
 
-    g = zarr.open_group(store, mode="r+", zarr_format=3)
+    g = group if group is not None else zarr.open_group(storage.zarr_store(store, read_only=True), mode="r",
+                                                        zarr_format=3)
     done = np.asarray(g["done"][...], bool)
-    n = None
+    out, n = {}, None
     for name in METRICS:
         v = np.where(done, g[name][...], np.nan)
-        mean, std, n = replicate_stats(v, axis=-1)
-        g[f"{name}_mean"][...] = mean
-        g[f"{name}_std"][...] = std
-    g["n_done"][...] = np.asarray(n, np.int32)
+        out[f"{name}_mean"], out[f"{name}_std"], n = replicate_stats(v, axis=-1)
+    out["n_done"] = np.asarray(n, np.int32)
     ceilings = forward_ceilings(store)
     keys = json.loads(g.attrs["forward_keys"])
     fid = np.asarray(g["forward_id"][...])[..., 0]
     for name in CEILING_METRICS:
         vals = np.array([ceilings.get(k, {}).get(name, np.nan) for k in keys] + [np.nan])
-        g[f"{name}_ceiling"][...] = vals[np.where(fid >= 0, fid, len(keys))]
+        out[f"{name}_ceiling"] = vals[np.where(fid >= 0, fid, len(keys))]
+    return out
+
+
+def summarize_store(store: str) -> None:
+    """Write :func:`summary_arrays` into the store."""
+    import zarr
+
+    g = zarr.open_group(store, mode="r+", zarr_format=3)
+    for name, values in summary_arrays(store, g).items():
+        g[name][...] = values
