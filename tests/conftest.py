@@ -26,12 +26,14 @@ def postgres_server(tmp_path_factory):
         wait_ready(os.environ[URL_VAR])
         yield os.environ[URL_VAR]
         return
+    from postgres import LOG_VAR
     try:
         pg = PrivatePostgres(tmp_path_factory.mktemp("postgres")).start()
     except (RuntimeError, KeyError, OSError) as exc:
         if os.environ.get("TECHNOMAP_REQUIRE_POSTGRES"):
             pytest.fail(f"PostgreSQL is required here (TECHNOMAP_REQUIRE_POSTGRES is set): {exc}")
         pytest.skip(f"no PostgreSQL server: {exc}")
+    os.environ[LOG_VAR] = str(pg.dir / "log")
     try:
         wait_ready(pg.url)
         yield pg.url
@@ -42,9 +44,14 @@ def postgres_server(tmp_path_factory):
 @pytest.fixture
 def postgres_db(postgres_server):
     """URL of a new, empty database on that server (dropped after the test)."""
-    from postgres import fresh_database
+    import psycopg
+    from postgres import LOG_VAR, fresh_database, log_tail
 
-    url, drop = fresh_database(postgres_server)
+    try:
+        url, drop = fresh_database(postgres_server)
+    except psycopg.OperationalError as exc:  # the server died earlier: say so once, with its log
+        pytest.fail(f"the test PostgreSQL server is gone ({str(exc).splitlines()[0]}); the end of its log "
+                    f"({os.environ.get(LOG_VAR, 'unknown')}):\n{log_tail(os.environ.get(LOG_VAR))}")
     yield url
     drop()
 

@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 
 URL_VAR = "TECHNOMAP_TEST_DATABASE_URL"
+#: the server log of that server (so a test that finds the server gone can show why it went)
+LOG_VAR = "TECHNOMAP_TEST_DATABASE_LOG"
 
 
 def pg_bin() -> Path | None:
@@ -100,6 +102,14 @@ def fresh_database(admin_url: str) -> tuple[str, callable]:
     return admin_url.rsplit("/", 1)[0] + "/" + name, drop
 
 
+def log_tail(path, lines: int = 15) -> str:
+    """The last lines of a server log, for a failure message ('' when it cannot be read)."""
+    try:
+        return "\n".join(Path(path).read_text(errors="replace").splitlines()[-lines:])
+    except (OSError, TypeError):
+        return ""
+
+
 def wait_ready(url: str, timeout: float = 30) -> None:
     import psycopg
 
@@ -120,6 +130,7 @@ if __name__ == "__main__":  # python tests/postgres.py start DIR | stop DIR
         pg = PrivatePostgres(workdir).start()
         wait_ready(pg.url)
         print(f"export {URL_VAR}={pg.url}")
+        print(f"export {LOG_VAR}={pg.dir / 'log'}")
     else:
         pg = PrivatePostgres.__new__(PrivatePostgres)
         pg.bin, pg.dir, pg.prefix = pg_bin(), Path(workdir).resolve() / "pg", _as_server_user()

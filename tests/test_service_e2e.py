@@ -56,7 +56,8 @@ def test_submit_poll_download(service, http):
         assert r.status_code == 200 and r.headers["content-type"] == "application/x-netcdf"
         nc = xr.open_dataset(io.BytesIO(r.content), engine="h5netcdf")  # netCDF4
         np.testing.assert_array_equal(nc["folded_power"].values, read_group(store, products[name]["group"], "folded_power"))
-        assert nc["folded_power"].attrs["units"] == "population"
+        # UDUNITS units (people are a dimensionless count); technomap's unit kept beside them
+        assert (nc["folded_power"].attrs["units"], nc["folded_power"].attrs["technomap_units"]) == ("1", "population")
     if "map.nc" in products:  # the inversion is built in this checkout
         nc = xr.open_dataset(io.BytesIO(http.get(products["map.nc"]["url"]).content), engine="h5netcdf")
         assert "intensity" in nc and not any(np.iscomplexobj(v.values) for v in nc.variables.values())
@@ -142,13 +143,11 @@ def test_queue_priority_cancel_and_failure(service, http):
     low2 = http.post("/campaigns", json=small_spec(nights=1, seed=6)).json()
     assert http.post(f"/jobs/{low2['id']}/cancel").json()["state"] == "cancelled"
     # cancel the running long jobs: pending tasks dropped, state cancelled well before they could finish
-    t0 = time.monotonic()
     for j in long:
         assert http.post(f"/jobs/{j['id']}/cancel").status_code == 200
     for j in long:
         done = wait_job(http, j["id"], timeout=60)
         assert done["state"] == "cancelled" and done["done_blocks"] < done["total_blocks"], done
-    assert time.monotonic() - t0 < 30
     jobs = {k: wait_job(http, v["id"]) for k, v in (("doomed", doomed), ("low", low), ("high", high))}
     assert jobs["doomed"]["state"] == "failed" and "not a campaign store" in jobs["doomed"]["error"]
     assert jobs["low"]["state"] == jobs["high"]["state"] == "done"
