@@ -250,6 +250,25 @@ def read_block(store: str, block: int) -> dict:
     return out
 
 
+def block_table(store: str) -> dict:
+    """Per-block layout of a store, without reading any ``power`` chunk (for selections).
+
+    Keys (arrays over blocks): ``n_valid``, ``start_mjd`` [d, UTC, the block's first bin edge],
+    ``time_start`` [s since the campaign start, the first bin edge], ``freq_start``
+    (observed fractional offset of the first channel edge), ``noise_sigma``; and
+    ``time_step`` [s], ``n_channels`` (per block) and the power's ``units`` as scalars.
+    """
+    import zarr
+
+    g = zarr.open_group(storage.zarr_store(store, read_only=True), mode="r", zarr_format=3)
+    step = float(g.attrs["time_step_s"])
+    return {"n_valid": np.asarray(g["n_valid"][:], np.int64), "start_mjd": np.asarray(g["start_mjd"][:], float),
+            "time_start": np.asarray(g["time"][:, 0], float) - 0.5 * step,
+            "freq_start": np.asarray(g["freq_start"][:], float),
+            "noise_sigma": np.asarray(g["noise_sigma"][:], float),
+            "time_step": step, "n_channels": int(g["power"].shape[2]), "units": str(g["power"].attrs.get("units", ""))}
+
+
 def has_variable(store: str, name: str) -> bool:
     """True when the store has the array ``name`` (e.g. ``frame_rate``, absent from older stores)."""
     import zarr

@@ -30,8 +30,10 @@ class Observation:
     telescope: str | None  # None: sigproc "Fake" (telescope_id 0), asked for explicitly
 
 
-def resolve(attrs: dict, options: dict) -> Observation:
-    """Each field from its option, else the product attribute; one error listing all missing."""
+def resolve(attrs: dict, options: dict, record: str | None = None) -> Observation:
+    """Each field from its option, else the product attribute; one error listing all missing.
+
+    ``record`` says how the store could record them (default: the ``simulate`` options)."""
     values, missing = {}, []
     for key, (field, opt) in FIELDS.items():
         v = options.get(key)
@@ -42,9 +44,9 @@ def resolve(attrs: dict, options: dict) -> Observation:
         values[key] = v
     if missing:
         raise click.UsageError(
-            f"the product has no observation for: {', '.join(missing)}; pass them, or record them "
-            f"with `technomap simulate --target NAME --start TIME --telescope NAME` "
-            f"(real observation values only, no placeholders)")
+            f"the product has no observation for: {', '.join(missing)}; pass them, or "
+            + (record or "record them with `technomap simulate --target NAME --start TIME --telescope NAME`")
+            + " (real observation values only, no placeholders)")
     scope = str(values["telescope"])
     return Observation(float(values["obs_start_mjd"]), str(values["source_name"]), float(values["ra_deg"]),
                        float(values["dec_deg"]), None if scope.strip().lower() in FAKE else scope)
@@ -62,16 +64,20 @@ def site_of(telescope: str | None):
         return None
 
 
-def pointing(site, ra_deg: float, dec_deg: float, mjd: float) -> tuple[float, float]:
-    """(az, za) [deg] of the ICRS direction (ra, dec) from ``site`` at ``mjd`` (UTC), astropy AltAz."""
+def pointing(site, ra_deg: float, dec_deg: float, mjd: float, coord=None) -> tuple[float, float]:
+    """(az, za) [deg] of the ICRS direction (ra, dec) from ``site`` at ``mjd`` (UTC), astropy AltAz.
+
+    ``coord`` (a SkyCoord with its space motion, a campaign's target) replaces (ra, dec): it is
+    moved to ``mjd`` by its proper motion first, as the campaign's planner does."""
     import astropy.units as u
     from astropy.coordinates import AltAz, EarthLocation, SkyCoord
     from astropy.time import Time
 
-    from mission.campaign.ephemeris import configure_offline
+    from mission.campaign.ephemeris import configure_offline, propagate_target
 
     configure_offline()
     loc = EarthLocation.from_geodetic(site.lon, site.lat, site.height)
     t = Time(mjd, format="mjd", scale="utc")
-    aa = SkyCoord(ra_deg * u.deg, dec_deg * u.deg, frame="icrs").transform_to(AltAz(obstime=t, location=loc))
+    src = SkyCoord(ra_deg * u.deg, dec_deg * u.deg, frame="icrs") if coord is None else propagate_target(coord, t)
+    aa = src.transform_to(AltAz(obstime=t, location=loc))
     return float(aa.az.to_value(u.deg)), 90.0 - float(aa.alt.to_value(u.deg))

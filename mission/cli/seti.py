@@ -31,13 +31,19 @@ def _note(msg):
 @click.option("--out", required=True, type=click.Path(),
               help="Output file (.h5 for FBH5, .fil for sigproc). With --split, files are "
                    "named OUT_0000.h5, OUT_0001.h5, ...")
+@click.option("--block", type=int,
+              help="Campaign store only: export this block (observing window), 0 to n_blocks - 1.")
+@click.option("--time-range", nargs=2, type=QuantityType("h", "time", "2h", positive=False),
+              help="Campaign store only: export the spectra between START and END, times with units since the "
+                   "campaign's observation.start (e.g. --time-range 2h 8h); within one run of contiguous blocks.")
 @click.option("--file-format", "file_fmt", type=click.Choice(["fbh5", "fil"]),
               help="File format; default from the --out suffix (.h5/.hdf5 → fbh5, .fil → fil).")
 @click.option("--f0", type=_F0, help="Rest frequency, e.g. 1.42GHz (default: the product's f0_hz).")
 @click.option("--order", type=click.Choice(["descending", "ascending"]), default="descending",
               show_default=True, help="Channel order: descending (foff < 0, the usual filterbank order) or ascending.")
 @click.option("--compression", type=click.Choice(["none", "bitshuffle"]), default="none", show_default=True,
-              help="FBH5 compression (bitshuffle needs `pip install hdf5plugin`).")
+              help="FBH5 compression: bitshuffle + LZ4 (HDF5 filter 32008, through the hdf5plugin dependency), "
+                   "as Breakthrough Listen, setigen and fil2h5 write; readers need hdf5plugin too.")
 @click.option("--variable", type=click.Choice(["power", "signal"]), default="power", show_default=True,
               help="Which product variable to export (signal = noise-free, when present).")
 @click.option("--tstart", type=MJDType(),
@@ -61,9 +67,16 @@ def _note(msg):
               help="Split into files of N spectra each (N a power of two).")
 @format_option(moved={k: f"the file format is --file-format {k}" for k in ("fbh5", "fil")})
 @friendly_errors
-def export(spectrogram, out, file_fmt, f0, order, compression, variable, tstart, source_name, ra, dec,
-           telescope, baseline, split_seconds, split_n, fmt):
-    """Export SPECTROGRAM (a technomap zarr product) as FBH5 or sigproc filterbank.
+def export(spectrogram, out, block, time_range, file_fmt, f0, order, compression, variable, tstart, source_name, ra,
+           dec, telescope, baseline, split_seconds, split_n, fmt):
+    """Export SPECTROGRAM (a technomap spectrogram product or campaign store) as FBH5 or sigproc filterbank.
+
+    A campaign store (`technomap campaign run`, complete) exports one block (--block N) or a
+    time range (--time-range START END) of its observed spectra, with the observation the
+    store records: each file's tstart is the MJD of its first spectrum, the source name,
+    RA/Dec and telescope are the campaign's, tsamp its time step, and channel j is at
+    f0 (1 + u_j) with u_j the block's observed (Doppler-shifted) offsets. A distant or Moon
+    observer has no telescope (telescope_id 0) and no sky position: pass --ra/--dec.
 
     Channel j is written at f0 (1 + u_j), u the product's fractional offsets. tstart, the
     source name and coordinates must be real values: they come from the product
@@ -90,10 +103,36 @@ def export(spectrogram, out, file_fmt, f0, order, compression, variable, tstart,
         raise click.BadParameter("compression applies to FBH5 only", param_hint="--compression")
     if split_seconds is not None and split_n is not None:
         raise click.UsageError("give --split-seconds or --split, not both")
-    ds = open_product(spectrogram, "spectrogram")
-    a = ds.attrs
-    if variable not in ds:
-        raise click.BadParameter(f"the product has no {variable!r} variable", param_hint="--variable")
+    from mission.campaign.export import SpanError, campaign_span, is_campaign
+
+    campaign = is_campaign(spectrogram)
+    if campaign:
+        if tstart is not None:
+            raise click.BadParameter("a campaign store records when each block was observed; --tstart applies to "
+                                     "spectrogram products only", param_hint="--tstart")
+        if variable != "power":
+            raise click.BadParameter("a campaign store holds only the observed 'power'", param_hint="--variable")
+        try:
+            span = campaign_span(spectrogram, block=block,
+                                 time_range=None if time_range is None else [t.to_value("s") for t in time_range])
+        except SpanError as exc:
+            raise click.BadParameter(exc.message, param_hint=exc.option) from None
+        for line in span.notes:
+            _note(line)
+        a, times, freqs, power, units = span.attrs, span.times, span.freqs, span.power, span.units
+        noise = {"noise_sigma": span.noise_sigma, "noise_npol": span.npol}
+    else:
+        for opt, val in (("--block", block), ("--time-range", time_range)):
+            if val is not None:
+                raise click.BadParameter(f"applies to a campaign store; {spectrogram} is not one", param_hint=opt)
+        ds = open_product(spectrogram, "spectrogram")
+        a = ds.attrs
+        if variable not in ds:
+            raise click.BadParameter(f"the product has no {variable!r} variable", param_hint="--variable")
+        times, freqs = decode_grids(ds)
+        power = np.asarray(ds[variable].values, dtype=float)
+        units = ds[variable].attrs.get("units", "")
+        noise = a
     if f0 is not None:
         f0_hz = f0.to_value("Hz")
     elif "f0_hz" in a:
@@ -102,22 +141,22 @@ def export(spectrogram, out, file_fmt, f0, order, compression, variable, tstart,
         raise click.UsageError("f0: the product has no 'f0_hz' attribute; pass --f0 (e.g. 1.42GHz)")
     obs = resolve(a, {"obs_start_mjd": tstart, "source_name": source_name,
                       "ra_deg": None if ra is None else ra.to_value("deg"),
-                      "dec_deg": None if dec is None else dec.to_value("deg"), "telescope": telescope})
+                      "dec_deg": None if dec is None else dec.to_value("deg"), "telescope": telescope},
+                  record=span.record_hint if campaign else None)
     tstart_mjd, name, ra_deg, dec_deg = obs.tstart_mjd, obs.source_name, obs.ra_deg, obs.dec_deg
     tid, known = fb.telescope_id(obs.telescope)
     if obs.telescope is None:
-        _note("--telescope fake: writing sigproc's telescope_id = 0 (Fake) as asked")
+        _note(span.no_telescope if campaign and telescope is None else
+              "--telescope fake: writing sigproc's telescope_id = 0 (Fake) as asked")
     elif not known:
         _note(f"telescope {obs.telescope!r} has no sigproc telescope_id; writing telescope_id = 0 (sigproc's Fake id), "
               f"the name goes in the FBH5 root attribute technomap_telescope")
     site = site_of(obs.telescope)
-    times, freqs = decode_grids(ds)
-    power = np.asarray(ds[variable].values, dtype=float)
-    dnu_hz = float(a.get("noise_dnu_hz") or abs(freqs.step) * f0_hz)
-    base, base_kind = fb.export_baseline(baseline, power, noise_sigma=a.get("noise_sigma"),
-                                         npol=int(a.get("noise_npol", 1) or 1), dnu_hz=dnu_hz, dt_s=times.step)
+    dnu_hz = float(noise.get("noise_dnu_hz") or abs(freqs.step) * f0_hz)
+    base, base_kind = fb.export_baseline(baseline, power, noise_sigma=noise.get("noise_sigma"),
+                                         npol=int(noise.get("noise_npol", 1) or 1), dnu_hz=dnu_hz, dt_s=times.step)
     if base:
-        _note(f"baseline {base_kind}: adding {base:.6g} {ds[variable].attrs.get('units', '')} to every sample "
+        _note(f"baseline {base_kind}: adding {base:.6g} {units} to every sample "
               f"(SETI plotting tools take log10; --baseline none exports the product's values)")
     descending = order == "descending"
     block = fb.to_file_order(power + base, descending)
@@ -142,11 +181,12 @@ def export(spectrogram, out, file_fmt, f0, order, compression, variable, tstart,
                   f"(use --split with a smaller power of two to keep more)")
     if site is None:
         _note("az_start/za_start unknown (no catalogue site for the telescope); writing 0")
+    coord = span.target_coord(ra_deg, dec_deg) if campaign and site is not None else None
     files, lines = [], []
     for i0, i1, path in pieces:
         sub = TimeGrid(times.start + i0 * times.step, times.step, i1 - i0)
         t_file = tstart_mjd + i0 * times.step / 86400.0
-        az, za = pointing(site, ra_deg, dec_deg, t_file) if site is not None else (0.0, 0.0)  # per file
+        az, za = pointing(site, ra_deg, dec_deg, t_file, coord) if site is not None else (0.0, 0.0)  # per file
         hdr = fb.make_header(f0_hz, freqs, sub, tstart_mjd=t_file,
                              source_name=name, ra_deg=ra_deg, dec_deg=dec_deg, telescope_id=tid,
                              descending=descending, nfpc=a.get("nfpc"), az_deg=az, za_deg=za,
@@ -156,6 +196,8 @@ def export(spectrogram, out, file_fmt, f0, order, compression, variable, tstart,
                      "technomap_channel_width": freqs.step, "technomap_time_start_s": sub.start,
                      "technomap_variable": variable, "technomap_baseline": base,
                      "technomap_baseline_kind": base_kind, "technomap_telescope": obs.telescope or "fake"}
+            if campaign:
+                extra.update(span.file_attrs(i0, i1))
             fb.write_fbh5(path, hdr, block[i0:i1], compression=None if compression == "none" else compression,
                           extra=extra)
         else:
@@ -166,7 +208,7 @@ def export(spectrogram, out, file_fmt, f0, order, compression, variable, tstart,
         lines.append(f"wrote {path}: {file_fmt}, {i1 - i0} spectra x {freqs.n} channels, "
                      f"fch1 = {hdr['fch1']:.9f} MHz, foff = {hdr['foff'] * 1e6:.6g} Hz, "
                      f"tsamp = {hdr['tsamp']:.6g} s")
-    emit(fmt, {"spectrogram": spectrogram, "file_format": file_fmt, "variable": variable, "order": order,
+    emit(fmt, {"spectrogram": spectrogram, **({"campaign": span.summary} if campaign else {}), "file_format": file_fmt, "variable": variable, "order": order,
                "compression": compression, "telescope_id": tid, "baseline": {"kind": base_kind, "value": base},
                "dropped_spectra": left, "files": files}, lines)
 
