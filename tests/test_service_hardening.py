@@ -2,6 +2,7 @@
 private data files, and CLI specs that are not UTF-8 or are nested too deeply."""
 from __future__ import annotations
 
+import json
 import logging
 import os
 import stat
@@ -190,3 +191,32 @@ def test_ylm_catalogue_strings_are_bounded(ylm, expected):
     with pytest.raises(SpecError) as err:
         parse_spec(spec, "request")
     assert any(line.startswith(expected) for line in err.value.lines), err.value.lines
+
+
+@pytest.mark.parametrize("name, found", [("bad\x00name", "U+0000"), ("tab\there", "U+0009"), ("esc\x1b[31m", "U+001B"),
+                                         ("c1\x85", "U+0085")])
+def test_names_products_cannot_carry_are_refused_at_the_spec(tmp_path, name, found):
+    """Before: a NUL in a campaign name was accepted and its ``stack.nc`` was a permanent 409
+    ("being written; retry"). Campaigns and studies, over the API and the CLI, get one line."""
+    c = TestClient(_app(tmp_path, token=TOKEN), base_url="http://127.0.0.1:8000")
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    line = f"name: control characters are not allowed (found {found}); use 1-200 printable characters"
+    r = c.post("/campaigns/validate", json={"name": name}, headers=auth)
+    assert r.status_code == 422 and r.json()["detail"] == [line], (r.status_code, r.text)
+    # POST /campaigns and /studies validate with the same models (queue.admit, StudyQueue.submit)
+    from pydantic import ValidationError
+
+    from mission.campaign.spec import CampaignSpec, format_errors
+    from mission.study.spec import StudySpec
+
+    for model, body in ((CampaignSpec, {"name": name}), (StudySpec, {"name": name, "base": {}}),
+                        (CampaignSpec, {"observer": {"kind": "ground", "telescope": {
+                            "name": name, "sefd": 10, "lat": 0, "lon": 0}}})):
+        with pytest.raises(ValidationError) as err:
+            model.model_validate(body)
+        assert any(e.endswith(line) for e in format_errors(err.value)), format_errors(err.value)
+    spec = tmp_path / "c.json"
+    spec.write_text(json.dumps({"name": name}))
+    r = CliRunner().invoke(main, ["campaign", "validate", str(spec)])
+    assert r.exit_code == 2 and "Traceback" not in r.output, r.output
+    assert r.output.strip().splitlines() == [f"{spec}: {line}"]

@@ -16,8 +16,8 @@ import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema,
-                      field_validator, model_validator)
+from pydantic import (AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError,
+                      WithJsonSchema, field_validator, model_validator)
 
 SCHEMA_VERSION = 1
 SIDEREAL_DAY_H = 23.9344696
@@ -59,6 +59,25 @@ def Q(unit: str, description: str, **bounds):
                         {"type": "string"}], "description": desc, "x-unit": unit}
     return Annotated[float, BeforeValidator(_to_unit(unit)), Field(description=desc, allow_inf_nan=False, **bounds),
                      WithJsonSchema(schema)]
+
+
+def _printable(value: str) -> str:
+    """Names end up in file names, netCDF/HDF5 attributes and filterbank headers, which cannot
+    carry control characters: a NUL in a campaign name made its ``stack.nc`` a permanent 409
+    (issue 26). Refused here, at the spec, with the rule."""
+    bad = sorted({f"U+{ord(c):04X}" for c in value if ord(c) < 0x20 or 0x7F <= ord(c) < 0xA0})
+    if bad:
+        raise ValueError(f"control characters are not allowed (found {', '.join(bad)}); use 1-200 printable "
+                         "characters")
+    if value != value.strip():
+        raise ValueError("leading or trailing white space is not allowed; use 1-200 printable characters")
+    return value
+
+
+#: a name that products carry (campaign, study, telescope, band): 1-200 printable characters
+Name = Annotated[str, Field(min_length=1, max_length=200, description="1-200 printable characters (no control "
+                                                                          "characters, no leading or trailing space)"),
+               AfterValidator(_printable)]
 
 
 def _check_time(value: str, scale: str, message: str) -> str:
@@ -212,7 +231,7 @@ class EmissionSpec(_Model):
 class TelescopeSpec(_Model):
     """A user-defined telescope (same fields as the catalogue)."""
 
-    name: str
+    name: Name
     sefd: Q("Jy", "system equivalent flux density", gt=0)
     sefd_freq: Q("GHz", "frequency the SEFD applies at", gt=0) = 1.4
     lat: Q("deg", "site geodetic latitude", ge=-90, le=90)
@@ -324,7 +343,7 @@ class CampaignSpec(_Model):
     """A multi-night observing campaign of one planet's transmitters."""
 
     schema_version: Literal[1] = SCHEMA_VERSION
-    name: str = Field("campaign", min_length=1, max_length=200)
+    name: Name = "campaign"
     target: TargetSpec = TargetSpec()
     transmitters: TransmitterSpec = TransmitterSpec()
     emission: EmissionSpec = EmissionSpec()

@@ -41,7 +41,7 @@ from typing import Annotated, Any, Iterator, Literal, Union
 from pydantic import Field, ValidationError, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from mission.campaign.spec import (Q, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSpec, EmissionSpec, InversionSpec, NoiseSpec, ObservationSpec,
+from mission.campaign.spec import (Q, Name, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSpec, EmissionSpec, InversionSpec, NoiseSpec, ObservationSpec,
                    ObserverSpec, PlanetSpec, TargetSpec, TelescopeSpec, _Model)
 
 #: axis names in grid order (``replicate``, from ``seed``, is always the last dimension)
@@ -207,7 +207,7 @@ class StudySpec(_Model):
     """A trade study: ``base`` campaign × ``axes``; every grid point is a campaign."""
 
     schema_version: Literal[1] = SCHEMA_VERSION
-    name: str = Field("study", min_length=1, max_length=200)
+    name: Name = "study"
     base: CampaignSpec = Field(description="the campaign every grid point starts from")
     axes: StudyAxes = StudyAxes()
     replicates: int | None = Field(None, ge=1, le=10_000, description="noise replicates: seeds base.seed + 0..N-1 "
