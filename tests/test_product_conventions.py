@@ -232,6 +232,9 @@ def test_netcdf_coder_round_trip_with_nan_complex_and_odd_attrs(tmp_path):
                     coords={"l": ("l", [0, 1], {"units": "1", "long_name": "l"})},
                     attrs={"ok": False, "none": None, "spec": '{"seed": 3}'})
     write_netcdf4(ds, tmp_path / "r.nc", {"seed": 3})
+    raw = xr.open_dataset(tmp_path / "r.nc", engine="h5netcdf")
+    assert (raw["alm_real"].attrs["units"], raw["alm_real"].attrs["technomap_units"]) == ("sr-1", "population sr-1")
+    assert "_FillValue" not in raw["l"].encoding and "comment" not in decode_complex(raw)["alm"].attrs
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         back = decode_complex(xr.open_dataset(tmp_path / "r.nc", engine="h5netcdf").load())

@@ -1,7 +1,8 @@
 """CF basics shared by every product writer (CF-1.10, the parts xarray and cf_xarray use).
 
 * global ``Conventions``, ``title`` and ``history`` (one line per writer: UTC time and the
-  command line, newest last, as CF section 2.6.2 asks);
+  command line, or for a service job the equivalent command and the job's id, newest last,
+  as CF section 2.6.2 asks);
 * ``lat``/``lon`` in ``degrees_north``/``degrees_east`` with ``standard_name`` and ``axis``
   (CF section 4.1), so ``cf_xarray`` finds the axes (``ds.cf["X"]``);
 * a ``long_name`` on every variable (the coders set them; :func:`missing_long_names` lists
@@ -27,14 +28,19 @@ LON = {"units": "degrees_east", "standard_name": "longitude", "long_name": "long
        "axis": "X"}
 
 
-#: the command line of the running ``technomap`` command (set by the CLI group, scoped)
-_COMMAND: contextvars.ContextVar[list[str] | None] = contextvars.ContextVar("technomap_command", default=None)
+#: the command line of the running ``technomap`` command (set by the CLI group, scoped), or
+#: the text that stands for it (a service job: the equivalent command and the job's id)
+_COMMAND: contextvars.ContextVar[list[str] | str | None] = contextvars.ContextVar("technomap_command", default=None)
 
 
 @contextlib.contextmanager
-def running_command(argv: list[str]):
-    """Within this context :func:`command_line` reports ``argv`` (the CLI sets it per call)."""
-    token = _COMMAND.set(list(argv))
+def running_command(argv: list[str] | str):
+    """Within this context :func:`command_line` reports ``argv`` (the CLI sets it per call).
+
+    A string is reported as it is: the service runs each job under the command that would
+    make the same product, not under its own ``technomap serve`` command line.
+    """
+    token = _COMMAND.set(argv if isinstance(argv, str) else list(argv))
     try:
         yield
     finally:
@@ -43,6 +49,8 @@ def running_command(argv: list[str]):
 
 def command_line(argv: list[str] | None = None) -> str:
     """The command that is running, as a shell line (``technomap simulate --out s.zarr``)."""
+    if argv is None and isinstance(_COMMAND.get(), str):
+        return _COMMAND.get()
     argv = list(argv if argv is not None else (_COMMAND.get() or sys.argv))
     if not argv:
         return "python"
@@ -50,6 +58,17 @@ def command_line(argv: list[str] | None = None) -> str:
     if prog in ("technomap", "__main__.py", "-c") or prog.endswith("cli"):
         prog = "technomap"
     return shlex.join([prog, *argv[1:]])
+
+
+def service_job_command(command: str, job_id: str, spec_attr: str, out: str) -> str:
+    """What a service job's ``history`` names: the CLI command that makes the same product.
+
+    ``service_job_command("campaign run", id, "spec", "campaign.zarr")`` →
+    ``technomap campaign run spec.json --out campaign.zarr (service job <id>; spec.json is the
+    root attribute spec)``.
+    """
+    return (f"technomap {command} spec.json --out {out} (service job {job_id}; "
+            f"spec.json is the root attribute {spec_attr})")
 
 
 def history_line(argv: list[str] | None = None) -> str:

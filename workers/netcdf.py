@@ -9,7 +9,18 @@ float variables ``x_real`` and ``x_imag`` with the same dimensions and units, an
 ``x_real`` carries ``complex_pair = "x_real x_imag"``; :func:`decode_complex` reverses it.
 Attributes become plain netCDF types (bool → int, dict/list → JSON text, None dropped).
 
-Invariant: ``decode_complex(netcdf_dataset(ds))`` has the values of ``ds``.
+The file is CF-1.10 as IOOS compliance-checker judges it (``tests/test_cf_compliance.py``):
+
+* ``units`` are what UDUNITS parses (:func:`workers.units.udunits`): power counted in people
+  is dimensionless (``population sr-1`` → ``sr-1``); the technomap unit is kept in
+  ``technomap_units`` and a ``comment`` says what the count is;
+* coordinate variables (1-D, named after their dimension) carry no ``_FillValue`` (CF 2.5.1);
+  data variables keep xarray's NaN ``_FillValue``;
+* a coordinate variable is numeric (CF 1.3, strictly monotonic): a string index such as a
+  trade study's ``telescope`` becomes the label variable ``telescope_label`` (CF 6.1), with
+  ``technomap_coordinate = "telescope"`` so that :func:`decode_complex` makes it the index again.
+
+Invariant: ``decode_complex(netcdf_dataset(ds))`` has the values and ``units`` of ``ds``.
 """
 from __future__ import annotations
 
@@ -35,6 +46,27 @@ def _plain_attrs(a: dict) -> dict:
     return out
 
 
+#: the ``comment`` a variable gets when its power unit (people) becomes dimensionless
+POPULATION_COMMENT = ("source power counted in people (one person = one unit of source power, paper Sec. 2), "
+                      "a dimensionless count; technomap_units names it")
+
+
+def _udunits_attrs(attrs: dict) -> dict:
+    """``attrs`` with ``units`` as UDUNITS parses it, the technomap unit kept beside it."""
+    from .units import udunits
+
+    if "units" not in attrs:
+        return attrs
+    text = str(attrs["units"])
+    cf = udunits(text)
+    if cf == text:
+        return attrs
+    out = {**attrs, "units": cf, "technomap_units": text}
+    if "population" in text:
+        out["comment"] = f"{attrs['comment']}; {POPULATION_COMMENT}" if attrs.get("comment") else POPULATION_COMMENT
+    return out
+
+
 def netcdf_dataset(ds, provenance: dict | None = None):
     """A copy of ``ds`` that every netCDF4 reader accepts (complex split, plain attrs).
 
@@ -53,16 +85,31 @@ def netcdf_dataset(ds, provenance: dict | None = None):
                                                          "complex_pair": f"{name}_real {name}_imag"})
             ds[f"{name}_imag"] = var.imag.assign_attrs({**var.attrs, "long_name": f"imaginary part of {long_name}"})
             ds = ds.drop_vars(name)
+    for dim in [d for d in ds.dims if d in ds.coords and ds[d].dtype.kind in "OSUT"]:
+        ds = ds.reset_index(dim).rename_vars({dim: f"{dim}_label"})
+        ds[f"{dim}_label"].attrs["technomap_coordinate"] = dim
     for name in ds.variables:
-        ds[name].attrs = _plain_attrs(ds[name].attrs)
-        ds[name].encoding = {}
+        ds[name].attrs = _plain_attrs(_udunits_attrs(ds[name].attrs))
+        # a coordinate variable has no _FillValue (CF 2.5.1); xarray adds NaN to floats unless told
+        ds[name].encoding = {"_FillValue": None} if name in ds.dims else {}
     ds.attrs = _plain_attrs({**(provenance or {}), **ds.attrs})
     return ds
 
 
 def decode_complex(ds):
-    """Rebuild the complex variables of a dataset written by :func:`netcdf_dataset`."""
+    """Rebuild the complex variables and the technomap ``units`` of a dataset written by
+    :func:`netcdf_dataset`."""
     ds = ds.copy()
+    for name in ds.variables:
+        a = dict(ds[name].attrs)
+        if "technomap_units" in a:
+            a["units"] = a.pop("technomap_units")
+            comment = str(a.pop("comment", "")).removesuffix(POPULATION_COMMENT).removesuffix("; ")
+            ds[name].attrs = {**a, "comment": comment} if comment else a
+    for name in [n for n in ds.coords if "technomap_coordinate" in ds[n].attrs]:
+        dim = ds[name].attrs["technomap_coordinate"]
+        ds = ds.rename_vars({name: dim}).set_xindex(dim)
+        ds[dim].attrs = {k: v for k, v in ds[dim].attrs.items() if k != "technomap_coordinate"}
     for name in list(ds.data_vars):
         if name not in ds:  # the imaginary half of a pair already rebuilt
             continue

@@ -14,6 +14,12 @@ Additions to astropy's registry (enabled only inside :func:`enabled`, never glob
 * ``degrees_north``, ``degrees_east`` — CF's latitude and longitude units (CF section 4.1),
   aliases of ``deg``.
 
+In the netCDF downloads (``workers/netcdf.py``) ``units`` is what UDUNITS (CF section 3.1)
+parses, from :func:`udunits`: ``population`` is a count of people, so it is dimensionless
+there (``population sr-1`` → ``sr-1``, ``population2`` → ``1``), and the technomap unit is
+kept beside it in ``technomap_units`` for astropy. Both views are the same quantity: one
+person is one unit of source power, so the numbers are unchanged.
+
 Outside technomap a reader enables them with::
 
     import astropy.units as u
@@ -32,6 +38,9 @@ import astropy.units as u
 population = u.def_unit("population", doc="source power of one person (technomap city catalogue)")
 
 ALIASES = {"ly": u.lyr, "degrees_north": u.deg, "degrees_east": u.deg}
+
+#: astropy names UDUNITS does not know, and the UDUNITS spelling of the same unit
+UDUNITS_NAMES = {"Jy": "1e-26 W m-2 Hz-1", "pc": "parsec", "lyr": "light_year", "ly": "light_year"}
 
 
 @contextlib.contextmanager
@@ -55,6 +64,30 @@ def unit_string(unit) -> str:
     un = parse_unit(unit) if isinstance(unit, str) else u.Unit(unit)
     s = un.to_string("generic")
     return s if s else "1"
+
+
+def udunits(text: str) -> str:
+    """``text`` as a unit string UDUNITS parses (CF section 3.1), for the netCDF downloads.
+
+    ``population`` is a dimensionless count (one person = one unit of source power), so it
+    is dropped (``population / sr`` → ``sr-1``, ``1 / population2`` → ``1``); ``Jy``, ``pc``
+    and ``lyr`` are spelled the UDUNITS way. Any other string is returned unchanged.
+    Raises a one-line ``ValueError`` for text astropy cannot parse.
+    """
+    text = str(text)
+    if text in UDUNITS_NAMES:
+        return UDUNITS_NAMES[text]
+    try:
+        un = parse_unit(text)
+    except ValueError:
+        raise ValueError(f"units: {text!r} is not a unit astropy parses") from None
+    bases = getattr(un, "bases", [un])
+    if population not in bases:
+        return text
+    powers = getattr(un, "powers", [1])
+    rest = u.CompositeUnit(getattr(un, "scale", 1.0), [b for b in bases if b is not population],
+                           [p for b, p in zip(bases, powers) if b is not population])
+    return rest.to_string("fits") or "1"
 
 
 def parse_quantity(value) -> u.Quantity:

@@ -73,6 +73,7 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
     """Reduce the corrected and uncorrected stacks across blocks on Dask; write the groups."""
     import xarray as xr
 
+    from workers import cf
     from workers.stacking import finish
     from workers.units import parse_unit, unit_string
 
@@ -100,7 +101,11 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
              "coverage": (("phase",), coverage, {"units": "1", "long_name": "rows stacked per phase bin"})},
             coords={"phase": ("phase", phase, {"units": "rad", "long_name": "rotation phase (bin centre)"}),
                     "frequency": ("frequency", plan.rest.centers, {"units": "1", "long_name": "rest-frame fractional offset"})},
-            attrs={"doppler_corrected": int(group == "stack"), "n_blocks": plan.n_blocks,
+            attrs={**cf.global_attrs(f"technomap campaign {plan.spec.name}: phase-folded stack of its "
+                                     f"{plan.n_blocks} block spectrograms, "
+                                     + ("Doppler corrected to the rest frame" if group == "stack"
+                                        else "as observed (no Doppler correction)")),
+                   "doppler_corrected": int(group == "stack"), "n_blocks": plan.n_blocks,
                    "fold_period_s": plan.fold_period_s})
         ds.to_zarr(zarr_store(store), group=group, mode="w", zarr_format=3, consolidated=False)
         out[group] = ds

@@ -40,6 +40,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from mission.campaign.spec import parse_spec
+from workers.cf import running_command, service_job_command
 
 from . import remote_root
 from .admission import admit
@@ -366,8 +367,10 @@ class JobQueue:
 
         try:
             plan = plan_campaign(parse_spec(self.store.spec(job.id), f"job {job.id}"))
-            run_campaign(plan, store, client, on_phase=phase, on_progress=progress, cancel=cancel,
-                         batch=self.settings.batch, products_lock=self._plot_lock)
+            # the products' history names the job's command, not this server's (workers.cf)
+            with running_command(service_job_command("campaign run", job.id, "spec", STORE_NAME)):
+                run_campaign(plan, store, client, on_phase=phase, on_progress=progress, cancel=cancel,
+                             batch=self.settings.batch, products_lock=self._plot_lock)
             if self._cancel_requested(job.id):  # acknowledged after the last stage: its products exist, but it was cancelled
                 self._record_final(job.id, "cancelled", f"cancelled during its {where['phase']} phase", progress=last)
             else:

@@ -36,6 +36,8 @@ from typing import Any, Literal
 from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request
 from fastapi.responses import FileResponse, StreamingResponse
 
+from workers.cf import running_command, service_job_command
+
 from . import remote_root
 from .admission import plan_within_budget
 from .leases import LeaseKeeper
@@ -227,8 +229,10 @@ class StudyQueue:
 
         try:
             spec = StudySpec.model_validate(self.records.spec(job.id))
-            run_study(spec, store, client, cancel=cancel, on_progress=progress, batch=self.settings.batch,
-                      flush_every=FLUSH_EVERY, flush_seconds=2.0)
+            # the store's history names the study's command, not this server's (workers.cf)
+            with running_command(service_job_command("study run", job.id, "study", STUDY_STORE)):
+                run_study(spec, store, client, cancel=cancel, on_progress=progress, batch=self.settings.batch,
+                          flush_every=FLUSH_EVERY, flush_seconds=2.0)
             ds = open_study(store)
             if "nights" in ds.dims:
                 plot_quality_vs_nights(ds, f"{folder}/{PLOTS[0]}", "map_correlation", 0.9)
