@@ -47,6 +47,29 @@ def cluster_security(tls: tuple | None = None):
     return Security(tls_ca_file=ca, tls_client_cert=cert, tls_client_key=key, require_encryption=True)
 
 
+def check_tls(scheduler: str | None, tls: tuple | None) -> None:
+    """Refuse a TLS configuration that cannot work, in one line (``ValueError``), before any
+    connection: some but not all files, files that are not PEM certificates and keys, or
+    certificates given with no ``tls://`` scheduler to present them to (the embedded cluster
+    makes its own). Before: a bad file ended ``technomap serve`` with an ``ssl.SSLError``
+    traceback at start-up, and certificates without a scheduler were silently ignored."""
+    import ssl
+
+    if tls is None or not any(tls):
+        return
+    security = cluster_security(tls)
+    if not scheduler:
+        raise ValueError("tls: the certificates are for a remote scheduler; give --scheduler tls://HOST:PORT "
+                         "(the embedded cluster makes its own temporary credentials)")
+    if not scheduler.startswith("tls://"):
+        raise ValueError(f"tls: certificates are configured, so the scheduler address must be tls:// (got {scheduler})")
+    try:
+        security.get_connection_args("client")  # builds the SSL context: reads and checks every file
+    except (ssl.SSLError, OSError) as exc:
+        raise ValueError(f"tls: the CA file, certificate or key is not usable PEM ({exc.__class__.__name__}: "
+                         f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'})") from None
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None = None, n_workers: int = 2, quiet: bool = False, tls: tuple | None = None):
     """Yield a ``distributed.Client``: to ``scheduler`` (or ``$DASK_SCHEDULER_ADDRESS``),

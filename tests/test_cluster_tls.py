@@ -150,3 +150,29 @@ def test_worker_killed_with_tls_on_campaign_still_completes_bitwise(tls_cluster,
 
     assert killed and store_status(out) == (6, 6)
     np.testing.assert_array_equal(zarr.open_group(out, mode="r")["power"][:], zarr.open_group(ref, mode="r")["power"][:])
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--tls-ca-file", "{ca}"], "tls: set all of TECHNOMAP_TLS_CA_FILE, TECHNOMAP_TLS_CERT, TECHNOMAP_TLS_KEY "
+                                "(missing TECHNOMAP_TLS_CERT, TECHNOMAP_TLS_KEY)"),
+    (["--tls-ca-file", "{ca}", "--tls-cert", "{cert}", "--tls-key", "{key}"],
+     "tls: the certificates are for a remote scheduler; give --scheduler tls://HOST:PORT"),
+    (["--tls-ca-file", "{ca}", "--tls-cert", "{cert}", "--tls-key", "{key}", "--scheduler", "tcp://127.0.0.1:1"],
+     "tls: certificates are configured, so the scheduler address must be tls:// (got tcp://127.0.0.1:1)"),
+    (["--tls-ca-file", "{junk}", "--tls-cert", "{cert}", "--tls-key", "{key}", "--scheduler", "tls://127.0.0.1:1"],
+     "tls: the CA file, certificate or key is not usable PEM (SSLError:"),
+    (["--tls-ca-file", "{ca}", "--tls-cert", "{key}", "--tls-key", "{cert}", "--scheduler", "tls://127.0.0.1:1"],
+     "tls: the CA file, certificate or key is not usable PEM (SSLError:"),
+])
+def test_misconfigured_serve_tls_is_one_line(tmp_path, args, expected):
+    """A real ``technomap serve`` process: before, a bad file ended it with an ssl.SSLError
+    traceback at start-up, and certificates without a scheduler were silently ignored."""
+    certs = make_certs(tmp_path / "certs")
+    junk = tmp_path / "junk.pem"
+    junk.write_text("not a certificate\n")
+    argv = [a.format(ca=certs["ca"], cert=certs["cert"], key=certs["key"], junk=junk) for a in args]
+    r = subprocess.run(["technomap", "serve", "--port", "0", "--data", str(tmp_path / "data"), *argv],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"technomap serve: {expected}"), lines

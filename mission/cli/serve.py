@@ -29,6 +29,7 @@ def serve(host, port, data, scheduler, n_workers, max_jobs, tls_ca_file, tls_cer
     from pydantic import ValidationError
 
     from mission.campaign.spec import format_errors
+    from mission.cluster import check_tls
     from mission.service.app import create_app
     from mission.service.jobs import check_job_database
     from mission.service.settings import Settings
@@ -41,9 +42,10 @@ def serve(host, port, data, scheduler, n_workers, max_jobs, tls_ca_file, tls_cer
         for line in format_errors(exc):
             click.echo(f"technomap serve: {line.removeprefix('<root>: ')}", err=True)
         raise click.exceptions.Exit(2)
-    try:  # refuse here, in one line: a second replica on one SQLite file, an unreachable database
+    try:  # refuse here, in one line: bad TLS files, a second replica on one SQLite file, an unreachable database
+        check_tls(settings.scheduler, settings.tls)
         check_job_database(settings)
-    except RuntimeError as exc:
+    except (RuntimeError, ValueError) as exc:
         click.echo(f"technomap serve: {exc}", err=True)
         raise click.exceptions.Exit(2)
     click.echo(f"technomap service on http://{settings.host}:{settings.port}/ (data {settings.data_root}, "
