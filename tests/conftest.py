@@ -92,3 +92,21 @@ def isolated_cluster(s3_server):
     c.wait()
     yield c
     c.close()
+
+
+@pytest.fixture
+def figures(monkeypatch):
+    """Every matplotlib Figure saved during the test, drawn first so text bounding boxes are final
+    (tests inspect the artists — images, masks, ticks, markers — not the pixels)."""
+    from matplotlib.figure import Figure
+
+    caught = []
+    original = Figure.savefig
+
+    def savefig(self, *a, **kw):
+        self.canvas.draw()
+        caught.append(self)
+        return original(self, *a, **kw)
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    return caught

@@ -7,23 +7,8 @@ import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
-from matplotlib.figure import Figure
 
 from mission.cli import main
-
-
-@pytest.fixture
-def figures(monkeypatch):
-    caught = []
-    original = Figure.savefig
-
-    def savefig(self, *a, **kw):
-        self.canvas.draw()  # lay out text so bounding boxes are final
-        caught.append(self)
-        return original(self, *a, **kw)
-
-    monkeypatch.setattr(Figure, "savefig", savefig)
-    return caught
 
 
 def _images(fig):

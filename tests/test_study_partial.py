@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import zarr
 from click.testing import CliRunner
-from matplotlib.figure import Figure
 
 from mission.cli import main
 from mission.study import StudyCancelled, StudySpec, example_study, plan_study, run_study
@@ -27,20 +26,6 @@ def small_study() -> StudySpec:
     return StudySpec.model_validate({"name": "partial", "base": base, "replicates": 2, "outputs": {},
                                      "axes": {"telescope": ["SKA1-Mid", "GBT"], "nights": [1, 2],
                                               "eirp_per_person": [300.0, 3000.0]}})
-
-
-@pytest.fixture
-def figures(monkeypatch):
-    caught = []
-    original = Figure.savefig
-
-    def savefig(self, *a, **kw):
-        self.canvas.draw()
-        caught.append(self)
-        return original(self, *a, **kw)
-
-    monkeypatch.setattr(Figure, "savefig", savefig)
-    return caught
 
 
 @pytest.fixture(scope="module")

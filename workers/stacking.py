@@ -29,6 +29,15 @@ def _observed_edges(freq_start: float, channel_width: float, beta, rest: Frequen
     return ((1.0 + beta) * rest.edges[None, :] + beta - freq_start) / channel_width
 
 
+def observed_channels(freq_start: float, channel_width: float, n_obs: int, beta, rest: FrequencyGrid) -> np.ndarray:
+    """(n, rest.n) bool: the rest channels into which :func:`correct_rows` puts power of row i's
+    ``n_obs`` observed channels (β per row). The others receive nothing and come out 0 —
+    unobserved, not measured zero (the uncorrected stack of a drifting band, the edges of
+    a corrected one)."""
+    q = _observed_edges(freq_start, channel_width, beta, rest)
+    return (q[:, 1:] > 0.0) & (q[:, :-1] < n_obs)
+
+
 def correct_rows(power: np.ndarray, freq_start: float, channel_width: float, beta: np.ndarray,
                  rest: FrequencyGrid) -> np.ndarray:
     """Resample observed rows (n, n_obs) with Doppler factors β (n,) onto ``rest`` channels.

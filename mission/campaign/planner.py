@@ -486,6 +486,14 @@ def reference_peak(plan: CampaignPlan) -> float:
     return float(sig.max())
 
 
+#: why the Moon plan's theta differs from the paper's (printed once under the block lines)
+THETA_NOTE = ("  theta is the angle of Earth's spin axis from the Moon's orbit normal (the frame's z), from the "
+              "ephemeris; the paper fixes it at Earth's obliquity to the ecliptic, 23.4 deg. The Moon's orbit is "
+              "inclined 5.1 deg to the ecliptic and its node regresses in 18.6 yr, so theta swings between 18.3 and "
+              "28.6 deg (largest at the 2025 major lunar standstill); phi is the axis' azimuth from the Earth-Moon "
+              "line, turning once a month (the paper's: uniform at the sidereal month)")
+
+
 def describe(plan: CampaignPlan) -> list[str]:
     """Human-readable plan: one line per block plus coverage."""
     c = C_M_S
@@ -504,6 +512,8 @@ def describe(plan: CampaignPlan) -> list[str]:
             line += (f"  theta {np.degrees(b.tilt.mean()):.2f} deg (paper {np.degrees(b.paper_tilt.mean()):.2f}), "
                      f"phi {np.degrees(b.azimuth.mean()):.1f} deg (paper {np.degrees(b.paper_azimuth.mean()):.1f})")
         lines.append(line)
+    if any(b.paper_tilt is not None for b in plan.blocks):
+        lines.append(THETA_NOTE)
     cov = plan.coverage()
     lines.append(f"rotational-phase coverage: {np.count_nonzero(cov) / cov.size:.0%} of 5-degree bins")
     lines += [f"warning: {w}" for w in plan.warnings]

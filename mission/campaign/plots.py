@@ -44,6 +44,24 @@ def plot_base(store: str) -> str:
     return sibling(store, "")
 
 
+def stack_observed(plan: CampaignPlan, n_phase: int, coverage, corrected: bool) -> np.ndarray:
+    """(n_phase, rest channels) bool: which pixels of a stack hold observed power.
+
+    A phase bin no row fell in (``coverage`` 0: the ground stack's hours below the horizon)
+    is unobserved, and so is a rest channel no observed channel of the bin's rows reached
+    (:func:`workers.stacking.observed_channels`; without the Doppler correction a drifting
+    band leaves a strip at the edge)."""
+    from workers.stacking import observed_channels
+
+    obs = np.zeros((n_phase, plan.rest.n), bool)
+    for b in plan.blocks:
+        beta = b.beta if corrected else np.zeros_like(b.beta)
+        rows = observed_channels(b.freq_start, plan.rest.step, plan.n_chan, beta, plan.rest)
+        k = np.floor((b.fold_phase % (2 * np.pi)) / (2 * np.pi) * n_phase).astype(int) % n_phase
+        np.logical_or.at(obs, k, rows)
+    return obs & (np.asarray(coverage) > 0)[:, None]
+
+
 def write_plots(plan: CampaignPlan, store: str) -> list[str]:
     import xarray as xr
 
@@ -70,7 +88,8 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
     for group in ("stack", "stack_uncorrected"):
         ds = xr.open_zarr(zarr_store(store, read_only=True), group=group, consolidated=False).load()
         hours = ds.phase.values / plan.planet.omega / 3600.0
-        view = xr.Dataset({"power": (("time", "frequency"), np.nan_to_num(ds["folded_power"].values),
+        observed = stack_observed(plan, ds.sizes["phase"], ds["coverage"].values, corrected=group == "stack")
+        view = xr.Dataset({"power": (("time", "frequency"), ds["folded_power"].values,
                                      {"units": ds["folded_power"].attrs.get("units", "")})},
                           coords={"time": hours * 3600.0, "frequency": ds.frequency.values},
                           attrs={"model": plan.spec.emission.model, "tilt_deg": math.degrees(plan.planet.tilt)})
@@ -79,7 +98,7 @@ def write_plots(plan: CampaignPlan, store: str) -> list[str]:
         if no_doppler:
             title += " (identical: this observer has no Doppler terms, β = 0, so nothing is corrected)"
         with output_target(path) as target:
-            plot_spectrogram(view, target, title=title, norm="log" if noiseless else "asinh")
+            plot_spectrogram(view, target, title=title, norm="log" if noiseless else "asinh", observed=observed)
         out.append(f"wrote {path}" + (" (same as the stack: β = 0 for this observer)"
                                       if no_doppler and group == "stack_uncorrected" else ""))
     return out

@@ -76,5 +76,5 @@ def infer(store, fmt, plot_prefix, period, lmax, seed, injections):
         doc = result_json(result, inp, store)
         if plot_prefix:
             progress.phase("plots")
-            doc["plots"] = plot_inference(result, plot_prefix, truth=inp.truth)
+            doc["plots"] = plot_inference(result, plot_prefix, truth=inp.truth, observer=inp.observer)
     emit(fmt, doc, [*report_lines(doc), *(f"wrote {path}" for path in doc.get("plots", []))])

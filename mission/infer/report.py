@@ -187,11 +187,20 @@ def report_lines(doc: dict) -> list[str]:
     return lines
 
 
-def plot_inference(result, prefix, truth: dict | None = None) -> list[str]:
+#: lowest harmonic sum a periodogram axis shows [σ]: the statistic is ~N(0, 1) off the peak, so
+#: values far below are a trial period's noise sum cancelling, not information
+PERIODOGRAM_FLOOR_SIGMA = -5.0
+
+
+def plot_inference(result, prefix, truth: dict | None = None, observer: str | None = None) -> list[str]:
     """``PREFIX_periodogram.png`` and ``PREFIX_likelihood.png``; returns the paths written.
 
     ``truth`` (the values the CLI prints, in the report's units: h, fractional, deg) is
-    marked on each likelihood panel and on the periodogram when given.
+    marked on each likelihood panel and on the periodogram when given. For a Moon observer
+    (``observer="moon"``) the periodogram's peak is the *apparent* period — the same meridian
+    faces the Moon once a lunar day, 2π/(Ω − 2π/P_sid) ≈ 24.84 h for Earth — not the
+    sidereal rotation the truth records; the plot says so and marks the expected apparent
+    period beside the truth.
     """
     import matplotlib
 
@@ -202,12 +211,23 @@ def plot_inference(result, prefix, truth: dict | None = None) -> list[str]:
     prefix = os.fspath(prefix)
     if result.periodogram is not None:
         pg = result.periodogram
+        moon = observer == "moon"
         fig, ax = plt.subplots(figsize=(7, 3.5))
         ax.plot(pg.period_grid / 3600.0, pg.statistic, lw=0.8)
-        ax.axvline(pg.period / 3600.0, color="C3", ls="--", lw=1, label=f"P = {pg.period / 3600:.5g} h")
+        ax.axvline(pg.period / 3600.0, color="C3", ls="--", lw=1,
+                   label=f"P = {pg.period / 3600:.5g} h" + (" (apparent, seen from the Moon)" if moon else ""))
         if truth and "rotation_period" in truth:
             ax.axvline(truth["rotation_period"], color="k", ls=":", lw=1,
-                       label=f"truth {truth['rotation_period']:.5g} h")
+                       label=f"truth {truth['rotation_period']:.5g} h" + (" (sidereal rotation)" if moon else ""))
+            if moon:
+                from mission.campaign.ephemeris.moon import SIDEREAL_MONTH_S
+
+                apparent = 1.0 / (1.0 / truth["rotation_period"] - 3600.0 / SIDEREAL_MONTH_S)
+                ax.axvline(apparent, color="0.5", ls="-.", lw=1,
+                           label=f"expected apparent {apparent:.5g} h = 1/(1/P_sid - 1/27.32 d): the lunar day")
+        finite = pg.statistic[np.isfinite(pg.statistic)]
+        if finite.size and finite.min() < PERIODOGRAM_FLOOR_SIGMA:
+            ax.set_ylim(bottom=PERIODOGRAM_FLOOR_SIGMA)  # the peak is what reads; a deep trough is noise
         ax.set_xscale("log")
         from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
@@ -219,8 +239,10 @@ def plot_inference(result, prefix, truth: dict | None = None) -> list[str]:
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("trial period [h]")
         ax.set_ylabel(f"harmonic sum ({pg.n_harmonics} harmonics) [σ]")
-        ax.set_title("periodogram of the dynamic spectrum")
-        ax.legend()
+        ax.set_title("periodogram of the dynamic spectrum"
+                     + ("\n(Moon observer: the pattern repeats on the apparent period, not the sidereal one)"
+                        if moon else ""), fontsize=10)
+        ax.legend(fontsize=8)
         fig.tight_layout()
         path = f"{prefix}_periodogram.png"
         fig.savefig(path, dpi=120)

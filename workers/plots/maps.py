@@ -67,8 +67,31 @@ def _mesh(ax, lat, lon, v, *, cmap, vmin, vmax, units, label, coast_color, norm=
     add_coastlines(ax, color=coast_color, lw=0.7)
     cb = ax.figure.colorbar(im, ax=ax, shrink=0.82, pad=0.02)
     units = unit_label(units) if units else units
+    power = _colorbar_power(cb, v)  # the power of ten goes into the label, not an offset text by the title
+    units = " ".join(x for x in (power, units) if x)
     cb.set_label(f"{label} [{units}]" if units else label)
     return im
+
+
+def _colorbar_power(cb, values) -> str:
+    """Tick labels of ``cb`` without matplotlib's offset text ("1e8" at the bar's top, where it
+    ran into the panel title): values of 10³ and above (or below 10⁻²) are labelled in units
+    of 10^k, and the returned "10ᵏ" goes into the colour-bar label ("" when not needed)."""
+    from matplotlib.ticker import FuncFormatter, ScalarFormatter
+
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    big = float(np.max(np.abs(v))) if v.size else 0.0
+    k = int(np.floor(np.log10(big))) if big > 0 else 0
+    if -2 <= k < 3:
+        fmt = ScalarFormatter(useOffset=False)
+        fmt.set_scientific(False)
+        cb.ax.yaxis.set_major_formatter(fmt)
+        return ""
+    cb.ax.yaxis.set_major_formatter(FuncFormatter(lambda t, _: f"{t / 10.0 ** k:.3g}"))
+    from .spectrogram import power_of_ten
+
+    return power_of_ten(k)
 
 
 def is_signed(*maps, tol: float = 0.05) -> bool:
