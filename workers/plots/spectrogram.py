@@ -138,7 +138,7 @@ def plot_spectrogram(ds, path, *, variable="power", title=None, scale=1e6, log=T
         width = noise_sigma if noise_sigma > 0 else (float(np.max(np.abs(finite))) * 1e-3 if finite.size else 1.0)
         lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
         cnorm = AsinhNorm(linear_width=width or 1.0, vmin=lo, vmax=hi if hi > lo else lo + 1.0)
-        label = f"{variable} [{units}]  (asinh scale, linear within ±{width:.3g})"
+        label = f"{variable} [{units}]  (asinh scale, linear within ±{sci_label(float(f'{width:.3g}'))})"
     elif kind == "linear":
         img, cnorm = p, None
         label = f"{variable} [{units}]"
