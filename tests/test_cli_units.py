@@ -124,3 +124,29 @@ def test_export_times_and_angles_with_units(tmp_path, product):
     assert r.exit_code == 0, r.output
     with h5py.File(tmp_path / "f.h5") as fh:
         assert float(fh["data"].attrs["tstart"]) == pytest.approx(60310.25)
+
+
+@pytest.mark.parametrize("observer", ["distant", "ground"])
+@pytest.mark.parametrize("fmt", ["yaml", "json"])
+def test_study_example_prints_axes_in_the_specs_units(observer, fmt):
+    """Before: ``distance: [1.533, 3.066]`` (pc) beside ``units: {distance: lyr}``. Every axis value
+    now carries its unit, the one the spec used; the printed spec reads back as the same study."""
+    import yaml
+
+    from mission.study import StudySpec, example_study
+
+    r = run("study", "example", "--observer", observer, "--format", fmt)
+    assert r.exit_code == 0, r.output
+    doc = yaml.safe_load(r.output)
+    axes, spec = doc["axes"], example_study(observer)
+    for name in ("distance", "eirp_per_person", "eirp_total", "tilt"):
+        if name not in axes:
+            continue
+        unit = axes["units"].get(name, {"distance": "pc", "tilt": "deg"}.get(name, "W"))
+        printed = [u.Quantity(v) for v in axes[name]]  # strings with units, parsed by astropy
+        assert all(q.unit == u.Unit(unit) for q in printed), (name, axes[name])
+        stored = {"distance": u.pc, "tilt": u.deg}.get(name, u.W)
+        np.testing.assert_allclose([q.to_value(stored) for q in printed], getattr(spec.axes, name), rtol=1e-12)
+    if observer == "distant":
+        assert axes["distance"] == ["5.0 lyr", "10.0 lyr"]
+    assert StudySpec.model_validate(doc).spec_hash() == spec.spec_hash()

@@ -132,6 +132,8 @@ def test_validate_only_yaml_examples_for_ground_and_moon(service, tmp_path):
             page = dom(profile, service.url + f"/?example={observer}&syntax=yaml&autovalidate=1")
             spec = element(page, "spec").split("|")[1]
             assert f"name: {name}" in spec and "{" not in spec.splitlines()[0], spec[:200]  # YAML, not JSON
+            # the label names the command that prints this example (it stayed on "distant" before)
+            assert element(page, "example-command").split("|")[1] == f"technomap campaign example --observer {observer}"
             assert 'data-validated="valid"' in page, element(page, "submit-errors")
             assert f"valid: {name}" in element(page, "validate-result")
         assert len(h.get("/jobs").json()) == before  # validating queues nothing

@@ -101,6 +101,32 @@ def test_non_json_and_pickle_rejected(http):
     assert r.status_code == 422
 
 
+def test_yaml_bodies_are_specs_on_every_spec_route(http):
+    """POST /campaigns takes the YAML /campaigns/validate takes (one body parser, mission/service/body.py):
+    before, a YAML body got "<root>: Input should be a valid dictionary" there. Any content type but
+    JSON is read as YAML (curl's default form type too); YAML labelled JSON is read as well."""
+    import yaml
+
+    text = yaml.safe_dump(small_spec(nights=1, channels=40, seed=21)).encode()
+    checked = http.post("/campaigns/validate", content=text, headers={"content-type": "application/yaml"})
+    assert checked.status_code == 200, checked.text
+    for ctype in ("application/yaml", "application/x-www-form-urlencoded", "application/json"):
+        r = http.post("/campaigns", content=text, headers={"content-type": ctype, "Idempotency-Key": "yaml-spec"})
+        assert r.status_code in (200, 201), (ctype, r.text)
+        assert r.json()["spec_hash"] == checked.json()["spec_hash"]  # the same campaign as the JSON form
+    assert wait_job(http, r.json()["id"])["state"] == "done"
+    for bad, line in ((b"- 1\n- 2\n", "<root>: Input should be a valid dictionary"),
+                      (b"observation: &o {nights: 1}\nnoise: *o\n", "<root>: not valid YAML or JSON (line 2"),
+                      (b"observation:\n  nightz: 2\n", "observation.nightz: unknown field; did you mean 'nights'?"),
+                      (b"observation: [\n", "<root>: not valid YAML or JSON")):
+        for route in ("/campaigns", "/campaigns/validate"):
+            r = http.post(route, content=bad, headers={"content-type": "application/yaml"})
+            assert r.status_code == 422 and r.json()["detail"][0].startswith(line), (route, bad, r.text)
+    doc = http.get("/openapi.json").json()
+    for route in ("/campaigns", "/campaigns/validate", "/studies", "/studies/validate"):
+        assert set(doc["paths"][route]["post"]["requestBody"]["content"]) == {"application/json", "application/yaml"}
+
+
 def test_oversize_campaigns_and_bodies(http):
     r = http.post("/campaigns", json=small_spec(nights=3000))
     assert r.status_code == 413 and "observation.nights" in r.json()["detail"][0]

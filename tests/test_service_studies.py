@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
 from test_service_support import DaskProcesses, Service, read_group
 
@@ -61,8 +62,8 @@ def test_post_study_progress_report_and_plots(service):
 
     with service.http() as http, service.http(token=None) as anon:
         assert anon.post("/studies", json=study_spec()).status_code == 401  # the campaigns' token rules
-        r = http.post("/studies", json=study_spec())
-        assert r.status_code == 201, r.text
+        r = http.post("/studies", content=yaml.safe_dump(study_spec()), headers={"content-type": "application/yaml"})
+        assert r.status_code == 201, r.text  # a YAML body, as the CLI reads (before: 422 "valid dictionary")
         job = r.json()
         assert job["total_points"] == 8 and job["forward_products"] == 2 and job["state"] in ("queued", "running")
         seen = set()
@@ -78,6 +79,13 @@ def test_post_study_progress_report_and_plots(service):
             sel = {"nights": row["nights"], "eirp_per_person": row["eirp_per_person"]}
             assert row["map_correlation_mean"] == pytest.approx(
                 float(ds["map_correlation_mean"].sel(sel).squeeze()), rel=1e-12)
+            assert row["distance"] == 10.0  # in the spec's unit ("10 lyr"), not the store's pc
+        # every column's unit, as the CSV report's header gives it (distance [lyr], eirp_per_person [W], ...)
+        units = rep["units"]
+        assert set(units) == set(rep["rows"][0])
+        assert (units["distance"], units["eirp_per_person"], units["sefd_jy"], units["telescope"]) == ("lyr", "W", "Jy", None)
+        assert units["nights"] == "blocks" and units["map_correlation_mean"] == "1" and units["n_done"] == "replicates"
+        assert units["noise_sigma"] == ds["noise_sigma"].attrs["units"]
         assert rep["requirements"] == json.loads(json.dumps(answer(ds, "map_correlation", 0.9, store)))
         (g,) = rep["requirements"]["groups"]
         assert g["labels"]["distance"] == "10 lyr" and {r["requirement"]["bound"] for r in g["min_eirp"]} <= {
@@ -115,6 +123,23 @@ def test_bad_studies_get_the_campaigns_errors(service, change, status, expected)
         r = http.post("/studies", json=spec)
     assert r.status_code == status, r.text
     assert any(line.startswith(expected) for line in r.json()["detail"]), r.json()
+
+
+def test_validate_study_takes_yaml_and_queues_nothing(service):
+    with service.http() as http:
+        before = len(http.get("/studies").json())
+        text = yaml.safe_dump(study_spec(seed=7))
+        r = http.post("/studies/validate", content=text, headers={"content-type": "text/yaml"})
+        assert r.status_code == 200, r.text
+        assert r.json()["valid"] and r.json()["points"] == 8 and r.json()["spec"]["axes"]["nights"] == [1, 3]
+        same = http.post("/studies/validate", json=study_spec(seed=7)).json()
+        assert same["spec"] == r.json()["spec"]  # JSON and YAML: one spec
+        r = http.post("/studies/validate", content=b"axes:\n  nights: [0]\n", headers={"content-type": "application/yaml"})
+        assert r.status_code == 422 and r.json()["detail"] == [
+            "base: Field required", "axes.nights.0: Input should be greater than or equal to 1"], r.text
+        r = http.post("/studies", content=b"- a\n", headers={"content-type": "application/yaml"})
+        assert r.status_code == 422 and r.json()["detail"][0].startswith("<root>: Input should be a valid dictionary")
+        assert len(http.get("/studies").json()) == before
 
 
 def test_cancel_keeps_finished_points(service):

@@ -314,3 +314,15 @@ def test_turboseti_finds_the_limb_crossings_of_a_campaign_block(ground, tmp_path
     matched = {k: [i for i, h in enumerate(hits) if on_crossing(h, k)] for k in range(cr["t_start_s"].size)}
     assert all(matched[k] for k in np.flatnonzero(whole)), (matched, hits)  # every whole crossing is found
     assert set(range(len(hits))) == set().union(*matched.values()), hits  # and every hit lies on a crossing
+
+
+def test_export_help_is_true():
+    """Before: "bitshuffle needs `pip install hdf5plugin`", though hdf5plugin is a dependency
+    (tests/test_seti_exports.py checks pyproject) and --compression bitshuffle works as installed."""
+    import hdf5plugin  # noqa: F401 - installed with technomap itself
+
+    r = run("export", "--help")
+    assert r.exit_code == 0
+    text = " ".join(r.output.split())
+    assert "pip install" not in text and "hdf5plugin dependency" in text
+    assert "--block" in text and "--time-range" in text and "campaign store" in text

@@ -460,16 +460,24 @@ def _units_of(schema: dict, node: dict, data, defs: dict):
             if unit is not None and isinstance(data[key], (int, float)) and not isinstance(data[key], bool):
                 data[key] = f"{data[key]!r} {unit}"
                 continue
+            items = next((o["items"].get("x-unit") for o in options if "x-unit" in o.get("items", {})), None)
+            if items is not None and isinstance(data[key], list):  # a list of quantities (a study axis)
+                data[key] = [f"{v!r} {items}" if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+                             for v in data[key]]
+                continue
             for o in options:
                 if "$ref" in o or "properties" in o:
                     _units_of(schema, o, data[key], defs)
 
 
 def dump_spec(spec: BaseModel, fmt: str = "yaml") -> str:
-    """The spec as YAML or JSON, physical values written with their units (``"6371.0 km"``)."""
+    """The spec as YAML or JSON, physical values written with their units (``"6371.0 km"``), in
+    the units the spec chose where it records them (a study's ``axes.units``: ``"10.0 lyr"``)."""
     data = spec.model_dump(mode="json", exclude_none=True)
     schema = type(spec).model_json_schema()
     _units_of(schema, schema, data, schema.get("$defs", {}))
+    if hasattr(spec, "in_display_units"):
+        spec.in_display_units(data)
     if fmt == "json":
         return json.dumps(data, indent=2)
     import yaml

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 from mission.campaign.spec import SpecError, parse_spec
 
+from .body import NOT_A_MAPPING
 from .security import Rejected, check_size, check_spec_policy, estimate_size
 
 log = logging.getLogger("technomap.service")
@@ -73,7 +74,7 @@ def _noop() -> None:
 def check_campaign(data, settings):
     """The parsed, policed spec whose estimated size fits the limits, or :class:`Rejected`."""
     if not isinstance(data, dict):
-        raise Rejected(422, ["<root>: the spec must be a JSON object"])
+        raise Rejected(422, [NOT_A_MAPPING])
     try:
         spec = parse_spec(data, "request")
     except SpecError as exc:

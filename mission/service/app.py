@@ -17,7 +17,7 @@ import logging
 from pathlib import Path
 from typing import Any, Literal
 
-from fastapi import APIRouter, Body, Depends, FastAPI, Header, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
@@ -27,6 +27,7 @@ from pydantic import BaseModel, Field
 
 from . import remote_root
 from .admission import start_planner
+from .body import CAMPAIGN_SCHEMA, spec_body, spec_request_body
 from .details import router as details_router
 from .docs import install_docs
 from .jobs import Job, JobStore, State
@@ -208,15 +209,15 @@ def dashboard():
           responses={413: {"description": "campaign or request too large, or planning it takes longer than "
                                           "the service's budget (TECHNOMAP_PLAN_SECONDS)"},
                      422: {"description": "invalid spec: one 'field.path: message' per error"},
-                     429: {"description": "queue full"}})
-async def submit_campaign(request: Request,
-                          spec: dict[str, Any] = Body(..., description="a campaign spec (see the CampaignSpec schema)"),
+                     429: {"description": "queue full"}},
+          openapi_extra=spec_request_body(CAMPAIGN_SCHEMA, "a campaign spec (the CampaignSpec schema), JSON or YAML"))
+async def submit_campaign(request: Request, spec: Any = Depends(spec_body),
                           priority: int = Query(0, ge=-100, le=100, description="higher runs first; FIFO within a priority"),
                           idempotency_key: str | None = Header(None, alias="Idempotency-Key", min_length=1, max_length=200,
                                                                description="a retry with the same key returns the first "
                                                                            "job (200) instead of queueing a duplicate"),
                           queue: JobQueue = Depends(get_queue)):
-    """Validate, plan and queue a campaign; return the job (poll ``/jobs/{id}``).
+    """Validate, plan and queue a campaign (a JSON or YAML body); return the job (poll ``/jobs/{id}``).
 
     Planning runs in a worker thread (in its own process, within the time budget); a client
     that went away meanwhile gets no job.
@@ -388,7 +389,8 @@ def _invalid_request(request: Request, exc: RequestValidationError):
 
 
 def _openapi(app: FastAPI):
-    """The OpenAPI document, with the CampaignSpec JSON Schema as the body of ``POST /campaigns``."""
+    """The OpenAPI document, with the CampaignSpec JSON Schema in its components (the body of the
+    campaign routes, :data:`.body.CAMPAIGN_SCHEMA`)."""
     if app.openapi_schema:
         return app.openapi_schema
     from mission.campaign.spec import CampaignSpec
@@ -399,8 +401,6 @@ def _openapi(app: FastAPI):
     for name, sub in spec_schema.pop("$defs", {}).items():
         schemas.setdefault(name, sub)
     schemas["CampaignSpec"] = spec_schema
-    body = doc["paths"]["/campaigns"]["post"]["requestBody"]
-    body["content"]["application/json"]["schema"] = {"$ref": "#/components/schemas/CampaignSpec"}
     app.openapi_schema = doc
     return doc
 

@@ -1,5 +1,6 @@
-"""Routes the dashboard needs beyond the job API: validate-only (YAML or JSON), example specs
-as YAML, and one job's details (its spec, store path, map summary).
+"""Routes the dashboard needs beyond the job API: validate-only (YAML or JSON, read by
+:mod:`.body` as every spec route), example specs as YAML, and one job's details (its spec,
+store path, map summary).
 
 All behind the token (the app's ``api`` dependencies are repeated here); registered by
 ``create_app`` with one ``include_router``.
@@ -14,35 +15,19 @@ from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import PlainTextResponse
 
 from .admission import admit
+from .body import CAMPAIGN_SCHEMA, spec_body, spec_request_body
 from .queue import job_store_path
-from .security import Rejected, check_job_id, require_token
+from .security import check_job_id, require_token
 
 router = APIRouter(dependencies=[Depends(require_token)])
 
 
-def parse_text(raw: bytes) -> Any:
-    """A spec document in YAML or JSON (YAML 1.1 reads JSON too); one-line 422 otherwise."""
-    import yaml
-
-    try:
-        return yaml.safe_load(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise Rejected(422, ["<root>: the spec must be UTF-8 text"]) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
-        raise Rejected(422, [f"<root>: not valid YAML or JSON{where}: {getattr(exc, 'problem', None) or exc}"]) from None
-
-
 @router.post("/campaigns/validate", tags=["jobs"],
              responses={422: {"description": "invalid spec: one 'field.path: message' per error"}},
-             openapi_extra={"requestBody": {"required": True, "content": {
-                 "application/yaml": {"schema": {"type": "string"}},
-                 "application/json": {"schema": {"$ref": "#/components/schemas/CampaignSpec"}}}}})
-async def validate_campaign(request: Request) -> dict[str, Any]:
+             openapi_extra=spec_request_body(CAMPAIGN_SCHEMA, "a campaign spec, JSON or YAML"))
+async def validate_campaign(request: Request, data: Any = Depends(spec_body)) -> dict[str, Any]:
     """Check a campaign spec (YAML or JSON body) exactly as ``POST /campaigns`` would, without
     queueing it; return the spec as JSON with defaults filled in, and the plan's size."""
-    data = parse_text(await request.body())
     spec, plan = await asyncio.to_thread(admit, data, request.app.state.settings)
     return {"valid": True, "name": spec.name, "spec_hash": plan.spec_hash, "blocks": plan.n_blocks,
             "pixels": plan.pixels, "spec": spec.model_dump(mode="json")}

@@ -33,13 +33,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import FileResponse, StreamingResponse
 
 from workers.cf import running_command, service_job_command
 
 from . import remote_root
 from .admission import plan_within_budget
+from .body import NOT_A_MAPPING, STUDY_SCHEMA, spec_body, spec_request_body
 from .leases import LeaseKeeper
 from .security import Rejected, check_job_id, check_size, check_spec_policy, estimate_size, new_job_id, under_root
 from .study_records import StudyJob, StudyRecords
@@ -75,7 +76,7 @@ def admit_study(data, settings):
     from mission.study import StudySpec
 
     if not isinstance(data, dict):
-        raise Rejected(422, ["<root>: the study spec must be a JSON object"])
+        raise Rejected(422, [NOT_A_MAPPING])
     spec = _as_422("<root>", parse_spec, data, "request", model=StudySpec)
     check_spec_policy(spec.base)
     if spec.n_points > MAX_POINTS:
@@ -267,11 +268,23 @@ def _study_or_404(q: StudyQueue, study_id: str) -> StudyJob:
 
 @router.post("/studies", response_model=StudyJob, status_code=201,
              responses={413: {"description": "study or request too large"},
-                        422: {"description": "invalid spec: one 'field.path: message' per error"}})
-def submit_study(spec: dict[str, Any] = Body(..., description="a study spec (see `technomap study example`)"),
-                 q: StudyQueue = Depends(get_studies)):
-    """Validate, plan and queue a trade study; return it (poll ``/studies/{id}``)."""
+                        422: {"description": "invalid spec: one 'field.path: message' per error"}},
+             openapi_extra=spec_request_body(STUDY_SCHEMA, "a study spec (see `technomap study example`), JSON or YAML"))
+def submit_study(spec: Any = Depends(spec_body), q: StudyQueue = Depends(get_studies)):
+    """Validate, plan and queue a trade study (a JSON or YAML body); return it (poll ``/studies/{id}``)."""
     return q.submit(spec)
+
+
+@router.post("/studies/validate",
+             responses={413: {"description": "study too large"},
+                        422: {"description": "invalid spec: one 'field.path: message' per error"}},
+             openapi_extra=spec_request_body(STUDY_SCHEMA, "a study spec, JSON or YAML"))
+def validate_study(spec: Any = Depends(spec_body), q: StudyQueue = Depends(get_studies)) -> dict[str, Any]:
+    """Check a study spec exactly as ``POST /studies`` would, without queueing it; return the spec
+    as JSON with defaults filled in and its grid size."""
+    checked, plan = admit_study(spec, q.settings)
+    return {"valid": True, "name": checked.name, "points": plan.n_points, "geometries": len(plan.geometry_blocks),
+            "spec": checked.model_dump(mode="json")}
 
 
 @router.get("/studies/example")
@@ -310,10 +323,9 @@ def cancel_study(study_id: str, q: StudyQueue = Depends(get_studies)):
                                                      409: {"description": "no point finished yet"}})
 def study_report(study_id: str, metric: Literal["map_correlation", "peaks_recovered"] = "map_correlation",
                  threshold: float = Query(0.9, ge=-1, le=1), q: StudyQueue = Depends(get_studies)) -> dict[str, Any]:
-    """Per-point rows (replicate mean ± std) and the requirements (``technomap study answer --format json``)."""
-    import math
-
-    from mission.study import answer, open_study, summary_rows
+    """Per-point rows (replicate mean ± std, axis values in the spec's units), each column's unit
+    (``units``), and the requirements (``technomap study answer --format json``)."""
+    from mission.study import answer, open_study
     from workers import storage
 
     job = _study_or_404(q, study_id)
@@ -322,11 +334,36 @@ def study_report(study_id: str, metric: Literal["map_correlation", "peaks_recove
         raise HTTPException(409, "no grid point has finished yet; retry")
     ds = open_study(store)
 
-    def clean(v):
-        return None if isinstance(v, float) and not math.isfinite(v) else v
+    rows, units = report_rows(ds)
+    return {"study": job.model_dump(), "rows": rows, "units": units,
+            "requirements": answer(ds, metric, threshold, store)}
 
-    rows = [{k: clean(v) for k, v in r.items()} for r in summary_rows(ds)]
-    return {"study": job.model_dump(), "rows": rows, "requirements": answer(ds, metric, threshold, store)}
+
+def report_rows(ds) -> tuple[list[dict], dict]:
+    """The per-point rows of a study (:func:`mission.study.summary_rows`) as the CSV report writes
+    them: axis values in the units the spec used (``distance`` in lyr for ``"10 lyr"``), non-finite
+    values as null; and ``{column: unit}`` ("1" dimensionless, null for labels such as telescope)."""
+    import math
+
+    from mission.study import summary_rows
+    from mission.study.report import _csv_column, axis_display
+
+    dims = json.loads(ds.attrs["dims"])[:-1]
+    disp = {d: axis_display(ds, d) for d in dims}
+
+    def shown(k, v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if k in disp and isinstance(v, float):
+            return float(f"{v * disp[k][1]:.12g}")  # as write_csv: "10 lyr" stored in pc reads back as 10
+        return v
+
+    rows = [{k: shown(k, v) for k, v in r.items()} for r in summary_rows(ds)]
+    units = {}
+    for k in (rows[0] if rows else {}):
+        _, bracket, unit = _csv_column(ds, k, disp).partition(" [")
+        units[k] = unit.removesuffix("]") if bracket else None
+    return rows, units
 
 
 @router.get("/studies/{study_id}/products", responses={404: {"description": "no such study"}})

@@ -184,6 +184,17 @@ class StudyAxes(_Model):
 
         return unit, float(u.Unit(base).to(u.Unit(unit)))
 
+    def display_values(self, name: str) -> list[str] | None:
+        """Axis ``name``'s values as quantity strings in the unit the spec used (``"10.0 lyr"``).
+
+        12 significant digits, as the report prints them, so a spec written back in that unit
+        reads the same values again (``"10 lyr"`` → pc → ``"10.0 lyr"``)."""
+        vals = getattr(self, name)
+        if vals is None:
+            return None
+        unit, factor = self.display(name)
+        return [f"{float(f'{v * factor:.12g}')!r} {unit}" for v in vals]
+
 
 class MetricsSpec(_Model):
     """How the map quality of each grid point is measured (workers.study_metrics)."""
@@ -218,6 +229,14 @@ class StudySpec(_Model):
                                  "the noise scale, 'known' takes the radiometer sigma as exact")
     metrics: MetricsSpec = MetricsSpec()
     outputs: OutputSpec = OutputSpec()
+
+    def in_display_units(self, data: dict) -> None:
+        """Write the quantity axes of a dump (``data``, :func:`mission.campaign.spec.dump_spec`) in
+        the units the spec used (``axes.units``), in place."""
+        for name in QUANTITY_AXES:
+            shown = self.axes.display_values(name)
+            if shown is not None and name in data.get("axes", {}):
+                data["axes"][name] = shown
 
     @model_validator(mode="after")
     def _consistent(self):

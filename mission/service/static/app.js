@@ -70,6 +70,7 @@ async function loadExample(force) {
     }
     $("spec").textContent = $("spec").value;  // the default text too, so a saved page shows it
     $("spec").dataset.example = observer;
+    $("example-command").textContent = "technomap campaign example --observer " + observer + (yaml ? "" : " --format json");
   } catch (e) { $("submit-errors").replaceChildren(text("li", "example: " + e.message)); }
 }
 $("load-example").addEventListener("click", () => loadExample(true));

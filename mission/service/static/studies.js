@@ -93,18 +93,18 @@
   S("study-form").addEventListener("submit", async (ev) => {
     ev.preventDefault();
     S("study-errors").replaceChildren();
-    let spec;
-    try { spec = JSON.parse(S("study-spec").value); }
-    catch (e) { S("study-errors").replaceChildren(text("li", "<root>: not valid JSON: " + e.message)); return; }
-    try {
-      const s = await api("/studies", { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(spec) });
+    try {  // YAML or JSON: the service reads both (mission/service/body.py)
+      const s = await api("/studies", { method: "POST", headers: { "Content-Type": "application/yaml" }, body: S("study-spec").value });
       await listStudies(); showStudy(s.id);
     } catch (e) { S("study-errors").replaceChildren(...(e.lines || [e.message]).map((l) => text("li", l))); }
   });
 
   S("study-example").addEventListener("click", async () => {
-    try { S("study-spec").value = JSON.stringify(await api("/studies/example?observer=" + S("study-observer").value), null, 2); }
-    catch (e) { S("study-errors").replaceChildren(text("li", "example: " + e.message)); }
+    const observer = S("study-observer").value;
+    try {
+      S("study-spec").value = JSON.stringify(await api("/studies/example?observer=" + observer), null, 2);
+      S("study-example-command").textContent = "technomap study example --observer " + observer + " --format json";
+    } catch (e) { S("study-errors").replaceChildren(text("li", "example: " + e.message)); }
   });
 
   listStudies();
