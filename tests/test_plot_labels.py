@@ -196,5 +196,5 @@ def test_moon_plan_explains_why_theta_differs_from_the_paper():
     note = lines[i + 1]
     assert "obliquity" in note and "orbit normal" in note and "18.6 yr" in note
     theta = float(lines[i].split("theta ")[1].split(" deg")[0])
-    assert 18.3 <= theta <= 28.6  # 23.44 ± 5.15 deg: the range the note gives
+    assert 18.2 <= theta <= 28.8  # 23.44 ± 5.15 deg (± the osculating wobble): the range the note gives
     assert math.isclose(theta, 27.69, abs_tol=0.05)  # at the example's epoch (2027-01)

@@ -487,11 +487,11 @@ def reference_peak(plan: CampaignPlan) -> float:
 
 
 #: why the Moon plan's theta differs from the paper's (printed once under the block lines)
-THETA_NOTE = ("  theta is the angle of Earth's spin axis from the Moon's orbit normal (the frame's z), from the "
-              "ephemeris; the paper fixes it at Earth's obliquity to the ecliptic, 23.4 deg. The Moon's orbit is "
-              "inclined 5.1 deg to the ecliptic and its node regresses in 18.6 yr, so theta swings between 18.3 and "
-              "28.6 deg (largest at the 2025 major lunar standstill); phi is the axis' azimuth from the Earth-Moon "
-              "line, turning once a month (the paper's: uniform at the sidereal month)")
+THETA_NOTE = ("  theta is the angle of Earth's spin axis from the Moon's orbit normal (the frame's z), from "
+              "the ephemeris; the paper fixes it at Earth's obliquity to the ecliptic, 23.4 deg. The Moon's orbit "
+              "is inclined 5.1 deg to the ecliptic and its node regresses in 18.6 yr, so theta swings between about "
+              "18.3 and 28.7 deg (largest at the 2025 major lunar standstill, smallest in 2034); phi is the axis' "
+              "azimuth from the Earth-Moon line, turning once a month (the paper's: uniform at the sidereal month)")
 
 
 def describe(plan: CampaignPlan) -> list[str]:
