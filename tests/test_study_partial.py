@@ -112,3 +112,42 @@ def test_missing_summary_names_unrun_axis_values_and_partial_points():
     assert "\n" not in m["text"] and m["text"].startswith("missing: 11 of 16 campaigns")
     ds["done"].values[...] = 1
     assert missing_summary(ds) is None
+
+
+@pytest.mark.slow
+@pytest.mark.cluster
+def test_report_after_the_run_process_is_killed(cluster, tmp_path):
+    """The measured case itself: `study run` killed (SIGKILL) once a few points are stored."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mission.campaign.spec import dump_spec
+
+    spec, store = tmp_path / "s.yaml", tmp_path / "killed.zarr"
+    spec.write_text(dump_spec(small_study()))
+    proc = subprocess.Popen([sys.executable, "-c", "from mission.cli import main; main()", "study", "run", str(spec), "--out", str(store),
+                             "--scheduler", cluster.address, "--batch", "2"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ})
+    try:
+        while proc.poll() is None:
+            try:
+                n = int(np.asarray(zarr.open_group(str(store), mode="r")["done"][...]).sum())
+            except Exception:  # noqa: BLE001 - the template is not written yet
+                n = 0
+            if n >= 2:
+                proc.send_signal(signal.SIGKILL)
+                break
+            time.sleep(0.2)
+    finally:
+        proc.wait(timeout=60)
+    done = np.asarray(zarr.open_group(str(store), mode="r")["done"][...], bool)
+    if done.all():
+        pytest.skip("the run finished before it could be killed")
+    r = CliRunner().invoke(main, ["study", "report", str(store), "--format", "json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert [row["n_done"] for row in doc["rows"]] == done.sum(axis=-1).ravel().tolist()
+    assert doc["missing"]["campaigns_missing"] == done.size - int(done.sum()) and len(doc["written"]) == 2
