@@ -326,3 +326,26 @@ def test_export_help_is_true():
     text = " ".join(r.output.split())
     assert "pip install" not in text and "hdf5plugin dependency" in text
     assert "--block" in text and "--time-range" in text and "campaign store" in text
+
+
+@pytest.mark.slow
+def test_a_store_from_campaign_run_exports_and_turboseti_finds_its_crossings(tmp_path, turboseti_numpy2):
+    """The whole route as a user takes it: `technomap campaign run` (Dask, stack, map, commit
+    marker), then `export --block`, then FindDoppler. The fixture store above is written by the
+    same block tasks without Dask; this checks the real pipeline's store exports the same way."""
+    csv = tmp_path / "tx.csv"
+    csv.write_text("lat,lon,power\n" + "".join(f"{a},{o},1\n" for a, o in zip(LATS, LONS)))
+    spec = ground_spec(csv)
+    spec["observation"]["nights"] = 1
+    (tmp_path / "c.json").write_text(json.dumps(spec))
+    r = run("campaign", "run", tmp_path / "c.json", "--out", tmp_path / "c.zarr", "--workers", "1", "--no-plots")
+    assert r.exit_code == 0, r.output
+    r = run("export", tmp_path / "c.zarr", "--block", "0", "--split", "16", "--out", tmp_path / "e.h5", "--format", "json")
+    assert r.exit_code == 0, r.output
+    files = [Path(f["path"]) for f in json.loads(r.stdout)["files"]]
+    power, _ = stored(tmp_path / "c.zarr", 0)
+    wf = waterfall(files[0])
+    assert wf.header["source_name"] == "Proxima Cen b" and int(wf.header["telescope_id"]) == 4
+    assert wf.data.shape[0] == 16 and wf.data.shape[2] == power.shape[1]
+    hits = turboseti_hits(files, tmp_path)
+    assert len({h[0] for h in hits}) >= 4, hits  # crossings in several files of the night
