@@ -198,3 +198,21 @@ def test_moon_plan_explains_why_theta_differs_from_the_paper():
     theta = float(lines[i].split("theta ")[1].split(" deg")[0])
     assert 18.2 <= theta <= 28.8  # 23.44 ± 5.15 deg (± the osculating wobble): the range the note gives
     assert math.isclose(theta, 27.69, abs_tol=0.05)  # at the example's epoch (2027-01)
+
+
+@pytest.mark.parametrize("values", [[1, 3, 9], [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 16, 20, 30],
+                                    list(np.geomspace(10, 1e5, 13)), [100, 300, 1000, 3000, 1e4, 3e4]])
+def test_grid_axis_labels_never_overlap(values):
+    from matplotlib.figure import Figure
+
+    from mission.study.plots import MAX_TICK_LABELS, _grid_ticks
+
+    fig = Figure(figsize=(4.2, 3.2), dpi=110)
+    ax = fig.subplots()
+    _grid_ticks(ax, "x", values, log=True)
+    fig.canvas.draw()
+    labels = _visible_labels(ax.get_xticklabels())
+    assert 2 <= len(labels) <= MAX_TICK_LABELS and labels[0].get_text() == f"{values[0]:g}"
+    assert len(ax.get_xticks()) == len(values)  # every grid value ticked
+    _no_overlap(labels)
+    assert all("e+" not in t.get_text() and "$" not in t.get_text() for t in labels)

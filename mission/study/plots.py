@@ -22,6 +22,8 @@ from .report import point_label
 
 #: most panels a figure draws (further facet values are left out, and said so)
 MAX_PANELS = 16
+#: most labelled ticks on a grid-valued axis (the others are ticked, unlabelled)
+MAX_TICK_LABELS = 6
 #: marker of each bracket flag of a requirement
 MARKERS = {"interpolated": "o", "at_most": "v", "more_than": "^", "above_ceiling": "x"}
 _MEANING = {"interpolated": "interpolated between grid points", "at_most": "≤ (met at the lowest grid value)",
@@ -78,8 +80,21 @@ def _grid_ticks(ax, which: str, values, log: bool) -> None:
     getattr(ax, f"set_{which}lim")(*((lo / 1.3, hi * 1.3) if log else (lo - pad, hi + pad)))
     axis = getattr(ax, f"{which}axis")
     axis.set_major_locator(FixedLocator(v))
-    axis.set_major_formatter(FuncFormatter(lambda t, _: f"{t:g}"))
+    step = math.ceil(v.size / MAX_TICK_LABELS)  # a long grid: every value ticked, every step-th labelled
+    shown = set(v[::step].tolist()) | {float(v[-1])} if step > 1 else set(v.tolist())
+    if step > 1 and v.size >= 2 and (v.size - 1) % step:
+        shown.discard(float(v[(v.size - 1) // step * step]))  # not right beside the last one
+    axis.set_major_formatter(FuncFormatter(lambda t, _: _tick_text(t) if float(t) in shown else ""))
     axis.set_minor_locator(NullLocator())
+
+
+def _tick_text(t: float) -> str:
+    """A grid value as a tick label: 3, 46.4, 1000, 2×10⁴ (short, no mathtext)."""
+    from workers.plots.spectrogram import sci_label
+
+    if float(t).is_integer() and abs(t) < 1e4:
+        return str(int(t))
+    return f"{t:.3g}" if 1e-2 <= abs(t) < 1e4 else sci_label(float(f"{t:.2g}"))
 
 
 def _partial_note(done: int, total: int) -> str:
