@@ -415,31 +415,14 @@ def test_campaign_store_rows_are_doppler_corrected(tmp_path):
     assert est["tilt"].interval95[0] - 0.1 <= math.radians(30) <= est["tilt"].interval95[1] + 0.1
 
 
-@pytest.mark.slow
-def test_distant_example_out_of_the_box(tmp_path):
-    """`technomap campaign run` (distant example, 6 rotations) then `technomap infer` on it."""
-    store = tmp_path / "d.zarr"
-    run("campaign", "run", "--out", store, "--no-plots")
-    doc = json.loads(run("infer", store, "--format", "json").stdout)
-    truth = doc["truth"]
-    for name in ("rotation_period", "radius", "tilt", "doppler_span"):
-        e = doc[name]
-        print(name, e["value"], e["interval95"], "truth", truth[name])
-        assert e["interval95"][0] <= truth[name] <= e["interval95"][1], name
+# The distant example out of the box (`technomap campaign run`, then `technomap infer`, each 95 %
+# interval holding its truth) is tests/test_readme_numbers.py::test_distant_example_infer_holds_the_truth,
+# whose one run also checks README's figures for it.
 
 
-@pytest.mark.slow
-def test_moon_store_uses_planner_geometry(tmp_path):
-    """Earth from the Moon (3 blocks of 24.84 h): the axis comes from the planner per sample, so the
-    periodogram's apparent 24.8 h becomes the sidereal period and the radius follows."""
-    store = tmp_path / "m.zarr"
-    run("campaign", "run", "moon", "--out", store, "--no-plots")
-    doc = json.loads(run("infer", store, "--format", "json").stdout)
-    assert doc["periodogram"]["period"] == pytest.approx(24.84, rel=0.01)
-    assert doc["tilt"]["fixed"] and doc["sub_observer_latitude"]["fixed"]
-    P = doc["rotation_period"]
-    assert P["interval95"][0] <= doc["truth"]["rotation_period"] <= P["interval95"][1]
-    assert doc["radius"]["value"] == pytest.approx(doc["truth"]["radius"], rel=5e-3)
+# The Moon example through `technomap infer` (planner geometry per sample) is
+# tests/test_readme_numbers.py::test_moon_store_uses_planner_geometry, whose one run also checks
+# README's figures for it.
 
 
 def test_estimate_outside_its_own_interval_fails_loudly():
