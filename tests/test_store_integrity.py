@@ -118,6 +118,18 @@ def test_deleted_digest_or_done_chunk_is_not_trusted(plan, reference, tmp_path):
     assert not done[0] and not done[5] and set(damaged) == {5}
 
 
+def test_a_block_and_its_digest_copied_from_another_block_do_not_verify(plan, reference, tmp_path):
+    """The digest binds the block index and the spec hash: before (issue 26) a chunk copied
+    together with its digest from another block passed verify and resume."""
+    store = str(tmp_path / "c.zarr")
+    shutil.copytree(reference, store)
+    shutil.copyfile(chunk(store, 0), chunk(store, 3))
+    shutil.copyfile(chunk(store, 0, "digest"), chunk(store, 3, "digest"))
+    done, damaged = prepare_store(plan, store)
+    assert set(damaged) == {3} and "digest" in damaged[3] and not done[3]
+    assert cs.store_attrs(reference)["digest_binding"] == cs.DIGEST_BINDING
+
+
 def test_cli_status_and_verify_name_damaged_blocks(reference, tmp_path):
     store = str(tmp_path / "c.zarr")
     shutil.copytree(reference, store)
@@ -154,4 +166,25 @@ def test_cli_rerun_on_damaged_store_recomputes_and_reproduces_the_map(tmp_path):
     assert "4 damaged done block(s) failed verification and were recomputed: 1-4" in r.stderr
     assert "4 computed, 2 already done" in r.stdout
     np.testing.assert_array_equal(power(store), ref_power)
+    np.testing.assert_array_equal(zarr.open_group(store, mode="r")["map"]["intensity"][:], ref_map)
+    # the product groups: a flipped byte in the map, a chunk of the stack deleted, a stack array
+    # copied over another's (before, issue 26: 'campaign verify' said all verified)
+    verify = [sys.executable, "-c", "from mission.cli import main; main()", "campaign", "verify", "c.zarr"]
+    r = subprocess.run(verify, check=False, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "groups stack, stack_uncorrected, map verified" in r.stdout, (r.stdout, r.stderr)
+    flip(Path(store, "map", "intensity", "c", "0", "0"))
+    os.remove(Path(store, "stack", "weight", "c", "0"))
+    # (the distant target has no orbit, so its two stacks hold the same numbers: copy across arrays)
+    shutil.copyfile(Path(store, "stack", "coverage", "c", "0"), Path(store, "stack_uncorrected", "weight", "c", "0"))
+    r = subprocess.run(verify, check=False, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "group map: unreadable chunk in map/intensity" in r.stderr, r.stderr
+    assert "group stack: stack/weight differs from its recorded digest" in r.stderr, r.stderr
+    assert "group stack_uncorrected: stack_uncorrected/weight differs from its recorded digest" in r.stderr
+    assert "damaged group(s): stack, stack_uncorrected, map; re-run the campaign" in r.stderr
+    # a re-run rebuilds them: verified again, and the map as before
+    r = subprocess.run(cmd, check=False, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    r = subprocess.run(verify, check=False, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "groups stack, stack_uncorrected, map verified" in r.stdout, (r.stdout, r.stderr)
     np.testing.assert_array_equal(zarr.open_group(store, mode="r")["map"]["intensity"][:], ref_map)

@@ -6,13 +6,16 @@ Layout (``technomap_product = "campaign"``)
     ``done(block)``                     1 once the block's chunk is written (one chunk per
                                         block, so no two tasks share a chunk)
     ``digest(block)``                   64-bit BLAKE2b digest of the block's float32 chunk
-                                        content, written before ``done`` (:func:`block_digest`)
+                                        content, bound to the block index and the spec hash
+                                        (``digest_binding``), written before ``done``
+                                        (:func:`block_digest`)
     ``time(block, sample)`` [s], ``mjd(block, sample)`` [d], ``beta``, ``v_bary``,
     ``v_orbit``, ``v_moon`` [m/s], ``psi``, ``tilt``, ``azimuth``, ``fold_phase`` [rad],
     ``frame_rate`` [rad/s] (the observer frame's rotation rate, the Moon's orbital rate)
     ``frequency(block, channel)``       observed fractional offset of each channel centre
     ``noise_sigma(block)``, ``start_mjd(block)``, ``n_valid(block)``
-    groups ``stack``, ``stack_uncorrected``, ``map``, ``truth`` written after the blocks.
+    groups ``stack``, ``stack_uncorrected``, ``map`` written after the blocks, each with
+    checksummed chunks and a digest of every array (:func:`write_group`, :func:`verify_groups`).
 
 Facts this module relies on (measured with zarr 3.1, see facts.md): region writes aligned
 to whole chunks from many processes are safe; writes that share a chunk lose data
@@ -72,13 +75,108 @@ def block_ranges(blocks) -> str:
     return ", ".join(out)
 
 
-def block_digest(data: np.ndarray) -> int:
-    """64-bit BLAKE2b digest of a block's content as stored (little-endian float32 bytes).
+#: the ``digest_binding`` root attribute of stores whose block digests bind the block index and
+#: the campaign's spec hash (stores without it carry content-only digests, still verified so)
+DIGEST_BINDING = "block,spec_hash"
+#: the product groups written after the blocks; each records a digest of every array
+PRODUCT_GROUPS = ("stack", "stack_uncorrected", "map")
 
-    Never 0, so the ``digest`` array's fill value always means "no digest recorded".
+
+def block_digest(data: np.ndarray, block: int | None = None, spec_hash: str | None = None) -> int:
+    """64-bit BLAKE2b digest of a block's content as stored (little-endian float32 bytes),
+    bound to the block's index and the campaign's spec hash when they are given.
+
+    Bound, a chunk and its digest copied together from another block (or another campaign's
+    store) no longer verify (issue 26: they passed verify and resume). Never 0, so the
+    ``digest`` array's fill value always means "no digest recorded".
     """
-    raw = np.ascontiguousarray(data, dtype="<f4").tobytes()
-    return int.from_bytes(hashlib.blake2b(raw, digest_size=8).digest(), "little") or 1
+    h = hashlib.blake2b(digest_size=8)
+    if spec_hash is not None:
+        h.update(f"technomap block {int(block)} of campaign {spec_hash}\n".encode())
+    h.update(np.ascontiguousarray(data, dtype="<f4").tobytes())
+    return int.from_bytes(h.digest(), "little") or 1
+
+
+def _binding(store) -> tuple[bool, str | None]:
+    """(digests are bound, the store's spec hash) from the root attributes."""
+    attrs = store_attrs(store)
+    return attrs.get("digest_binding") == DIGEST_BINDING, attrs.get("spec_hash")
+
+
+def array_digest(values, name: str, spec_hash: str | None) -> str:
+    """BLAKE2b-128 (hex) of one product array as stored: its path, dtype, shape and bytes
+    (strings joined), bound to the campaign's spec hash."""
+    arr = np.asarray(values)
+    h = hashlib.blake2b(digest_size=16)
+    h.update(f"technomap {name} of campaign {spec_hash} {arr.dtype.str} {arr.shape}\n".encode())
+    if arr.dtype.kind in "OUS":
+        h.update("\0".join(map(str, arr.ravel())).encode())
+    else:
+        h.update(np.ascontiguousarray(arr).tobytes())
+    return h.hexdigest()
+
+
+def write_group(ds, store: str, group: str, spec_hash: str | None) -> None:
+    """Write a product group (``stack``, ``stack_uncorrected``, ``map``) with checksummed
+    chunks (zstd frame checksum, then CRC32C, as the blocks), then record in its attributes
+    ``content_digests``: an :func:`array_digest` of every array as read back. A flipped byte
+    fails to decode; a deleted, replaced or copied chunk decodes but fails its digest
+    (:func:`verify_groups`). Before (issue 26) these groups had no check at all."""
+    import zarr
+    from zarr.codecs import Crc32cCodec, ZstdCodec
+
+    encoding = {name: {"compressors": (ZstdCodec(level=3, checksum=True), Crc32cCodec())}
+                for name in ds.variables if ds[name].dtype.kind not in "OUS"}
+    ds.to_zarr(storage.zarr_store(store), group=group, mode="w", zarr_format=3, consolidated=False,
+               encoding=encoding)
+    g = zarr.open_group(storage.zarr_store(store), path=group, mode="r+", zarr_format=3, use_consolidated=False)
+    digests = {name: array_digest(arr[...], f"{group}/{name}", spec_hash) for name, arr in sorted(g.arrays())}
+    g.update_attributes({"content_digests": digests})
+
+
+def has_group(store: str, group: str) -> bool:
+    """True when ``group`` has been written in ``store``."""
+    return storage.exists(storage.join(store, f"{group}/zarr.json"))
+
+
+def verify_groups(store: str) -> dict:
+    """``{group: reason}`` for every product group that is present and does not verify: an
+    array that does not decode, is missing, or differs from its recorded digest. Groups not
+    yet written are not reported (``campaign status`` tells how far a run got)."""
+    import zarr
+
+    root = zarr.open_group(storage.zarr_store(store, read_only=True), mode="r", zarr_format=3,
+                           use_consolidated=False)
+    spec_hash = root.attrs.get("spec_hash")
+    bad = {}
+    for group in PRODUCT_GROUPS:
+        try:
+            g = root[group]
+        except KeyError:
+            continue
+        except Exception as exc:  # noqa: BLE001 - unreadable group metadata
+            bad[group] = f"unreadable group metadata ({type(exc).__name__})"
+            continue
+        want = dict(g.attrs.get("content_digests") or {})
+        arrays = dict(g.arrays())
+        for name in sorted(set(want) - set(arrays)):
+            bad[group] = f"array {group}/{name} is missing"
+            break
+        if group in bad:
+            continue
+        for name, arr in sorted(arrays.items()):
+            try:
+                values = arr[...]
+            except Exception as exc:  # noqa: BLE001 - checksum/zstd errors: a damaged chunk
+                bad[group] = f"unreadable chunk in {group}/{name} ({type(exc).__name__})"
+                break
+            if not want:  # a group written before digests existed: decoding is all we can check
+                continue
+            if name not in want or array_digest(values, f"{group}/{name}", spec_hash) != want[name]:
+                bad[group] = (f"{group}/{name} differs from its recorded digest (missing, replaced or altered "
+                              "chunk)")
+                break
+    return bad
 
 
 def checksummed(fill_value, chunks) -> dict:
@@ -149,8 +247,10 @@ def write_block(store: str, block: int, data: np.ndarray) -> None:
     if data.shape != tuple(power.shape[1:]):
         raise RuntimeError(f"store: block {block} has shape {data.shape}, expected {power.shape[1:]}")
     data = np.asarray(data, dtype=np.float32)
+    bound, spec_hash = _binding(store)
     power[block] = data
-    _open(store, "digest", "r+", write_once=True)[block] = np.uint64(block_digest(data))  # before done
+    digest = block_digest(data, block, spec_hash) if bound else block_digest(data)
+    _open(store, "digest", "r+", write_once=True)[block] = np.uint64(digest)  # before done
     _open(store, "done", "r+", write_once=True)[block] = 1  # last: a kill before this leaves the block undone
 
 
@@ -190,8 +290,9 @@ def read_done(store: str) -> np.ndarray:
         return out
 
 
-def _check_block(power, digests, block: int):
-    """(the block's full chunk, None) if it decodes and matches its digest, else (None, reason)."""
+def _check_block(power, digests, block: int, binding: tuple = (False, None)):
+    """(the block's full chunk, None) if it decodes and matches its digest, else (None, reason).
+    ``binding`` is :func:`_binding` of the store."""
     try:
         data = np.asarray(power[block])
     except Exception as exc:  # noqa: BLE001 - checksum/zstd errors: the chunk is damaged
@@ -204,7 +305,8 @@ def _check_block(power, digests, block: int):
         return None, f"unreadable digest ({type(exc).__name__})"
     if want == 0:
         return None, "no digest recorded"
-    if block_digest(data) != want:
+    bound, spec_hash = binding
+    if (block_digest(data, block, spec_hash) if bound else block_digest(data)) != want:
         return None, "content differs from its recorded digest (missing, replaced or altered chunk)"
     return data, None
 
@@ -219,10 +321,10 @@ def _digests(store):
 def verify_blocks(store: str, done: np.ndarray | None = None) -> dict:
     """``{block: reason}`` for every done block whose chunk is unreadable or fails its digest."""
     done = read_done(store) if done is None else done
-    power, digests = _open(store, "power"), _digests(store)
+    power, digests, binding = _open(store, "power"), _digests(store), _binding(store)
     bad = {}
     for b in np.flatnonzero(done):
-        _, reason = _check_block(power, digests, int(b))
+        _, reason = _check_block(power, digests, int(b), binding)
         if reason is not None:
             bad[int(b)] = reason
     return bad
@@ -237,7 +339,8 @@ def read_block(store: str, block: int) -> dict:
 
     g = zarr.open_group(storage.zarr_store(store, read_only=True), mode="r", zarr_format=3)
     n = int(g["n_valid"][block])
-    data, reason = _check_block(g["power"], _digests(store), block)
+    bound = (g.attrs.get("digest_binding") == DIGEST_BINDING, g.attrs.get("spec_hash"))
+    data, reason = _check_block(g["power"], _digests(store), block, bound)
     if reason is not None:
         raise DamagedBlocks(store, {block: reason})
     out = {"power": np.asarray(data[:n], float)}

@@ -156,7 +156,7 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
                                  prefix="map: correlation with the catalogue truth"))
     except ValueError:
         pass
-    mds.to_zarr(zarr_store(store), group="map", mode="w", zarr_format=3, consolidated=False)
+    cs.write_group(mds, store, "map", plan.spec_hash)
     if plot:
         path = f"{plot_base(store)}_map.png"
         with output_target(path) as target:

@@ -107,7 +107,7 @@ def stack_store(plan: CampaignPlan, store: str, client, n_phase: int | None = No
                                         else "as observed (no Doppler correction)")),
                    "doppler_corrected": int(group == "stack"), "n_blocks": plan.n_blocks,
                    "fold_period_s": plan.fold_period_s})
-        ds.to_zarr(zarr_store(store), group=group, mode="w", zarr_format=3, consolidated=False)
+        cs.write_group(ds, store, group, plan.spec_hash)
         out[group] = ds
     return out
 

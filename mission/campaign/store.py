@@ -85,6 +85,7 @@ def template_dataset(plan: CampaignPlan):
     attrs = {
         **cf.global_attrs(f"technomap campaign {spec.name}: block spectrograms, stacks and map"),
         "technomap_product": cs.PRODUCT, "product_version": 2, "software_version": software_version(),
+        "digest_binding": cs.DIGEST_BINDING,
         "spec": json.dumps(spec.model_dump(mode="json")), "spec_hash": plan.spec_hash, "name": spec.name,
         "observer": spec.observer.kind, "source_name": plan.target_name, "telescope": plan.telescope or "",
         "f0_hz": plan.f0_hz, "time_step_s": plan.time_step, "frequency_start": plan.rest.start,

@@ -195,21 +195,29 @@ def status(store, fmt):
 @format_option
 @friendly_errors
 def verify(store, fmt):
-    """Check every done block of STORE against its checksum and content digest.
+    """Check every done block of STORE against its checksum and content digest, and every
+    product group (stack, stack_uncorrected, map) against its chunk checksums and array digests.
 
-    Exit status 0 when every done block verifies, 1 when any is damaged (one line per block).
+    Exit status 0 when everything verifies, 1 when a block or a group is damaged (one line each).
     """
     from mission.campaign.store import store_report
+    from workers.campaign_store import PRODUCT_GROUPS, has_group, verify_groups
 
     done, total, damaged = store_report(store)
+    groups = verify_groups(store)
     incomplete_note(store)
     for block, reason in sorted(damaged.items()):
         click.echo(f"{store}: block {block}: {reason}", err=True)
-    if damaged:
-        raise click.ClickException(f"{store}: {len(damaged)} damaged block(s): {block_ranges(damaged)}; "
-                                   "re-run the campaign to recompute them")
-    emit(fmt, {"store": store, "done_blocks": done, "total_blocks": total, "damaged_blocks": {}},
-         [f"{store}: {done}/{total} blocks done, all verified"])
+    for group, reason in groups.items():
+        click.echo(f"{store}: group {group}: {reason}", err=True)
+    if damaged or groups:
+        what = ([f"{len(damaged)} damaged block(s): {block_ranges(damaged)}"] if damaged else []) + \
+               ([f"damaged group(s): {', '.join(groups)}"] if groups else [])
+        raise click.ClickException(f"{store}: {'; '.join(what)}; re-run the campaign to recompute them")
+    emit(fmt, {"store": store, "done_blocks": done, "total_blocks": total, "damaged_blocks": {}, "damaged_groups": {}},
+         [f"{store}: {done}/{total} blocks done, all verified"
+          + (f"; groups {', '.join(g for g in PRODUCT_GROUPS if has_group(store, g))} verified"
+             if any(has_group(store, g) for g in PRODUCT_GROUPS) else "")])
 
 
 @campaign.command("invert")
