@@ -15,7 +15,7 @@ import operator
 import numpy as np
 
 from workers import campaign_store as cs
-from workers.storage import output_target, zarr_store
+from workers.storage import output_target
 
 from mission.maps.report import draw_map_products
 
