@@ -24,6 +24,8 @@ C_LIGHT = 299_792_458.0
 EARTH_RADIUS = 6_371_000.0
 #: Earth's sidereal rotation period [s] (IERS: 86164.0905 s)
 SIDEREAL_DAY = 86_164.0905
+#: the Moon's orbital period relative to the stars, the sidereal month [s] (27.321662 d)
+SIDEREAL_MONTH = 27.321_662 * 86400.0
 
 
 def axis_rotation_matrix(tilt, azimuth):

@@ -220,9 +220,9 @@ def plot_inference(result, prefix, truth: dict | None = None, observer: str | No
             ax.axvline(truth["rotation_period"], color="k", ls=":", lw=1,
                        label=f"truth {truth['rotation_period']:.5g} h" + (" (sidereal rotation)" if moon else ""))
             if moon:
-                from mission.campaign.ephemeris.moon import SIDEREAL_MONTH_S
+                from workers.geometry import SIDEREAL_MONTH
 
-                apparent = 1.0 / (1.0 / truth["rotation_period"] - 3600.0 / SIDEREAL_MONTH_S)
+                apparent = 1.0 / (1.0 / truth["rotation_period"] - 3600.0 / SIDEREAL_MONTH)
                 ax.axvline(apparent, color="0.5", ls="-.", lw=1,
                            label=f"expected apparent {apparent:.5g} h = 1/(1/P_sid - 1/27.32 d): the lunar day")
         finite = pg.statistic[np.isfinite(pg.statistic)]

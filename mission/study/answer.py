@@ -30,20 +30,12 @@ import numpy as np
 from workers.study_metrics import bracket_for_quality
 
 from .forward import forward_ceilings
-from .report import _spec, axis_display, eirp_axis
+from .report import _spec, axis_display, eirp_axis, fmt_value
 
 #: axes of a requirement (nights, EIRP); every other swept axis makes a group
 _REQ_AXES = ("nights", "eirp_per_person", "eirp_total")
 _BOUND_TEXT = {"at_most": "met at the lowest grid value", "more_than": "not met on the grid",
                "above_ceiling": "threshold above the noise-free ceiling"}
-
-
-def fmt_value(v: float, unit: str = "") -> str:
-    """A value with its unit, 4 significant digits (``10 lyr``, ``3000 W``, ``4.62 nights``)."""
-    if v is None or not np.isfinite(v):
-        return "nan"
-    txt = f"{v:.4g}"
-    return f"{txt} {unit}".strip() if unit not in ("", "1") else txt
 
 
 def requirement(x, mean, std, threshold: float, ceiling: float, unit: str, factor: float = 1.0,

@@ -37,10 +37,16 @@ def open_study(store: str):
     return ds
 
 
+def fmt_value(v: float, unit: str = "") -> str:
+    """A value with its unit, 4 significant digits (``10 lyr``, ``3000 W``, ``4.62 nights``)."""
+    if v is None or not np.isfinite(v):
+        return "nan"
+    txt = f"{v:.4g}"
+    return f"{txt} {unit}".strip() if unit not in ("", "1") else txt
+
+
 def point_label(ds, dim: str, i: int) -> str:
     """``dim=value`` of grid index ``i`` along ``dim``, the value in the spec's unit."""
-    from .answer import fmt_value
-
     v = ds[dim].values[i]
     v = v.item() if hasattr(v, "item") else v
     unit, factor = axis_display(ds, dim)

@@ -23,6 +23,8 @@ from astropy import units as u
 from astropy.time import Time
 from astropy.utils.exceptions import AstropyWarning
 
+from workers.geometry import SIDEREAL_MONTH
+
 from .frame import _TWO_PI, _geometry, _wrap_pi
 from .offline import _check_time, configure_offline
 
@@ -36,8 +38,9 @@ __all__ = [
     "paper_moon_approximation",
 ]
 
-#: Sidereal month (Moon's orbital period relative to the stars), s: 27.321662 d.
-SIDEREAL_MONTH_S = 27.321_662 * 86400.0
+#: Sidereal month (Moon's orbital period relative to the stars), s: 27.321662 d (one value,
+#: :data:`workers.geometry.SIDEREAL_MONTH`).
+SIDEREAL_MONTH_S = SIDEREAL_MONTH
 #: Earth's mean angular velocity relative to the stars (IERS conventions), rad/s.
 #: 2π / OMEGA_EARTH_RAD_S = 23.9345 h.
 OMEGA_EARTH_RAD_S = 7.292_115_0e-5
