@@ -165,7 +165,7 @@ def quoted_study() -> tuple[str, str, dict]:
     """(the README's ``study answer`` command, its threshold, the quoted output block parsed)."""
     sec = study_section()
     cmd = re.search(r"^(technomap study answer \S+ --threshold (\S+))", sec, flags=re.M)
-    block = re.search(r"Output .*?\n```\n(.*?)```", sec, flags=re.S)
+    block = re.search(r"Output\s.*?\n```\n(.*?)```", sec, flags=re.S)
     assert cmd and block, "README: the trade study section lost its `study answer` command or its output block"
     return cmd[1], cmd[2], parse_answer(block[1])
 
@@ -215,7 +215,7 @@ def test_study_ceiling_and_never(distant_study):
 def test_study_summary_sentence(distant_study):
     m = sentence(r"SKA1-Mid needs one rotation at ≤ (\d+) W per person.*? MeerKAT and GBT need ≈ (\d+)–(\d+) W for one "
                  r"rotation, or ≈ (\d+) W \(MeerKAT\) and ≈ (\d+) W \(GBT\) over nine")
-    doc, d = distant_study["json"], distant_study["lyr"][-1]
+    doc, d = distant_study["json"], f"{distant_study['lyr'][-1]} lyr"
 
     def eirp(tel, nights):
         r = next(r for r in group(doc, tel, d)["min_eirp"] if r["nights"] == nights)["requirement"]
