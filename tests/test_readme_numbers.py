@@ -17,9 +17,11 @@ Cost: the link-budget figures run in the default suite (a second). The distant t
 and the two ``infer`` examples are ``slow``, each run once in a module-scoped fixture shared
 by its assertions. The study is the example narrowed to the distance the README quotes
 (10 lyr: 54 of the 108 campaigns); a point's numbers do not depend on the rest of the grid
-(its seed and forward product are its own), so they are the full example's. The ground study
-(54 campaigns at real sites) is too long for CI: README quotes it from
-``benchmarks/bench_example_studies.py``, which prints the command and its output.
+(its seed and forward product are its own), so they are the full example's (checked once: the
+10 lyr groups of the full 108-campaign answer and of this one are identical line for line). The
+ground study (54 campaigns at real sites) is too long for CI: its figures come from
+``benchmarks/bench_example_studies.py --observers ground``, which prints ``study answer`` and
+``study report`` for it, and README says which of them have not been re-measured.
 """
 from __future__ import annotations
 
