@@ -267,7 +267,8 @@ def test_resumed_job_recomputes_a_damaged_block_before_serving_its_map(cluster, 
 
 def test_symlinks_inside_the_data_root_are_never_followed(cluster, tmp_path):
     """Before: a PNG link to jobs.sqlite and one to another job's spec.json were served (200),
-    and a ``map`` group linked to a zarr group outside the root was exported as map.nc."""
+    and a ``map`` group linked to a zarr group outside the root was exported as map.nc and its
+    attributes shown by ``/details``."""
     import xarray as xr
 
     svc = Service(tmp_path / "data", cluster.address).start()
@@ -279,8 +280,8 @@ def test_symlinks_inside_the_data_root_are_never_followed(cluster, tmp_path):
             (folder / "campaign_db.png").symlink_to(svc.data / "jobs.sqlite")
             (folder / "campaign_spec.png").symlink_to(svc.data / "jobs" / b["id"] / "spec.json")
             outside = tmp_path / "outside.zarr"
-            xr.Dataset({"intensity": ("x", np.arange(3.0))}).to_zarr(outside, group="map", zarr_format=3,
-                                                                     consolidated=False)
+            xr.Dataset({"intensity": ("x", np.arange(3.0))}, attrs={"method": "outside-the-root", "lmax": 3}).to_zarr(
+                outside, group="map", zarr_format=3, consolidated=False)
             store = folder / "campaign.zarr"
             shutil.rmtree(store / "map", ignore_errors=True)
             (store / "map").symlink_to(outside / "map")
@@ -292,6 +293,12 @@ def test_symlinks_inside_the_data_root_are_never_followed(cluster, tmp_path):
                 r = h.get(f"/jobs/{a['id']}/products/{name}")
                 assert r.status_code == 404, (name, r.status_code, r.content[:80])
             assert h.get(f"/jobs/{b['id']}/products/stack.nc").status_code == 200  # untouched job still served
+            # /details reads the map group through the same confinement (before, issue 26: it
+            # followed the link and showed the outside group's attributes)
+            details = h.get(f"/jobs/{a['id']}/details")
+            assert details.status_code == 200 and details.json()["map"] is None, details.text
+            assert "outside-the-root" not in details.text
+            assert h.get(f"/jobs/{b['id']}/details").json()["map"]["lmax"] is not None
     finally:
         svc.stop()
 

@@ -38,8 +38,8 @@ from .security import (
     SecurityHeaders,
     check_job_id,
     job_dir,
-    plain_tree_under,
     regular_file_under,
+    store_group_under,
     require_token,
     token_ok,
     under_root,
@@ -288,8 +288,7 @@ def download_product(job_id: str, name: str, settings: Settings = Depends(get_se
         return _remote_download(root, job_id, product)
     if product.kind == "png":
         return FileResponse(regular_file_under(root, "jobs", job_id, name), media_type=product.media_type)
-    store_path = plain_tree_under(root, "jobs", job_id, STORE_NAME, product.group).parent
-    regular_file_under(root, "jobs", job_id, STORE_NAME, "zarr.json")
+    store_path = store_group_under(root, job_id, STORE_NAME, product.group)
     dest = under_root(root, "jobs", job_id, "products", name)
     try:
         group_netcdf(store_path, product.group, dest)

@@ -16,8 +16,8 @@ from fastapi.responses import PlainTextResponse
 
 from .admission import admit
 from .body import CAMPAIGN_SCHEMA, spec_body, spec_request_body
-from .queue import job_store_path
-from .security import check_job_id, require_token
+from .queue import STORE_NAME, job_store_path
+from .security import check_job_id, require_token, store_group_under
 
 router = APIRouter(dependencies=[Depends(require_token)])
 
@@ -66,6 +66,15 @@ def job_details(job_id: str, request: Request) -> dict[str, Any]:
     if store.get(job_id) is None:
         raise HTTPException(404, "no such job")
     spec = store.spec(job_id)
-    path = job_store_path(request.app.state.settings.data_root, job_id)
-    return {"spec": json.loads(spec) if isinstance(spec, str) else spec, "store": path if isinstance(path, str) else str(path.resolve()),
-            "map": map_summary(path)}
+    root = request.app.state.settings.data_root
+    path = job_store_path(root, job_id)
+    summary = None
+    if isinstance(path, str):  # object storage: no links to follow
+        summary = map_summary(path)
+    else:
+        try:  # the download's confinement: a map group linked out of the data root is never read
+            summary = map_summary(store_group_under(root, job_id, STORE_NAME, "map"))
+        except HTTPException:
+            summary = None
+    return {"spec": json.loads(spec) if isinstance(spec, str) else spec,
+            "store": path if isinstance(path, str) else str(path), "map": summary}

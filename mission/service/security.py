@@ -137,6 +137,15 @@ def plain_tree_under(root: Path, *parts: str) -> Path:
     return path
 
 
+def store_group_under(root: Path, job_id: str, store_name: str, group: str) -> Path:
+    """The job's store path, if its root metadata is a regular file and ``group`` a plain tree
+    under ``root`` (:func:`regular_file_under`, :func:`plain_tree_under`); else 404. Every route
+    that reads a group of a job's store goes through here (downloads, ``/details``)."""
+    store = plain_tree_under(root, "jobs", check_job_id(job_id), store_name, group).parent
+    regular_file_under(root, "jobs", job_id, store_name, "zarr.json")
+    return store
+
+
 # -- request size -----------------------------------------------------------------------------
 class BodySizeLimit:
     """ASGI middleware: 413 for bodies larger than ``max_bytes`` (declared or streamed).
