@@ -220,3 +220,27 @@ def test_names_products_cannot_carry_are_refused_at_the_spec(tmp_path, name, fou
     r = CliRunner().invoke(main, ["campaign", "validate", str(spec)])
     assert r.exit_code == 2 and "Traceback" not in r.output, r.output
     assert r.output.strip().splitlines() == [f"{spec}: {line}"]
+
+
+def test_study_size_limit_comes_before_any_per_value_work(tmp_path):
+    """Before (issue 26): a 10,000-value axis cost 107 s of API CPU (per-value quantity parsing,
+    an O(n²) duplicate check) before its 413. Values that would each fail validation prove the
+    order: the answer is the size 413, not 10,000 value errors."""
+    from mission.service.studies import Rejected, admit_study  # what POST /studies runs first
+
+    body = {"name": "big", "base": {}, "axes": {"distance": ["not a distance"] * 10_000}}
+    with pytest.raises(Rejected) as rejected:
+        admit_study(body, None)
+    assert rejected.value.status == 413
+    assert rejected.value.lines == ["axes: the study has 10000 grid points, more than this service's limit of 5000; "
+                                    "sweep fewer values or split it (the CLI runs larger studies)"]
+    from pydantic import ValidationError
+
+    from mission.campaign.spec import format_errors
+    from mission.study.spec import MAX_POINTS, StudySpec
+
+    with pytest.raises(ValidationError) as err:  # the CLI's own (larger) limit, also before the values
+        StudySpec.model_validate({"base": {}, "axes": {"distance": ["x"] * 1000, "nights": list(range(1, 1001))},
+                                  "replicates": 2})
+    assert format_errors(err.value) == [f"axes: the grid has 2000000 points > {MAX_POINTS}; sweep fewer values "
+                                        "or split the study"]

@@ -70,18 +70,24 @@ def _as_422(where: str, fn, *args, **kwargs):
         raise Rejected(422, [f"{where}: {type(exc).__name__}: {exc}"]) from None
 
 
+def _check_points(n: int | None) -> None:
+    if n is not None and n > MAX_POINTS:
+        raise Rejected(413, [f"axes: the study has {n} grid points, more than this service's limit of "
+                             f"{MAX_POINTS}; sweep fewer values or split it (the CLI runs larger studies)"])
+
+
 def admit_study(data, settings):
     """Validate, police, size-check and plan a submitted study; return ``(spec, plan)`` or raise :class:`Rejected`."""
     from mission.campaign.spec import parse_spec
     from mission.study import StudySpec
+    from mission.study.spec import raw_grid_points
 
     if not isinstance(data, dict):
         raise Rejected(422, [NOT_A_MAPPING])
+    _check_points(raw_grid_points(data))  # before any value is validated: size limits first
     spec = _as_422("<root>", parse_spec, data, "request", model=StudySpec)
     check_spec_policy(spec.base)
-    if spec.n_points > MAX_POINTS:
-        raise Rejected(413, [f"axes: the study has {spec.n_points} grid points, more than this service's limit of "
-                             f"{MAX_POINTS}; sweep fewer values or split it (the CLI runs larger studies)"])
+    _check_points(spec.n_points)
     obs = spec.base.observation
     for nights in sorted(set(spec.axes.nights or [obs.nights])):  # the campaigns' limits, at every night count
         point = spec.base.model_copy(update={"observation": obs.model_copy(update={"nights": nights})})

@@ -32,6 +32,7 @@ telescope 'Foo' ...``). The JSON Schema is ``schemas/study.schema.json``
 """
 from __future__ import annotations
 
+import collections
 import hashlib
 import itertools
 import json
@@ -61,6 +62,23 @@ _Seed = Annotated[int, Field(ge=0, le=2**63 - 1)]
 
 def _axis(description: str):
     return Field(None, min_length=1, max_length=10_000, description=description)
+
+
+def raw_grid_points(data) -> int | None:
+    """Grid points of a study spec as submitted (a mapping, before validation): the product of
+    its list-valued axes' lengths and the replicates (``axes.seed`` or ``replicates``), or None
+    when ``data`` is not a mapping. Cheap, so size limits come before any per-value work."""
+    if not isinstance(data, dict):
+        return None
+    axes = data.get("axes") if isinstance(data.get("axes"), dict) else {}
+    n = 1
+    for name, values in axes.items():
+        if name != "units" and isinstance(values, (list, tuple)):
+            n *= max(1, len(values))
+    replicates = data.get("replicates")
+    if "seed" not in axes and isinstance(replicates, int) and not isinstance(replicates, bool) and replicates > 1:
+        n *= replicates
+    return n
 
 
 def axis_label(name: str, value) -> Any:
@@ -160,8 +178,8 @@ class StudyAxes(_Model):
             vals = getattr(self, name)
             if vals is None:
                 continue
-            labels = [axis_label(name, v) for v in vals]
-            dup = sorted({x for x in labels if labels.count(x) > 1}, key=str)
+            counts = collections.Counter(axis_label(name, v) for v in vals)  # O(n), not list.count per value
+            dup = sorted((x for x, k in counts.items() if k > 1), key=str)
             if dup:
                 errors.append(((name,), f"duplicate values {dup!r}; list each value once"))
         for name, unit in self.units.items():
@@ -237,6 +255,17 @@ class StudySpec(_Model):
             shown = self.axes.display_values(name)
             if shown is not None and name in data.get("axes", {}):
                 data["axes"][name] = shown
+
+    @model_validator(mode="before")
+    @classmethod
+    def _grid_size_first(cls, data):
+        """Refuse an over-size grid before any value is validated (issue 26: a 10,000-value axis
+        cost 107 s of per-value parsing and an O(n²) duplicate check before its 413)."""
+        n = raw_grid_points(data)
+        if n is not None and n > MAX_POINTS:
+            raise PydanticCustomError("grid_size", "axes: the grid has {n} points > {limit}; sweep fewer values or "
+                                                   "split the study", {"n": n, "limit": MAX_POINTS})
+        return data
 
     @model_validator(mode="after")
     def _consistent(self):
