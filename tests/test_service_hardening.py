@@ -244,3 +244,23 @@ def test_study_size_limit_comes_before_any_per_value_work(tmp_path):
                                   "replicates": 2})
     assert format_errors(err.value) == [f"axes: the grid has 2000000 points > {MAX_POINTS}; sweep fewer values "
                                         "or split the study"]
+
+
+def test_job_routes_answer_503_with_a_reason_while_the_job_store_is_gone(tmp_path):
+    """Before (issue 26): GET /jobs, /jobs/{id}, the products and cancel answered 500 while the
+    job database was deleted. Now 503, the reason in one line, and Retry-After."""
+    app = _app(tmp_path, token=TOKEN)
+    c = TestClient(app, base_url="http://127.0.0.1:8000", raise_server_exceptions=False)
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    assert c.get("/jobs", headers=auth).status_code == 200
+    (tmp_path / "data" / "jobs.sqlite").unlink()
+    job = "a" * 32
+    for method, route in (("get", "/jobs"), ("get", f"/jobs/{job}"), ("get", f"/jobs/{job}/products"),
+                          ("get", f"/jobs/{job}/products/map.nc"), ("post", f"/jobs/{job}/cancel"),
+                          ("get", f"/jobs/{job}/details")):
+        r = getattr(c, method)(route, headers=auth)
+        assert r.status_code == 503, (route, r.status_code, r.text)
+        assert r.headers["retry-after"] == "5"
+        (line,) = r.json()["detail"]
+        assert "jobs.sqlite was deleted or replaced while the service ran" in line and line.endswith("retry later")
+    assert c.get("/health", headers=auth).json()["status"] == "degraded"

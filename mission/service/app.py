@@ -30,7 +30,7 @@ from .admission import start_planner
 from .body import CAMPAIGN_SCHEMA, spec_body, spec_request_body
 from .details import router as details_router
 from .docs import install_docs
-from .jobs import Job, JobStore, State
+from .jobs import Job, JobStore, JobStoreError, State
 from .queue import STORE_NAME, JobQueue, job_store_path
 from .security import (
     BodySizeLimit,
@@ -376,6 +376,14 @@ def _rejected(request: Request, exc: Rejected):
     return JSONResponse({"detail": exc.lines}, status_code=exc.status)
 
 
+def _store_unavailable(request: Request, exc: JobStoreError):
+    """503 with the reason while the job records cannot be read or written (the SQLite file
+    deleted or replaced, PostgreSQL down): a client should retry, not report a server bug.
+    Before (issue 26) GET /jobs, /jobs/{id}, the products and cancel answered 500."""
+    log.warning("%s", exc)
+    return JSONResponse({"detail": [f"{exc}; retry later"]}, status_code=503, headers={"Retry-After": "5"})
+
+
 def _invalid_request(request: Request, exc: RequestValidationError):
     """FastAPI's own 422s in the spec's format: one ``where.field: message`` line per error."""
     lines = []
@@ -418,6 +426,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(SecurityHeaders)
     app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.trusted_hosts)  # outermost: DNS rebinding
     app.add_exception_handler(Rejected, _rejected)
+    app.add_exception_handler(JobStoreError, _store_unavailable)
     app.add_exception_handler(RequestValidationError, _invalid_request)
     app.include_router(public)
     app.include_router(api)
