@@ -123,9 +123,8 @@ def write_group(ds, store: str, group: str, spec_hash: str | None) -> None:
     fails to decode; a deleted, replaced or copied chunk decodes but fails its digest
     (:func:`verify_groups`). Before (issue 26) these groups had no check at all."""
     import zarr
-    from zarr.codecs import Crc32cCodec, ZstdCodec
 
-    encoding = {name: {"compressors": (ZstdCodec(level=3, checksum=True), Crc32cCodec())}
+    encoding = {name: {"compressors": checksummed(None, None)["compressors"]}  # the blocks' codecs, one definition
                 for name in ds.variables if ds[name].dtype.kind not in "OUS"}
     ds.to_zarr(storage.zarr_store(store), group=group, mode="w", zarr_format=3, consolidated=False,
                encoding=encoding)
