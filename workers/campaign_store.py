@@ -138,6 +138,16 @@ def has_group(store: str, group: str) -> bool:
     return storage.exists(storage.join(store, f"{group}/zarr.json"))
 
 
+def group_has_digests(store: str, group: str) -> bool:
+    """True when ``group`` records its arrays' digests (written by :func:`write_group`); older
+    groups can only be checked for decoding, which the verify report says."""
+    import zarr
+
+    g = zarr.open_group(storage.zarr_store(store, read_only=True), path=group, mode="r", zarr_format=3,
+                        use_consolidated=False)
+    return bool(g.attrs.get("content_digests"))
+
+
 def verify_groups(store: str) -> dict:
     """``{group: reason}`` for every product group that is present and does not verify: an
     array that does not decode, is missing, or differs from its recorded digest. Groups not

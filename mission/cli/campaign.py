@@ -201,7 +201,7 @@ def verify(store, fmt):
     Exit status 0 when everything verifies, 1 when a block or a group is damaged (one line each).
     """
     from mission.campaign.store import store_report
-    from workers.campaign_store import PRODUCT_GROUPS, has_group, verify_groups
+    from workers.campaign_store import PRODUCT_GROUPS, group_has_digests, has_group, verify_groups
 
     done, total, damaged = store_report(store)
     groups = verify_groups(store)
@@ -214,10 +214,16 @@ def verify(store, fmt):
         what = ([f"{len(damaged)} damaged block(s): {block_ranges(damaged)}"] if damaged else []) + \
                ([f"damaged group(s): {', '.join(groups)}"] if groups else [])
         raise click.ClickException(f"{store}: {'; '.join(what)}; re-run the campaign to recompute them")
-    emit(fmt, {"store": store, "done_blocks": done, "total_blocks": total, "damaged_blocks": {}, "damaged_groups": {}},
-         [f"{store}: {done}/{total} blocks done, all verified"
-          + (f"; groups {', '.join(g for g in PRODUCT_GROUPS if has_group(store, g))} verified"
-             if any(has_group(store, g) for g in PRODUCT_GROUPS) else "")])
+    present = [g for g in PRODUCT_GROUPS if has_group(store, g)]
+    digested = [g for g in present if group_has_digests(store, g)]
+    old = [g for g in present if g not in digested]
+    line = f"{store}: {done}/{total} blocks done, all verified"
+    if digested:
+        line += f"; groups {', '.join(digested)} verified"
+    if old:  # loud: a group from before the digests is only known to decode
+        line += f"; groups {', '.join(old)} decode but record no digests (written before them): content not checked"
+    emit(fmt, {"store": store, "done_blocks": done, "total_blocks": total, "damaged_blocks": {}, "damaged_groups": {},
+               "unchecked_groups": old}, [line])
 
 
 @campaign.command("invert")
