@@ -1,5 +1,8 @@
+import importlib
+import logging
 import os
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -110,3 +113,56 @@ def figures(monkeypatch):
 
     monkeypatch.setattr(Figure, "savefig", savefig)
     return caught
+
+
+# --- outside SETI tools (blimpy, turboSETI), shared by test_seti_campaign and test_cadence --------
+
+def outside(module: str):
+    """An outside tool of the dev extra (blimpy, turbo_seti): skipped without it, except under
+    TECHNOMAP_REQUIRE_BLIMPY (set by .ci/run), where a missing one fails."""
+    if os.environ.get("TECHNOMAP_REQUIRE_BLIMPY"):
+        return importlib.import_module(module)
+    return pytest.importorskip(module, reason=f"{module} is in the dev extra")
+
+
+def waterfall(path):
+    return outside("blimpy").Waterfall(str(path))
+
+
+def turboseti_hits(files, out_dir):
+    """Every hit FindDoppler reports on ``files``: (file, start MJD, drift Hz/s, SNR, frequency Hz)."""
+    from turbo_seti.find_doppler import find_doppler as fdm
+
+    hits = []
+    for f in files:
+        fd = fdm.FindDoppler(str(f), max_drift=0.5, snr=10, out_dir=str(out_dir), n_coarse_chan=1,
+                             log_level_int=logging.WARNING)
+        fd.search()
+        tstart = float(waterfall(f).header["tstart"])
+        for line in (out_dir / (f.stem + ".dat")).read_text().splitlines():
+            if line.strip() and not line.startswith("#"):
+                col = line.split()
+                hits.append((f, tstart, float(col[1]), float(col[2]), float(col[3]) * 1e6))
+    return hits
+
+
+@pytest.fixture
+def turboseti_numpy2(monkeypatch):
+    """turbo_seti 2.3.2 (the latest release) formats its one-element hit counter with "%i" in a
+    debug line, which numpy >= 2.4 refuses ("only 0-dimensional arrays can be converted"); the
+    counter is given an ``__index__`` here, nothing else changes."""
+    fdm = outside("turbo_seti.find_doppler.find_doppler")
+
+    class Counter(np.ndarray):
+        def __index__(self):
+            return int(np.asarray(self).reshape(-1)[0])
+
+        __int__ = __index__
+
+    init = fdm.max_vals.__init__
+
+    def patched(self):
+        init(self)
+        self.total_n_hits = np.zeros(1, np.uint32).view(Counter)
+
+    monkeypatch.setattr(fdm.max_vals, "__init__", patched)

@@ -7,11 +7,8 @@ the pointing (AltAz) and the barycentric Doppler of the observed band, the spec 
 f0, the channel width, the time step and the start, zarr directly for the stored spectra.
 turboSETI (FindDoppler) for the search on the exported files.
 """
-import importlib
 import json
-import logging
 import math
-import os
 import shutil
 from pathlib import Path
 
@@ -23,6 +20,7 @@ from astropy.coordinates import AltAz, EarthLocation
 from astropy.time import Time
 from click.testing import CliRunner
 
+from conftest import outside, turboseti_hits, waterfall  # noqa: F401 - in conftest, shared with test_cadence
 from mission.catalogs import get_target, get_telescope
 from mission.cli import main
 
@@ -96,18 +94,6 @@ def proxima(mjd):
     """Proxima's ICRS position at ``mjd`` (its proper motion applied), from the target catalogue."""
     c = get_target("Proxima Cen b").skycoord
     return c.apply_space_motion(new_obstime=Time(mjd, format="mjd", scale="utc")) if c.pm_ra_cosdec is not None else c
-
-
-def outside(module: str):
-    """An outside tool of the dev extra (blimpy, turbo_seti): skipped without it, except under
-    TECHNOMAP_REQUIRE_BLIMPY (set by .ci/run), where a missing one fails."""
-    if os.environ.get("TECHNOMAP_REQUIRE_BLIMPY"):
-        return importlib.import_module(module)
-    return pytest.importorskip(module, reason=f"{module} is in the dev extra")
-
-
-def waterfall(path):
-    return outside("blimpy").Waterfall(str(path))
 
 
 def stored(store, block):
@@ -235,45 +221,6 @@ def test_distant_campaign_asks_for_a_sky_position(distant, tmp_path):
     assert r.exit_code == 2
     line = r.output.strip().splitlines()[-1]
     assert "--ra" in line and "--dec" in line and "--telescope" not in line and "campaign spec" in line
-
-
-def turboseti_hits(files, out_dir):
-    """Every hit FindDoppler reports on ``files``: (file, start MJD, drift Hz/s, SNR, frequency Hz)."""
-    from turbo_seti.find_doppler import find_doppler as fdm
-
-    hits = []
-    for f in files:
-        fd = fdm.FindDoppler(str(f), max_drift=0.5, snr=10, out_dir=str(out_dir), n_coarse_chan=1,
-                             log_level_int=logging.WARNING)
-        fd.search()
-        tstart = float(waterfall(f).header["tstart"])
-        for line in (out_dir / (f.stem + ".dat")).read_text().splitlines():
-            if line.strip() and not line.startswith("#"):
-                col = line.split()
-                hits.append((f, tstart, float(col[1]), float(col[2]), float(col[3]) * 1e6))
-    return hits
-
-
-@pytest.fixture
-def turboseti_numpy2(monkeypatch):
-    """turbo_seti 2.3.2 (the latest release) formats its one-element hit counter with "%i" in a
-    debug line, which numpy >= 2.4 refuses ("only 0-dimensional arrays can be converted"); the
-    counter is given an ``__index__`` here, nothing else changes."""
-    fdm = outside("turbo_seti.find_doppler.find_doppler")
-
-    class Counter(np.ndarray):
-        def __index__(self):
-            return int(np.asarray(self).reshape(-1)[0])
-
-        __int__ = __index__
-
-    init = fdm.max_vals.__init__
-
-    def patched(self):
-        init(self)
-        self.total_n_hits = np.zeros(1, np.uint32).view(Counter)
-
-    monkeypatch.setattr(fdm.max_vals, "__init__", patched)
 
 
 def test_turboseti_finds_the_limb_crossings_of_a_campaign_block(ground, tmp_path, turboseti_numpy2):

@@ -170,6 +170,26 @@ def _select(table: dict, block: int | None, time_range) -> list[tuple[int, int, 
     return out
 
 
+def _shared_band(table: dict, blocks: list, width: float, option: str):
+    """The channels every one of ``blocks`` observed, on the rest-channel lattice.
+
+    Block b's band starts shift[b] channels above the first block's (``fs0``); the shared
+    channels are [lo, hi) of the first block's. Returns (fs0, shift, lo, hi, notes)."""
+    n_chan = table["n_channels"]
+    fs0 = table["freq_start"][blocks[0]]
+    shift = {b: int(round((table["freq_start"][b] - fs0) / width)) for b in blocks}
+    lo, hi = max(shift.values()), min(shift.values()) + n_chan
+    notes = []
+    if hi - lo < 2:
+        raise SpanError(option, f"blocks {cs.block_ranges(list(shift))} share {max(hi - lo, 0)} channels "
+                                "(their bands moved apart with the Doppler drift); choose a shorter range")
+    if len(set(shift.values())) > 1:
+        notes.append(f"blocks {cs.block_ranges(list(shift))} observe bands shifted by up to "
+                     f"{max(shift.values()) - min(shift.values())} channels (the Doppler drift between them); "
+                     f"exporting the {hi - lo} of {n_chan} channels all of them cover")
+    return fs0, shift, lo, hi, notes
+
+
 def campaign_span(store, *, block: int | None = None, time_range=None) -> CampaignSpan:
     """The spectra of one block or of a time range ([start, end] seconds since observation.start).
 
@@ -183,19 +203,8 @@ def campaign_span(store, *, block: int | None = None, time_range=None) -> Campai
     table = cs.block_table(store)
     pieces = _select(table, block, time_range)
     step, width = table["time_step"], float(attrs["channel_width"])
-    n_chan = table["n_channels"]
     # bands on one lattice of rest channels: block b starts d_b channels above the first selected block
-    fs0 = table["freq_start"][pieces[0][0]]
-    shift = {b: int(round((table["freq_start"][b] - fs0) / width)) for b, _, _ in pieces}
-    lo, hi = max(shift.values()), min(shift.values()) + n_chan
-    notes = []
-    if hi - lo < 2:
-        raise SpanError("--time-range", f"blocks {cs.block_ranges(list(shift))} share {max(hi - lo, 0)} channels "
-                                        "(their bands moved apart with the Doppler drift); choose a shorter range")
-    if len(set(shift.values())) > 1:
-        notes.append(f"blocks {cs.block_ranges(list(shift))} observe bands shifted by up to "
-                     f"{max(shift.values()) - min(shift.values())} channels (the Doppler drift between them); "
-                     f"exporting the {hi - lo} of {n_chan} channels all of them cover")
+    fs0, shift, lo, hi, notes = _shared_band(table, [b for b, _, _ in pieces], width, "--time-range")
     rows = []
     for b, r0, r1 in pieces:
         data = cs.read_block(store, b)["power"]
@@ -223,3 +232,163 @@ def campaign_span(store, *, block: int | None = None, time_range=None) -> Campai
     return CampaignSpan(power=np.asarray(power, float), times=times, freqs=freqs, attrs=obs, blocks=pieces,
                         noise_sigma=sigma, npol=int(spec.get("noise", {}).get("npol", 1)), units=table["units"],
                         observer=observer, spec=spec, notes=notes)
+
+
+@dataclass
+class CadenceScanData:
+    """One file of a cadence set: an ON scan (a campaign block) or an OFF scan (noise only)."""
+
+    letter: str  # 'A' = the target (ON), other letters OFF positions
+    times: TimeGrid  # [s since observation.start]
+    tstart_mjd: float  # MJD (UTC) of the scan's first spectrum
+    power: np.ndarray  # (time, channel ascending)
+    block: int | None = None  # the store's block (ON scans)
+
+    @property
+    def on(self) -> bool:
+        return self.letter == "A"
+
+
+@dataclass
+class CadenceSet:
+    """A complete repetition of the campaign's cadence pattern, scan by scan in time order."""
+
+    index: int
+    pattern: str
+    scans: list
+    freqs: FrequencyGrid
+    attrs: dict  # as CampaignSpan.attrs (the ON target's observation)
+    off_offset_deg: float
+    noise_sigma: float | None
+    npol: int
+    units: str
+    observer: str
+    spec: dict
+    notes: list = field(default_factory=list)
+
+
+def cadence_set(store, index: int) -> CadenceSet:
+    """The ``index``-th complete repetition of the campaign's ``observation.cadence`` (0-based).
+
+    ON scans are the store's blocks (verified reads), OFF scans the same shape of radiometer
+    noise only: the OFF positions hold no target emission. Their noise has the ON blocks' σ
+    and statistics, from ``SeedSequence([seed, 2**40 + scan])`` (deterministic, never a
+    block's stream). Every file is on the channels all the set's ON blocks observed. The
+    scan times come from planning the store's spec again (:mod:`mission.campaign.cadence`).
+    """
+    from astropy.time import Time
+
+    from workers.blocks import block_noise
+
+    from .planner import plan_campaign
+    from .spec import CampaignSpec
+
+    store = storage.normalize(os.fspath(store))
+    storage.require_committed(store)
+    attrs = cs.store_attrs(store)
+    spec_doc = json.loads(attrs["spec"])
+    spec = CampaignSpec.model_validate(spec_doc)
+    if spec.observation.cadence is None:
+        raise SpanError("--cadence-set", "the campaign has no observation.cadence; export --block or --time-range")
+    plan = plan_campaign(spec)
+    sets = plan.cadence.sets()
+    if not sets:
+        raise SpanError("--cadence-set", f"no window holds a whole {spec.observation.cadence.pattern} set")
+    if not 0 <= index < len(sets):
+        raise SpanError("--cadence-set", f"{index} is out of range: the campaign has sets 0 to {len(sets) - 1}")
+    scans = sets[index]
+    table = cs.block_table(store)
+    step, width = table["time_step"], float(attrs["channel_width"])
+    on_blocks = [s.block for s in scans if s.on]
+    fs0, shift, lo, hi, notes = _shared_band(table, on_blocks, width, "--cadence-set")
+    n_rows = int(table["n_valid"][on_blocks[0]])
+    sig = np.array([table["noise_sigma"][b] for b in on_blocks])
+    sigma = float(np.mean(sig)) if np.all(np.isfinite(sig) & (sig > 0)) else None
+    n = spec.noise
+    dof = 2 * n.npol * width * float(attrs["f0_hz"]) * step
+    t0_mjd = Time(spec.observation.start, scale="utc").mjd
+    out = []
+    for k, s in enumerate(scans):
+        if s.on:
+            power = cs.read_block(store, s.block)["power"][:n_rows, lo - shift[s.block]:hi - shift[s.block]]
+            mjd = float(table["start_mjd"][s.block])
+        else:
+            power = (block_noise((n_rows, hi - lo), sigma, spec.seed, 2**40 + index * len(scans) + k,
+                                 n.statistics, dof) if sigma else np.zeros((n_rows, hi - lo)))
+            mjd = t0_mjd + s.start_s / 86400.0
+        out.append(CadenceScanData(s.letter, TimeGrid(s.start_s, step, n_rows), mjd, np.asarray(power, float),
+                                   s.block))
+    if sigma is None:
+        notes.append("the campaign has no noise: the OFF scans are written as zeros")
+    observer = str(attrs.get("observer", spec_doc["observer"]["kind"]))
+    obs = {"f0_hz": float(attrs["f0_hz"]), "obs_start_mjd": out[0].tstart_mjd,
+           "source_name": attrs.get("source_name") or None, "ra_deg": attrs.get("ra_deg"),
+           "dec_deg": attrs.get("dec_deg"),
+           "telescope": attrs.get("telescope") or ("fake" if observer != "ground" else None)}
+    return CadenceSet(index, spec.observation.cadence.pattern, out, FrequencyGrid(float(fs0 + lo * width), width,
+                      hi - lo), obs, spec.observation.cadence.off_offset / 60.0, sigma, int(n.npol),
+                      table["units"], observer, spec_doc, notes)
+
+
+def off_position(ra_deg: float, dec_deg: float, offset_deg: float) -> tuple[float, float]:
+    """An OFF pointing ``offset_deg`` from (ra, dec) along declination (towards the equator
+    when the pole would be passed) [deg]."""
+    dec = dec_deg + offset_deg if dec_deg + offset_deg <= 90.0 else dec_deg - offset_deg
+    return ra_deg, dec
+
+
+def write_cadence_files(out: str, scans: list, freqs: FrequencyGrid, f0_hz: float, *, source_name: str,
+                        ra_deg: float, dec_deg: float, off_offset_deg: float, file_fmt: str = "fbh5",
+                        telescope_id: int = 0, descending: bool = True, baseline: float = 0.0,
+                        compression: str | None = None, pointing=None, extra: dict | None = None) -> dict:
+    """Write one cadence set as turboSETI's ``find_event_pipeline`` reads it, and its list files.
+
+    ``scans``: :class:`CadenceScanData` in cadence order (increasing tstart: the pipeline
+    sorts by the header's tstart). Every file has the same fch1, foff and nchans (the
+    pipeline refuses a set whose frequency ranges differ). ON files carry ``source_name``,
+    OFF files ``{source_name}_OFF_{letter}`` at :func:`off_position`, so the pipeline tells
+    them apart by name in a complex (non-alternating) cadence. Files are
+    ``{stem}_{k}{letter}_{ON|OFF}{ext}`` with k the scan's place in the set; the lists are
+    ``{stem}_h5.lst`` (the data files) and ``{stem}_dat.lst`` (the .dat files FindDoppler
+    writes beside them, ``out_dir`` = the files' directory). ``pointing(ra, dec, mjd)`` →
+    (az, za) [deg] per file (0, 0 without). ``baseline`` is added to every sample.
+
+    Returns the files written and the ``find_event_pipeline`` arguments for this set.
+    """
+    from workers import filterbank as fb
+
+    stem, ext = os.path.splitext(out)
+    ext = ext or (".h5" if file_fmt == "fbh5" else ".fil")
+    files = []
+    for k, sc in enumerate(scans):
+        name = source_name if sc.on else f"{source_name}_OFF_{sc.letter}"
+        ra, dec = (ra_deg, dec_deg) if sc.on else off_position(ra_deg, dec_deg, off_offset_deg)
+        az, za = pointing(ra, dec, sc.tstart_mjd) if pointing is not None else (0.0, 0.0)
+        path = f"{stem}_{k}{sc.letter}_{'ON' if sc.on else 'OFF'}{ext}"
+        hdr = fb.make_header(f0_hz, freqs, sc.times, tstart_mjd=sc.tstart_mjd, source_name=name, ra_deg=ra,
+                             dec_deg=dec, telescope_id=telescope_id, descending=descending, az_deg=az, za_deg=za)
+        data = fb.to_file_order(sc.power + baseline, descending)
+        if file_fmt == "fbh5":
+            fb.write_fbh5(path, hdr, data, compression=compression,
+                          extra={**(extra or {}), "technomap_f0_hz": f0_hz, "technomap_frequency_start": freqs.start,
+                                 "technomap_channel_width": freqs.step, "technomap_time_start_s": sc.times.start,
+                                 "technomap_baseline": baseline, "technomap_cadence_scan": f"{k}{sc.letter}",
+                                 "technomap_campaign_blocks": "" if sc.block is None else str(sc.block)})
+        else:
+            fb.write_fil(path, hdr, data)
+        files.append({"path": path, "letter": sc.letter, "on": sc.on, "source_name": name, "block": sc.block,
+                      "n_spectra": sc.times.n, "n_channels": freqs.n, "tstart_mjd": sc.tstart_mjd,
+                      "time_start_s": sc.times.start, "ra_deg": ra, "dec_deg": dec, "az_deg": az, "za_deg": za,
+                      "fch1_mhz": hdr["fch1"], "foff_hz": hdr["foff"] * 1e6, "tsamp_s": hdr["tsamp"]})
+    lists = {"h5": f"{stem}_h5.lst", "dat": f"{stem}_dat.lst"}
+    for kind, suffix in (("h5", None), ("dat", ".dat")):
+        text = "".join((os.path.abspath(f["path"]) if suffix is None else
+                        os.path.splitext(os.path.abspath(f["path"]))[0] + suffix) + "\n" for f in files)
+        with open(lists[kind], "w") as fh:
+            fh.write(text)
+    pattern = "".join(sc.letter for sc in scans)
+    on = [c == "A" for c in pattern]
+    alternating = all(a != b for a, b in zip(on, on[1:]))
+    kwargs = {"number_in_cadence": len(scans), "on_off_first": "ON" if on[0] else "OFF",
+              "on_source_complex_cadence": False if alternating else source_name}
+    return {"files": files, "lists": lists, "find_event_pipeline": kwargs}

@@ -107,6 +107,7 @@ class CampaignPlan:
     max_bin_drift_channels: float = 0.0  # largest change of β within one time bin, in rest channels
     second_order_range: float = 0.0  # range of the source's second-order shift (explicit orbits), fractional
     warnings: list = field(default_factory=list)
+    cadence: object = None  # mission.campaign.cadence.CadencePlan with observation.cadence, else None
 
     @property
     def n_blocks(self) -> int:
@@ -118,9 +119,14 @@ class CampaignPlan:
 
     def coverage(self, n_phase: int = 72) -> np.ndarray:
         """Fraction of time samples falling in each of ``n_phase`` rotation-phase bins."""
-        ph = np.concatenate([b.fold_phase for b in self.blocks]) % (2 * math.pi)
-        counts = np.bincount((ph / (2 * math.pi) * n_phase).astype(int) % n_phase, minlength=n_phase)
-        return counts / max(1, counts.sum())
+        return phase_histogram(np.concatenate([b.fold_phase for b in self.blocks]), n_phase)
+
+
+def phase_histogram(phases: np.ndarray, n_phase: int = 72) -> np.ndarray:
+    """Fraction of ``phases`` [rad] in each of ``n_phase`` equal rotation-phase bins from 0."""
+    ph = np.asarray(phases) % (2 * math.pi)
+    counts = np.bincount((ph / (2 * math.pi) * n_phase).astype(int) % n_phase, minlength=n_phase)
+    return counts / max(1, counts.sum())
 
 
 def _resolve_target(spec: CampaignSpec):
@@ -289,6 +295,12 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
     start = Time(obs.start, scale="utc")
     coord = _target_coord(spec, cat, ra, dec, dist)
     windows = _windows(spec, start, telescope, ra, dec, coord, analytic=node_step_s is not None)
+    cadence, full_windows = None, windows
+    if obs.cadence is not None:  # only the ON scans are blocks (mission.campaign.cadence)
+        from .cadence import lay_scans, on_windows
+
+        cadence = lay_scans(windows, obs.cadence)
+        windows = on_windows(cadence)
     if kind == "ground" and ra is None:
         raise PlanError("target: a ground campaign needs coordinates")
     plan = CampaignPlan(spec=spec, spec_hash=spec.spec_hash(), planet=planet, model=model, rest=rest,
@@ -308,6 +320,10 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
         centers = t0 + step * (np.arange(n) + 0.5)
         mjd = start.mjd + centers / 86400.0
         blocks.append((t0, n, centers, mjd, start.mjd + t0 / 86400.0))
+    if not blocks and cadence is not None:
+        raise PlanError(f"observation.cadence: no ON scan holds a whole time bin (dwell {obs.cadence.dwell:g} s, "
+                        f"{len(windows)} ON scans, time_step {step:g} s); lengthen cadence.dwell to >= {step:g} s "
+                        "or shorten observation.time_step")
     if not blocks:
         raise PlanError("observation: the campaign has no observable time (every window is shorter than one "
                         f"time step of {step:g} s); lower observation.time_step or add nights")
@@ -414,7 +430,24 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
         raise PlanError(f"observation: campaign too large ({plan.pixels:.3g} pixels > {MAX_PIXELS:.0e}); the orbital "
                         "drift widens every block's band: reduce nights or use coarser channels")
     _assign_noise(plan, telescope)
+    if cadence is not None:
+        _cadence_coverage(plan, cadence, full_windows)
     return plan
+
+
+def _cadence_coverage(plan: CampaignPlan, cadence, full_windows):
+    """Tie the ON scans to their blocks and measure the cadence's cost in phase coverage."""
+    from .cadence import full_window_phases
+
+    on = [s for s in cadence.scans if s.on]
+    for s, b in zip(on, plan.blocks):  # every ON scan has the same number of whole bins: all blocks or none
+        s.block = b.index
+    cadence.sampled_on_s = sum(b.n_time for b in plan.blocks) * plan.time_step
+    cover = plan.coverage()
+    cadence.coverage_with = float(np.count_nonzero(cover) / cover.size)
+    full = phase_histogram(full_window_phases(full_windows, plan.time_step, plan.blocks, cadence))
+    cadence.coverage_without = float(np.count_nonzero(full) / full.size)
+    plan.cadence = cadence
 
 
 def _bin_drift(plan: CampaignPlan, step: float):
@@ -516,5 +549,7 @@ def describe(plan: CampaignPlan) -> list[str]:
         lines.append(THETA_NOTE)
     cov = plan.coverage()
     lines.append(f"rotational-phase coverage: {np.count_nonzero(cov) / cov.size:.0%} of 5-degree bins")
+    if plan.cadence is not None:
+        lines += plan.cadence.describe()
     lines += [f"warning: {w}" for w in plan.warnings]
     return lines

@@ -292,6 +292,47 @@ class ObserverSpec(_Model):
         return self
 
 
+#: letters of a cadence pattern: 'A' is the target (ON), every other letter an OFF position
+CADENCE_LETTERS = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
+CADENCE_MAX_SCANS = 64
+
+
+class CadenceSpec(_Model):
+    """An ON–OFF cadence applied inside every observing window (Breakthrough Listen's ABACAD).
+
+    The window is filled from its start with scans of ``dwell`` seconds separated by
+    ``slew`` seconds, taking the pattern's letters in turn and repeating it; a scan that
+    would end after the window is not taken (no partial scans). Only the ON scans ('A')
+    give target data: each is a block of the campaign. OFF scans point ``off_offset`` away
+    and hold radiometer noise only (`technomap export --cadence-set`).
+    """
+
+    pattern: str = Field(..., min_length=2, max_length=CADENCE_MAX_SCANS,
+                         description=f"scan order, 2-{CADENCE_MAX_SCANS} capital letters: 'A' = the target (ON), "
+                                     "any other letter = an OFF position, e.g. 'ABACAD' (needs at least one A and "
+                                     "one OFF)")
+    dwell: Q("s", "length of each scan (ON or OFF)", gt=0, le=86400)
+    slew: Q("s", "time between consecutive scans (no data)", ge=0, le=86400) = 0.0
+    off_offset: Q("arcmin", "angular distance of the OFF positions from the target (recorded in the OFF "
+                  "files' positions, along declination)", gt=0, le=10800) = 30.0
+
+    @field_validator("pattern")
+    @classmethod
+    def _pattern(cls, v):
+        rule = (f"use 2-{CADENCE_MAX_SCANS} capital letters A-Z, 'A' = the target (ON) and other letters = OFF "
+                "positions, e.g. 'ABACAD'")
+        bad = sorted({c for c in v if c not in CADENCE_LETTERS})
+        if bad:
+            raise ValueError(f"{v!r} holds {', '.join(repr(c) for c in bad)}; {rule}")
+        if "A" not in v or set(v) == {"A"}:
+            raise ValueError(f"{v!r} needs at least one ON scan 'A' and one OFF scan; {rule}")
+        return v
+
+    @property
+    def n_on(self) -> int:
+        return self.pattern.count("A")
+
+
 class ObservationSpec(_Model):
     """When and how finely the spectra are sampled."""
 
@@ -303,6 +344,9 @@ class ObservationSpec(_Model):
     span: float = Field(2e-6, gt=0, le=1e-3, description="rest-frame band half-span as a fractional offset [1]")
     channel_width: Q("Hz", "channel width (overrides span)", gt=0) | None = None
     f0: Q("GHz", "rest frequency of the transmitters", gt=0, le=1000) = 1.0
+    cadence: CadenceSpec | None = Field(
+        None, description="ON-OFF cadence inside each window (e.g. pattern 'ABACAD', dwell '5 min', slew '1 min'); "
+        "only ON scans give target data. Default: the target all window long")
 
     @field_validator("start")
     @classmethod
@@ -371,7 +415,10 @@ class CampaignSpec(_Model):
 
     def spec_hash(self) -> str:
         """SHA-256 of the canonical JSON of the spec (identifies a campaign store)."""
-        canon = json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        data = self.model_dump(mode="json")
+        if data["observation"].get("cadence") is None:  # specs from before cadences keep their hash (and stores)
+            data["observation"].pop("cadence", None)
+        canon = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canon.encode()).hexdigest()
 
 
