@@ -69,6 +69,10 @@ def block_signal(p: dict) -> np.ndarray:
         drift = Drift(centers[sl], beta[sl], per_bin=True) if np.any(beta[sl]) else None
         out[sl] = synthesize(tx.lat, tx.lon, tx.power, at_distance(model, rho), planet, times, freqs, phase0=phase0,
                              drift=drift)
+    if "spread" in p:  # a moon bounce: every line convolved with the lunar Doppler-spread profile (per row)
+        from .moon_bounce import apply_spread
+
+        out[:n] = apply_spread(out[:n], p["spread"], p["channel_width"])
     return out
 
 

@@ -38,6 +38,7 @@ def block_payload(plan: CampaignPlan, b) -> dict:
         "psi": b.psi.tolist(), "tilt": b.tilt.tolist(), "azimuth": b.azimuth.tolist(), "beta": b.beta.tolist(),
         "distance": b.distance_m.tolist(), "frame_rate": b.frame_rate.tolist(),
         "noise_sigma": b.noise_sigma, "noise_kind": n.statistics, "noise_dof": dof,
+        **({"spread": b.spread.tolist()} if b.spread is not None else {}),
     }
 
 

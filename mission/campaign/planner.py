@@ -43,6 +43,7 @@ from workers.geometry import Planet
 from workers.grids import FrequencyGrid
 from workers.orbit import C_M_S, kepler_radial_velocity, k_planet_from_star
 
+from .moon_reflection import MOON_KINDS
 from .spec import CampaignSpec
 
 #: largest block × time × channel count one campaign may have (service limit too)
@@ -80,6 +81,10 @@ class Block:
     paper_tilt: np.ndarray | None = None
     paper_azimuth: np.ndarray | None = None
     frame_rate: np.ndarray | None = None  # ω_f [rad/s] per sample (0: a fixed frame)
+    v_rx: np.ndarray | None = None  # moon_reflection: receiving leg d(d2)/dt [m/s], receding positive
+    d2_m: np.ndarray | None = None  # moon_reflection: Moon–telescope distance [m]
+    elevation: np.ndarray | None = None  # moon_reflection: the Moon's elevation at the telescope [deg]
+    spread: np.ndarray | None = None  # moon_reflection: lunar Doppler spread, semicircle half-width [1]
 
 
 @dataclass
@@ -235,6 +240,13 @@ def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord, analytic=True
     """Observing windows as (start, end) seconds since ``start`` for the observer kind."""
     obs = spec.observation
     kind = spec.observer.kind
+    if kind == "moon_reflection":  # the Moon's passes above the receiving telescope
+        from .moon_reflection import moon_windows
+
+        try:
+            return moon_windows(spec, start, telescope)
+        except ValueError as exc:
+            raise PlanError(str(exc)) from None
     if kind != "ground":
         d = obs.block_duration * 3600.0
         return [(i * d, (i + 1) * d) for i in range(obs.nights)]
@@ -279,7 +291,7 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
     configure_offline()
     obs, kind = spec.observation, spec.observer.kind
     p = spec.target.planet
-    if kind == "moon":
+    if kind in MOON_KINDS:
         planet = Planet()  # Earth; the axis comes from the ephemeris per sample
     else:
         planet = Planet(p.radius * 1e3, p.rotation_period * 3600.0, math.radians(p.tilt), math.radians(p.azimuth))
@@ -307,7 +319,7 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
                         time_step=step, n_time=0, n_chan=0, target_name=name or spec.name,
                         ra_deg=ra, dec_deg=dec, distance_m=dist,
                         telescope=telescope.name if telescope else None, f0_hz=obs.f0 * 1e9,
-                        fold_period_s=planet.period if kind != "moon" else 24.8412 * 3600.0)
+                        fold_period_s=planet.period if kind not in MOON_KINDS else 24.8412 * 3600.0)
     sizes = [int(math.floor((b - a) / step + 1e-9)) for a, b in windows]
     if sum(max(n, 0) for n in sizes) * (rest.n + 64) > MAX_PIXELS:  # before any array is allocated
         raise PlanError(f"observation: campaign too large ({sum(sizes)} samples x {rest.n} channels > "
@@ -360,17 +372,29 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
     else:  # a distant observer at rest: its clock reads the spec's times, the light-time is constant
         t_emit = np.concatenate([b[2] for b in blocks])
     bjd = tdb_mjd + light / 86400.0
-    if kind == "moon":
+    refl = None
+    if kind == "moon_reflection":  # receiving leg, reflection time, lunar spread (ephemeris.moon_reflection)
+        import astropy.units as u
+
+        from .moon_reflection import reflection_terms
+
+        refl = reflection_terms(telescope, times_all)
+    if kind in MOON_KINDS:
         from mission.campaign.ephemeris import moon_view_interpolated, paper_moon_approximation
 
-        view = moon_view_interpolated(times_all)
-        paper = paper_moon_approximation(times_all, start)
+        view_times = times_all if refl is None else times_all - refl.reflect_delay_s * u.s
+        view = moon_view_interpolated(view_times)  # Earth seen from the Moon when it reflects
+        paper = paper_moon_approximation(view_times, start)
         light = view.distance_m / C_M_S  # Earth's orientation when the signal left it
+        if refl is not None:
+            tdb_s = tdb_s - (refl.reflect_delay_s - refl.reflect_delay_s[0])  # the Moon's clock at the reflection
         psi = view.psi_rad - view.psi_rate_rad_s * light
         tilt, azim = view.theta_rad, view.phi_rad
         frame = view.frame_rate_rad_s
         fold = np.unwrap(-view.sub_observer_lon_rad) - view.psi_rate_rad_s * light
         t_emit = tdb_s - (light - light[0])
+        if refl is not None:
+            light = light + refl.reflect_delay_s  # transmitter → Moon → telescope, ≈ 2.5 s
         v_moon = view.radial_velocity_ms
         v_orbit, gamma = np.zeros(all_mjd.size), 0.0
         distance = view.distance_m  # Earth's centre to the Moon's (the observer at the Moon's centre)
@@ -389,6 +413,8 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
         fold = psi
         v_orbit, gamma = _orbit_velocity(spec, cat, bjd)
     one_plus_beta = (1 + v_bary / C_M_S) / ((1 + v_orbit / C_M_S) * (1 + gamma / C_M_S) * (1 + v_moon / C_M_S))
+    if refl is not None:  # the receiving leg, common to every transmitter
+        one_plus_beta = one_plus_beta / (1 + refl.v2_ms / C_M_S)
     beta = one_plus_beta - 1.0
     # --- blocks and their observed bands -------------------------------------------------
     i = 0
@@ -408,12 +434,15 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
                     v_bary[sl], v_src, v_moon[sl], lo_edges[-1])
         blk.t_emit, blk.bjd_tdb, blk.light_time_s, blk.distance_m = t_emit[sl], bjd[sl], light[sl], distance[sl]
         blk.frame_rate = frame[sl]
-        if kind == "moon":
+        if kind in MOON_KINDS:
             blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
+        if refl is not None:
+            blk.v_rx, blk.d2_m, blk.elevation = refl.v2_ms[sl], refl.d2_m[sl], refl.elevation_deg[sl]
+            blk.spread = 2.0 * refl.spread_rms_ms[sl] / C_M_S  # semicircle half-width, fractional
         plan.blocks.append(blk)
     _bin_drift(plan, step)
     o = spec.target.orbit
-    if kind != "moon" and not isinstance(o, str):
+    if kind not in MOON_KINDS and not isinstance(o, str):
         from workers.orbit import second_order_shift
 
         shift = second_order_shift((bjd - o.t_periastron) * 86400.0, o.period * 86400.0, o.k_planet * 1e3,
@@ -497,6 +526,12 @@ def _assign_noise(plan: CampaignPlan, telescope):
     unit_w = n.eirp_per_person if n.eirp_per_person is not None else n.eirp_total / total
     plan.eirp_per_unit_w = unit_w
     dnu = plan.rest.step * plan.f0_hz
+    if plan.spec.observer.kind == "moon_reflection":  # the two-leg (bistatic radar) budget
+        from .moon_reflection import assign_noise
+
+        assign_noise(plan, unit_w, dnu, n.npol)
+        plan.peak_power = reference_peak(plan)  # for the expected SNR per block (describe)
+        return
     for b in plan.blocks:
         # the Moon: this block's mean Earth–Moon distance (357,000–406,000 km: ±12% in σ)
         dist = plan.distance_m if plan.spec.observer.kind != "moon" else float(np.mean(b.distance_m))
@@ -544,9 +579,17 @@ def describe(plan: CampaignPlan) -> list[str]:
         if b.paper_tilt is not None:
             line += (f"  theta {np.degrees(b.tilt.mean()):.2f} deg (paper {np.degrees(b.paper_tilt.mean()):.2f}), "
                      f"phi {np.degrees(b.azimuth.mean()):.1f} deg (paper {np.degrees(b.paper_azimuth.mean()):.1f})")
+        if b.v_rx is not None:
+            from .moon_reflection import describe_block
+
+            line += describe_block(plan, b)
         lines.append(line)
     if any(b.paper_tilt is not None for b in plan.blocks):
         lines.append(THETA_NOTE)
+    if plan.spec.observer.kind == "moon_reflection":
+        from .moon_reflection import sub_moon_note
+
+        lines.append(sub_moon_note(plan))
     cov = plan.coverage()
     lines.append(f"rotational-phase coverage: {np.count_nonzero(cov) / cov.size:.0%} of 5-degree bins")
     if plan.cadence is not None:

@@ -263,7 +263,9 @@ class TelescopeSpec(_Model):
 class ObserverSpec(_Model):
     """Where the spectra are taken: a ground telescope, the Moon (looking at Earth), or far away."""
 
-    kind: Literal["ground", "moon", "distant"] = "distant"
+    kind: Literal["ground", "moon", "distant", "moon_reflection"] = Field(
+        "distant", description="ground: a telescope looking at a target; moon: Earth seen from the Moon; "
+        "distant: far away; moon_reflection: Earth's leakage reflected by the Moon into the ground 'telescope'")
     telescope: Union[str, TelescopeSpec, None] = Field(
         None, description="catalogue telescope name or a user-defined telescope; its SEFD sets the link budget")
     sefd: Q("Jy", "SEFD for a moon/distant observer without a telescope", gt=0) | None = None
@@ -289,6 +291,8 @@ class ObserverSpec(_Model):
                 raise ValueError(str(exc)) from None
         if self.kind == "ground" and self.telescope is None:
             raise ValueError("a ground observer needs 'telescope'")
+        if self.kind == "moon_reflection" and not isinstance(self.telescope, (str, TelescopeSpec)):
+            raise ValueError("a moon_reflection observer needs 'telescope' (the receiving telescope)")
         return self
 
 
@@ -402,14 +406,14 @@ class CampaignSpec(_Model):
         kind = self.observer.kind
         if kind == "ground" and self.target.name is None and (self.target.ra is None or self.target.dec is None):
             raise ValueError("target: a ground observer needs a catalogue 'name' or explicit 'ra' and 'dec'")
-        if kind == "moon" and self.target.name is not None:
-            raise ValueError("target: a moon observer looks at Earth; leave 'target.name' empty")
+        if kind in ("moon", "moon_reflection") and self.target.name is not None:
+            raise ValueError(f"target: a {kind} observer looks at Earth; leave 'target.name' empty")
         if self.observer.telescope is not None:  # f0 in one of its receiver bands (the band sets the SEFD)
             self.observer.resolved_telescope().band_at(self.observation.f0, field="observation.f0")
         if self.noise.kind == "link_budget":
             if self.observer.telescope is None and self.observer.sefd is None:
                 raise ValueError("noise: a link budget needs observer.telescope or observer.sefd")
-            if kind != "moon" and self.target.name is None and self.target.distance is None:
+            if kind not in ("moon", "moon_reflection") and self.target.name is None and self.target.distance is None:
                 raise ValueError("noise: a link budget needs target.distance (or a catalogue target)")
         return self
 
@@ -554,4 +558,11 @@ def example_spec(observer: str = "distant") -> CampaignSpec:
             observer=ObserverSpec(kind="distant", sefd=1.7),
             observation=ObservationSpec(nights=6, time_step=SIDEREAL_DAY_H * 3600 / 600, channels=300),
             noise=NoiseSpec(kind="snr", snr=10.0), inversion=InversionSpec(lmax=10))
-    raise ValueError(f"observer: must be one of ground, moon, distant, got {observer!r}")
+    if observer == "moon_reflection":  # README "Test the method on Earth": the 1.4-GHz example, shortened
+        return CampaignSpec(
+            name="earth-by-moon-bounce", target=TargetSpec(orbit="none"),
+            observer=ObserverSpec(kind="moon_reflection", telescope="FAST"),
+            observation=ObservationSpec(start="2027-01-20T00:00:00", nights=2, time_step=144.0, channels=300,
+                                        f0=1.42),
+            noise=NoiseSpec(kind="snr", snr=20.0), inversion=InversionSpec(lmax=8))
+    raise ValueError(f"observer: must be one of ground, moon, distant, moon_reflection, got {observer!r}")

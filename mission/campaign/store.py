@@ -57,6 +57,16 @@ def template_dataset(plan: CampaignPlan):
         sign = -1.0 if name == "v_bary" else 1.0  # stored receding positive, like v_orbit and v_moon (planner: approaching)
         arr = np.stack([_pad(sign * np.asarray(getattr(b, attr)), nt) for b in plan.blocks])
         per_sample[name] = (("block", "sample"), arr, {"units": units, "long_name": long_name})
+    if plan.blocks and plan.blocks[0].v_rx is not None:  # moon_reflection (mission.campaign.moon_reflection)
+        for name, units, attr, long_name in (
+                ("v_receiver", "m/s", "v_rx", "receiving leg: range rate Moon to telescope, receding positive "
+                                             "(in beta)"),
+                ("moon_distance_rx", "m", "d2_m", "Moon to receiving telescope distance"),
+                ("moon_elevation", "deg", "elevation", "elevation of the Moon's centre at the telescope"),
+                ("lunar_spread", "1", "spread", "lunar Doppler spread: half-width of the semicircle profile each "
+                                               "line is convolved with, fractional offset (RMS = half-width / 2)")):
+            arr = np.stack([_pad(np.asarray(getattr(b, attr)), nt) for b in plan.blocks])
+            per_sample[name] = (("block", "sample"), arr, {"units": units, "long_name": long_name})
     freq = np.stack([b.freq_start + plan.rest.step * (np.arange(nc) + 0.5) for b in plan.blocks])
     spec = plan.spec
     unit = "population" if spec.transmitters.catalog == "cities" else "1"

@@ -499,6 +499,29 @@ def get_target(name: "str | Target") -> Target:
     return _lookup(_target_index(), targets(), "target", name)
 
 
+@functools.lru_cache(maxsize=None)
+def _apertures() -> dict[str, float]:
+    out = {}
+    for row in _read_csv("apertures.csv"):
+        if not (row.get("aperture_m2_source") or "").strip():
+            raise ValueError(f"apertures.csv: {row['name']}: aperture_m2 has no aperture_m2_source")
+        out[get_telescope(row["name"]).name] = float(row["aperture_m2"])
+    return out
+
+
+def get_aperture(name: "str | Telescope") -> float | None:
+    """Effective area [m²] that forms the telescope's beam (``apertures.csv``, each with its source), or None.
+
+    Used for the Moon's thermal emission in a moon-bounce link budget
+    (``workers.moon_bounce.moon_sefd_increment_jy``); a user-defined telescope has none.
+    """
+    label = name.name if isinstance(name, Telescope) else str(name)
+    try:
+        return _apertures().get(get_telescope(label).name)
+    except UnknownNameError:
+        return None
+
+
 def _lookup(index, items, kind: str, name):
     """``index[normalize_name(name)]``, or an :class:`UnknownNameError` listing the known names."""
     hit = index.get(normalize_name(name))

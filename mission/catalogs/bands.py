@@ -14,7 +14,11 @@ from dataclasses import dataclass
 
 import astropy.units as u
 
-__all__ = ["Band", "BandError", "parse_bands", "band_at", "describe_bands"]
+__all__ = ["Band", "BandError", "parse_bands", "band_at", "describe_bands", "FM_BAND_GHZ"]
+
+#: the FM broadcast band, GHz (ITU Region 2 and most of Region 1: 87.5-108 MHz): the brightest part of
+#: Earth's leakage reflected by the Moon (McKinley et al. 2013, AJ 145, 23)
+FM_BAND_GHZ = (0.0875, 0.108)
 
 
 class BandError(ValueError):
