@@ -36,10 +36,10 @@ import json
 import time
 from typing import Literal
 
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from .db import JobStoreError, check_single_replica, open_database
-from .leases import LEASE_SECONDS, Leased
+from .leases import LEASE_SECONDS, KeyInUse, Leased, Record
 
 __all__ = ["Job", "JobStore", "JobStoreError", "KeyInUse", "State", "TERMINAL", "check_job_database"]
 
@@ -77,7 +77,7 @@ CREATE TABLE IF NOT EXISTS idempotency (
 _HIDDEN = ("seq", "spec", "lease_until", "cancel_requested")
 
 
-class Job(BaseModel):
+class Job(Record):
     """One campaign job as the API shows it (times are Unix seconds, UTC)."""
 
     id: str = Field(description="opaque job id (32 hex digits)")
@@ -91,15 +91,8 @@ class Job(BaseModel):
     total_blocks: int
     computed_blocks: int = Field(0, description="blocks computed by this service (all runs)")
     resumed_blocks: int = Field(0, description="blocks found done in the store when the last run started")
-    attempts: int = Field(0, description="runs started (more than one after a restart)")
-    owner: str | None = Field(None, description="the service replica that claimed the job last (TECHNOMAP_REPLICA)")
-    submitted_at: float
-    started_at: float | None = None
-    finished_at: float | None = None
-    error: str | None = None
     progress: float = Field(0.0, description="done_blocks / total_blocks")
     seconds: float | None = Field(None, description="finished_at - started_at of the last run")
-    existing: bool = Field(False, description="true when a retried POST with the same Idempotency-Key got this job back")
 
     @classmethod
     def from_row(cls, row) -> "Job":
@@ -108,14 +101,6 @@ class Job(BaseModel):
         if d["started_at"] is not None and d["finished_at"] is not None:
             d["seconds"] = d["finished_at"] - d["started_at"]
         return cls(**d)
-
-
-class KeyInUse(Exception):
-    """:meth:`JobStore.add`: the ``Idempotency-Key`` names an earlier job (``job_id``, ``spec_hash``)."""
-
-    def __init__(self, job_id: str, spec_hash: str):
-        super().__init__(job_id)
-        self.job_id, self.spec_hash = job_id, spec_hash
 
 
 class JobStore(Leased):
@@ -136,19 +121,10 @@ class JobStore(Leased):
         self.path = getattr(self.db, "path", None)
 
     table, order, claim_sets, _requeue_sets = "jobs", "priority DESC, seq", "phase='starting', ", ", phase=''"
+    key_table = "idempotency"
 
     def close(self) -> None:
         self.db.close()
-
-    def health(self) -> dict:
-        """``{"status": "ok" | "unwritable" | "missing" | "unreachable", "error": ...}`` of the database.
-
-        ``missing``: the SQLite file was deleted or replaced under the running service (its
-        records are rebuilt from the job folders at the next start). ``unwritable`` /
-        ``unreachable``: the last statement failed (a probe is tried again here, so the state
-        clears once the disk or the server is back).
-        """
-        return self.db.health()
 
     def _exec(self, sql: str, args=()):
         return self.db.execute(sql, args)
@@ -168,25 +144,11 @@ class JobStore(Leased):
         """
         with self.db.transaction():
             if key is not None:
-                claimed = self._exec("INSERT INTO idempotency (key, job_id, spec_hash) VALUES (?, ?, ?) "
-                                     "ON CONFLICT (key) DO NOTHING", (key, job_id, spec_hash)).rowcount
-                if claimed != 1:
-                    first = self._exec("SELECT job_id, spec_hash FROM idempotency WHERE key=?", (key,)).rows[0]
-                    raise KeyInUse(first["job_id"], first["spec_hash"])
+                self._take_key(key, job_id, spec_hash)
             self._exec("INSERT INTO jobs (id, name, state, priority, spec, spec_hash, pixels, total_blocks, "
                        "submitted_at) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
                        (job_id, name, priority, json.dumps(spec), spec_hash, pixels, total_blocks, time.time()))
         return self.get(job_id)
-
-    def remember_key(self, key: str, job_id: str, spec_hash: str) -> None:
-        """Record the ``Idempotency-Key`` a job was submitted with (prefer ``add(..., key=)``)."""
-        self._exec("INSERT INTO idempotency (key, job_id, spec_hash) VALUES (?, ?, ?) ON CONFLICT (key) DO NOTHING",
-                   (key, job_id, spec_hash))
-
-    def job_for_key(self, key: str) -> tuple[str, str] | None:
-        """``(job_id, spec_hash)`` of the job first submitted with ``key``, or None."""
-        rows = self._exec("SELECT job_id, spec_hash FROM idempotency WHERE key=?", (key,)).rows
-        return (rows[0]["job_id"], rows[0]["spec_hash"]) if rows else None
 
     def claim(self) -> Job | None:
         """Mark the next queued job (highest priority, then oldest) running, owned by this replica; return it."""
@@ -222,9 +184,6 @@ class JobStore(Leased):
     def requeue(self, job_id: str) -> None:
         """Put a running job back in the queue (service shutdown); it resumes at the next start."""
         self._exec("UPDATE jobs SET state='queued', phase='' WHERE id=? AND state='running'", (job_id,))
-
-    def ids(self) -> set[str]:
-        return {r["id"] for r in self._exec("SELECT id FROM jobs").rows}
 
     def restore(self, job_id: str, name: str, spec: dict, spec_hash: str, pixels: int, total_blocks: int,
                 state: State, done_blocks: int, submitted_at: float, error: str | None = None) -> None:

@@ -17,6 +17,8 @@ import logging
 import threading
 import time
 
+from pydantic import BaseModel, Field
+
 log = logging.getLogger("technomap.service")
 
 #: columns added for several replicas (added to an older database at open)
@@ -25,10 +27,32 @@ COLUMNS = {"owner": "TEXT", "lease_until": "DOUBLE PRECISION", "cancel_requested
 LEASE_SECONDS = 30.0
 
 
+class Record(BaseModel):
+    """What every record (a job, a study) shows besides its own progress (times: Unix seconds, UTC)."""
+
+    attempts: int = Field(0, description="runs started (more than one after a restart)")
+    owner: str | None = Field(None, description="the service replica that claimed it last (TECHNOMAP_REPLICA)")
+    submitted_at: float
+    started_at: float | None = None
+    finished_at: float | None = None
+    error: str | None = None
+    existing: bool = Field(False, description="true when a retried POST with the same Idempotency-Key got this "
+                                              "record back instead of a new one")
+
+
+class KeyInUse(Exception):
+    """:meth:`Leased._take_key`: the ``Idempotency-Key`` names an earlier record (``job_id``, ``spec_hash``)."""
+
+    def __init__(self, job_id: str, spec_hash: str):
+        super().__init__(job_id)
+        self.job_id, self.spec_hash = job_id, spec_hash
+
+
 class Leased:
-    """Claim/lease/cancel statements on ``self.table`` (needs ``db``, ``replica``, ``lease``)."""
+    """Claim/lease/cancel/key statements on ``self.table`` (needs ``db``, ``replica``, ``lease``)."""
 
     table = ""
+    key_table = ""  # ``Idempotency-Key`` → (record id, spec hash)
     order = "seq"  # claim order
     claim_sets = ""  # extra ``col=value, `` assignments of a claim
 
@@ -40,6 +64,46 @@ class Leased:
     def shared(self) -> bool:
         """True when other replicas may use the same records (Postgres)."""
         return self.db.shared
+
+    def health(self) -> dict:
+        """``{"status": "ok" | "unwritable" | "missing" | "unreachable", "error": ...}`` of the database.
+
+        ``missing``: the SQLite file was deleted or replaced under the running service (its
+        records are rebuilt from the folders at the next start). ``unwritable`` /
+        ``unreachable``: the last statement failed (a probe is tried again here, so the state
+        clears once the disk or the server is back).
+        """
+        return self.db.health()
+
+    def ids(self) -> set[str]:
+        return {r["id"] for r in self.db.execute(f"SELECT id FROM {self.table}").rows}
+
+    def unfinished_mine(self) -> list[str]:
+        """Queued rows, and the running rows a restart of this replica must look at (all of them
+        with one replica; this replica's own when shared)."""
+        if self.shared:
+            return self._ids(f"SELECT id FROM {self.table} WHERE state='queued' OR (state='running' AND owner=?)",
+                             (self.replica,))
+        return self._ids(f"SELECT id FROM {self.table} WHERE state IN ('queued', 'running')")
+
+    def _take_key(self, key: str, row_id: str, spec_hash: str) -> None:
+        """Inside the transaction that records ``row_id``: claim ``key`` for it, or raise
+        :class:`KeyInUse` naming the record first submitted with it."""
+        claimed = self.db.execute(f"INSERT INTO {self.key_table} (key, job_id, spec_hash) VALUES (?, ?, ?) "
+                                  "ON CONFLICT (key) DO NOTHING", (key, row_id, spec_hash)).rowcount
+        if claimed != 1:
+            first = self.db.execute(f"SELECT job_id, spec_hash FROM {self.key_table} WHERE key=?", (key,)).rows[0]
+            raise KeyInUse(first["job_id"], first["spec_hash"])
+
+    def remember_key(self, key: str, row_id: str, spec_hash: str) -> None:
+        """Record the ``Idempotency-Key`` a record was submitted with (a rebuilt record)."""
+        self.db.execute(f"INSERT INTO {self.key_table} (key, job_id, spec_hash) VALUES (?, ?, ?) "
+                        "ON CONFLICT (key) DO NOTHING", (key, row_id, spec_hash))
+
+    def job_for_key(self, key: str) -> tuple[str, str] | None:
+        """``(record id, spec_hash)`` of the record first submitted with ``key``, or None."""
+        rows = self.db.execute(f"SELECT job_id, spec_hash FROM {self.key_table} WHERE key=?", (key,)).rows
+        return (rows[0]["job_id"], rows[0]["spec_hash"]) if rows else None
 
     def _claim_row(self):
         now = time.time()

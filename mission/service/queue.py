@@ -29,10 +29,7 @@ The Dask client is passed in (the app's lifespan builds it); the queue never cre
 """
 from __future__ import annotations
 
-import errno
-import functools
 import logging
-import shutil
 import threading
 import traceback
 import weakref
@@ -42,9 +39,9 @@ from pathlib import Path
 from mission.campaign.spec import parse_spec
 from workers.cf import running_command, service_job_command
 
-from . import remote_root
 from .admission import admit
-from .jobs import Job, JobStore, JobStoreError, KeyInUse
+from .guards import check_writable, record_new
+from .jobs import Job, JobStore, JobStoreError
 from .leases import LeaseKeeper
 from .recovery import (
     STORE_NAME,
@@ -53,8 +50,9 @@ from .recovery import (
     job_store_path,
     persist_cancel,
     rebuild_records,
+    recover_at_start,
 )
-from .security import Rejected, new_job_id
+from .security import Rejected
 
 log = logging.getLogger("technomap.service")
 
@@ -123,16 +121,7 @@ class JobQueue:
 
         Returns the ids of the jobs that will resume.
         """
-        rebuilt = self.rebuild()
-        if rebuilt:
-            log.warning("job store: rebuilt %d lost record(s) from the job folders: %s", len(rebuilt), ", ".join(rebuilt))
-        mine = [j for j in self.store.list("running", limit=10**6) if not self.store.shared or j.owner == self.store.replica]
-        for job in self.store.list("queued", limit=10**6) + mine:
-            if self._cancel_requested(job.id):
-                self.store.finish(job.id, "cancelled", "cancelled on request (honoured at restart)")
-        resumed = self.store.reconcile()
-        if resumed:
-            log.info("resuming %d job(s) left running: %s", len(resumed), ", ".join(resumed))
+        resumed = recover_at_start(self.store, self.root, "jobs", self.rebuild)
         self._dispatcher.start()
         if self.store.shared:
             self._leases.start()
@@ -169,10 +158,7 @@ class JobQueue:
         persist_cancel(self.root, job_id)
 
     def _check_store_writable(self) -> None:
-        health = self.store.health()
-        if health["status"] != "ok":
-            raise Rejected(503, [(f"job store: {health['status']}: {health['error']}; new work is refused until "
-                                  "it is writable again")])
+        check_writable(self.store, "job store")
 
     # -- requests -------------------------------------------------------------------------------
     def admit(self, data):
@@ -195,42 +181,15 @@ class JobQueue:
         """
         return self._record_new(spec, plan, priority, key)
 
-    def _same_key(self, key: str, seen: tuple[str, str], spec_hash: str) -> Job:
-        job_id, first_hash = seen
-        if first_hash != spec_hash:
-            raise Rejected(422, [f"Idempotency-Key: {key!r} was used for another campaign (job {job_id}); "
-                                 "use a new key for a new campaign"])
-        job = self.store.get(job_id)
-        if job is None:
-            raise Rejected(422, [f"Idempotency-Key: {key!r} names job {job_id}, which no longer exists; use a new key"])
-        return job.model_copy(update={"existing": True})
-
     def _record_new(self, spec, plan, priority: int, key: str | None = None) -> Job:
         if self.store.counts()["queued"] >= self.settings.max_queued:
             raise Rejected(429, [f"queue: {self.settings.max_queued} jobs are already waiting; retry later"])
-        job_id = new_job_id()
         from mission.campaign.spec import dump_spec
 
-        remote = isinstance(self.root, str)
-        folder = remote_root.job_folder(self.root, job_id) if remote else job_store_path(self.root, job_id).parent
-        remove = remote_root.remove_folder if remote else functools.partial(shutil.rmtree, ignore_errors=True)
-        try:
-            if remote:
-                remote_root.write_text(f"{folder}/spec.json", dump_spec(spec, "json"))
-            else:
-                folder.mkdir(mode=0o700, parents=True)
-                (folder / "spec.json").write_text(dump_spec(spec, "json"))
-            job = self.store.add(job_id, spec.name, spec.model_dump(mode="json"), plan.spec_hash, plan.pixels,
-                                 plan.n_blocks, priority, key=key)
-        except KeyInUse as seen:
-            remove(folder)
-            return self._same_key(key, (seen.job_id, seen.spec_hash), plan.spec_hash)
-        except (OSError, JobStoreError) as exc:
-            remove(folder)
-            full = isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)
-            if full or "full" in str(exc).lower():
-                raise Rejected(507, [f"storage: the data root is full ({exc}); free space and retry"]) from None
-            raise Rejected(503, [f"job store: cannot record the job ({exc}); retry later"]) from None
+        job = record_new(self.root, "jobs", dump_spec(spec, "json"),
+                         lambda job_id: self.store.add(job_id, spec.name, spec.model_dump(mode="json"), plan.spec_hash,
+                                                       plan.pixels, plan.n_blocks, priority, key=key),
+                         self.store, plan.spec_hash, key, "campaign")
         with self._cond:
             self._cond.notify_all()
         return job

@@ -14,6 +14,8 @@ import os
 import time
 from pathlib import Path
 
+from workers import storage
+
 from . import remote_root
 from .jobs import JobStore
 
@@ -21,6 +23,15 @@ log = logging.getLogger("technomap.service")
 
 STORE_NAME = "campaign.zarr"
 CANCEL_FILE = "cancel_requested"
+#: the ``Idempotency-Key`` a record was submitted with, beside its spec (rebuilt with the record)
+KEY_FILE = "idempotency_key.json"
+
+
+def work_folder(root, kind: str, row_id: str):
+    """``<data>/<kind>/<id>`` (kind ``jobs`` or ``studies``): a path, or a URL on object storage."""
+    if isinstance(root, str):
+        return storage.join(root, f"{kind}/{row_id}")
+    return Path(root) / kind / row_id
 
 
 def job_store_path(root, job_id: str):
@@ -31,22 +42,21 @@ def job_store_path(root, job_id: str):
     return Path(root) / "jobs" / job_id / STORE_NAME
 
 
-def cancel_requested(root, job_id: str) -> bool:
+def cancel_requested(root, row_id: str, kind: str = "jobs") -> bool:
+    """Whether a cancel of job (or study) ``row_id`` was acknowledged (:func:`persist_cancel`)."""
     if isinstance(root, str):
-        return remote_root.is_object(f"{remote_root.job_folder(root, job_id)}/{CANCEL_FILE}")
-    return (job_store_path(root, job_id).parent / CANCEL_FILE).is_file()
+        return remote_root.is_object(f"{work_folder(root, kind, row_id)}/{CANCEL_FILE}")
+    return (work_folder(root, kind, row_id) / CANCEL_FILE).is_file()
 
 
-def persist_cancel(root, job_id: str) -> None:
-    """Write the cancel request durably (file and directory fsynced; on object storage one PUT)
-    before it is acknowledged."""
-    if isinstance(root, str):
-        remote_root.write_text(f"{remote_root.job_folder(root, job_id)}/{CANCEL_FILE}", f"{time.time()}\n")
+def _durable_write(folder, name: str, text: str) -> None:
+    """``folder/name`` written and fsynced with its directory (on object storage: one PUT)."""
+    if isinstance(folder, str):
+        remote_root.write_text(f"{folder}/{name}", text)
         return
-    folder = job_store_path(root, job_id).parent
-    fd = os.open(folder / CANCEL_FILE, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
+    fd = os.open(Path(folder) / name, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
     try:
-        os.write(fd, f"{time.time()}\n".encode())
+        os.write(fd, text.encode())
         os.fsync(fd)
     finally:
         os.close(fd)
@@ -55,6 +65,26 @@ def persist_cancel(root, job_id: str) -> None:
         os.fsync(dfd)
     finally:
         os.close(dfd)
+
+
+def persist_cancel(root, row_id: str, kind: str = "jobs") -> None:
+    """Write the cancel request durably (file and directory fsynced; on object storage one PUT)
+    before it is acknowledged."""
+    _durable_write(work_folder(root, kind, row_id), CANCEL_FILE, f"{time.time()}\n")
+
+
+def persist_key(folder, key: str, spec_hash: str) -> None:
+    """Keep a record's ``Idempotency-Key`` in its folder, so a rebuilt record keeps it."""
+    _durable_write(folder, KEY_FILE, json.dumps({"key": key, "spec_hash": spec_hash}))
+
+
+def _folder_key(folder) -> dict | None:
+    try:
+        text = (remote_root.read_text(f"{folder}/{KEY_FILE}") if isinstance(folder, str)
+                else (folder / KEY_FILE).read_text())
+        return json.loads(text)
+    except (OSError, ValueError):
+        return None
 
 
 def done_flags(store) -> int:
@@ -70,72 +100,109 @@ def done_flags(store) -> int:
         return 0
 
 
-def rebuild_records(store: JobStore, root: Path, min_age: float = 0.0) -> list[str]:
+def orphan_folders(root, kind: str, known: set, min_age: float = 0.0):
+    """``(id, folder, spec dict, spec.json mtime)`` of every ``<data>/<kind>/<id>`` folder whose
+    id the records do not know, oldest first (so queue order holds). A folder is skipped when
+    its name is not an id, it or its ``spec.json`` is a symlink, or the spec is younger than
+    ``min_age`` s (another replica may be between writing the folder and recording it)."""
+    if isinstance(root, str):
+        found = [(i, work_folder(root, kind, i), t) for i, t in remote_root.job_folders(root, kind)]
+    else:
+        base = Path(root) / kind
+        found = []
+        for p in (base.iterdir() if base.is_dir() and not base.is_symlink() else ()):
+            spec_file = p / "spec.json"
+            if p.is_symlink() or not p.is_dir() or spec_file.is_symlink() or not spec_file.is_file():
+                continue
+            found.append((p.name, p, spec_file.stat().st_mtime))
+    for row_id, folder, mtime in sorted(found, key=lambda t: t[2]):
+        if row_id in known or len(row_id) != 32 or (min_age and time.time() - mtime < min_age):
+            continue
+        try:
+            text = (remote_root.read_text(f"{folder}/spec.json") if isinstance(folder, str)
+                    else (folder / "spec.json").read_text())
+            yield row_id, folder, json.loads(text), mtime
+        except (OSError, ValueError) as exc:
+            log.warning("%s: cannot read the spec of %s: %s: %s", kind, row_id, type(exc).__name__, exc)
+
+
+def rebuild(records, root, kind: str, restore_one, min_age: float = 0.0) -> list[str]:
+    """Re-create the records of ``<kind>`` folders the database does not know; return their ids.
+
+    ``restore_one(id, folder, spec_dict, mtime)`` re-creates one record from its folder (state
+    from its store and a cancel request) and returns its spec hash; the folder's
+    ``Idempotency-Key`` is recorded again with it, so a retry after the rebuild still gets the
+    first record. One bad folder is logged and skipped; it does not stop the service.
+    """
+    out = []
+    for row_id, folder, data, mtime in orphan_folders(root, kind, records.ids(), min_age):
+        try:
+            spec_hash = restore_one(row_id, folder, data, mtime)
+        except Exception as exc:  # noqa: BLE001 - one bad folder must not stop the service
+            log.warning("%s: cannot rebuild %s: %s: %s", kind, row_id, type(exc).__name__, exc)
+            continue
+        key = _folder_key(folder)
+        if key and key.get("spec_hash") == spec_hash:
+            records.remember_key(str(key["key"]), row_id, spec_hash)
+        out.append(row_id)
+    return out
+
+
+def honour_cancels(records, root, kind: str) -> list[str]:
+    """At start: a queued record, or one this replica left running, whose folder holds an
+    acknowledged cancel ends ``cancelled`` (the cancel survived the crash that lost the run)."""
+    out = []
+    for row_id in records.unfinished_mine():
+        if cancel_requested(root, row_id, kind):
+            records.finish(row_id, "cancelled", "cancelled on request (honoured at restart)")
+            out.append(row_id)
+    return out
+
+
+def recover_at_start(records, root, kind: str, rebuild_lost) -> list[str]:
+    """The start of a job or study queue: rebuild the records the database lost
+    (``rebuild_lost()``), honour cancels acknowledged before a crash, then queue again what a
+    killed service left running (they resume from their stores); return the ids that resume."""
+    rebuilt = rebuild_lost()
+    if rebuilt:
+        log.warning("%s: rebuilt %d lost record(s) from the folders: %s", kind, len(rebuilt), ", ".join(rebuilt))
+    honour_cancels(records, root, kind)
+    resumed = records.reconcile()
+    if resumed:
+        log.info("%s: resuming %d left running: %s", kind, len(resumed), ", ".join(resumed))
+    return resumed
+
+
+def cancel_note(state: str) -> str | None:
+    return "cancel requested before the record was lost" if state == "cancelled" else None
+
+
+def rebuild_records(store: JobStore, root, min_age: float = 0.0) -> list[str]:
     """Re-create the records of job folders the database does not know; return their ids.
 
     A folder's ``spec.json`` gives the spec; its store gives the state: every block done and
     verified with a ``map`` group → ``done``; a cancel request → ``cancelled``; otherwise
-    ``queued`` (it resumes from its verified blocks). Oldest folder first, so queue order holds.
-    Folders whose ``spec.json`` is younger than ``min_age`` seconds are left alone (another
-    replica may be between writing the folder and recording the job).
+    ``queued`` (it resumes from its verified blocks). See :func:`rebuild`.
     """
     from mission.campaign.spec import parse_spec
 
-    if isinstance(root, str):
-        return _rebuild_remote(store, root, min_age)
-    known, out = store.ids(), []
-    jobs = Path(root) / "jobs"
-    folders = sorted((p for p in jobs.iterdir() if p.name not in known and not p.is_symlink() and p.is_dir()),
-                     key=lambda p: p.stat().st_mtime) if jobs.is_dir() else []
-    for folder in folders:
-        spec_file = folder / "spec.json"
-        if len(folder.name) != 32 or not spec_file.is_file() or spec_file.is_symlink():
-            continue
-        if min_age and time.time() - spec_file.stat().st_mtime < min_age:
-            continue
-        try:
-            spec = parse_spec(json.loads(spec_file.read_text()), f"job {folder.name}")
-            state, done, total, pixels = _state_from_store(root, folder, spec)
-        except Exception as exc:  # noqa: BLE001 - one bad folder must not stop the service
-            log.warning("job store: cannot rebuild job %s: %s: %s", folder.name, type(exc).__name__, exc)
-            continue
-        note = "cancel requested before the record was lost" if state == "cancelled" else None
-        store.restore(folder.name, spec.name, spec.model_dump(mode="json"), spec.spec_hash(), pixels, total, state,
-                      done, spec_file.stat().st_mtime, note)
-        out.append(folder.name)
-    return out
-
-
-def _rebuild_remote(store: JobStore, root: str, min_age: float) -> list[str]:
-    """:func:`rebuild_records` for a data root on object storage (the same rules, keys for files)."""
-    from mission.campaign.spec import parse_spec
-
-    known, out = store.ids(), []
-    for job_id, mtime in remote_root.job_folders(root):
-        if job_id in known or len(job_id) != 32 or (min_age and time.time() - mtime < min_age):
-            continue
-        folder = remote_root.job_folder(root, job_id)
-        try:
-            spec = parse_spec(json.loads(remote_root.read_text(f"{folder}/spec.json")), f"job {job_id}")
-            state, done, total, pixels = _state_from_store(root, folder, spec, job_id)
-        except Exception as exc:  # noqa: BLE001 - one bad folder must not stop the service
-            log.warning("job store: cannot rebuild job %s: %s: %s", job_id, type(exc).__name__, exc)
-            continue
-        note = "cancel requested before the record was lost" if state == "cancelled" else None
+    def restore_one(job_id, folder, data, mtime):
+        spec = parse_spec(data, f"job {job_id}")
+        state, done, total, pixels = _state_from_store(root, folder, spec, job_id)
         store.restore(job_id, spec.name, spec.model_dump(mode="json"), spec.spec_hash(), pixels, total, state,
-                      done, mtime, note)
-        out.append(job_id)
-    return out
+                      done, mtime, cancel_note(state))
+        return spec.spec_hash()
+
+    return rebuild(store, root, "jobs", restore_one, min_age)
 
 
-def _state_from_store(root, folder, spec, job_id: str | None = None):
+def _state_from_store(root, folder, spec, job_id: str):
     from mission.campaign.planner import plan_campaign
     from mission.campaign.store import store_report
 
     from workers import storage
 
     store = f"{folder}/{STORE_NAME}" if isinstance(folder, str) else folder / STORE_NAME
-    job_id = job_id or folder.name
     if storage.exists(storage.join(str(store), "zarr.json")):
         import zarr
 

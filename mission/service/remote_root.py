@@ -46,9 +46,9 @@ def is_object(url: str) -> bool:
         return False
 
 
-def job_folders(root: str) -> list[tuple[str, float]]:
-    """``(job id, spec.json mtime)`` of every job folder under ``root/jobs`` that holds a spec."""
-    fs, path = storage.filesystem(storage.join(root, "jobs"))
+def job_folders(root: str, kind: str = "jobs") -> list[tuple[str, float]]:
+    """``(id, spec.json mtime)`` of every folder under ``root/<kind>`` (jobs, studies) that holds a spec."""
+    fs, path = storage.filesystem(storage.join(root, kind))
     out = []
     try:
         entries = fs.ls(path, detail=True, refresh=True)

@@ -34,15 +34,27 @@ from pathlib import Path
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
-from fastapi.responses import FileResponse, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 
 from workers.cf import running_command, service_job_command
 
 from . import remote_root
 from .admission import plan_within_budget
 from .body import NOT_A_MAPPING, STUDY_SCHEMA, spec_body, spec_request_body
+from .db import JobStoreError
+from .guards import (
+    IdempotencyKey,
+    check_data_root,
+    check_products,
+    check_writable,
+    offered_file,
+    record_new,
+    record_or_404,
+    refuse_finished,
+)
 from .leases import LeaseKeeper
-from .security import Rejected, check_job_id, check_size, check_spec_policy, estimate_size, new_job_id, under_root
+from .recovery import cancel_note, cancel_requested, persist_cancel, rebuild, recover_at_start
+from .security import Rejected, check_job_id, check_size, check_spec_policy, estimate_size, regular_file_under, under_root
 from .study_records import StudyJob, StudyRecords
 
 log = logging.getLogger("technomap.service")
@@ -137,16 +149,15 @@ class StudyQueue:
         return f"{self.folder(study_id)}/{STUDY_STORE}"
 
     def has(self, study_id: str, name: str) -> bool:
-        """Whether the study folder holds ``name`` (a plot) as a regular file or object."""
-        if self.remote:
-            return remote_root.is_object(f"{self.folder(study_id)}/{name}")
-        return (self.folder(study_id) / name).is_file()
+        """Whether the study folder holds ``name`` (a plot) as a regular file reached through no
+        symlink, or an object (the job routes' rule, :func:`.guards.offered_file`)."""
+        return offered_file(self.root, "studies", check_job_id(study_id), name)
 
     def start(self) -> list[str]:
-        """Queue again the studies a killed service left running (they resume), then start; return their ids."""
-        resumed = self.records.reconcile()
-        if resumed:
-            log.info("resuming %d study(ies) left running: %s", len(resumed), ", ".join(resumed))
+        """Rebuild lost records from the study folders, honour cancels acknowledged before a
+        crash, queue again the studies a killed service left running (they resume), then start;
+        return the ids that resume."""
+        resumed = recover_at_start(self.records, self.root, "studies", self.rebuild)
         self._thread.start()
         if self.records.shared:
             self._leases.start()
@@ -167,32 +178,74 @@ class StudyQueue:
         self._leases.stop()
         self.records.close()
 
-    def submit(self, data) -> StudyJob:
+    def rebuild(self) -> list[str]:
+        """Re-create the records a deleted ``studies.sqlite`` lost, from the study folders (the
+        job queue's rule, :func:`.recovery.rebuild`): a cancel request → ``cancelled``, a
+        committed store → ``done``, otherwise ``queued`` (it resumes from the done flags)."""
+        from mission.campaign.spec import parse_spec
+        from mission.study import StudySpec
+
+        from workers import storage
+
+        from .admission import study_size
+
+        def restore_one(study_id, folder, data, mtime):
+            spec = parse_spec(data, f"study {study_id}", model=StudySpec)
+            plan = study_size(data)  # as admission sized it: points and each geometry's blocks
+            store = f"{folder}/{STUDY_STORE}"
+            done = 0
+            if storage.exists(storage.join(store, "zarr.json")):
+                import numpy as np
+                import zarr
+
+                g = zarr.open_group(storage.zarr_store(store, read_only=True), mode="r", zarr_format=3)
+                done = int(np.asarray(g["done"][...], bool).sum())
+            state = ("cancelled" if cancel_requested(self.root, study_id, "studies")
+                     else "done" if done == plan.n_points and storage.commit_info(store) else "queued")
+            self.records.restore(study_id, spec, state, done, plan.n_points, len(plan.geometry_blocks), mtime,
+                                 cancel_note(state))
+            return spec.spec_hash()
+
+        return rebuild(self.records, self.root, "studies", restore_one, min_age=60.0 if self.records.shared else 0.0)
+
+    def submit(self, data, key: str | None = None) -> StudyJob:
+        """Admit, then record a study (the job queue's :func:`.guards.record_new`: folder first, the
+        ``Idempotency-Key`` in the record's transaction, nothing left on a refusal)."""
+        check_writable(self.records, "study records")
         spec, plan = admit_study(data, self.settings)
-        study_id = new_job_id()
         text = json.dumps(spec.model_dump(mode="json"), indent=1)
-        if self.remote:
-            remote_root.write_text(f"{self.folder(study_id)}/spec.json", text)
-        else:
-            folder = self.root / "studies" / study_id
-            folder.mkdir(parents=True)
-            (folder / "spec.json").write_text(text)
+        job = record_new(self.root, "studies", text,
+                         lambda study_id: self.records.add(study_id, spec, plan.n_points, len(plan.geometry_blocks),
+                                                           key=key),
+                         self.records, spec.spec_hash(), key, "study")
         self._wake()
-        return self.records.add(study_id, spec, plan.n_points, len(plan.geometry_blocks))
+        return job
 
     def _wake(self) -> None:
         with self._cond:
             self._cond.notify_all()
 
     def cancel(self, study_id: str) -> StudyJob | None:
-        """Cancel a queued or running study (the running one: its event, then its Dask tasks); return it."""
-        run = self._running.get(study_id)
+        """Cancel a queued or running study; return it. As for jobs (:meth:`.queue.JobQueue.cancel`)
+        the request is persisted in the study folder first (:func:`.recovery.persist_cancel`), so a
+        crash right after the 200 does not lose it; then the running one gets its event and its
+        Dask tasks are cancelled, a queued one is cancelled under the claim lock."""
+        job = self.records.get(study_id)
+        if job is None or job.state in ("done", "failed", "cancelled"):
+            return job
+        try:
+            persist_cancel(self.root, study_id, "studies")
+        except OSError as exc:
+            raise Rejected(503, [f"cancel: cannot record the cancel request ({exc}); retry"]) from None
+        with self._cond:
+            run = self._running.get(study_id)
+            if run is None:
+                if self.records.shared:  # queued: cancelled now; running on another replica: its owner stops it
+                    self.records.request_cancel(study_id)
+                else:
+                    self.records.cancel_queued(study_id)
         if run is not None:
             run.interrupt()
-        elif self.records.shared:  # queued: cancelled now; running on another replica: its owner stops it
-            self.records.request_cancel(study_id)
-        else:
-            self.records.cancel_queued(study_id)
         return self.records.get(study_id)
 
     def _cancelled_elsewhere(self, study_id: str) -> None:
@@ -208,14 +261,23 @@ class StudyQueue:
             with self._cond:
                 if self._stopping:
                     return
-                job = self.records.claim()
+                try:
+                    job = self.records.claim()
+                except JobStoreError as exc:  # the records deleted or unreachable: keep polling
+                    log.error("studies: %s", exc)
+                    job = None
                 if job is None:
                     self._cond.wait(timeout=2.0)
+                    continue
+                if cancel_requested(self.root, job.id, "studies"):  # cancelled while it was being claimed
+                    self.records.finish(job.id, "cancelled")
                     continue
                 run = _Running(threading.Event(), TrackingClient(self.client))
                 self._running[job.id] = run
             try:
                 self._run(job, run.cancel, run.client)
+            except JobStoreError as exc:  # its final state could not be recorded: rebuilt or reconciled at start
+                log.error("study %s: the study records refused its final state: %s", job.id, exc)
             finally:
                 with self._cond:
                     self._running.pop(job.id, None)
@@ -227,12 +289,15 @@ class StudyQueue:
         folder, store = str(self.folder(job.id)), self.store(job.id)
         base, first = job.computed_points, {}
 
-        def progress(done: int, total: int) -> None:
-            if "resumed" not in first:
-                first["resumed"] = done
-                self.records.progress(job.id, done, computed=base, resumed=done)
-            else:
-                self.records.progress(job.id, done, computed=base + done - first["resumed"])
+        def progress(done: int, total: int) -> None:  # a refused progress write does not stop the study
+            from .queue import _logged
+
+            with _logged(f"study {job.id}: recording progress"):
+                if "resumed" not in first:
+                    first["resumed"] = done
+                    self.records.progress(job.id, done, computed=base, resumed=done)
+                else:
+                    self.records.progress(job.id, done, computed=base + done - first["resumed"])
 
         try:
             spec = StudySpec.model_validate(self.records.spec(job.id))
@@ -242,15 +307,16 @@ class StudyQueue:
                           flush_every=FLUSH_EVERY, flush_seconds=2.0)
             ds = open_study(store)
             if "nights" in ds.dims:
-                plot_quality_vs_nights(ds, f"{folder}/{PLOTS[0]}", "map_correlation", 0.9)
-                ans = answer(ds, "map_correlation", 0.9, store)
+                plot_quality_vs_nights(ds, f"{folder}/{PLOTS[0]}", "full_map_correlation", 0.9)  # the honest default
+                ans = answer(ds, "full_map_correlation", 0.9, store)
                 if ans["eirp_axis"]:
                     plot_requirements(ans, f"{folder}/{PLOTS[1]}")
-            self.records.finish(job.id, "done")
+            cancelled = cancel_requested(self.root, job.id, "studies")
+            self.records.finish(job.id, "cancelled" if cancelled else "done")
         except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
-            if self._stopping:
+            if self._stopping and not cancel_requested(self.root, job.id, "studies"):
                 self.records.requeue(job.id)
-            elif cancel.is_set() or isinstance(exc, StudyCancelled):
+            elif cancel.is_set() or isinstance(exc, StudyCancelled) or cancel_requested(self.root, job.id, "studies"):
                 self.records.finish(job.id, "cancelled")
             else:
                 log.error("study %s failed:\n%s", job.id, traceback.format_exc())
@@ -266,19 +332,22 @@ def get_studies(request: Request) -> StudyQueue:
 
 
 def _study_or_404(q: StudyQueue, study_id: str) -> StudyJob:
-    job = q.records.get(check_job_id(study_id))
-    if job is None:
-        raise HTTPException(404, "no such study")
-    return job
+    return record_or_404(q.records, study_id, "study")
 
 
 @router.post("/studies", response_model=StudyJob, status_code=201,
              responses={413: {"description": "study or request too large"},
-                        422: {"description": "invalid spec: one 'field.path: message' per error"}},
+                        422: {"description": "invalid spec: one 'field.path: message' per error"},
+                        503: {"description": "the study records are unreachable; retry after Retry-After"}},
              openapi_extra=spec_request_body(STUDY_SCHEMA, "a study spec (see `technomap study example`), JSON or YAML"))
-def submit_study(spec: Any = Depends(spec_body), q: StudyQueue = Depends(get_studies)):
+def submit_study(request: Request, spec: Any = Depends(spec_body), idempotency_key: IdempotencyKey = None,
+                 q: StudyQueue = Depends(get_studies)):
     """Validate, plan and queue a trade study (a JSON or YAML body); return it (poll ``/studies/{id}``)."""
-    return q.submit(spec)
+    check_data_root(request.app.state.data_probe)
+    job = q.submit(spec, idempotency_key)
+    if job.existing:
+        return JSONResponse(job.model_dump(mode="json"), status_code=200)
+    return job
 
 
 @router.post("/studies/validate",
@@ -311,23 +380,23 @@ def list_studies(limit: int = Query(100, ge=1, le=1000), offset: int = Query(0, 
 
 @router.get("/studies/{study_id}", response_model=StudyJob, responses={404: {"description": "no such study"}})
 def get_study(study_id: str, q: StudyQueue = Depends(get_studies)):
-    """State and progress over grid points (done / total, computed here, resumed at the last start)."""
-    return _study_or_404(q, study_id)
+    """State and progress over grid points (done / total, computed here, resumed at the last start);
+    a ``done`` study whose store vanished from the data root is recorded ``failed``, saying so."""
+    return check_products(q.records, _study_or_404(q, study_id), q.store(study_id))
 
 
 @router.post("/studies/{study_id}/cancel", response_model=StudyJob,
              responses={404: {"description": "no such study"}, 409: {"description": "the study already finished"}})
 def cancel_study(study_id: str, q: StudyQueue = Depends(get_studies)):
     """Cancel a queued or running study: finished points stay in the store, pending tasks are dropped."""
-    job = _study_or_404(q, study_id)
-    if job.state in ("done", "failed", "cancelled"):
-        raise HTTPException(409, f"study already {job.state}")
+    refuse_finished(_study_or_404(q, study_id), "study")
     return q.cancel(study_id)
 
 
 @router.get("/studies/{study_id}/report", responses={404: {"description": "no such study"},
                                                      409: {"description": "no point finished yet"}})
-def study_report(study_id: str, metric: Literal["map_correlation", "peaks_recovered"] = "map_correlation",
+def study_report(study_id: str, metric: Literal["full_map_correlation", "map_correlation",
+                                                "peaks_recovered"] = "full_map_correlation",
                  threshold: float = Query(0.9, ge=-1, le=1), q: StudyQueue = Depends(get_studies)) -> dict[str, Any]:
     """Per-point rows (replicate mean ± std, axis values in the spec's units), each column's unit
     (``units``), and the requirements (``technomap study answer --format json``)."""
@@ -375,7 +444,7 @@ def report_rows(ds) -> tuple[list[dict], dict]:
 @router.get("/studies/{study_id}/products", responses={404: {"description": "no such study"}})
 def study_products(study_id: str, q: StudyQueue = Depends(get_studies)) -> list[dict[str, str]]:
     """The plots written so far (PNG)."""
-    _study_or_404(q, study_id)
+    check_products(q.records, _study_or_404(q, study_id), q.store(study_id))
     return [{"name": n, "kind": "png", "media_type": "image/png", "url": f"/studies/{study_id}/products/{n}"}
             for n in PLOTS if q.has(study_id, n)]
 
@@ -389,4 +458,4 @@ def study_product(study_id: str, name: str, q: StudyQueue = Depends(get_studies)
         raise HTTPException(404, "no such product")
     if q.remote:  # streamed from the object store
         return StreamingResponse(remote_root.stream(f"{q.folder(study_id)}/{name}"), media_type="image/png")
-    return FileResponse(q.folder(study_id) / name, media_type="image/png")
+    return FileResponse(regular_file_under(q.root, "studies", study_id, name), media_type="image/png")

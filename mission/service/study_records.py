@@ -12,10 +12,10 @@ import json
 import time
 from typing import Literal
 
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from .db import open_database
-from .leases import LEASE_SECONDS, Leased
+from .leases import LEASE_SECONDS, Leased, Record
 
 StudyState = Literal["queued", "running", "done", "failed", "cancelled"]
 
@@ -28,11 +28,12 @@ CREATE TABLE IF NOT EXISTS studies (
     attempts INTEGER NOT NULL DEFAULT 0, submitted_at DOUBLE PRECISION NOT NULL, started_at DOUBLE PRECISION,
     finished_at DOUBLE PRECISION, error TEXT
 );
+CREATE TABLE IF NOT EXISTS study_keys (key TEXT PRIMARY KEY, job_id TEXT NOT NULL, spec_hash TEXT NOT NULL);
 """
 _HIDDEN = ("seq", "spec", "lease_until", "cancel_requested")
 
 
-class StudyJob(BaseModel):
+class StudyJob(Record):
     """One study as the API shows it (times are Unix seconds, UTC)."""
 
     id: str = Field(description="opaque study id (32 hex digits)")
@@ -44,12 +45,6 @@ class StudyJob(BaseModel):
     computed_points: int = Field(0, description="points computed by this service (all runs)")
     resumed_points: int = Field(0, description="points found done when the last run started")
     forward_products: int = Field(description="noise-free forward products the points share")
-    attempts: int = 0
-    owner: str | None = Field(None, description="the service replica that claimed the study last")
-    submitted_at: float
-    started_at: float | None = None
-    finished_at: float | None = None
-    error: str | None = None
     progress: float = Field(0.0, description="done_points / total_points")
 
     @classmethod
@@ -62,7 +57,7 @@ class StudyJob(BaseModel):
 class StudyRecords(Leased):
     """Study rows (thread-safe; durable across a kill). ``target``: an SQLite file or a ``postgresql://`` URL."""
 
-    table, order = "studies", "seq"
+    table, order, key_table = "studies", "seq", "study_keys"  # its own key table: a study key never names a job
 
     def __init__(self, target, replica: str = "local", lease: float = LEASE_SECONDS):
         self._leased_init(open_database(target, _SCHEMA), replica, lease)
@@ -73,12 +68,26 @@ class StudyRecords(Leased):
     def close(self):
         self.db.close()
 
-    def add(self, study_id, spec, total, n_forward) -> StudyJob:
-        self._exec("INSERT INTO studies (id, name, state, spec, spec_hash, total_points, forward_products, "
-                   "submitted_at) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?)",
-                   (study_id, spec.name, json.dumps(spec.model_dump(mode="json")), spec.spec_hash(), total,
-                    n_forward, time.time()))
+    def add(self, study_id, spec, total, n_forward, key: str | None = None) -> StudyJob:
+        """Record a queued study; with ``key`` (an ``Idempotency-Key``) in the same transaction
+        (:class:`.leases.KeyInUse` when it names an earlier study)."""
+        with self.db.transaction():
+            if key is not None:
+                self._take_key(key, study_id, spec.spec_hash())
+            self._exec("INSERT INTO studies (id, name, state, spec, spec_hash, total_points, forward_products, "
+                       "submitted_at) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?)",
+                       (study_id, spec.name, json.dumps(spec.model_dump(mode="json")), spec.spec_hash(), total,
+                        n_forward, time.time()))
         return self.get(study_id)
+
+    def restore(self, study_id, spec, state: StudyState, done: int, total: int, n_forward: int, submitted_at: float,
+                error: str | None = None) -> None:
+        """Re-create a lost record (rebuilt from a study folder at startup, :func:`.recovery.rebuild`)."""
+        self._exec("INSERT INTO studies (id, name, state, spec, spec_hash, done_points, total_points, "
+                   "forward_products, submitted_at, finished_at, error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
+                   "ON CONFLICT (id) DO NOTHING",
+                   (study_id, spec.name, state, json.dumps(spec.model_dump(mode="json")), spec.spec_hash(), done,
+                    total, n_forward, submitted_at, time.time() if state != "queued" else None, error))
 
     def get(self, study_id) -> StudyJob | None:
         rows = self._exec("SELECT * FROM studies WHERE id=?", (study_id,))
