@@ -51,5 +51,8 @@ def serve(host, port, data, scheduler, n_workers, max_jobs, tls_ca_file, tls_cer
     click.echo(f"technomap service on http://{settings.host}:{settings.port}/ (data {settings.data_root}, "
                f"dask {settings.scheduler or 'embedded LocalCluster'}, token {'required' if settings.token else 'off'})",
                err=True)
+    from mission.service.timeouts import header_timeout_protocol
+
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info",
-                timeout_graceful_shutdown=30)
+                timeout_graceful_shutdown=30, timeout_keep_alive=settings.keep_alive_seconds,
+                http=header_timeout_protocol(settings.header_seconds))  # slow headers: closed (slowloris)

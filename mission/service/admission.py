@@ -23,6 +23,7 @@ import multiprocessing
 import os
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 from mission.campaign.spec import SpecError, parse_spec
@@ -35,6 +36,25 @@ _PRELOAD = ["mission.service.admission", "mission.service.planner_warm", "missio
 #: planner processes at once: submissions wait their turn (outside their budget) rather than
 #: share the cores and all run out of time together
 _planners = threading.BoundedSemaphore(max(1, (os.cpu_count() or 2) // 2))
+#: the small lane: a spec whose estimate is at most SMALL_BLOCKS blocks and SMALL_PIXELS pixels is
+#: planned here, so a queue of slow (large) specs in the lane above never delays it (issue 26:
+#: six slow-planning specs delayed a normal POST by 60 s). A spec in this lane that is not done
+#: within SMALL_SECONDS goes to the queue above (its full budget), so no spec holds it longer.
+_small_planners = threading.BoundedSemaphore(2)
+SMALL_BLOCKS, SMALL_PIXELS, SMALL_SECONDS = 32, 50_000_000, 2.0
+#: the threads admission waits in (not asyncio's default executor: its min(32, cores + 4)
+#: threads, 6 on two cores, were all taken by six slow submissions and the next request waited)
+_waiting = ThreadPoolExecutor(max_workers=64, thread_name_prefix="technomap-admit")
+
+
+async def off_loop(fn, *args):
+    """``fn(*args)`` in an admission thread (the event loop goes on; the context is kept)."""
+    import asyncio
+    import contextvars
+    import functools
+
+    ctx = contextvars.copy_context()
+    return await asyncio.get_running_loop().run_in_executor(_waiting, functools.partial(ctx.run, fn, *args))
 _ctx_lock = threading.Lock()
 _ctx = None
 
@@ -101,14 +121,14 @@ def _campaign_size(data: dict) -> PlanSize:
     return PlanSize(plan.spec_hash, plan.n_blocks, plan.pixels)
 
 
-def _study_size(data: dict) -> StudyPlanSize:
+def study_size(data: dict) -> StudyPlanSize:
     from mission.study import StudySpec, plan_study
 
     plan = plan_study(parse_spec(data, "request", model=StudySpec))
     return StudyPlanSize(plan.n_points, tuple(g.n_blocks for g in plan.geometries.values()))
 
 
-_SIZERS = {"campaign": _campaign_size, "study": _study_size}
+_SIZERS = {"campaign": _campaign_size, "study": study_size}
 
 
 def _plan_child(data: dict, conn, what: str = "campaign") -> None:
@@ -160,11 +180,26 @@ def _run_planner(spec, seconds: float, what: str = "campaign"):
     return kind, value
 
 
-def plan_within_budget(spec, seconds: float, what: str = "campaign"):
+def plan_within_budget(spec, seconds: float, what: str = "campaign", small: bool = False):
     """Plan ``spec`` (a campaign, or ``what="study"``) in a separate process; kill it and raise
-    413 after ``seconds``. A :class:`PlanSize` or :class:`StudyPlanSize`."""
+    413 after ``seconds``. A :class:`PlanSize` or :class:`StudyPlanSize`. ``small``: try the
+    small lane first (module notes), for at most :data:`SMALL_SECONDS`."""
+    if small:
+        with _small_planners:
+            try:
+                kind, value = _run_planner(spec, min(seconds, SMALL_SECONDS), what)
+            except Rejected as exc:
+                if exc.status != 413 or seconds <= SMALL_SECONDS:
+                    raise
+                kind = None  # slower than it looked: the queue of large specs, with the full budget
+        if kind is not None:
+            return _planned(kind, value)
     with _planners:
         kind, value = _run_planner(spec, seconds, what)
+    return _planned(kind, value)
+
+
+def _planned(kind: str, value):
     if kind != "ok":
         raise Rejected(422, [value])
     return value
@@ -173,6 +208,7 @@ def plan_within_budget(spec, seconds: float, what: str = "campaign"):
 def admit(data, settings) -> tuple:
     """Validate, police, bound and plan a submitted spec; ``(spec, PlanSize)`` or :class:`Rejected`."""
     spec = check_campaign(data, settings)
-    plan = plan_within_budget(spec, settings.plan_seconds)
+    blocks, pixels = estimate_size(spec)
+    plan = plan_within_budget(spec, settings.plan_seconds, small=blocks <= SMALL_BLOCKS and pixels <= SMALL_PIXELS)
     check_size(plan.n_blocks, plan.pixels, settings, estimated=False)
     return spec, plan

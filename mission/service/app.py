@@ -17,7 +17,7 @@ import logging
 from pathlib import Path
 from typing import Any, Literal
 
-from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
@@ -26,10 +26,20 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 from pydantic import BaseModel, Field
 
 from . import remote_root
-from .admission import start_planner
+from .admission import off_loop, start_planner
 from .body import CAMPAIGN_SCHEMA, spec_body, spec_request_body
 from .details import router as details_router
 from .docs import install_docs
+from .guards import (
+    DataRootProbe,
+    IdempotencyKey,
+    check_data_root,
+    check_products,
+    offered_file,
+    record_or_404,
+    refuse_finished,
+    retry_after,
+)
 from .jobs import Job, JobStore, JobStoreError, State
 from .queue import STORE_NAME, JobQueue, job_store_path
 from .security import (
@@ -45,6 +55,7 @@ from .security import (
     under_root,
 )
 from .settings import Settings
+from .timeouts import BodyTimeout
 from .studies import StudyQueue, router as studies_router
 
 log = logging.getLogger("technomap.service")
@@ -71,10 +82,7 @@ def get_client(request: Request):
 
 
 def _job_or_404(store: JobStore, job_id: str) -> Job:
-    job = store.get(check_job_id(job_id))
-    if job is None:
-        raise HTTPException(404, "no such job")
-    return job
+    return record_or_404(store, job_id, "job")
 
 
 # -- models ---------------------------------------------------------------------------------------
@@ -93,6 +101,12 @@ class Health(BaseModel):
     version: str
     dask: dict[str, Any] | None = None
     job_store: dict[str, Any] | None = Field(None, description="the job database: ok, unwritable or missing, and why")
+    study_store: dict[str, Any] | None = Field(None, description="the study records (studies.sqlite or the shared "
+                                                                 "database): ok, unwritable, missing or unreachable")
+    data_root: dict[str, Any] | None = Field(None, description="the data root (a local directory or object storage), "
+                                                               "probed with a write, read and delete: ok or "
+                                                               "unreachable; 'vanished': finished jobs and studies "
+                                                               "whose stores were deleted (now failed)")
     jobs: dict[str, int] | None = None
     running: list[str] | None = None
     unrecorded: dict[str, str] | None = Field(None, description="jobs whose final state the job store has not taken yet")
@@ -156,7 +170,7 @@ def list_products(root, job_id: str) -> list[Product]:
             out.append(Product(name=f"{group}.nc", kind="netcdf", group=group, media_type="application/x-netcdf",
                                url=f"/jobs/{job_id}/products/{group}.nc"))
     for png in sorted(folder.glob("campaign_*.png")):
-        if png.is_symlink() or not png.is_file():  # only regular files are offered (no planted links)
+        if not offered_file(root, "jobs", job_id, png.name):  # only regular files are offered (no planted links)
             continue
         out.append(Product(name=png.name, kind="png", media_type="image/png", url=f"/jobs/{job_id}/products/{png.name}"))
     return out
@@ -187,8 +201,10 @@ def health(request: Request, store: JobStore = Depends(get_store), queue: JobQue
     except Exception as exc:  # noqa: BLE001
         dask, status = {"status": "unreachable", "error": f"{type(exc).__name__}: {exc}"}, "degraded"
     db = store.health()
+    studies = request.app.state.studies.records.health()
+    data = request.app.state.data_probe()
     unrecorded = queue.unrecorded()
-    if db["status"] != "ok" or unrecorded:
+    if db["status"] != "ok" or studies["status"] != "ok" or data["status"] != "ok" or data["vanished"] or unrecorded:
         status = "degraded"
     if not authorized:
         return Health(status=status, version=version("technomap"))
@@ -196,8 +212,8 @@ def health(request: Request, store: JobStore = Depends(get_store), queue: JobQue
         counts = store.counts()
     except Exception:  # noqa: BLE001 - a read may fail too when the file is gone
         counts = None
-    return Health(status=status, version=version("technomap"), dask=dask, job_store=db, jobs=counts,
-                  running=queue.running(), unrecorded=unrecorded)
+    return Health(status=status, version=version("technomap"), dask=dask, job_store=db, study_store=studies,
+                  data_root=data, jobs=counts, running=queue.running(), unrecorded=unrecorded)
 
 
 @public.get("/", include_in_schema=False)
@@ -213,28 +229,27 @@ def dashboard():
           openapi_extra=spec_request_body(CAMPAIGN_SCHEMA, "a campaign spec (the CampaignSpec schema), JSON or YAML"))
 async def submit_campaign(request: Request, spec: Any = Depends(spec_body),
                           priority: int = Query(0, ge=-100, le=100, description="higher runs first; FIFO within a priority"),
-                          idempotency_key: str | None = Header(None, alias="Idempotency-Key", min_length=1, max_length=200,
-                                                               description="a retry with the same key returns the first "
-                                                                           "job (200) instead of queueing a duplicate"),
+                          idempotency_key: IdempotencyKey = None,
                           queue: JobQueue = Depends(get_queue)):
     """Validate, plan and queue a campaign (a JSON or YAML body); return the job (poll ``/jobs/{id}``).
 
     Planning runs in a worker thread (in its own process, within the time budget); a client
     that went away meanwhile gets no job.
     """
-    checked, plan = await asyncio.to_thread(queue.admit, spec)
+    await off_loop(check_data_root, request.app.state.data_probe)  # admission threads: .admission.off_loop
+    checked, plan = await off_loop(queue.admit, spec)
     if await request.is_disconnected():
         log.info("campaign %r: the client disconnected while it was planned; no job queued", checked.name)
         return JSONResponse({"detail": ["<request>: the client disconnected before the job was queued"]},
                             status_code=499)
-    job = await asyncio.to_thread(queue.enqueue, checked, plan, priority, idempotency_key)
+    job = await off_loop(queue.enqueue, checked, plan, priority, idempotency_key)
     if job.existing:
         return JSONResponse(job.model_dump(mode="json"), status_code=200)
     return job
 
 
 @api.get("/campaigns/example", tags=["jobs"])
-def example_campaign(observer: Literal["ground", "moon", "distant"] = "distant") -> dict[str, Any]:
+def example_campaign(observer: Literal["ground", "network", "moon", "distant"] = "distant") -> dict[str, Any]:
     """A small valid spec (the same as ``technomap campaign example --format json``)."""
     from mission.campaign.spec import dump_spec, example_spec
 
@@ -249,18 +264,34 @@ def list_jobs(state: State | None = None, limit: int = Query(100, ge=1, le=1000)
 
 
 @api.get("/jobs/{job_id}", response_model=Job, tags=["jobs"], responses={404: {"description": "no such job"}})
-def get_job(job_id: str, store: JobStore = Depends(get_store)):
-    """State, progress (blocks done/total), timings and error text of one job."""
-    return _job_or_404(store, job_id)
+def get_job(job_id: str, settings: Settings = Depends(get_settings), store: JobStore = Depends(get_store)):
+    """State, progress (blocks done/total), timings and error text of one job (a ``done`` job
+    whose store vanished from the data root is recorded ``failed``, saying so)."""
+    return _finished_job(settings, store, job_id)
+
+
+def _finished_job(settings: Settings, store: JobStore, job_id: str) -> Job:
+    return check_products(store, _job_or_404(store, job_id), job_store_path(settings.data_root, job_id))
+
+
+def _vanished(app) -> list[str]:
+    """:class:`.guards.DataRootProbe`'s sweep: the newest 100 done jobs and studies whose stores vanished."""
+    root, out = app.state.settings.data_root, []
+    for job in app.state.store.list("done", limit=100):
+        if check_products(app.state.store, job, job_store_path(root, job.id)).state != "done":
+            out.append(job.id)
+    q = app.state.studies
+    for study in q.records.list(limit=100):
+        if study.state == "done" and check_products(q.records, study, q.store(study.id)).state != "done":
+            out.append(study.id)
+    return out
 
 
 @api.post("/jobs/{job_id}/cancel", response_model=Job, tags=["jobs"],
           responses={404: {"description": "no such job"}, 409: {"description": "the job already finished"}})
 def cancel_job(job_id: str, store: JobStore = Depends(get_store), queue: JobQueue = Depends(get_queue)):
     """Cancel a queued or running job: its pending Dask tasks are dropped and it ends ``cancelled``."""
-    job = _job_or_404(store, job_id)
-    if job.state in ("done", "failed"):
-        raise HTTPException(409, f"job already {job.state}")
+    refuse_finished(_job_or_404(store, job_id), "job")
     return queue.cancel(job_id)  # persisted before this returns: a crash right after does not lose it
 
 
@@ -268,7 +299,7 @@ def cancel_job(job_id: str, store: JobStore = Depends(get_store), queue: JobQueu
          responses={404: {"description": "no such job"}})
 def get_products(job_id: str, settings: Settings = Depends(get_settings), store: JobStore = Depends(get_store)):
     """Products written so far: store groups as netCDF (converted on demand) and the plots as PNG."""
-    _job_or_404(store, job_id)
+    _finished_job(settings, store, job_id)
     return list_products(settings.data_root, job_id)
 
 
@@ -278,7 +309,7 @@ def get_products(job_id: str, settings: Settings = Depends(get_settings), store:
 def download_product(job_id: str, name: str, settings: Settings = Depends(get_settings),
                      store: JobStore = Depends(get_store)):
     """Download one product listed by ``/jobs/{id}/products`` (any other name is 404)."""
-    _job_or_404(store, job_id)
+    _finished_job(settings, store, job_id)
     root = settings.data_root
     offered = {p.name: p for p in list_products(root, job_id)}
     product = offered.get(name)
@@ -359,6 +390,7 @@ async def lifespan(app: FastAPI):
         queue = JobQueue(store, root, client, settings)
         app.state.store, app.state.client, app.state.queue = store, client, queue
         app.state.studies = StudyQueue(root, client, settings)  # trade studies: mission/service/studies.py
+        app.state.data_probe = DataRootProbe(root, lambda: _vanished(app))
         await asyncio.to_thread(start_planner)  # the planners' forkserver (mission/service/admission.py)
         await asyncio.to_thread(queue.start)
         await asyncio.to_thread(app.state.studies.start)
@@ -373,7 +405,7 @@ async def lifespan(app: FastAPI):
 
 
 def _rejected(request: Request, exc: Rejected):
-    return JSONResponse({"detail": exc.lines}, status_code=exc.status)
+    return JSONResponse({"detail": exc.lines}, status_code=exc.status, headers=retry_after(exc.status))
 
 
 def _store_unavailable(request: Request, exc: JobStoreError):
@@ -381,7 +413,7 @@ def _store_unavailable(request: Request, exc: JobStoreError):
     deleted or replaced, PostgreSQL down): a client should retry, not report a server bug.
     Before (issue 26) GET /jobs, /jobs/{id}, the products and cancel answered 500."""
     log.warning("%s", exc)
-    return JSONResponse({"detail": [f"{exc}; retry later"]}, status_code=503, headers={"Retry-After": "5"})
+    return JSONResponse({"detail": [f"{exc}; retry later"]}, status_code=503, headers=retry_after(503))
 
 
 def _invalid_request(request: Request, exc: RequestValidationError):
@@ -422,6 +454,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Submit rotational-Doppler-cartography campaigns, follow their jobs, download "
                               "products. Send `Authorization: Bearer <token>` when the service has a token.")
     app.state.settings = settings
+    app.add_middleware(BodyTimeout, seconds=settings.body_seconds)  # slow bodies: 408 (mission/service/timeouts.py)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_request_bytes)
     app.add_middleware(SecurityHeaders)
     app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.trusted_hosts)  # outermost: DNS rebinding

@@ -74,6 +74,14 @@ class Settings(BaseSettings):
     tls_key: Path | None = Field(None, description="this client's private key for the Dask scheduler (TECHNOMAP_TLS_KEY)")
     allowed_hosts: str | None = Field(None, description="comma-separated Host header allow-list (default: the "
                                                         "loopback names when binding loopback, else any)")
+    header_seconds: float = Field(10.0, gt=0, le=3600, allow_inf_nan=False,
+                                  description="a connection must send each request's headers within this many "
+                                              "seconds, or it is closed (slow clients; mission/service/timeouts.py)")
+    body_seconds: float = Field(60.0, gt=0, le=3600, allow_inf_nan=False,
+                                description="a request body must arrive completely within this many seconds of "
+                                            "its first read, or the request gets 408")
+    keep_alive_seconds: float = Field(5.0, gt=0, le=3600, allow_inf_nan=False,
+                                      description="an idle keep-alive connection is closed after this many seconds")
 
     @model_validator(mode="after")
     def _token(self):
