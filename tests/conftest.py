@@ -115,7 +115,26 @@ def figures(monkeypatch):
     return caught
 
 
-# --- outside SETI tools (blimpy, turboSETI), shared by test_seti_campaign and test_cadence --------
+# --- campaign stores and outside SETI tools (blimpy, turboSETI), shared by test_seti_campaign and test_cadence
+
+
+def build(spec: dict, store, commit=True):
+    """A campaign store written block by block without Dask (the cluster's task function), committed."""
+    from mission.campaign.blocks import block_payload, block_task
+    from mission.campaign.planner import plan_campaign
+    from mission.campaign.spec import CampaignSpec
+    from mission.campaign.store import prepare_store
+    from workers import campaign_store as cs
+    from workers import storage
+
+    plan = plan_campaign(CampaignSpec.model_validate(spec))
+    prepare_store(plan, str(store))
+    for b in plan.blocks:
+        block_task(str(store), block_payload(plan, b))
+    if commit:
+        storage.write_commit(str(store), cs.PRODUCT, plan.spec_hash)
+    return store
+
 
 def outside(module: str):
     """An outside tool of the dev extra (blimpy, turbo_seti): skipped without it, except under

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from conftest import outside, turboseti_hits, waterfall
+from conftest import build, outside, turboseti_hits, waterfall
 from mission.campaign.planner import plan_campaign
 from mission.campaign.spec import SIDEREAL_DAY_H, SpecError, parse_spec
 from mission.cli import main
@@ -220,3 +220,75 @@ def test_find_event_pipeline_rejects_a_tone_also_in_the_offs(tmp_path, turboseti
     doc, hits = write_and_search(tmp_path, scans, freqs)
     assert len({h[0].stem for h in hits}) == 6  # FindDoppler finds the tone in every file
     assert run_pipeline(doc, tmp_path) is None
+
+
+# --- `technomap export --cadence-set` from a campaign store -------------------------------------
+
+STORE_CADENCE = {"pattern": "ABACAD", "dwell": "16 min", "slew": "1 min", "off_offset": "30 arcmin"}
+
+
+@pytest.fixture(scope="module")
+def cadence_store(tmp_path_factory):
+    spec = distant(STORE_CADENCE, block_h=2.0, nights=1)
+    return build(spec, tmp_path_factory.mktemp("cadence") / "c.zarr"), spec
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_export_cadence_set_writes_the_scans_in_cadence_order(cadence_store, tmp_path):
+    import zarr
+    from astropy.time import Time
+
+    store, spec = cadence_store
+    r = run("export", store, "--cadence-set", "0", "--ra", "217.4deg", "--dec", "-62.7deg", "--telescope", "fake",
+            "--baseline", "none", "--out", tmp_path / "s.h5", "--format", "json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    files = doc["files"]
+    assert [f["letter"] for f in files] == list("ABACAD")
+    scans = scans_by_hand(2 * 3600.0, "ABACAD", 960.0, 60.0)[:6]
+    t0 = Time(parse_spec(spec).observation.start, scale="utc").mjd
+    g = zarr.open_group(str(store), mode="r")
+    heads = [waterfall(f["path"]) for f in files]
+    for k, ((letter, s0, _), f, wf) in enumerate(zip(scans, files, heads)):
+        h = wf.header
+        assert float(h["tstart"]) == pytest.approx(t0 + s0 / 86400.0, abs=1e-9)  # the scan's own start
+        assert wf.data.shape == (16, 1, 48) and float(h["tsamp"]) == 60.0
+        on = letter == "A"
+        assert h["source_name"] == ("cadence-distant" if on else f"cadence-distant_OFF_{letter}")
+        assert float(getattr(h["src_dej"], "deg", h["src_dej"])) == pytest.approx(-62.7 if on else -62.2)  # OFF 30' N
+        data = np.asarray(wf.data[:, 0, ::-1], float)  # descending in the file
+        if on:  # the stored block, channel for channel (read with zarr directly)
+            b = k // 2
+            assert float(g["time"][b, 0]) == pytest.approx(s0 + 30.0)  # first bin centre
+            np.testing.assert_allclose(data, np.asarray(g["power"][b, :16], float), rtol=1e-6, atol=1e-6)
+        else:  # radiometer noise only: zero mean, the blocks' sigma
+            sigma = float(g["noise_sigma"][0])
+            assert abs(data.mean()) < 4 * sigma / math.sqrt(data.size) and data.std() == pytest.approx(sigma, rel=0.1)
+    assert len({(float(w.header["fch1"]), float(w.header["foff"]), int(w.header["nchans"])) for w in heads}) == 1
+    h5 = (tmp_path / "s_h5.lst").read_text().split()
+    assert h5 == [str((tmp_path / f["path"].rsplit("/", 1)[-1]).resolve()) for f in files]
+    assert (tmp_path / "s_dat.lst").read_text().split() == [p[:-3] + ".dat" for p in h5]
+    assert doc["find_event_pipeline"] == {"number_in_cadence": 6, "on_off_first": "ON",
+                                          "on_source_complex_cadence": False}
+
+
+@pytest.mark.parametrize("args, option, words", [
+    (["--cadence-set", "9"], "--cadence-set", "sets 0 to 0"),
+    (["--cadence-set", "0", "--block", "1"], "--block", "--cadence-set alone"),
+    (["--cadence-set", "0", "--split", "4"], "--split", "--cadence-set alone"),
+])
+def test_bad_cadence_exports_are_one_line_naming_the_option(cadence_store, tmp_path, args, option, words):
+    r = run("export", cadence_store[0], *args, "--ra", "10deg", "--dec", "10deg", "--out", tmp_path / "x.h5")
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    line = r.output.strip().splitlines()[-1]
+    assert option in line and words in line, line
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_store_without_a_cadence_says_so(tmp_path):
+    store = build(distant(None, block_h=1.0, nights=1), tmp_path / "plain.zarr")
+    r = run("export", store, "--cadence-set", "0", "--ra", "10deg", "--dec", "10deg", "--out", tmp_path / "x.h5")
+    assert r.exit_code == 2 and "observation.cadence" in r.output.strip().splitlines()[-1]

@@ -20,7 +20,7 @@ from astropy.coordinates import AltAz, EarthLocation
 from astropy.time import Time
 from click.testing import CliRunner
 
-from conftest import outside, turboseti_hits, waterfall  # noqa: F401 - in conftest, shared with test_cadence
+from conftest import build, outside, turboseti_hits, waterfall  # noqa: F401 - shared with test_cadence
 from mission.catalogs import get_target, get_telescope
 from mission.cli import main
 
@@ -52,24 +52,6 @@ DISTANT = {"schema_version": 1, "name": "distant-export", "seed": 2,
 
 def run(*args):
     return CliRunner().invoke(main, [str(a) for a in args])
-
-
-def build(spec: dict, store, commit=True):
-    """A campaign store written block by block without Dask (the cluster's task function), committed."""
-    from mission.campaign.blocks import block_payload, block_task
-    from mission.campaign.planner import plan_campaign
-    from mission.campaign.spec import CampaignSpec
-    from mission.campaign.store import prepare_store
-    from workers import campaign_store as cs
-    from workers import storage
-
-    plan = plan_campaign(CampaignSpec.model_validate(spec))
-    prepare_store(plan, str(store))
-    for b in plan.blocks:
-        block_task(str(store), block_payload(plan, b))
-    if commit:
-        storage.write_commit(str(store), cs.PRODUCT, plan.spec_hash)
-    return store
 
 
 @pytest.fixture(scope="module")

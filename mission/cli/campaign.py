@@ -104,7 +104,8 @@ def _plan_doc(p) -> dict:
     return {"name": p.spec.name, "observer": p.spec.observer.kind, "spec_hash": p.spec_hash,
             "target": p.target_name, "n_blocks": p.n_blocks, "n_time": p.n_time, "time_step_s": p.time_step,
             "n_chan": p.n_chan, "n_rest_chan": p.rest.n, "doppler_span": p.planet.doppler_span,
-            "phase_coverage": float(np.count_nonzero(cov) / cov.size), "blocks": blocks}
+            "phase_coverage": float(np.count_nonzero(cov) / cov.size), "blocks": blocks,
+            **({"cadence": p.cadence.summary()} if p.cadence is not None else {})}
 
 
 @campaign.command()

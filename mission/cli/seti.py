@@ -36,6 +36,10 @@ def _note(msg):
 @click.option("--time-range", nargs=2, type=QuantityType("h", "time", "2h", positive=False),
               help="Campaign store only: export the spectra between START and END, times with units since the "
                    "campaign's observation.start (e.g. --time-range 2h 8h); within one run of contiguous blocks.")
+@click.option("--cadence-set", "cadence_index", type=click.IntRange(0),
+              help="Campaign store with observation.cadence only: write complete repetition K (0-based) of the "
+                   "cadence as one file per scan, in cadence order (ON scans = the campaign's blocks, OFF scans = "
+                   "noise only), plus OUT_h5.lst and OUT_dat.lst for turboSETI's find_event_pipeline.")
 @click.option("--file-format", "file_fmt", type=click.Choice(["fbh5", "fil"]),
               help="File format; default from the --out suffix (.h5/.hdf5 → fbh5, .fil → fil).")
 @click.option("--f0", type=_F0, help="Rest frequency, e.g. 1.42GHz (default: the product's f0_hz).")
@@ -67,8 +71,8 @@ def _note(msg):
               help="Split into files of N spectra each (N a power of two).")
 @format_option(moved={k: f"the file format is --file-format {k}" for k in ("fbh5", "fil")})
 @friendly_errors
-def export(spectrogram, out, block, time_range, file_fmt, f0, order, compression, variable, tstart, source_name, ra,
-           dec, telescope, baseline, split_seconds, split_n, fmt):
+def export(spectrogram, out, block, time_range, cadence_index, file_fmt, f0, order, compression, variable, tstart,
+           source_name, ra, dec, telescope, baseline, split_seconds, split_n, fmt):
     """Export SPECTROGRAM (a technomap spectrogram product or campaign store) as FBH5 or sigproc filterbank.
 
     A campaign store (`technomap campaign run`, complete) exports one block (--block N) or a
@@ -106,6 +110,18 @@ def export(spectrogram, out, block, time_range, file_fmt, f0, order, compression
     from mission.campaign.export import SpanError, campaign_span, is_campaign
 
     campaign = is_campaign(spectrogram)
+    if cadence_index is not None:
+        if not campaign:
+            raise click.BadParameter(f"applies to a campaign store; {spectrogram} is not one", param_hint="--cadence-set")
+        for opt, val in (("--block", block), ("--time-range", time_range), ("--split", split_n),
+                         ("--split-seconds", split_seconds), ("--tstart", tstart)):
+            if val is not None:
+                raise click.BadParameter("a cadence set is written one file per scan, at the scans' own times; "
+                                         "give --cadence-set alone", param_hint=opt)
+        if variable != "power":
+            raise click.BadParameter("a campaign store holds only the observed 'power'", param_hint="--variable")
+        return _export_cadence(spectrogram, cadence_index, out, file_fmt, f0, order, compression, baseline,
+                               source_name, ra, dec, telescope, fmt)
     if campaign:
         if tstart is not None:
             raise click.BadParameter("a campaign store records when each block was observed; --tstart applies to "
@@ -211,6 +227,59 @@ def export(spectrogram, out, block, time_range, file_fmt, f0, order, compression
     emit(fmt, {"spectrogram": spectrogram, **({"campaign": span.summary} if campaign else {}), "file_format": file_fmt, "variable": variable, "order": order,
                "compression": compression, "telescope_id": tid, "baseline": {"kind": base_kind, "value": base},
                "dropped_spectra": left, "files": files}, lines)
+
+
+def _export_cadence(store, index, out, file_fmt, f0, order, compression, baseline, source_name, ra, dec, telescope,
+                    fmt):
+    """``export --cadence-set K``: :func:`mission.campaign.export.cadence_set` written by
+    :func:`~mission.campaign.export.write_cadence_files` (each file's az/za from astropy AltAz
+    at its own start and position, when the telescope has a catalogue site)."""
+    import numpy as np
+
+    from mission.campaign.export import SpanError, cadence_set, write_cadence_files
+    from workers import filterbank as fb
+
+    try:
+        cad = cadence_set(store, index)
+    except SpanError as exc:
+        raise click.BadParameter(exc.message, param_hint=exc.option) from None
+    for line in cad.notes:
+        _note(line)
+    f0_hz = f0.to_value("Hz") if f0 is not None else float(cad.attrs["f0_hz"])
+    obs = resolve(cad.attrs, {"obs_start_mjd": None, "source_name": source_name,
+                              "ra_deg": None if ra is None else ra.to_value("deg"),
+                              "dec_deg": None if dec is None else dec.to_value("deg"), "telescope": telescope},
+                  record="give them in the campaign spec (target.name, or target.ra/target.dec; observer.telescope) "
+                         "and run it again")
+    tid, known = fb.telescope_id(obs.telescope)
+    if not known and obs.telescope is not None:
+        _note(f"telescope {obs.telescope!r} has no sigproc telescope_id; writing telescope_id = 0 (sigproc's Fake id)")
+    site = site_of(obs.telescope)
+    step = cad.scans[0].times.step
+    base, base_kind = fb.export_baseline(baseline, np.concatenate([s.power for s in cad.scans]),
+                                         noise_sigma=cad.noise_sigma, npol=cad.npol,
+                                         dnu_hz=abs(cad.freqs.step) * f0_hz, dt_s=step)
+    if base:
+        _note(f"baseline {base_kind}: adding {base:.6g} {cad.units} to every sample of every scan")
+    if file_fmt == "fil":
+        _note("find_event_pipeline opens each .dat's FBH5 twin (OUT.h5) for its header: export the set as .h5 "
+              "to run it")
+    doc = write_cadence_files(out, cad.scans, cad.freqs, f0_hz, source_name=obs.source_name, ra_deg=obs.ra_deg,
+                              dec_deg=obs.dec_deg, off_offset_deg=cad.off_offset_deg, file_fmt=file_fmt,
+                              telescope_id=tid, descending=order == "descending", baseline=base,
+                              compression=None if compression == "none" else compression,
+                              pointing=(lambda r, d, mjd: pointing(site, r, d, mjd)) if site is not None else None,
+                              extra={"technomap_observer": cad.observer, "technomap_telescope": obs.telescope or "fake",
+                                     "technomap_baseline_kind": base_kind})
+    lines = [f"wrote {f['path']}: {'ON ' if f['on'] else 'OFF'} {f['letter']} {f['source_name']!r}, "
+             f"{f['n_spectra']} spectra x {f['n_channels']} channels from MJD {f['tstart_mjd']:.6f}" for f in doc["files"]]
+    kw = doc["find_event_pipeline"]
+    lines += [f"wrote {doc['lists']['h5']} and {doc['lists']['dat']} (FindDoppler writes the .dat files beside "
+              "the data files)",
+              "find_event_pipeline(" + repr(doc["lists"]["dat"]) + ", " + repr(doc["lists"]["h5"]) + ", "
+              + ", ".join(f"{k}={v!r}" for k, v in kw.items()) + ", filter_threshold=3)"]
+    emit(fmt, {"spectrogram": store, "cadence_set": index, "pattern": cad.pattern, "file_format": file_fmt,
+               "order": order, "telescope_id": tid, "baseline": {"kind": base_kind, "value": base}, **doc}, lines)
 
 
 @click.command("import")
