@@ -292,3 +292,30 @@ def test_moon_example_infer_figures(moon_infer):
     check([("Moon radius", m[1], R["value"]), ("Moon radius sigma", m[2], R["sigma"]),
            ("Moon radius 95% low", m[3], R["interval95"][0]), ("Moon radius 95% high", m[4], R["interval95"][1]),
            ("true radius", m[5], moon_infer["truth"]["radius"])])
+
+
+# --- cadences on the ground example (issue 28) --------------------------------------------------
+
+@pytest.mark.slow
+def test_cadence_figures(tmp_path):
+    """README's on-source fraction and coverage costs of cadences on the `ground` example,
+    re-measured with `campaign example --observer ground` plus the cadence, `campaign plan`."""
+    m = sentence(r"ABACAD 5 min / 1 min gives (\S+) on-source and costs no coverage \((\S+) % of 5° bins either way: "
+                 r"every bin still gets an ON scan\); 30-min dwells cost (\S+) points \((\S+) %\), AB with 2-h dwells "
+                 r"(\S+) points \((\S+) %\)")
+    spec = yaml.safe_load(technomap("campaign", "example", "--observer", "ground"))
+
+    def plan(cadence):
+        spec["observation"]["cadence"] = cadence
+        path = tmp_path / "c.yaml"
+        path.write_text(yaml.safe_dump(spec))
+        return json.loads(technomap("campaign", "plan", path, "--format", "json"))["cadence"]
+
+    a = plan({"pattern": "ABACAD", "dwell": "5 min", "slew": "1 min"})
+    b = plan({"pattern": "ABACAD", "dwell": "30 min", "slew": "1 min"})
+    c = plan({"pattern": "AB", "dwell": "2 h", "slew": "5 min"})
+    assert a["phase_coverage_cost"] == 0.0
+    check([("ABACAD 5 min on-source", m[1], a["on_source_fraction"]),
+           ("coverage", m[2], 100 * a["phase_coverage_with"]), ("coverage", m[2], 100 * a["phase_coverage_without"]),
+           ("30-min cost", m[3], 100 * b["phase_coverage_cost"]), ("30-min coverage", m[4], 100 * b["phase_coverage_with"]),
+           ("2-h cost", m[5], 100 * c["phase_coverage_cost"]), ("2-h coverage", m[6], 100 * c["phase_coverage_with"])])
