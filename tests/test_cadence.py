@@ -292,3 +292,40 @@ def test_a_store_without_a_cadence_says_so(tmp_path):
     store = build(distant(None, block_h=1.0, nights=1), tmp_path / "plain.zarr")
     r = run("export", store, "--cadence-set", "0", "--ra", "10deg", "--dec", "10deg", "--out", tmp_path / "x.h5")
     assert r.exit_code == 2 and "observation.cadence" in r.output.strip().splitlines()[-1]
+
+
+@pytest.mark.slow
+def test_find_event_pipeline_on_a_simulated_campaigns_cadence(tmp_path, turboseti_numpy2):
+    """The whole route: a campaign with observation.cadence (one transmitter seen over the whole
+    visible hemisphere: a 90-degree box beam, near the sub-observer meridian during the set),
+    its store, `export --cadence-set 0`, FindDoppler on each file, find_event_pipeline. Truth:
+    a point on a sphere rotating at Ω seen edge-on from afar moves at ΩR sin(ψ) along the line
+    of sight, so its line sits f0 ΩR/c |sin ψ| from f0 and drifts f0 Ω²R/c |cos ψ|."""
+    csv = tmp_path / "tx.csv"
+    csv.write_text("lat,lon,power\n0,0,1\n")
+    spec = {"schema_version": 1, "name": "cadence-e2e", "seed": 4,
+            "target": {"orbit": "none", "planet": {"phase_at_start": "-10 deg"}},
+            "transmitters": {"catalog": "csv", "csv_path": str(csv)},
+            "emission": {"model": "horizon", "beam_width": "90 deg"},
+            "observer": {"kind": "distant", "sefd": "1.7 Jy"},
+            "observation": {"nights": 1, "block_duration": "80 min", "time_step": "45 s", "channels": 512,
+                            "channel_width": "10 Hz", "f0": "1.42 GHz",
+                            "cadence": {"pattern": "ABACAD", "dwell": "12 min", "slew": "1 min"}},
+            "noise": {"kind": "snr", "snr": 20}}
+    store = build(spec, tmp_path / "e2e.zarr")
+    r = run("export", store, "--cadence-set", "0", "--ra", "217.4deg", "--dec", "-62.7deg", "--telescope", "fake",
+            "--out", tmp_path / "e.h5", "--format", "json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    files = [tmp_path / f["path"].rsplit("/", 1)[-1] for f in doc["files"]]
+    hits = turboseti_hits(files, tmp_path)
+    assert {h[0].name for h in hits} == {f.name for f, d in zip(files, doc["files"]) if d["on"]}, hits
+    omega, radius, c, f0 = 2 * math.pi / (SIDEREAL_DAY_H * 3600.0), 6371e3, 299792458.0, 1.42e9
+    for f, t_mjd, drift, _, freq in hits:
+        start = next(d["time_start_s"] for d in doc["files"] if d["path"].endswith(f.name))
+        psi = omega * start + math.radians(-10.0)
+        assert abs(abs(freq - f0) - f0 * omega * radius / c * abs(math.sin(psi))) <= 2 * 10.0, (f, freq, psi)
+        assert abs(abs(drift) - f0 * omega ** 2 * radius / c * abs(math.cos(psi))) <= 0.02, (f, drift)
+    events = run_pipeline(doc, tmp_path)
+    assert events is not None and len(events) == 1, events
+    assert int(events.iloc[0]["in_n_ons"]) == 2 and events.iloc[0]["FileID"] == "e_0A_ON.h5"
