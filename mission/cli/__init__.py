@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "paper": "mission.cli.paper:paper",
     "infer": "mission.cli.infer:infer",
     "study": "mission.cli.study:study",
+    "search": "mission.cli.search:search",
 }
 
 
