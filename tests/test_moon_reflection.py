@@ -321,3 +321,30 @@ def test_service_runner_maps_the_moon_bounce(tmp_path):
         run_campaign(plan, store, client, plots=False)
     ds = xr.open_zarr(store, group="map", consolidated=False)
     assert "truth_mode_correlation" in ds.attrs
+
+
+@pytest.mark.slow
+def test_budget_moon_bounce_is_the_radar_equation():
+    """``technomap budget --moon-bounce --format json``: the SNR of a million people in one pixel equals the
+    bistatic radar equation typed here, with the distances and the SEFD (plus the Moon) it reports."""
+    import json
+
+    from click.testing import CliRunner
+
+    from mission.cli import main
+
+    r = CliRunner().invoke(main, ["budget", "--moon-bounce", "--eirp-per-person", "1uW", "--telescope", "MWA",
+                                  "--f0", "98MHz", "--dt", "144s", "--channel-width", "1Hz", "--format", "json"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output)
+    res, d1, d2 = out["result"], out["result"]["d1_m"], out["result"]["d2_m"]
+    assert out["inputs"]["band"] == "FM" and out["inputs"]["sefd_jy"] == 1050
+    lam = C / 98e6
+    s_moon = 2 * K_B * 225.0 * math.pi * (R_MOON / d2) ** 2 / lam**2 / 1e-26
+    assert res["sefd_with_moon_jy"] == pytest.approx(1050 + min(s_moon, 2 * K_B * 225.0 / 2752 / 1e-26), rel=1e-9)
+    flux = 1e6 * 1e-6 * 0.07 * math.pi * R_MOON**2 / ((4 * math.pi) ** 2 * d1**2 * d2**2)
+    noise = res["sefd_with_moon_jy"] * 1e-26 * 1.0 / math.sqrt(1.0 * 144.0)
+    assert res["snr_per_million_people_in_a_pixel"] == pytest.approx(flux / noise, rel=1e-6)
+    assert 3.5e8 < d1 < 4.1e8 and 3.5e8 < d2 < 4.1e8
+    r = CliRunner().invoke(main, ["budget", "--moon-bounce", "--telescope", "MWA", "--f0", "98MHz"])
+    assert r.exit_code != 0 and "needs --eirp-per-person" in r.output

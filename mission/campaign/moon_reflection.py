@@ -20,17 +20,20 @@ import numpy as np
 
 #: observer kinds whose geometry is Earth seen from the Moon
 MOON_KINDS = ("moon", "moon_reflection")
-#: window search sampling, s
-_WINDOW_STEP_S = 60.0
+#: window search sampling, s (edges then bisected to < 1 s)
+_WINDOW_STEP_S = 600.0
 _LUNAR_DAY_S = 24.8412 * 3600.0
 
 
 def moon_windows(spec, start, telescope) -> list[tuple[float, float]]:
     """The first ``observation.nights`` passes of the Moon above the telescope's elevation limit.
 
-    (start, end) seconds since ``start``; sampled every 60 s (edges within 60 s). A pass under
-    way at ``start`` begins there. Raises ValueError when the Moon never clears the limit in
-    the ``nights`` + 2 lunar days searched (the planner makes it a PlanError).
+    (start, end) seconds since ``start``. The condition (Moon's centre at or above
+    ``min_elevation``, geodetic normal, no refraction; the Sun at or below
+    ``observer.sun_max_altitude`` when given) is sampled every 10 min and each change is
+    bisected to 1 s, so a pass or gap shorter than 10 min can be missed. A pass under way at
+    ``start`` begins there. Raises ValueError when the Moon never clears the limit in the
+    ``nights`` + 2 lunar days searched (the planner makes it a PlanError).
     """
     import astropy.units as u
 
@@ -39,19 +42,39 @@ def moon_windows(spec, start, telescope) -> list[tuple[float, float]]:
 
     nights = spec.observation.nights
     el_min = telescope.min_elevation.to_value("deg")
-    t_s = np.arange(0.0, (nights + 2) * _LUNAR_DAY_S, _WINDOW_STEP_S)
-    times = start + t_s * u.s
-    up = moon_elevation_deg(telescope.location, times) >= el_min
     sun = spec.observer.sun_max_altitude
-    if sun is not None:
-        up &= np.asarray(sun_altitude(telescope.location, times)) <= sun
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], up.astype(np.int8), [0]])))
-    passes = [(float(t_s[a]), float(t_s[b - 1] + _WINDOW_STEP_S)) for a, b in zip(edges[::2], edges[1::2])]
+
+    def ok(t_s):
+        times = start + np.asarray(t_s, float) * u.s
+        good = moon_elevation_deg(telescope.location, times) >= el_min
+        if sun is not None:
+            good &= np.asarray(sun_altitude(telescope.location, times)) <= sun
+        return good
+
+    t_s = np.arange(0.0, (nights + 2) * _LUNAR_DAY_S, _WINDOW_STEP_S)
+    up = ok(t_s)
+    change = np.flatnonzero(up[1:] != up[:-1])
+    lo, hi = t_s[change], t_s[change + 1]
+    for _ in range(10):  # bisect every change together: 600 s / 2^10 < 1 s
+        if lo.size == 0:
+            break
+        mid = 0.5 * (lo + hi)
+        same = ok(mid) == up[change]
+        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    edges = list(0.5 * (lo + hi))
+    passes, begin = [], 0.0 if up[0] else None
+    for k, e in zip(change, edges):
+        if up[k]:  # a pass ends
+            passes.append((begin, float(e)))
+        else:
+            begin = float(e)
+    if up[-1]:
+        passes.append((begin, float(t_s[-1])))
     if not passes:
         raise ValueError(f"observer.telescope: the Moon never rises above the minimum elevation {el_min:g} deg at "
-                        f"{telescope.name} in the {nights + 2} lunar days from {spec.observation.start}"
-                        f"{' with the Sun below %g deg' % sun if sun is not None else ''}; choose another start, "
-                        "telescope or sun_max_altitude")
+                         f"{telescope.name} in the {nights + 2} lunar days from {spec.observation.start}"
+                         f"{' with the Sun below %g deg' % sun if sun is not None else ''}; choose another start, "
+                         "telescope or sun_max_altitude")
     return passes[:nights]
 
 

@@ -95,9 +95,15 @@ def _convention_text(convention: str, n_pol: int) -> str:
 @click.option("--eirp-max", type=POWER, default="1e14W", show_default=True, help="Highest EIRP of the --grid.")
 @click.option("--plot", type=click.Path(dir_okay=False, writable=True), help="With --grid: draw it to this PNG file.")
 @click.option("--paper-quotes", is_flag=True, help="Recompute the paper's quoted Eq. 17 figures and exit.")
+@click.option("--moon-bounce", is_flag=True, help="Earth's leakage reflected by the Moon into --telescope at --f0: "
+              "the brightest pixel's SNR from the two-leg radar equation (needs --eirp-per-person).")
+@click.option("--eirp-per-person", type=POWER, help="With --moon-bounce: EIRP per person of the city catalogue "
+              "(e.g. 0.1W).")
+@click.option("--start", default="2027-01-20T00:00:00", show_default=True,
+              help="With --moon-bounce: UTC from which the Moon's first pass above the telescope is taken.")
 @format_option
 def budget(eirp, distance, telescope, sefd, f0, snr, dt, dnu, convention, npol, grid, eirp_min, eirp_max, plot,
-           paper_quotes, fmt):
+           paper_quotes, moon_bounce, eirp_per_person, start, fmt):
     """Narrowband link budget (paper Eq. 17): d_max, minimum EIRP, or SNR.
 
     \b
@@ -118,6 +124,11 @@ def budget(eirp, distance, telescope, sefd, f0, snr, dt, dnu, convention, npol, 
     n_pol = _n_pol(convention, npol)
     if paper_quotes:
         _print_quotes(as_json)
+        return
+    if moon_bounce or eirp_per_person is not None:
+        _moon_bounce(telescope, f0, eirp_per_person, dt, dnu, n_pol, start, as_json,
+                     unused=[n for n, v in (("--eirp", eirp), ("--distance", distance), ("--sefd", sefd),
+                                            ("--snr", snr), ("--grid", grid or None)) if v is not None])
         return
     if plot and not grid:
         raise click.UsageError("--plot: only used with --grid")
@@ -181,6 +192,57 @@ def budget(eirp, distance, telescope, sefd, f0, snr, dt, dnu, convention, npol, 
     parts += [f"dt {_fmt(dt_s)} s", f"dnu {_fmt(dnu_hz)} Hz", _convention_text(convention, n_pol)]
     click.echo(line)
     click.echo("  for " + ", ".join(parts))
+
+
+def _moon_bounce(telescope, f0, eirp_pp, dt, dnu, n_pol, start, as_json, unused) -> None:
+    """``--moon-bounce``: plan one Moon pass (``moon_reflection`` observer) and print its per-pixel SNR.
+
+    The noise is the two-leg radar equation (``workers.moon_bounce``: paper Eq. 17 at
+    d_eff² = 4π d₁² d₂²/σ_Moon, the Moon's thermal emission in the SEFD); the signal is the
+    brightest noise-free pixel of the city catalogue in one rotation at the pass's geometry.
+    """
+    from mission.campaign.planner import PlanError, plan_campaign
+    from mission.campaign.spec import SpecError, parse_spec
+
+    if unused:
+        raise click.UsageError(f"{unused[0]}: not used with --moon-bounce (give --eirp-per-person, --telescope, "
+                               "--f0, --dt, --channel-width)")
+    if eirp_pp is None or telescope is None or f0 is None:
+        raise click.UsageError("--moon-bounce needs --eirp-per-person, --telescope and --f0 (e.g. --eirp-per-person "
+                               "0.1W --telescope MWA --f0 100MHz)")
+    dt_s, dnu_hz, f_ghz = float(dt.to_value(u.s)), float(dnu.to_value(u.Hz)), float(f0.to_value(u.GHz))
+    spec = {"name": "moon-bounce-budget", "target": {"orbit": "none"},
+            "observer": {"kind": "moon_reflection", "telescope": telescope},
+            "observation": {"start": start, "nights": 1, "time_step": dt_s, "channel_width": dnu_hz,
+                            "channels": 2 * max(2, int(math.ceil(1.6e-6 * f_ghz * 1e9 / dnu_hz))), "f0": f_ghz},
+            "noise": {"kind": "link_budget", "eirp_per_person": float(eirp_pp.to_value(u.W)), "npol": n_pol}}
+    try:
+        plan = plan_campaign(parse_spec(spec, "--moon-bounce"))
+    except (SpecError, PlanError) as e:
+        raise click.UsageError(str(e).replace("--moon-bounce: 1 error(s): ", "")) from None
+    from mission.campaign.moon_reflection import block_sefd_jy
+
+    b = plan.blocks[0]
+    d1, d2 = float(np.mean(b.distance_m)), float(np.mean(b.d2_m))
+    per_million = 1e6 / b.noise_sigma
+    result = {"snr_brightest_pixel": plan.peak_power / b.noise_sigma, "brightest_pixel_population": plan.peak_power,
+              "snr_per_million_people_in_a_pixel": per_million, "sefd_with_moon_jy": block_sefd_jy(plan, b),
+              "d1_m": d1, "d2_m": d2, "pass_start_mjd": b.start_mjd, "pass_hours": b.n_time * dt_s / 3600.0,
+              "lunar_spread_rms_hz": float(0.5 * np.mean(b.spread) * plan.f0_hz)}
+    inputs = {"telescope": plan.telescope, "band": plan.band, "f0_ghz": f_ghz, "sefd_jy": plan.sefd_jy,
+              "eirp_per_person_w": float(eirp_pp.to_value(u.W)), "dt_s": dt_s, "dnu_hz": dnu_hz, "n_pol": n_pol}
+    if as_json:
+        click.echo(json.dumps({"mode": "moon_bounce", "inputs": inputs, "result": result}, indent=2))
+        return
+    click.echo(f"SNR per pixel = {_fmt(result['snr_brightest_pixel'])} (brightest pixel, "
+               f"{_fmt(plan.peak_power)} people); {_fmt(per_million)} per million people in one pixel")
+    click.echo(f"  for EIRP {inputs['eirp_per_person_w']:.4g} W per person, {plan.telescope} {plan.band} band at "
+               f"{_fmt(f_ghz)} GHz, SEFD {_fmt(plan.sefd_jy)} Jy + Moon {_fmt(result['sefd_with_moon_jy'] - plan.sefd_jy)}"
+               f" Jy, d1 {d1 / 1e3:.0f} km, d2 {d2 / 1e3:.0f} km, sigma_Moon = 0.07 pi R_Moon^2, dt {_fmt(dt_s)} s, "
+               f"dnu {_fmt(dnu_hz)} Hz, n_pol {n_pol}")
+    click.echo(f"  Moon pass from MJD {b.start_mjd:.4f} for {result['pass_hours']:.2f} h above "
+               f"{plan.spec.observer.resolved_telescope().min_elevation.to_value(u.deg):g} deg; lunar spread rms "
+               f"{_fmt(result['lunar_spread_rms_hz'], 3)} Hz")
 
 
 def _print_quotes(as_json: bool) -> None:
