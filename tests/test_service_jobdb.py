@@ -132,3 +132,35 @@ def test_unreachable_database_refuses_to_start_in_one_line(tmp_path):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("technomap serve: database_url: cannot use postgresql://"), r.stderr
+
+
+def test_a_replica_that_lost_its_lease_cannot_write_the_job(postgres_db):
+    """Fencing (issue 26): replica a claims a job, then is out of touch for longer than the lease
+    (its lease keeper does not renew); b requeues and claims it. Every later write of a's run
+    (progress, phase, final state) carries a's claim (its attempt number) and is refused with
+    :class:`LeaseLost`, so the job is run and recorded by b alone. Before: a's progress and its
+    final ``done`` landed on b's running job (one job ran on two replicas)."""
+    from mission.service.leases import LeaseLost
+
+    a = JobStore(postgres_db, replica="a", lease=0.5)
+    b = JobStore(postgres_db, replica="b", lease=0.5)
+    jid = "fe" * 16
+    _add(a, jid)
+    mine = a.claim()
+    assert mine.id == jid and mine.owner == "a"
+    a.progress(jid, 1, 4, token=mine.attempts)  # a's own claim: accepted
+    time.sleep(1.0)  # a renews nothing for longer than the lease
+    assert b.expired() == [jid]
+    theirs = b.claim()
+    assert theirs.id == jid and theirs.owner == "b" and theirs.attempts == mine.attempts + 1
+    b.progress(jid, 2, 4, token=theirs.attempts)
+    for write in (lambda: a.progress(jid, 3, 4, token=mine.attempts),
+                  lambda: a.set_phase(jid, "stack", token=mine.attempts),
+                  lambda: a.finish(jid, "done", token=mine.attempts)):
+        with pytest.raises(LeaseLost):
+            write()
+    now = b.get(jid)
+    assert (now.state, now.owner, now.done_blocks) == ("running", "b", 2), now
+    assert not a.still_mine(jid, mine.attempts) and b.still_mine(jid, theirs.attempts)
+    b.finish(jid, "done", token=theirs.attempts)
+    assert b.get(jid).state == "done"

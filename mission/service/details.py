@@ -7,14 +7,13 @@ All behind the token (the app's ``api`` dependencies are repeated here); registe
 """
 from __future__ import annotations
 
-import asyncio
 import json
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import PlainTextResponse
 
-from .admission import admit
+from .admission import admit, off_loop
 from .body import CAMPAIGN_SCHEMA, spec_body, spec_request_body
 from .queue import STORE_NAME, job_store_path
 from .security import check_job_id, require_token, store_group_under
@@ -28,13 +27,13 @@ router = APIRouter(dependencies=[Depends(require_token)])
 async def validate_campaign(request: Request, data: Any = Depends(spec_body)) -> dict[str, Any]:
     """Check a campaign spec (YAML or JSON body) exactly as ``POST /campaigns`` would, without
     queueing it; return the spec as JSON with defaults filled in, and the plan's size."""
-    spec, plan = await asyncio.to_thread(admit, data, request.app.state.settings)
+    spec, plan = await off_loop(admit, data, request.app.state.settings)  # admission's own threads
     return {"valid": True, "name": spec.name, "spec_hash": plan.spec_hash, "blocks": plan.n_blocks,
             "pixels": plan.pixels, "spec": spec.model_dump(mode="json")}
 
 
 @router.get("/campaigns/example.yaml", tags=["jobs"], response_class=PlainTextResponse)
-def example_campaign_yaml(observer: Literal["ground", "moon", "distant"] = "distant") -> PlainTextResponse:
+def example_campaign_yaml(observer: Literal["ground", "network", "moon", "distant"] = "distant") -> PlainTextResponse:
     """The example spec as YAML (``technomap campaign example --observer ...``)."""
     from mission.campaign.spec import dump_spec, example_spec
 
@@ -50,7 +49,8 @@ def map_summary(store) -> dict[str, Any] | None:
     except Exception:  # noqa: BLE001 - no map group yet (or being written)
         return None
     keys = ("method", "lmax", "n_constrained", "null_space", "regularization", "regularization_name",
-            "truth_mode_correlation", "truth_map_correlation")
+            "truth_mode_correlation", "truth_map_correlation", "truth_full_map_correlation",
+            "unseen_longitude_fraction", "unseen_longitudes_deg")
     out = {k: attrs.get(k) for k in keys}
     if out["lmax"] is not None:
         out["n_modes"] = (int(out["lmax"]) + 1) ** 2

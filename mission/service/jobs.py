@@ -156,25 +156,28 @@ class JobStore(Leased):
         return Job.from_row(row) if row is not None else None
 
     def progress(self, job_id: str, done: int, total: int, computed: int | None = None,
-                 resumed: int | None = None) -> None:
-        """Blocks done/total; ``computed`` (all runs) and ``resumed`` (this run) when given."""
+                 resumed: int | None = None, token: int | None = None) -> None:
+        """Blocks done/total; ``computed`` (all runs) and ``resumed`` (this run) when given.
+        ``token``: the run's claim (fencing, :meth:`.leases.Leased._fenced`)."""
         sets, args = ["done_blocks=?", "total_blocks=?"], [done, total]
         for col, val in (("computed_blocks", computed), ("resumed_blocks", resumed)):
             if val is not None:
                 sets.append(f"{col}=?")
                 args.append(val)
-        self._exec(f"UPDATE jobs SET {', '.join(sets)} WHERE id=?", (*args, job_id))
+        self._fenced(f"UPDATE jobs SET {', '.join(sets)} WHERE id=?", (*args, job_id), token)
 
-    def set_phase(self, job_id: str, phase: str) -> None:
-        self._exec("UPDATE jobs SET phase=? WHERE id=?", (phase, job_id))
+    def set_phase(self, job_id: str, phase: str, token: int | None = None) -> None:
+        self._fenced("UPDATE jobs SET phase=? WHERE id=?", (phase, job_id), token)
 
-    def finish(self, job_id: str, state: State, error: str | None = None, progress: dict | None = None) -> None:
-        """Record a final state; ``progress`` (``done_blocks``, ``computed_blocks``, ...) in the same write."""
+    def finish(self, job_id: str, state: State, error: str | None = None, progress: dict | None = None,
+               token: int | None = None) -> None:
+        """Record a final state; ``progress`` (``done_blocks``, ``computed_blocks``, ...) in the same write.
+        ``token``: the run's claim (fencing: refused with :class:`.leases.LeaseLost` once taken over)."""
         cols = {k: v for k, v in (progress or {}).items()
                 if k in ("done_blocks", "total_blocks", "computed_blocks", "resumed_blocks")}
         sets = "".join(f", {k}=?" for k in cols)
-        self._exec(f"UPDATE jobs SET state=?, phase='', error=?, finished_at=?{sets} WHERE id=?",
-                   (state, error, time.time(), *cols.values(), job_id))
+        self._fenced(f"UPDATE jobs SET state=?, phase='', error=?, finished_at=?{sets} WHERE id=?",
+                     (state, error, time.time(), *cols.values(), job_id), token)
 
     def cancel_queued(self, job_id: str) -> bool:
         """Cancel a job that has not started; False if it is no longer queued."""

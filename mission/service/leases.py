@@ -19,6 +19,8 @@ import time
 
 from pydantic import BaseModel, Field
 
+from .db import JobStoreError
+
 log = logging.getLogger("technomap.service")
 
 #: columns added for several replicas (added to an older database at open)
@@ -38,6 +40,12 @@ class Record(BaseModel):
     error: str | None = None
     existing: bool = Field(False, description="true when a retried POST with the same Idempotency-Key got this "
                                               "record back instead of a new one")
+
+
+class LeaseLost(JobStoreError):
+    """Fencing: a write of a run whose claim is no longer the row's (its lease ran out and the row
+    was requeued or claimed again, by another replica or this one). The run must stop and write
+    nothing more; the row's current owner runs and records the job."""
 
 
 class KeyInUse(Exception):
@@ -104,6 +112,23 @@ class Leased:
         """``(record id, spec_hash)`` of the record first submitted with ``key``, or None."""
         rows = self.db.execute(f"SELECT job_id, spec_hash FROM {self.key_table} WHERE key=?", (key,)).rows
         return (rows[0]["job_id"], rows[0]["spec_hash"]) if rows else None
+
+    def _fenced(self, sql: str, args: tuple, token: int | None):
+        """Run ``UPDATE ... WHERE id=?`` (the id last in ``args``); with ``token`` (the run's
+        ``attempts`` at its claim) only while the row is still that claim, running and owned by
+        this replica, else :class:`LeaseLost`. Without a token: unconditional (no run behind it)."""
+        if token is None:
+            return self.db.execute(sql, args)
+        r = self.db.execute(f"{sql} AND state='running' AND owner=? AND attempts=?", (*args, self.replica, token))
+        if r.rowcount == 0:
+            raise LeaseLost(f"{self.table} {args[-1]}: this replica's claim (attempt {token}) was taken over after "
+                            "its lease ran out; this run stops and records nothing")
+        return r
+
+    def still_mine(self, row_id: str, token: int) -> bool:
+        """Whether the claim ``token`` of ``row_id`` is still this replica's running claim."""
+        return bool(self.db.execute(f"SELECT id FROM {self.table} WHERE id=? AND state='running' AND owner=? "
+                                    "AND attempts=?", (row_id, self.replica, token)).rows)
 
     def _claim_row(self):
         now = time.time()

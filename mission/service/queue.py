@@ -42,7 +42,7 @@ from workers.cf import running_command, service_job_command
 from .admission import admit
 from .guards import check_writable, record_new
 from .jobs import Job, JobStore, JobStoreError
-from .leases import LeaseKeeper
+from .leases import LeaseKeeper, LeaseLost
 from .recovery import (
     STORE_NAME,
     cancel_requested,
@@ -230,20 +230,27 @@ class JobQueue:
         with self._cond:
             return {k: v[0] for k, v in self._unrecorded.items()}
 
-    def _record_final(self, job_id: str, state: str, error: str | None = None, progress: dict | None = None) -> None:
+    def _record_final(self, job_id: str, state: str, error: str | None = None, progress: dict | None = None,
+                      token: int | None = None) -> None:
+        """Record a run's final state under its claim ``token`` (fencing: a run whose claim was taken
+        over records nothing); kept and retried while the job store refuses it."""
         try:
-            self.store.finish(job_id, state, error, progress)
+            self.store.finish(job_id, state, error, progress, token=token)
+        except LeaseLost as exc:
+            log.warning("job %s: not recording %s: %s", job_id, state, exc)
         except JobStoreError as exc:
             log.error("job %s ended %s but the job store refused the record (%s); retrying", job_id, state, exc)
             with self._cond:
-                self._unrecorded[job_id] = (state, error, progress)
+                self._unrecorded[job_id] = (state, error, progress, token)
 
     def _flush_unrecorded(self) -> None:
         with self._cond:
             pending = dict(self._unrecorded)
-        for job_id, (state, error, progress) in pending.items():
+        for job_id, (state, error, progress, token) in pending.items():
             try:
-                self.store.finish(job_id, state, error, progress)
+                self.store.finish(job_id, state, error, progress, token=token)
+            except LeaseLost as exc:
+                log.warning("job %s: dropping its unrecorded %s: %s", job_id, state, exc)
             except JobStoreError:
                 return
             log.info("job %s: final state %s recorded after the job store recovered", job_id, state)
@@ -285,7 +292,7 @@ class JobQueue:
                     self._cond.wait(timeout=2.0)
                     continue
                 if self._cancel_requested(job.id):  # cancelled while it was being claimed
-                    self._record_final(job.id, "cancelled")
+                    self._record_final(job.id, "cancelled", token=job.attempts)
                     continue
                 event, tracker = threading.Event(), TrackingClient(self.client)
                 self._running[job.id] = (event, tracker)
@@ -308,21 +315,31 @@ class JobQueue:
         base = job.computed_blocks + max(0, done_flags(store) - job.done_blocks)
         first: dict[str, int] = {}
         last: dict[str, int] = {}  # the latest progress, written again with the final state
+        token, lost = job.attempts, threading.Event()  # fencing: every write carries this run's claim
+
+        def fenced_out() -> None:  # the claim was taken over (lease ran out): stop, record nothing
+            if not lost.is_set():
+                log.warning("job %s: its claim (attempt %d) was taken over after the lease ran out; stopping this run",
+                            job.id, token)
+            lost.set()
+            cancel.set()
+            client.cancel_all()
 
         def progress(done: int, total: int) -> None:  # a refused progress write does not stop the job
             if "resumed" not in first:
                 first["resumed"] = done
             last.update(done_blocks=done, total_blocks=total, computed_blocks=base + done - first["resumed"],
                         resumed_blocks=first["resumed"])
-            with _logged(f"job {job.id}: recording progress"):  # done and computed in one write
-                self.store.progress(job.id, done, total, computed=last["computed_blocks"], resumed=first["resumed"])
+            with _logged(f"job {job.id}: recording progress", fenced_out):  # done and computed in one write
+                self.store.progress(job.id, done, total, computed=last["computed_blocks"], resumed=first["resumed"],
+                                    token=token)
 
         where = {"phase": "starting"}  # the phase a cancel stopped (a products-phase cancel leaves some products)
 
         def phase(name: str) -> None:  # the job record keeps one "products" phase for map + plots
             where["phase"] = "products" if name in ("map", "plots") else name
-            with _logged(f"job {job.id}: recording phase {name}"):
-                self.store.set_phase(job.id, where["phase"])
+            with _logged(f"job {job.id}: recording phase {name}", fenced_out):
+                self.store.set_phase(job.id, where["phase"], token=token)
 
         try:
             plan = plan_campaign(parse_spec(self.store.spec(job.id), f"job {job.id}"))
@@ -330,20 +347,26 @@ class JobQueue:
             with running_command(service_job_command("campaign run", job.id, "spec", STORE_NAME)):
                 run_campaign(plan, store, client, on_phase=phase, on_progress=progress, cancel=cancel,
                              batch=self.settings.batch, products_lock=self._plot_lock)
-            if self._cancel_requested(job.id):  # acknowledged after the last stage: its products exist, but it was cancelled
-                self._record_final(job.id, "cancelled", f"cancelled during its {where['phase']} phase", progress=last)
+            if lost.is_set():
+                pass  # another claim runs and records this job
+            elif self._cancel_requested(job.id):  # acknowledged after the last stage: its products exist, but it was cancelled
+                self._record_final(job.id, "cancelled", f"cancelled during its {where['phase']} phase", progress=last,
+                                   token=token)
             else:
-                self._record_final(job.id, "done", progress=last)
+                self._record_final(job.id, "done", progress=last, token=token)
         except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
-            if self._stopping and not self._cancel_requested(job.id):
+            if lost.is_set():
+                log.info("job %s: the run whose claim was taken over stopped (%s)", job.id, type(exc).__name__)
+            elif self._stopping and not self._cancel_requested(job.id):
                 with _logged(f"job {job.id}: requeueing"):
                     self.store.requeue(job.id)
             elif cancel.is_set() or self._cancel_requested(job.id):
-                self._record_final(job.id, "cancelled", f"cancelled during its {where['phase']} phase", progress=last)
+                self._record_final(job.id, "cancelled", f"cancelled during its {where['phase']} phase", progress=last,
+                                   token=token)
             else:
                 log.error("job %s failed:\n%s", job.id, traceback.format_exc())
                 reason = str(exc).splitlines()[0] if str(exc) else ""
-                self._record_final(job.id, "failed", f"{type(exc).__name__}: {reason}", progress=last)
+                self._record_final(job.id, "failed", f"{type(exc).__name__}: {reason}", progress=last, token=token)
         finally:
             with self._cond:
                 self._running.pop(job.id, None)
@@ -351,15 +374,19 @@ class JobQueue:
 
 
 class _logged:
-    """Context manager: a :class:`JobStoreError` is logged, not raised (progress bookkeeping)."""
+    """Context manager: a :class:`JobStoreError` is logged, not raised (progress bookkeeping);
+    a :class:`.leases.LeaseLost` (fencing) calls ``on_lost`` first, which stops the run."""
 
-    def __init__(self, what: str):
-        self.what = what
+    def __init__(self, what: str, on_lost=None):
+        self.what, self.on_lost = what, on_lost
 
     def __enter__(self):
         return self
 
     def __exit__(self, kind, exc, tb):
+        if kind is not None and issubclass(kind, LeaseLost) and self.on_lost is not None:
+            self.on_lost()
+            return True
         if kind is not None and issubclass(kind, JobStoreError):
             log.error("%s: %s", self.what, exc)
             return True

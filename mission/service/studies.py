@@ -286,18 +286,30 @@ class StudyQueue:
         from mission.study import StudyCancelled, StudySpec, answer, open_study, run_study
         from mission.study.plots import plot_quality_vs_nights, plot_requirements
 
+        from .queue import _logged
+
         folder, store = str(self.folder(job.id)), self.store(job.id)
         base, first = job.computed_points, {}
+        token, lost = job.attempts, threading.Event()  # fencing, as for jobs (.queue.JobQueue._run)
+
+        def fenced_out() -> None:
+            log.warning("study %s: its claim (attempt %d) was taken over after the lease ran out; stopping", job.id, token)
+            lost.set()
+            cancel.set()
+            client.cancel_all()
 
         def progress(done: int, total: int) -> None:  # a refused progress write does not stop the study
-            from .queue import _logged
-
-            with _logged(f"study {job.id}: recording progress"):
+            with _logged(f"study {job.id}: recording progress", fenced_out):
                 if "resumed" not in first:
                     first["resumed"] = done
-                    self.records.progress(job.id, done, computed=base, resumed=done)
+                    self.records.progress(job.id, done, computed=base, resumed=done, token=token)
                 else:
-                    self.records.progress(job.id, done, computed=base + done - first["resumed"])
+                    self.records.progress(job.id, done, computed=base + done - first["resumed"], token=token)
+
+        def final(state: str, error: str | None = None) -> None:
+            if not lost.is_set():
+                with _logged(f"study {job.id}: recording {state}", fenced_out):
+                    self.records.finish(job.id, state, error, token=token)
 
         try:
             spec = StudySpec.model_validate(self.records.spec(job.id))
@@ -311,16 +323,15 @@ class StudyQueue:
                 ans = answer(ds, "full_map_correlation", 0.9, store)
                 if ans["eirp_axis"]:
                     plot_requirements(ans, f"{folder}/{PLOTS[1]}")
-            cancelled = cancel_requested(self.root, job.id, "studies")
-            self.records.finish(job.id, "cancelled" if cancelled else "done")
+            final("cancelled" if cancel_requested(self.root, job.id, "studies") else "done")
         except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
             if self._stopping and not cancel_requested(self.root, job.id, "studies"):
                 self.records.requeue(job.id)
             elif cancel.is_set() or isinstance(exc, StudyCancelled) or cancel_requested(self.root, job.id, "studies"):
-                self.records.finish(job.id, "cancelled")
+                final("cancelled")
             else:
                 log.error("study %s failed:\n%s", job.id, traceback.format_exc())
-                self.records.finish(job.id, "failed", f"{type(exc).__name__}: {exc}")
+                final("failed", f"{type(exc).__name__}: {exc}")
 
 
 # -- routes (registered on the token-protected router by app.py) --------------------------------------

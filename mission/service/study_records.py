@@ -104,16 +104,18 @@ class StudyRecords(Leased):
         row = self._claim_row()
         return StudyJob.from_row(row) if row is not None else None
 
-    def progress(self, study_id, done, computed=None, resumed=None):
+    def progress(self, study_id, done, computed=None, resumed=None, token: int | None = None):
+        """Points done; ``token``: the run's claim (fencing, :meth:`.leases.Leased._fenced`)."""
         sets, args = ["done_points=?"], [done]
         for col, val in (("computed_points", computed), ("resumed_points", resumed)):
             if val is not None:
                 sets.append(f"{col}=?")
                 args.append(val)
-        self._exec(f"UPDATE studies SET {', '.join(sets)} WHERE id=?", (*args, study_id))
+        self._fenced(f"UPDATE studies SET {', '.join(sets)} WHERE id=?", (*args, study_id), token)
 
-    def finish(self, study_id, state, error=None):
-        self._exec("UPDATE studies SET state=?, error=?, finished_at=? WHERE id=?", (state, error, time.time(), study_id))
+    def finish(self, study_id, state, error=None, token: int | None = None):
+        self._fenced("UPDATE studies SET state=?, error=?, finished_at=? WHERE id=?",
+                     (state, error, time.time(), study_id), token)
 
     def cancel_queued(self, study_id) -> None:
         self._exec("UPDATE studies SET state='cancelled', finished_at=? WHERE id=? AND state='queued'",
