@@ -144,7 +144,9 @@ def noisy_normal_equations(ne_signal, signal, noise, times, kernel, row_weight, 
     inv = 1.0 / (sigma * sigma)
     rhs = (ne_signal.rhs + adjoint_rows(kernel, times, w, n)) * inv
     dwd = (ne_signal.dWd + float(np.sum(w[:, None] * (2.0 * s * n + n * n)))) * inv
-    return NormalEquations(ne_signal.lmax, ne_signal.H * inv, rhs, dwd, ne_signal.n_data, bool(known), False)
+    # H = H₁/σ²: the noise-free equations' shared eigen-decompositions serve it, scaled
+    return NormalEquations(ne_signal.lmax, ne_signal.H * inv, rhs, dwd, ne_signal.n_data, bool(known), False,
+                           ne_signal.eigen, ne_signal.eigen_scale * inv)
 
 
 # --- data-space SNR ----------------------------------------------------------------------------

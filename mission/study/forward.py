@@ -135,6 +135,10 @@ class ForwardProduct:
     modes: np.ndarray  # bool, packed (l <= lmax): the modes the geometry constrains (noise-free inversion)
     fit_lmax: int = None  # internal degree of the kernel and normal equations (None: lmax)
     ceiling: dict = dataclasses.field(default_factory=dict)  # noise-free metrics and their diagnosis
+    #: eigen-decompositions of H per (degree, prior slope), shared by every point's solve (not
+    #: stored: filled by the forward task's noise-free solve and on first use after a load;
+    #: :func:`workers.inversion.posterior._whitened_eigen`)
+    eigen: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         if self.fit_lmax is None:
@@ -160,7 +164,7 @@ class ForwardProduct:
     def normal_equations(self):
         from workers.inversion import NormalEquations
 
-        return NormalEquations(self.fit_lmax, self.H, self.rhs, self.dWd, self.n_data, True, False)
+        return NormalEquations(self.fit_lmax, self.H, self.rhs, self.dWd, self.n_data, True, False, self.eigen)
 
 
 def forward_info(plan, geom: Geometry) -> dict:
@@ -230,6 +234,7 @@ def forward_task(store: str | None, info: dict, *parts) -> ForwardProduct:
         s = np.where(good[:, None], sum_x / np.maximum(count, 1)[:, None], np.nan)
         row_sigma = np.where(good, 1.0 / np.sqrt(np.maximum(count, 1)), 1.0)
     ne = NormalEquations(fit_lmax).add_block(s, times, kernel, noise_sigma=row_sigma[:, None], mask=good)
+    ne.eigen = {}  # the decompositions of H its noise-free solve makes, kept for every point's solve
     # the modes the geometry constrains: the noise-free inversion (noise scale = truncation error)
     free = dataclasses.replace(ne, noise_known=False)
     free_result = solve_map(free, kernel, info["lmax"])
@@ -238,7 +243,7 @@ def forward_task(store: str | None, info: dict, *parts) -> ForwardProduct:
     fp = ForwardProduct(info["key"], info["lmax"], tuple(info["rest"]), info["n_phase"], info["n_chan"],
                         info["period"], info["tilt"], info["azimuth"], info["phase0"], kernel.model, sum_x, count,
                         ne.H, ne.rhs, ne.dWd, ne.n_data, kernel.values, info["blocks"], info["catalog"],
-                        info["min_population"], info["mirror"], modes, fit_lmax, ceiling)
+                        info["min_population"], info["mirror"], modes, fit_lmax, ceiling, ne.eigen)
     if store is not None:
         write_forward(store, fp)
     return fp

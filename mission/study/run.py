@@ -72,30 +72,44 @@ def _point_payload(plan: StudyPlan, p: PointPlan) -> dict:
             "map_lat": s.outputs.map_lat if s.outputs.maps else 0}
 
 
-def _submit_forward(client, plan: StudyPlan, key: str, store: str | None, token: str, fan_in: int = 8):
-    """Submit one forward product: a task per block, a tree of sums, the reduce. Returns (future, n_blocks)."""
+def _forward_inputs(plan: StudyPlan, key: str):
+    """(reduce-task info, [(block index, block payload)]) of one forward product."""
     from mission.campaign.blocks import block_payload
 
     cplan = plan.campaign_plan(key)
-    geom = plan.geometries[key]
-    info = forward_info(cplan, geom)
+    info = forward_info(cplan, plan.geometries[key])
     m = plan.study.metrics
     info["metrics"] = {"top_n": m.top_n, "significance": m.peak_significance, "grid_lat": m.grid_lat,
                        "radius": math.radians(m.match_radius) if m.match_radius is not None else None}
-    rest = info["rest"]
-    parts = []
+    payloads = []
     for b in cplan.blocks:
         payload = block_payload(cplan, b)
         payload["fold_phase"] = b.fold_phase.tolist()
-        parts.append(client.submit(forward_block_task, payload, rest, geom.n_phase, pure=False,
-                                   key=f"study-block-{key[:12]}-{b.index}-{token}"))
+        payloads.append((b.index, payload))
+    return info, payloads
+
+
+def compute_forward(plan: StudyPlan, key: str, store: str | None = None):
+    """One forward product computed in this process (the tasks of :func:`_submit_forward`, in
+    sequence; benchmarks and tests)."""
+    info, payloads = _forward_inputs(plan, key)
+    n_phase = plan.geometries[key].n_phase
+    return forward_task(store, info, *(forward_block_task(p, info["rest"], n_phase) for _, p in payloads))
+
+
+def _submit_forward(client, plan: StudyPlan, key: str, store: str | None, token: str, fan_in: int = 8):
+    """Submit one forward product: a task per block, a tree of sums, the reduce. Returns (future, n_blocks)."""
+    info, payloads = _forward_inputs(plan, key)
+    rest, n_phase = info["rest"], plan.geometries[key].n_phase
+    parts = [client.submit(forward_block_task, payload, rest, n_phase, pure=False,
+                           key=f"study-block-{key[:12]}-{index}-{token}") for index, payload in payloads]
     level = 0
     while len(parts) > fan_in:
         parts = [client.submit(sum_partials_task, *parts[i:i + fan_in], pure=False,
                                key=f"study-sum-{key[:12]}-{level}-{i}-{token}") for i in range(0, len(parts), fan_in)]
         level += 1
     fut = client.submit(forward_task, store, info, *parts, pure=False, key=f"study-forward-{key[:12]}-{token}")
-    return fut, len(cplan.blocks)
+    return fut, len(payloads)
 
 
 #: phases of a run, in order (``on_phase`` is called as each starts)

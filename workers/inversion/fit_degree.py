@@ -85,9 +85,21 @@ def _marginal_variances(ne, lmax_fit: int, n: int, p: float, tau2: float, beta: 
     """Posterior variances of the first ``n`` real slots when the map is fitted at degree
     ``lmax_fit`` under fixed hyperparameters (prior τ² (l+1)^(−p), noise precision β)."""
     from ..harmonics import lm_arrays
-    from .posterior import coupling_blocks
+    from .posterior import _whitened_eigen, coupling_blocks, ne_blocks
 
     sub = ne.truncate(lmax_fit) if lmax_fit < ne.lmax else ne
+    if getattr(sub, "eigen", None) is not None:
+        # shared decompositions of F^{1/2} H F^{1/2} = U diag(e) Uᵀ (a study's points): the
+        # precision βH + (τ²F)⁻¹ = F^{-1/2} (βH' + I/τ²) F^{-1/2} has the diagonal inverse
+        # f_i Σ_k U_ik² / (β e_k + 1/τ²), the same values as the inverse below, in O(n²)
+        blocks = ne_blocks(sub)
+        f, _, es, Us = _whitened_eigen(sub, p, blocks)
+        out = np.zeros(n)
+        for g, e, U in zip(blocks, es, Us):
+            keep = g < n
+            if np.any(keep):
+                out[g[keep]] = f[g[keep]] * ((U[keep] ** 2) @ (1.0 / (beta * e + 1.0 / tau2)))
+        return out
     l, m = lm_arrays(lmax_fit)
     prec = beta * sub.H + np.diag(1.0 / (tau2 * (l + 1.0) ** (-p) * np.where(m == 0, 1.0, 0.5)))
     out = np.zeros(n)

@@ -17,7 +17,7 @@ from scipy.optimize import minimize_scalar
 from ..harmonics import lm_arrays, n_coeffs
 from .kernels import _check_lmax
 
-__all__ = ["Posterior", "solve_one", "coupling_blocks", "TAU2_BOUND_REL", "judge"]
+__all__ = ["Posterior", "solve_one", "coupling_blocks", "ne_blocks", "TAU2_BOUND_REL", "judge"]
 
 
 def coupling_blocks(H, lmax):
@@ -32,6 +32,18 @@ def coupling_blocks(H, lmax):
     if np.max(np.where(same, 0.0, np.abs(H))) <= 1e-12 * scale:
         return groups
     return [np.arange(H.shape[0])]
+
+
+def ne_blocks(ne):
+    """:func:`coupling_blocks` of normal equations ``ne``, kept in ``ne.eigen`` when it is shared
+    (:func:`_whitened_eigen`: a scaled H couples the same parameters)."""
+    shared = getattr(ne, "eigen", None)
+    if shared is None:
+        return coupling_blocks(ne.H, ne.lmax)
+    key = ("blocks", int(ne.lmax))
+    if key not in shared:
+        shared[key] = coupling_blocks(ne.H, ne.lmax)
+    return shared[key]
 
 
 @dataclass(frozen=True)
@@ -81,16 +93,28 @@ class Posterior:
 
 
 def _whitened_eigen(ne, p, blocks):
-    """Per-block eigen-decomposition of F^{1/2} H F^{1/2} for prior slope p (module notes)."""
+    """Per-block eigen-decomposition of F^{1/2} H F^{1/2} for prior slope p (module notes).
+
+    When ``ne.eigen`` is a dict, H = ``ne.eigen_scale`` × H_ref for a reference H_ref shared
+    by every normal equations given that dict (a study's points: H = H₁/σ²): the
+    decomposition of H_ref at (degree, p) is kept there, and a scaled H has the same
+    eigenvectors and its eigenvalues × the scale — the same decomposition to rounding, without
+    an O(n³) eigh per point."""
     l, m = lm_arrays(ne.lmax)
     f = (l + 1.0) ** (-p) * np.where(m == 0, 1.0, 0.5)
     sf = np.sqrt(f)
+    shared, key = getattr(ne, "eigen", None), (int(ne.lmax), float(p))
+    if shared is not None and key in shared and len(shared[key][1]) == len(blocks):
+        e_ref, Us = shared[key]
+        return f, sf, [e * ne.eigen_scale for e in e_ref], Us
     Hp = ne.H * sf[:, None] * sf[None, :]
     es, Us = [], []
     for g in blocks:
         e, U = np.linalg.eigh(Hp[np.ix_(g, g)])
         es.append(np.maximum(e, 0.0))
         Us.append(U)
+    if shared is not None:
+        shared[key] = ([e / ne.eigen_scale for e in es], Us)
     return f, sf, es, Us
 
 
@@ -100,7 +124,8 @@ def _whitened_eigen(ne, p, blocks):
 TAU2_BOUND_REL = 1e-2
 
 
-def solve_one(ne, p, blocks, ratio_cut, fit_noise=False, evidence_only=False, cache=None, bound_tau2=False):
+def solve_one(ne, p, blocks, ratio_cut, fit_noise=False, evidence_only=False, cache=None, bound_tau2=False,
+              lmax_out=None):
     """Evidence-optimal posterior of :class:`~.regularized.NormalEquations` ``ne`` for prior
     slope ``p``; ``blocks`` from :func:`coupling_blocks`; ``fit_noise``: profile the noise
     scale (β = N/Q) instead of trusting W. ``evidence_only``: return just the maximal log
@@ -117,7 +142,10 @@ def solve_one(ne, p, blocks, ratio_cut, fit_noise=False, evidence_only=False, ca
     latitudes), and then every mode looks "constrained" against a runaway prior. Measured on
     the city map (lmax 10, one rotation): without the bound τ² ≈ 0.15–0.4 a_00² at tilts 0–60°
     (τ²_max/τ² = 3.8–16: the bound is inactive) but 10^19–10^25 at tilt 75–85° (10^3–10^9 times
-    τ²_max). The bound needs no sign of the map (a single signed Y_lm keeps its amplitude)."""
+    τ²_max). The bound needs no sign of the map (a single signed Y_lm keeps its amplitude).
+
+    ``lmax_out``: return the marginal posterior of l ≤ ``lmax_out`` (``solve_one(...).truncate(lmax_out)``),
+    forming only that block of the covariance — O(n_out² n) instead of O(n³) when H is dense."""
     cache = {} if cache is None else cache
     if p not in cache:
         cache[p] = _whitened_eigen(ne, p, blocks)
@@ -185,23 +213,28 @@ def solve_one(ne, p, blocks, ratio_cut, fit_noise=False, evidence_only=False, ca
     Q = max(ne.dWd - float(np.sum(c_all ** 2 / (e_all + lam))), 1e-15 * ne.dWd, 1e-300)
     beta = N / Q if fit_noise else 1.0
     n = ne.H.shape[0]
+    n_out = n if lmax_out is None or lmax_out >= ne.lmax else n_coeffs(lmax_out)
     mean = np.zeros(n)
-    cov = np.zeros((n, n))
+    cov = np.zeros((n_out, n_out))
     ratio = np.ones(n)
     null_dim = 0
     for e, U, g in zip(es, Us, idx):
         d = 1.0 / (e + lam)
         z = U @ (d * (U.T @ rp[g]))
         mean[g] = sf[g] * z
-        Cz = (U * d[None, :]) @ U.T / beta
-        cov[np.ix_(g, g)] = Cz * sf[g][:, None] * sf[g][None, :]
+        sel = g < n_out
+        if sel.any():
+            Uo, go = U[sel], g[sel]
+            Cz = (Uo * d[None, :]) @ Uo.T / beta
+            cov[np.ix_(go, go)] = Cz * sf[go][:, None] * sf[go][None, :]
         ratio[g] = lam * np.einsum("ik,k,ik->i", U, d, U)
         null_dim += int(np.sum(lam * d > 0.99))
     tau2 = 1.0 / (beta * lam)
     prior_var = tau2 * f
-    return Posterior(ne.lmax, mean, cov, prior_var, ratio, ratio < ratio_cut, tau2, float(p),
+    post = Posterior(ne.lmax, mean, cov, prior_var, ratio, ratio < ratio_cut, tau2, float(p),
                      1.0 / math.sqrt(beta), -float(neg_log_ev(loglam)),
-                     null_dim, beta * ne.H, ne.lmax, tau2_max, bounded)
+                     null_dim, beta * ne.H[:n_out, :n_out], ne.lmax, tau2_max, bounded)
+    return post if n_out == n else post.truncate(lmax_out)  # truncate reads only the leading block
 
 
 def judge(post: Posterior, ratio_cut: float, caps=(), mean_intensity: float = 0.0,

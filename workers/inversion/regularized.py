@@ -97,7 +97,7 @@ from ..grids import FrequencyGrid, TimeGrid
 from ..harmonics import lm_arrays, n_coeffs
 from .fit_degree import (FIT_LMAX_CAP, FIT_LMAX_FACTOR, default_fit_lmax, select_fit_lmax, sub_kernel,
                          truncation_tail)
-from .posterior import Posterior, coupling_blocks, judge, solve_one
+from .posterior import Posterior, judge, ne_blocks, solve_one
 from .kernels import (InversionResult, ResponseKernel, _check_lmax, _column_factors,
                       _kernel_pos, real_to_alm, response_kernel)
 
@@ -187,6 +187,11 @@ class NormalEquations:
     n_data: int = 0
     noise_known: bool = False
     _empty: bool = field(default=True, repr=False)
+    #: optional shared eigen-decompositions (:func:`~.posterior._whitened_eigen`): a dict kept by
+    #: the caller across solves of normal equations whose H is ``eigen_scale`` × one reference H
+    #: (a trade study's points: H = H₁/σ², only σ, r and dᵀWd differ), keyed (degree, slope)
+    eigen: dict | None = field(default=None, repr=False, compare=False)
+    eigen_scale: float = field(default=1.0, repr=False, compare=False)
 
     def __post_init__(self):
         _check_lmax(self.lmax)
@@ -293,7 +298,7 @@ class NormalEquations:
         _check_lmax(lmax, self.lmax)
         n = n_coeffs(lmax)
         return NormalEquations(lmax, self.H[:n, :n].copy(), self.rhs[:n].copy(), self.dWd, self.n_data,
-                               self.noise_known, self._empty)
+                               self.noise_known, self._empty, self.eigen, self.eigen_scale)
 
     def best_model(self, prior_slope="auto", *, noise_scale: str | None = None, bound_tau2: bool = False):
         """(log evidence, prior slope, noise mode "known"/"fit") of the evidence-optimal model,
@@ -313,7 +318,7 @@ class NormalEquations:
             modes = ("fit",)  # unit weights: the scale must be fitted
         else:
             modes = {None: ("known",), "known": ("known",), "fit": ("fit",), "auto": ("known", "fit")}[noise_scale]
-        blocks = coupling_blocks(self.H, self.lmax)
+        blocks = ne_blocks(self)
         best, cache = {}, {}  # mode -> (log evidence, slope); eigen-decompositions per slope
         for mode in modes:
             for p in slopes:
@@ -497,11 +502,11 @@ def solve_map(ne: NormalEquations, kernel: ResponseKernel, lmax: int, *, prior_s
                                                           bound_tau2=True)
     else:
         _, p, mode, blocks, cache = ne.best_model(prior_slope, noise_scale=noise_scale, bound_tau2=True)
-    post = solve_one(ne, p, blocks, constrained_ratio, mode == "fit", cache=cache, bound_tau2=True)
+    post = solve_one(ne, p, blocks, constrained_ratio, mode == "fit", cache=cache, bound_tau2=True, lmax_out=lmax)
     tail = truncation_tail(ne, lmax, p, post.tau2, 1.0 / post.noise_scale ** 2)  # structure above L, in σ
     if tail is not None and ne.noise_known:  # only the residual's excess over the recorded noise is structure
         tail = (tail[0] * max(0.0, 1.0 - 1.0 / post.noise_scale ** 2), tail[1])
-    if ne.lmax > lmax:
+    if post.lmax > lmax:
         post = post.truncate(lmax)
     post, judged = _judge(post, ne, kernel, model, constrained_ratio, None if tail is None else tail[0], caps_mean)
     # the internal degree the grids allow sits below the rule's ⌈2.4·lmax⌉ (≤ the cap) and the
