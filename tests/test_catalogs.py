@@ -10,7 +10,7 @@ from astropy.constants import G
 from mission import catalogs as cat
 
 REQUIRED_TELESCOPES = ["SKA1-Mid", "SKA2", "ngVLA", "MeerKAT", "GBT", "FAST", "Parkes", "VLA", "ATA",
-                       "Effelsberg", "Arecibo", "MWA", "LOFAR"]
+                       "Effelsberg", "Arecibo", "IAR 30m", "MWA", "LOFAR"]
 REQUIRED_TARGETS = ["Proxima Cen b", "Barnard's star b", "Ross 128 b", "GJ 1061 d", "Teegarden's Star b",
                     "YZ Ceti b", "GJ 273 b", "Lalande 21185 b", "Wolf 359 c", "tau Ceti e", "eps Eridani b",
                     "TRAPPIST-1 e"]

@@ -156,6 +156,12 @@ def invert_to_store(plan, store, client=None, plot: bool = True) -> list[str]:
                                  prefix="map: correlation with the catalogue truth"))
     except ValueError:
         pass
+    from .network import longitude_coverage, unseen_attrs
+
+    unseen = unseen_attrs(longitude_coverage(plan))  # beside the full-map correlation: what was never looked at
+    mds.attrs.update(unseen)
+    lines.append(f"map: sub-observer longitudes never seen: {unseen['unseen_longitude_fraction']:.0%} "
+                 f"({unseen['unseen_longitudes_deg']} deg east, {unseen['longitude_bin_deg']:g}-degree bins)")
     cs.write_group(mds, store, "map", plan.spec_hash)
     if plot:
         path = f"{plot_base(store)}_map.png"

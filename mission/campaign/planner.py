@@ -85,6 +85,7 @@ class Block:
     d2_m: np.ndarray | None = None  # moon_reflection: Moon–telescope distance [m]
     elevation: np.ndarray | None = None  # moon_reflection: the Moon's elevation at the telescope [deg]
     spread: np.ndarray | None = None  # moon_reflection: lunar Doppler spread, semicircle half-width [1]
+    site: int = 0  # index into CampaignPlan.sites of the site that observed the block (0: the only one)
 
 
 @dataclass
@@ -112,6 +113,9 @@ class CampaignPlan:
     max_bin_drift_channels: float = 0.0  # largest change of β within one time bin, in rest channels
     second_order_range: float = 0.0  # range of the source's second-order shift (explicit orbits), fractional
     warnings: list = field(default_factory=list)
+    sites: list = field(default_factory=list)  # mission.campaign.network.Site of a ground campaign, spec order
+    windows: list = field(default_factory=list)  # (site, start, end): every observing window, s since the start (UTC)
+    peak_power: float | None = None  # reference_peak (brightest noise-free pixel) once computed [power units]
     cadence: object = None  # mission.campaign.cadence.CadencePlan with observation.cadence, else None
 
     @property
@@ -236,8 +240,10 @@ def _rest_grid(spec: CampaignSpec) -> FrequencyGrid:
     return FrequencyGrid.symmetric(obs.span, obs.channels)
 
 
-def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord, analytic=True):
-    """Observing windows as (start, end) seconds since ``start`` for the observer kind."""
+def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord, analytic=True, site=None):
+    """Observing windows as (start, end) seconds since ``start`` for the observer kind; a ground
+    ``site`` (:class:`mission.campaign.network.Site`) with local operating windows observes only
+    inside them (``telescope`` is the site's, its elevation limit applied)."""
     obs = spec.observation
     kind = spec.observer.kind
     if kind == "moon_reflection":  # the Moon's passes above the receiving telescope
@@ -266,6 +272,10 @@ def _windows(spec: CampaignSpec, start, telescope, ra, dec, coord, analytic=True
             merged[-1] = (merged[-1][0], b)
         else:
             merged.append((a, b))
+    if site is not None and site.windows_h:
+        from .network import intersect, operating_intervals
+
+        merged = intersect(merged, operating_intervals(site, start, obs.nights * 86400.0))
     return merged
 
 
@@ -306,32 +316,51 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
     telescope = spec.observer.resolved_telescope()
     start = Time(obs.start, scale="utc")
     coord = _target_coord(spec, cat, ra, dec, dist)
-    windows = _windows(spec, start, telescope, ra, dec, coord, analytic=node_step_s is not None)
-    cadence, full_windows = None, windows
+    sites = []
+    if kind == "ground":  # every site's windows, chronological (ties in site order): one block each
+        from .network import resolve_sites
+
+        sites = resolve_sites(spec)
+        telescope = sites[0].telescope
+        timed = sorted(((a, s.index, b) for s in sites
+                        for a, b in _windows(spec, start, s.telescope, ra, dec, coord, node_step_s is not None, s)),
+                       key=lambda w: (w[0], w[1]))
+        windows, window_sites = [(a, b) for a, _, b in timed], [i for _, i, _ in timed]
+    else:
+        windows = _windows(spec, start, telescope, ra, dec, coord, analytic=node_step_s is not None)
+        window_sites = [0] * len(windows)
+    cadence, full_windows, full_sites = None, windows, window_sites
     if obs.cadence is not None:  # only the ON scans are blocks (mission.campaign.cadence)
+        if len(sites) > 1:
+            raise PlanError("observation.cadence: a cadence on a network of several sites is not supported yet; "
+                            "give one telescope (observer.telescope) or drop the cadence")
         from .cadence import lay_scans, on_windows
 
         cadence = lay_scans(windows, obs.cadence)
         windows = on_windows(cadence)
+        window_sites = [0] * len(windows)
     if kind == "ground" and ra is None:
         raise PlanError("target: a ground campaign needs coordinates")
     plan = CampaignPlan(spec=spec, spec_hash=spec.spec_hash(), planet=planet, model=model, rest=rest,
                         time_step=step, n_time=0, n_chan=0, target_name=name or spec.name,
                         ra_deg=ra, dec_deg=dec, distance_m=dist,
-                        telescope=telescope.name if telescope else None, f0_hz=obs.f0 * 1e9,
-                        fold_period_s=planet.period if kind not in MOON_KINDS else 24.8412 * 3600.0)
+                        telescope=(", ".join(s.name for s in sites) if sites else telescope.name if telescope
+                                   else None), f0_hz=obs.f0 * 1e9,
+                        fold_period_s=planet.period if kind not in MOON_KINDS else 24.8412 * 3600.0, sites=sites,
+                        windows=[(i, float(a), float(b)) for (a, b), i in zip(full_windows, full_sites)])
     sizes = [int(math.floor((b - a) / step + 1e-9)) for a, b in windows]
     if sum(max(n, 0) for n in sizes) * (rest.n + 64) > MAX_PIXELS:  # before any array is allocated
         raise PlanError(f"observation: campaign too large ({sum(sizes)} samples x {rest.n} channels > "
                         f"{MAX_PIXELS:.0e} pixels); reduce nights, channels or resolution (time_step)")
-    blocks = []
-    for (a, b), n in zip(windows, sizes):
+    blocks, block_sites = [], []
+    for (a, b), n, where in zip(windows, sizes, window_sites):
         if n < 1:
             continue
         t0 = float(a)
         centers = t0 + step * (np.arange(n) + 0.5)
         mjd = start.mjd + centers / 86400.0
         blocks.append((t0, n, centers, mjd, start.mjd + t0 / 86400.0))
+        block_sites.append(where)
     if not blocks and cadence is not None:
         raise PlanError(f"observation.cadence: no ON scan holds a whole time bin (dwell {obs.cadence.dwell:g} s, "
                         f"{len(windows)} ON scans, time_step {step:g} s); lengthen cadence.dwell to >= {step:g} s "
@@ -359,14 +388,23 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
     if kind == "ground":
         from mission.campaign.ephemeris import barycentric_light_time, barycentric_velocity
 
-        site = telescope.location
-        if node_step_s is None:
-            v_bary = np.asarray(barycentric_velocity(site, coord, times_all), float)
-            light = barycentric_light_time(site, coord, times_all)
-        else:
-            from mission.campaign.ephemeris import barycentric_terms_splined
+        from mission.campaign.ephemeris import barycentric_terms_splined
 
-            v_bary, light = barycentric_terms_splined(site, coord, all_mjd, node_step_s)
+        # each sample's own site; the light-time origin is the first site's at the start, so every
+        # site's t_emit is the barycentric arrival time on one clock
+        where = np.concatenate([np.full(blk[1], k) for blk, k in zip(blocks, block_sites)])
+        light = np.zeros(all_mjd.size)
+        for s in sites:
+            sel = where == s.index
+            if not sel.any():
+                continue
+            loc, t_sel = s.telescope.location, times_all if sel.all() else times_all[sel]
+            if node_step_s is None:
+                v_bary[sel] = np.asarray(barycentric_velocity(loc, coord, t_sel), float)
+                light[sel] = barycentric_light_time(loc, coord, t_sel)
+            else:
+                v_bary[sel], light[sel] = barycentric_terms_splined(loc, coord, all_mjd[sel], node_step_s)
+        site = telescope.location
         light0 = float(barycentric_light_time(site, coord, Time([start.mjd], format="mjd", scale="utc"))[0])
         t_emit = tdb_s + (light - light0)  # barycentric arrival (≡ emission, up to a constant)
     else:  # a distant observer at rest: its clock reads the spec's times, the light-time is constant
@@ -433,7 +471,7 @@ def plan_campaign(spec: CampaignSpec, node_step_s: float | None = 3 * 3600.0) ->
         blk = Block(j, float(start_mjd), float(t0), n, centers, mjd, psi[sl], tilt[sl], azim[sl], fold[sl], bb,
                     v_bary[sl], v_src, v_moon[sl], lo_edges[-1])
         blk.t_emit, blk.bjd_tdb, blk.light_time_s, blk.distance_m = t_emit[sl], bjd[sl], light[sl], distance[sl]
-        blk.frame_rate = frame[sl]
+        blk.frame_rate, blk.site = frame[sl], block_sites[j]
         if kind in MOON_KINDS:
             blk.paper_tilt, blk.paper_azimuth = paper.theta_rad[sl], paper.phi_rad[sl]
         if refl is not None:
@@ -504,7 +542,10 @@ def _assign_noise(plan: CampaignPlan, telescope):
     """Per-block noise σ in power units: target SNR (reference rotation) or link budget."""
     n = plan.spec.noise
     plan.noise_convention = n.kind
-    if telescope is not None:  # the SEFD of the receiver band holding f0 (refused outside every band)
+    if plan.sites:  # ground: each block takes its site's SEFD; the plan's is the one site's (None: a network)
+        one = plan.sites[0] if len(plan.sites) == 1 else None
+        plan.sefd_jy, plan.band = (one.sefd_jy, one.band) if one else (None, None)
+    elif telescope is not None:  # the SEFD of the receiver band holding f0 (refused outside every band)
         try:
             band = telescope.band_at(plan.f0_hz / 1e9, field="observation.f0")
         except ValueError as exc:
@@ -515,8 +556,8 @@ def _assign_noise(plan: CampaignPlan, telescope):
     if n.kind == "none":
         return
     if n.kind == "snr":
-        peak = reference_peak(plan)
-        for b in plan.blocks:
+        peak = plan.peak_power = reference_peak(plan)
+        for b in plan.blocks:  # the same SNR in every block, whichever site took it
             b.noise_sigma = peak / n.snr
         return
     from workers.blocks import cached_catalog
@@ -535,7 +576,8 @@ def _assign_noise(plan: CampaignPlan, telescope):
     for b in plan.blocks:
         # the Moon: this block's mean Earth–Moon distance (357,000–406,000 km: ±12% in σ)
         dist = plan.distance_m if plan.spec.observer.kind != "moon" else float(np.mean(b.distance_m))
-        b.noise_sigma = float(pixel_noise_sigma(plan.sefd_jy, dist, unit_w, dnu, plan.time_step, n.npol))
+        sefd = plan.sites[b.site].sefd_jy if plan.sites else plan.sefd_jy
+        b.noise_sigma = float(pixel_noise_sigma(sefd, dist, unit_w, dnu, plan.time_step, n.npol))
 
 
 def reference_peak(plan: CampaignPlan) -> float:
@@ -568,6 +610,8 @@ def describe(plan: CampaignPlan) -> list[str]:
     lines = [f"campaign {plan.spec.name!r} ({plan.spec.observer.kind}), spec hash {plan.spec_hash[:12]}",
              f"target {plan.target_name}, {plan.n_blocks} blocks x {plan.n_time} samples of {plan.time_step:g} s, "
              f"{plan.n_chan} observed channels ({plan.rest.n} rest), B/f0 = {plan.planet.doppler_span:.4g}"]
+    if len(plan.sites) > 1:
+        lines += [f"  {s.describe()}" for s in plan.sites]
     lines.append(f"velocities: receding positive (v_r = -c*beta, beta > 0 = blueshift); worst drift within one "
                  f"time bin {plan.max_bin_drift_channels:.2f} channels")
     for b in plan.blocks:
@@ -576,6 +620,8 @@ def describe(plan: CampaignPlan) -> list[str]:
         line = (f"  block {b.index:3d}: MJD {b.start_mjd:.4f}  {b.n_time * plan.time_step / 3600:6.2f} h  "
                 f"phase {ph[0]:6.1f}..{ph[-1]:6.1f} deg  v_r {v.min() / 1e3:+.3f}..{v.max() / 1e3:+.3f} km/s  "
                 f"noise sigma {b.noise_sigma:.3g}")
+        if len(plan.sites) > 1:
+            line += f"  site {plan.sites[b.site].name}"
         if b.paper_tilt is not None:
             line += (f"  theta {np.degrees(b.tilt.mean()):.2f} deg (paper {np.degrees(b.paper_tilt.mean()):.2f}), "
                      f"phi {np.degrees(b.azimuth.mean()):.1f} deg (paper {np.degrees(b.paper_azimuth.mean()):.1f})")
@@ -592,6 +638,9 @@ def describe(plan: CampaignPlan) -> list[str]:
         lines.append(sub_moon_note(plan))
     cov = plan.coverage()
     lines.append(f"rotational-phase coverage: {np.count_nonzero(cov) / cov.size:.0%} of 5-degree bins")
+    from .network import coverage_lines, longitude_coverage
+
+    lines += coverage_lines(longitude_coverage(plan))
     if plan.cadence is not None:
         lines += plan.cadence.describe()
     lines += [f"warning: {w}" for w in plan.warnings]

@@ -17,22 +17,56 @@ from .planner import CampaignPlan
 
 
 def plot_coverage(plan, path, n_phase: int = 72):
-    """Rotational-phase coverage of a plan, per block (PNG)."""
+    """Rotational-phase coverage of a plan (PNG): the phase of every sample per block, coloured by
+    site; below it (a real plan), the co-added SNR per sub-observer longitude of each site and of
+    all sites together (:func:`mission.campaign.network.longitude_coverage`)."""
     from workers.plots import _pyplot
 
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 3.5), dpi=110)
+    sites = getattr(plan, "sites", None) or []
+    fig, axes = plt.subplots(2 if hasattr(plan, "fold_period_s") else 1, 1, squeeze=False,
+                             figsize=(7, 6.5 if hasattr(plan, "fold_period_s") else 3.5), dpi=110)
+    ax = axes[0, 0]
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    labelled = set()
     for b in plan.blocks:
         ph = np.degrees(b.fold_phase % (2 * np.pi))
-        ax.plot(ph, np.full(ph.size, b.index), ".", ms=1.5)
+        s = getattr(b, "site", 0)
+        label = sites[s].name if len(sites) > 1 and s not in labelled else None
+        labelled.add(s)
+        ax.plot(ph, np.full(ph.size, b.index), ".", ms=1.5, color=colours[s % len(colours)] if len(sites) > 1
+                else None, label=label)
     ax.set_xlabel("rotation phase [deg]")
     ax.set_ylabel("block")
+    if len(sites) > 1:
+        ax.legend(loc="upper right", fontsize=7, markerscale=6)
     from matplotlib.ticker import MaxNLocator
 
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # blocks are whole numbers
     cov = plan.coverage(n_phase)
     ax.set_title(f"{plan.spec.name}: {np.count_nonzero(cov) / cov.size:.0%} of phase covered")
     ax.set_xlim(0, 360)
+    if axes.shape[0] > 1:
+        from .network import longitude_coverage
+
+        lc = longitude_coverage(plan, n_phase)
+        ax2 = axes[1, 0]
+        finite = lambda x: np.where(np.isfinite(x), x, 1.0)  # noqa: E731 - a noise-free plan: 1 where seen
+        rows = [(n, lc.snr[k], colours[k % len(colours)]) for k, n in enumerate(lc.sites)]
+        if len(lc.sites) > 1:
+            rows.append(("combined", lc.combined, "k"))
+        for name, snr, colour in rows:
+            frac = float(np.count_nonzero(snr > 0) / snr.size)
+            ax2.stairs(finite(snr), lc.lon_edges, color=colour, label=f"{name} ({frac:.0%})")
+        ax2.set_xlim(-180, 180)
+        ax2.set_xlabel("sub-observer longitude [deg east]")
+        noise_free = not np.isfinite(lc.combined[lc.combined > 0]).any()
+        ax2.set_ylabel("seen (1) / not seen (0)" if noise_free else "co-added peak SNR per bin")
+        if not noise_free and np.any(lc.combined > 0):
+            ax2.set_yscale("symlog", linthresh=max(1e-3, float(np.min(lc.combined[lc.combined > 0]))))
+        ax2.set_title(f"longitudes at the rotation period {lc.period_s / 3600:.4g} h; never seen "
+                      f"{1 - lc.fraction():.0%}")
+        ax2.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -260,28 +260,71 @@ class TelescopeSpec(_Model):
                 "channel_hz": self.channel, "bands": self.bands}
 
 
-class ObserverSpec(_Model):
-    """Where the spectra are taken: a ground telescope, the Moon (looking at Earth), or far away."""
+#: most sites of one ground network
+MAX_SITES = 16
+_WINDOW = re.compile(r"^\s*([01]?\d|2[0-4]):([0-5]\d)\s*-\s*([01]?\d|2[0-4]):([0-5]\d)\s*$")
 
-    kind: Literal["ground", "moon", "distant", "moon_reflection"] = Field(
-        "distant", description="ground: a telescope looking at a target; moon: Earth seen from the Moon; "
-        "distant: far away; moon_reflection: Earth's leakage reflected by the Moon into the ground 'telescope'")
-    telescope: Union[str, TelescopeSpec, None] = Field(
-        None, description="catalogue telescope name or a user-defined telescope; its SEFD sets the link budget")
-    sefd: Q("Jy", "SEFD for a moon/distant observer without a telescope", gt=0) | None = None
-    sun_max_altitude: Q("deg", "observe only while the Sun is below this altitude (ground)", ge=-90, le=90) | None = None
+
+def parse_window(text: str) -> tuple[float, float]:
+    """``"HH:MM-HH:MM"`` (local time) → (start, end) in hours; an end at or before the start
+    runs past midnight (``"18:00-06:00"``); ValueError naming the rule."""
+    m = _WINDOW.match(str(text))
+    if not m or int(m[1]) * 60 + int(m[2]) > 1440 or int(m[3]) * 60 + int(m[4]) > 1440:
+        raise ValueError(f"{text!r} is not a local-time window 'HH:MM-HH:MM' between 00:00 and 24:00, "
+                         "e.g. '18:00-06:00'")
+    a, b = int(m[1]) + int(m[2]) / 60, int(m[3]) + int(m[4]) / 60
+    if a == b % 24 and a == b:
+        raise ValueError(f"{text!r} is empty: its start equals its end (use '00:00-24:00' for all day)")
+    return a, b
+
+
+class SiteSpec(_Model):
+    """One site of a ground network: a telescope at its own place, with its own receiver band and
+    SEFD, elevation limit and local operating hours (``observer.network``)."""
+
+    telescope: Union[str, TelescopeSpec] = Field(
+        description="catalogue telescope name (see `technomap telescopes`) or a user-defined telescope")
+    sefd: Q("Jy", "SEFD override for this site (default: the SEFD of the receiver band holding observation.f0)",
+            gt=0) | None = None
+    band: Name | None = Field(None, description="receiver band name (default: the band holding observation.f0, "
+                              "which must lie in the band named)")
+    min_elevation: Q("deg", "elevation limit at this site (default: the telescope's)", ge=0, lt=90) | None = None
+    utc_offset: Q("h", "time zone of operation: local time = UTC + utc_offset (default: local mean solar time, "
+                  "east longitude / 15 deg per hour)", ge=-14, le=14) | None = None
+    windows: list[str] | None = Field(
+        None, min_length=1, max_length=24, description="local-time operating windows 'HH:MM-HH:MM' (an end at or "
+        "before the start runs past midnight, e.g. '18:00-06:00'); the site observes only inside them. Default: "
+        "all day")
+
+    @field_validator("windows")
+    @classmethod
+    def _windows(cls, v):
+        for w in v or ():
+            parse_window(w)
+        return v
 
     def resolved_telescope(self):
-        """The catalogue or user-defined :class:`mission.catalogs.Telescope` (None without one)."""
+        """The site's :class:`mission.catalogs.Telescope` (catalogue or user-defined)."""
         from mission.catalogs import Telescope, get_telescope
 
         tel = self.telescope
-        if tel is None:
-            return None
         return get_telescope(tel) if isinstance(tel, str) else Telescope.from_dict(tel.to_catalog_dict())
 
+    def receiver(self, f0_ghz: float, field: str = "observation.f0") -> tuple[str, float]:
+        """(band name, SEFD [Jy]) of this site at ``f0_ghz``: the named band (``f0_ghz`` must lie in
+        it) or the band holding ``f0_ghz``; the SEFD is ``sefd`` when given. ValueError naming ``field``."""
+        tel = self.resolved_telescope()
+        if self.band is None:
+            band = tel.band_at(f0_ghz, field=field)
+        else:
+            band = next(b for b in tel.bands if b.name == self.band)
+            if not band.f_lo_ghz <= f0_ghz <= band.f_hi_ghz:
+                raise ValueError(f"{field}: {f0_ghz:g} GHz is outside the band {band} of {tel.name}; choose {field} "
+                                 "inside it or another band")
+        return band.name, (float(self.sefd) if self.sefd is not None else float(band.sefd_jy))
+
     @model_validator(mode="after")
-    def _telescope(self):
+    def _known(self):
         if isinstance(self.telescope, str):
             from mission.catalogs import get_telescope
 
@@ -289,8 +332,59 @@ class ObserverSpec(_Model):
                 get_telescope(self.telescope)
             except KeyError as exc:
                 raise ValueError(str(exc)) from None
-        if self.kind == "ground" and self.telescope is None:
-            raise ValueError("a ground observer needs 'telescope'")
+        if self.band is not None:
+            names = [b.name for b in self.resolved_telescope().bands]
+            if self.band not in names:
+                raise ValueError(f"band: {self.band!r} is not a receiver band of {self.resolved_telescope().name} "
+                                 f"(bands: {', '.join(names)})")
+        return self
+
+
+class ObserverSpec(_Model):
+    """Where the spectra are taken: a ground telescope or network, the Moon (looking at Earth), or far away."""
+
+    kind: Literal["ground", "moon", "distant", "moon_reflection"] = Field(
+        "distant", description="ground: a telescope looking at a target; moon: Earth seen from the Moon; "
+        "distant: far away; moon_reflection: Earth's leakage reflected by the Moon into the ground 'telescope'")
+    telescope: Union[str, TelescopeSpec, None] = Field(
+        None, description="catalogue telescope name or a user-defined telescope; its SEFD sets the link budget "
+        "(a network of one site; give 'network' instead for several)")
+    network: list[SiteSpec] | None = Field(
+        None, min_length=1, max_length=MAX_SITES,
+        description=f"ground: 1-{MAX_SITES} sites observing the same campaign, each with its own windows, band, SEFD, "
+        "elevation limit and time zone; overlapping windows of different sites are separate blocks")
+    sefd: Q("Jy", "SEFD for a moon/distant observer without a telescope", gt=0) | None = None
+    sun_max_altitude: Q("deg", "observe only while the Sun is below this altitude (ground)", ge=-90, le=90) | None = None
+
+    def sites(self) -> list[SiteSpec]:
+        """The sites of the campaign: ``network`` as given, ``[SiteSpec(telescope=telescope)]`` for one
+        telescope (a network of one), ``[]`` without either."""
+        if self.network is not None:
+            return list(self.network)
+        return [SiteSpec(telescope=self.telescope)] if self.telescope is not None else []
+
+    def resolved_telescope(self):
+        """The catalogue or user-defined :class:`mission.catalogs.Telescope` (None without one);
+        for a network, its first site's (:meth:`sites` lists them all)."""
+        sites = self.sites()
+        return sites[0].resolved_telescope() if sites else None
+
+    @model_validator(mode="after")
+    def _telescope(self):
+        if self.network is not None and self.telescope is not None:
+            raise ValueError("observer: give either 'telescope' (one site) or 'network' (several), not both")
+        if self.network is not None and self.kind != "ground":
+            raise ValueError(f"observer.network: only a ground observer has a network of sites (kind 'ground', "
+                             f"got {self.kind!r})")
+        if isinstance(self.telescope, str):
+            from mission.catalogs import get_telescope
+
+            try:
+                get_telescope(self.telescope)
+            except KeyError as exc:
+                raise ValueError(str(exc)) from None
+        if self.kind == "ground" and self.telescope is None and self.network is None:
+            raise ValueError("a ground observer needs 'telescope' or 'network'")
         if self.kind == "moon_reflection" and not isinstance(self.telescope, (str, TelescopeSpec)):
             raise ValueError("a moon_reflection observer needs 'telescope' (the receiving telescope)")
         return self
@@ -410,9 +504,12 @@ class CampaignSpec(_Model):
             raise ValueError(f"target: a {kind} observer looks at Earth; leave 'target.name' empty")
         if self.observer.telescope is not None:  # f0 in one of its receiver bands (the band sets the SEFD)
             self.observer.resolved_telescope().band_at(self.observation.f0, field="observation.f0")
+        for i, site in enumerate(self.observer.network or ()):  # each site's band holds f0 too
+            site.receiver(self.observation.f0, field="observation.f0" if site.band is None
+                          else f"observer.network.{i}.band")
         if self.noise.kind == "link_budget":
-            if self.observer.telescope is None and self.observer.sefd is None:
-                raise ValueError("noise: a link budget needs observer.telescope or observer.sefd")
+            if self.observer.telescope is None and self.observer.network is None and self.observer.sefd is None:
+                raise ValueError("noise: a link budget needs observer.telescope, observer.network or observer.sefd")
             if kind not in ("moon", "moon_reflection") and self.target.name is None and self.target.distance is None:
                 raise ValueError("noise: a link budget needs target.distance (or a catalogue target)")
         return self
@@ -545,6 +642,12 @@ def example_spec(observer: str = "distant") -> CampaignSpec:
             observation=ObservationSpec(start="2027-03-01T00:00:00", nights=2, time_step=144.0, channels=400,
                                         f0=1.42),
             noise=NoiseSpec(kind="link_budget", eirp_per_person=1e5), inversion=InversionSpec(lmax=8))
+    if observer == "network":  # the ground example on three sites spread in longitude (21 E, 148 E, 58 W)
+        spec = example_spec("ground")
+        spec.name = "network-proxima-b"
+        spec.observer = ObserverSpec(kind="ground", network=[SiteSpec(telescope=t) for t in
+                                                             ("SKA1-Mid", "Parkes", "IAR 30m")])
+        return CampaignSpec.model_validate(spec.model_dump())
     if observer == "moon":
         return CampaignSpec(
             name="earth-from-the-moon", target=TargetSpec(orbit="none"),
@@ -565,4 +668,4 @@ def example_spec(observer: str = "distant") -> CampaignSpec:
             observation=ObservationSpec(start="2027-01-20T00:00:00", nights=2, time_step=144.0, channels=300,
                                         f0=1.42),
             noise=NoiseSpec(kind="snr", snr=20.0), inversion=InversionSpec(lmax=8))
-    raise ValueError(f"observer: must be one of ground, moon, distant, moon_reflection, got {observer!r}")
+    raise ValueError(f"observer: must be one of ground, network, moon, distant, moon_reflection, got {observer!r}")

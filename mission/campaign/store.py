@@ -86,6 +86,12 @@ def template_dataset(plan: CampaignPlan):
                     {"units": "1", "long_name": "valid samples in the block (the rest is NaN padding)"}),
         **{k: v for k, v in per_sample.items() if k != "time"},
     }
+    if plan.sites:  # ground: which site took each block, and its SEFD (the block's noise)
+        data["site"] = (("block",), np.array([b.site for b in plan.blocks], np.int16),
+                        {"units": "1", "long_name": "index of the block's observing site in the root attribute "
+                                                    "'sites' (JSON, spec order)"})
+        data["sefd"] = (("block",), np.array([plan.sites[b.site].sefd_jy for b in plan.blocks]),
+                        {"units": "Jy", "long_name": "SEFD of the block's site in its receiver band"})
     coords = {"block": ("block", np.arange(nb), {"units": "1", "long_name": "block (observing window) index"}),
               "sample": ("sample", np.arange(nt), {"units": "1", "long_name": "sample index within the block"}),
               "channel": ("channel", np.arange(nc), {"units": "1", "long_name": "channel index"}),
@@ -103,6 +109,10 @@ def template_dataset(plan: CampaignPlan):
         "noise_convention": plan.noise_convention, "fold_period_s": plan.fold_period_s,
         **planet_attrs(plan.planet), **model_params,
     }
+    if plan.sites:
+        from .network import site_records
+
+        attrs["sites"] = json.dumps(site_records(plan.sites))
     for key, val in (("ra_deg", plan.ra_deg), ("dec_deg", plan.dec_deg), ("distance_m", plan.distance_m),
                      ("sefd_jy", plan.sefd_jy), ("eirp_per_unit_w", plan.eirp_per_unit_w)):
         if val is not None:
@@ -115,6 +125,11 @@ def check_owner(plan: CampaignPlan, store: str) -> bool:
     :class:`StoreMismatch` (another campaign's store, or not a campaign store)."""
     store = cs.normalize_store(os.fspath(store))
     if not _remote_exists(store):
+        return False
+    if wiped_store(store):  # what `campaign status` calls "no store there": started over, not refused
+        from workers.storage import remove
+
+        remove(store, recursive=True)
         return False
     try:
         attrs = cs.store_attrs(store)
@@ -152,6 +167,19 @@ def prepare_store(plan: CampaignPlan, store: str) -> tuple[np.ndarray, dict]:
         return done, damaged
     cs.create_template(store, template_dataset(plan), plan.n_time, plan.n_chan)
     return np.zeros(plan.n_blocks, bool), {}
+
+
+def wiped_store(store: str) -> bool:
+    """True when ``store`` holds only leftovers of a zarr store and no root ``zarr.json``: a store
+    whose objects were deleted while a run still wrote to it (issue 26), or one interrupted before
+    its template landed. Nothing in it can be trusted (no metadata names its campaign), so a run
+    starts it over; any other content (a key that is not zarr metadata or a chunk) is refused."""
+    from workers.storage import exists, join, list_keys
+
+    if exists(join(store, "zarr.json")):
+        return False
+    keys = list_keys(store)
+    return bool(keys) and all(k.endswith("zarr.json") or "/c/" in f"/{k}" for k in keys)
 
 
 def _remote_exists(url: str) -> bool:

@@ -27,7 +27,8 @@ class StoreParam(click.ParamType):
         except ValueError as exc:
             self.fail(str(exc), param, ctx)
         if not found:
-            self.fail(f"{value}: no store there (no zarr.json under that prefix)", param, ctx)
+            self.fail(f"{value}: no store there (no zarr.json under that prefix; if a run was writing it, "
+                      f"`technomap campaign run SPEC --out {value}` starts it over)", param, ctx)
         return value
 
 
@@ -59,14 +60,16 @@ def _load(spec_path):
 
     if spec_path is None:
         return example_spec("distant")
-    if spec_path in ("ground", "moon", "distant"):
+    if spec_path in ("ground", "network", "moon", "distant"):
         return example_spec(spec_path)
     return load_or_exit(load_spec, spec_path)
 
 
 @campaign.command()
-@click.option("--observer", type=click.Choice(["ground", "moon", "distant"]), default="distant", show_default=True,
-              help="ground: a telescope on Earth, nights; moon: Earth seen from the Moon; distant: an Earth twin far away.")
+@click.option("--observer", type=click.Choice(["ground", "network", "moon", "distant"]), default="distant",
+              show_default=True,
+              help="ground: a telescope on Earth, nights; network: the ground example on three sites (SKA1-Mid, "
+                   "Parkes, IAR 30m); moon: Earth seen from the Moon; distant: an Earth twin far away.")
 @click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True,
               help="Spec syntax to print (both load with `campaign validate`).")
 def example(observer, fmt):
@@ -91,6 +94,7 @@ def _plan_doc(p) -> dict:
     """The plan as JSON: what ``describe`` prints, with field names and units."""
     import numpy as np
 
+    from mission.campaign.network import longitude_coverage, site_records
     from workers.orbit import C_M_S
 
     blocks = []
@@ -99,13 +103,16 @@ def _plan_doc(p) -> dict:
         blocks.append({"index": b.index, "start_mjd": b.start_mjd, "duration_h": b.n_time * p.time_step / 3600,
                        "phase_start_deg": float(ph[0]), "phase_end_deg": float(ph[-1]),
                        "v_total_min_kms": float(b.beta.min()) * C_M_S / 1e3,
-                       "v_total_max_kms": float(b.beta.max()) * C_M_S / 1e3, "noise_sigma": b.noise_sigma})
+                       "v_total_max_kms": float(b.beta.max()) * C_M_S / 1e3, "noise_sigma": b.noise_sigma,
+                       **({"site": p.sites[b.site].name} if p.sites else {})})
     cov = p.coverage()
     return {"name": p.spec.name, "observer": p.spec.observer.kind, "spec_hash": p.spec_hash,
             "target": p.target_name, "n_blocks": p.n_blocks, "n_time": p.n_time, "time_step_s": p.time_step,
             "n_chan": p.n_chan, "n_rest_chan": p.rest.n, "doppler_span": p.planet.doppler_span,
             "phase_coverage": float(np.count_nonzero(cov) / cov.size), "blocks": blocks,
-            **({"cadence": p.cadence.summary()} if p.cadence is not None else {})}
+            **({"cadence": p.cadence.summary()} if p.cadence is not None else {}),
+            **({"sites": site_records(p.sites)} if p.sites else {}),
+            "longitude_coverage": longitude_coverage(p).doc()}
 
 
 @campaign.command()
@@ -114,7 +121,8 @@ def _plan_doc(p) -> dict:
 @format_option
 @friendly_errors
 def plan(spec, plot_path, fmt):
-    """Print the blocks of SPEC (a file, or ground|moon|distant for an example)."""
+    """Print the blocks of SPEC (a file, or ground|network|moon|distant for an example) and the planet
+    longitudes each site covers, with their co-added SNR."""
     from mission.campaign.planner import describe, plan_campaign
 
     p = plan_campaign(_load(spec))

@@ -186,6 +186,11 @@ function mapText(m) {
   if (m.truth_mode_correlation != null)
     s += "; correlation with the catalogue truth " + m.truth_mode_correlation.toFixed(3) + " (modes), " +
       m.truth_map_correlation.toFixed(3) + " (map)";
+  if (m.truth_full_map_correlation != null)
+    s += ", " + m.truth_full_map_correlation.toFixed(3) + " (full map, every mode)";
+  if (m.unseen_longitude_fraction != null)
+    s += "; sub-observer longitudes never seen: " + (100 * m.unseen_longitude_fraction).toFixed(0) + "%" +
+      (m.unseen_longitudes_deg && m.unseen_longitudes_deg !== "none" ? " (" + m.unseen_longitudes_deg + " deg)" : "");
   return s;
 }
 
@@ -259,7 +264,7 @@ async function route() {
 window.addEventListener("popstate", route);
 // ?example=ground|moon|distant&syntax=yaml|json preselect the example; ?autovalidate=1 and
 // ?autosubmit=1 press "Validate only" / "Submit" once (used by the headless-browser test)
-if (["distant", "ground", "moon"].includes(params.get("example"))) $("example").value = params.get("example");
+if (["distant", "ground", "network", "moon"].includes(params.get("example"))) $("example").value = params.get("example");
 if (["json", "yaml"].includes(params.get("syntax"))) $("syntax").value = params.get("syntax");
 route().then(() => {
   if (params.get("job")) return;
