@@ -107,6 +107,11 @@ def test_coverage_cost_against_the_closed_form_phase(pattern, dwell, slew):
                                                                           period))
     without = plan_campaign(parse_spec(distant(None, block_h, nights=1, step_s=step))).coverage()
     assert plan.cadence.coverage_without == pytest.approx(np.count_nonzero(without) / without.size)
+    n = round(period / step)  # the stack's phase bins
+    assert plan.cadence.stack_bins == n
+    assert plan.cadence.stack_coverage_with == pytest.approx(covered_by_hand(on, step, phase0, period, n))
+    assert plan.cadence.stack_coverage_without == pytest.approx(covered_by_hand([(0.0, block_h * 3600.0)], step,
+                                                                                phase0, period, n))
     if dwell >= 3600.0:
         assert plan.cadence.coverage_cost > 0.3  # hour-long OFFs leave longitudes unseen
 

@@ -57,6 +57,9 @@ class CadencePlan:
     sampled_on_s: float = 0.0  # ON time held by whole time bins (the blocks' samples × time_step)
     coverage_with: float = 0.0  # fraction of 5-degree rotation-phase bins the ON samples reach
     coverage_without: float = 0.0  # the same for the whole windows without the cadence
+    stack_bins: int = 0  # phase bins of the stack (rotation period / time_step, mission.campaign.stacking)
+    stack_coverage_with: float = 0.0  # fraction of those bins the ON samples reach
+    stack_coverage_without: float = 0.0  # the same for the whole windows
 
     @property
     def on_source_fraction(self) -> float:
@@ -89,7 +92,9 @@ class CadencePlan:
                 "window_s": self.window_s, "scheduled_s": self.scheduled_s, "unused_s": self.unused_s,
                 "on_source_s": self.on_s, "sampled_on_source_s": self.sampled_on_s,
                 "on_source_fraction": self.on_source_fraction, "phase_coverage_with": self.coverage_with,
-                "phase_coverage_without": self.coverage_without, "phase_coverage_cost": self.coverage_cost}
+                "phase_coverage_without": self.coverage_without, "phase_coverage_cost": self.coverage_cost,
+                "stack_phase_bins": self.stack_bins, "stack_phase_coverage_with": self.stack_coverage_with,
+                "stack_phase_coverage_without": self.stack_coverage_without}
 
     def describe(self) -> list[str]:
         return [f"cadence {self.pattern}: {self.dwell_s:g} s scans, {self.slew_s:g} s slews; "
@@ -98,7 +103,10 @@ class CadencePlan:
                 f"({self.on_s / 3600:.3f} h of {self.scheduled_s / 3600:.3f} h scheduled; {self.unused_s / 3600:.3f} h "
                 "of window after the last whole scans unused)",
                 f"cadence cost in rotational-phase coverage: {self.coverage_with:.1%} of 5-degree bins with the "
-                f"cadence, {self.coverage_without:.1%} without ({self.coverage_cost:+.1%} lost)"]
+                f"cadence, {self.coverage_without:.1%} without ({self.coverage_cost:+.1%} lost); of the stack's "
+                f"{self.stack_bins} phase bins {self.stack_coverage_with:.1%} with, {self.stack_coverage_without:.1%} "
+                "without (the pattern restarts at each window's start: windows a whole rotation apart repeat "
+                "their ON phases)"]
 
 
 def lay_scans(windows, cadence) -> CadencePlan:

@@ -512,8 +512,12 @@ def _cadence_coverage(plan: CampaignPlan, cadence, full_windows):
     cadence.sampled_on_s = sum(b.n_time for b in plan.blocks) * plan.time_step
     cover = plan.coverage()
     cadence.coverage_with = float(np.count_nonzero(cover) / cover.size)
-    full = phase_histogram(full_window_phases(full_windows, plan.time_step, plan.blocks, cadence))
+    phases = full_window_phases(full_windows, plan.time_step, plan.blocks, cadence)
+    full = phase_histogram(phases)
     cadence.coverage_without = float(np.count_nonzero(full) / full.size)
+    cadence.stack_bins = n = max(8, int(round(plan.fold_period_s / plan.time_step)))  # as the stack bins them
+    cadence.stack_coverage_with = float(np.count_nonzero(plan.coverage(n)) / n)
+    cadence.stack_coverage_without = float(np.count_nonzero(phase_histogram(phases, n)) / n)
     plan.cadence = cadence
 
 
