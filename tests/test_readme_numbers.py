@@ -315,6 +315,10 @@ def test_cadence_figures(tmp_path):
     b = plan({"pattern": "ABACAD", "dwell": "30 min", "slew": "1 min"})
     c = plan({"pattern": "AB", "dwell": "2 h", "slew": "5 min"})
     assert a["phase_coverage_cost"] == 0.0
+    n = sentence(r"\(period / time step: (\S+) phase bins here\) the short scans do cost: ABACAD 5 min / 1 min reaches "
+                 r"(\S+) % of the bins against (\S+) % without a cadence")
+    check([("stack bins", n[1], a["stack_phase_bins"]), ("stack coverage", n[2], 100 * a["stack_phase_coverage_with"]),
+           ("stack coverage without", n[3], 100 * a["stack_phase_coverage_without"])])
     check([("ABACAD 5 min on-source", m[1], a["on_source_fraction"]),
            ("coverage", m[2], 100 * a["phase_coverage_with"]), ("coverage", m[2], 100 * a["phase_coverage_without"]),
            ("30-min cost", m[3], 100 * b["phase_coverage_cost"]), ("30-min coverage", m[4], 100 * b["phase_coverage_with"]),
