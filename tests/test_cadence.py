@@ -334,3 +334,42 @@ def test_find_event_pipeline_on_a_simulated_campaigns_cadence(tmp_path, turboset
     events = run_pipeline(doc, tmp_path)
     assert events is not None and len(events) == 1, events
     assert int(events.iloc[0]["in_n_ons"]) == 2 and events.iloc[0]["FileID"] == "e_0A_ON.h5"
+
+
+@pytest.mark.slow
+def test_a_ground_cadence_set_points_each_file_where_astropy_says(tmp_path):
+    """Parkes on Proxima Cen b with ABACAD: each file's az/za is astropy's AltAz of its own
+    position (the target, or 30 arcmin north of it for an OFF) at its own tstart, and the
+    scans are one dwell + slew apart."""
+    import astropy.units as u
+    from astropy.coordinates import AltAz, EarthLocation, SkyCoord
+    from astropy.time import Time
+
+    from mission.catalogs import get_telescope
+
+    spec = {"schema_version": 1, "name": "parkes-cadence", "seed": 1,
+            "target": {"name": "Proxima Cen b", "orbit": "none"},
+            "transmitters": {"min_population": 5000000},
+            "observer": {"kind": "ground", "telescope": "Parkes"},
+            "observation": {"start": "2027-03-01T00:00:00", "nights": 1, "time_step": "60 s",
+                            "channel_width": "10 Hz", "channels": 64, "f0": "1.42 GHz",
+                            "cadence": {"pattern": "ABACAD", "dwell": "4 min", "slew": "1 min"}},
+            "noise": {"kind": "snr", "snr": 10}}
+    store = build(spec, tmp_path / "g.zarr")
+    r = run("export", store, "--cadence-set", "1", "--out", tmp_path / "g.h5", "--format", "json")
+    assert r.exit_code == 0, r.output
+    files = json.loads(r.stdout)["files"]
+    site = get_telescope("Parkes")
+    loc = EarthLocation.from_geodetic(site.lon, site.lat, site.height)
+    ra, dec = 217.4289, -62.6795  # Proxima's ICRS J2000 position (SIMBAD), to 1e-4 deg
+    tstarts = [f["tstart_mjd"] for f in files]
+    assert np.allclose(np.diff(tstarts) * 86400.0, 300.0, atol=1e-3)
+    for f in files:
+        wf = waterfall(f["path"])
+        assert float(wf.header["tstart"]) == pytest.approx(f["tstart_mjd"], abs=1e-9)
+        d = dec if f["on"] else dec + 0.5
+        aa = SkyCoord(ra * u.deg, d * u.deg).transform_to(AltAz(obstime=Time(f["tstart_mjd"], format="mjd"),
+                                                                location=loc))
+        assert float(wf.header["za_start"]) == pytest.approx(90.0 - aa.alt.deg, abs=0.01)  # proper motion: < 1'
+        assert float(wf.header["az_start"]) == pytest.approx(aa.az.deg, abs=0.02)
+        assert wf.header["source_name"] == ("Proxima Cen b" if f["on"] else f"Proxima Cen b_OFF_{f['letter']}")
