@@ -115,6 +115,40 @@ def test_normal_campaign_still_goes_through(service):
         h.post(f"/jobs/{r.json()['id']}/cancel")
 
 
+def test_slow_planning_specs_do_not_delay_a_normal_post(service):
+    """Six large ground specs, each planning up to the budget, are submitted at once; a normal
+    small campaign submitted after them is admitted while most of them are still planning.
+    Before (issue 26): it waited behind all six (one planner slot, and asyncio's default
+    executor, 6 threads on 2 cores, all held by them): it came back after the others. The order
+    of completions is what is checked, not a wall clock."""
+    import threading
+
+    done, lock = [], threading.Lock()
+
+    def slow(i):
+        with service.http() as h:
+            r = h.post("/campaigns/validate", json=ground_spec(400 + i), timeout=300)
+        with lock:
+            done.append(("slow", r.status_code))
+
+    threads = [threading.Thread(target=slow, args=(i,)) for i in range(6)]
+    for t in threads:
+        t.start()
+    while not done:  # the first slow one has come back: the other five are queued for a planner by now
+        time.sleep(0.1)
+    with service.http() as h:
+        r = h.post("/campaigns/validate", json=small_spec(nights=1), timeout=300)
+        seconds = r.elapsed.total_seconds()  # reported, not asserted
+    with lock:
+        pending = 6 - len(done)
+    for t in threads:
+        t.join(300)
+    print(f"normal spec admitted in {seconds:.1f} s with {pending} of 6 slow specs still planning; slow results {done}")
+    assert r.status_code == 200, r.text
+    assert pending >= 3, f"only {pending} of 6 slow specs were still planning when the normal one was admitted"
+    assert {code for _, code in done} <= {200, 413}, done
+
+
 def ground_study(nights: list[int]) -> dict:
     from mission.campaign.spec import dump_spec
     from mission.study import example_study

@@ -38,10 +38,10 @@ _PRELOAD = ["mission.service.admission", "mission.service.planner_warm", "missio
 _planners = threading.BoundedSemaphore(max(1, (os.cpu_count() or 2) // 2))
 #: the small lane: a spec whose estimate is at most SMALL_BLOCKS blocks and SMALL_PIXELS pixels is
 #: planned here, so a queue of slow (large) specs in the lane above never delays it (issue 26:
-#: six slow-planning specs delayed a normal POST by 60 s). A spec in this lane that is not done
-#: within SMALL_SECONDS goes to the queue above (its full budget), so no spec holds it longer.
+#: six slow-planning specs delayed a normal POST by 60 s). Its estimate bounds what planning it
+#: can cost (blocks x samples), so a spec in this lane cannot hold it long.
 _small_planners = threading.BoundedSemaphore(2)
-SMALL_BLOCKS, SMALL_PIXELS, SMALL_SECONDS = 32, 50_000_000, 2.0
+SMALL_BLOCKS, SMALL_PIXELS = 32, 50_000_000
 #: the threads admission waits in (not asyncio's default executor: its min(32, cores + 4)
 #: threads, 6 on two cores, were all taken by six slow submissions and the next request waited)
 _waiting = ThreadPoolExecutor(max_workers=64, thread_name_prefix="technomap-admit")
@@ -182,24 +182,10 @@ def _run_planner(spec, seconds: float, what: str = "campaign"):
 
 def plan_within_budget(spec, seconds: float, what: str = "campaign", small: bool = False):
     """Plan ``spec`` (a campaign, or ``what="study"``) in a separate process; kill it and raise
-    413 after ``seconds``. A :class:`PlanSize` or :class:`StudyPlanSize`. ``small``: try the
-    small lane first (module notes), for at most :data:`SMALL_SECONDS`."""
-    if small:
-        with _small_planners:
-            try:
-                kind, value = _run_planner(spec, min(seconds, SMALL_SECONDS), what)
-            except Rejected as exc:
-                if exc.status != 413 or seconds <= SMALL_SECONDS:
-                    raise
-                kind = None  # slower than it looked: the queue of large specs, with the full budget
-        if kind is not None:
-            return _planned(kind, value)
-    with _planners:
+    413 after ``seconds``. A :class:`PlanSize` or :class:`StudyPlanSize`. ``small``: in the
+    small lane (module notes)."""
+    with _small_planners if small else _planners:
         kind, value = _run_planner(spec, seconds, what)
-    return _planned(kind, value)
-
-
-def _planned(kind: str, value):
     if kind != "ok":
         raise Rejected(422, [value])
     return value
