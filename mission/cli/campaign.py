@@ -60,16 +60,18 @@ def _load(spec_path):
 
     if spec_path is None:
         return example_spec("distant")
-    if spec_path in ("ground", "network", "moon", "distant"):
+    if spec_path in ("ground", "network", "moon", "distant", "moon_reflection"):
         return example_spec(spec_path)
     return load_or_exit(load_spec, spec_path)
 
 
 @campaign.command()
-@click.option("--observer", type=click.Choice(["ground", "network", "moon", "distant"]), default="distant",
+@click.option("--observer", type=click.Choice(["ground", "network", "moon", "distant", "moon_reflection"]),
+              default="distant",
               show_default=True,
               help="ground: a telescope on Earth, nights; network: the ground example on three sites (SKA1-Mid, "
-                   "Parkes, IAR 30m); moon: Earth seen from the Moon; distant: an Earth twin far away.")
+                   "Parkes, IAR 30m); moon: Earth seen from the Moon; distant: an Earth twin far away; "
+                   "moon_reflection: Earth's leakage bounced off the Moon into FAST at 1.42 GHz.")
 @click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True,
               help="Spec syntax to print (both load with `campaign validate`).")
 def example(observer, fmt):

@@ -249,7 +249,8 @@ async def submit_campaign(request: Request, spec: Any = Depends(spec_body),
 
 
 @api.get("/campaigns/example", tags=["jobs"])
-def example_campaign(observer: Literal["ground", "network", "moon", "distant"] = "distant") -> dict[str, Any]:
+def example_campaign(observer: Literal["ground", "network", "moon", "distant", "moon_reflection"] = "distant"
+                     ) -> dict[str, Any]:
     """A small valid spec (the same as ``technomap campaign example --format json``)."""
     from mission.campaign.spec import dump_spec, example_spec
 

@@ -33,7 +33,8 @@ async def validate_campaign(request: Request, data: Any = Depends(spec_body)) ->
 
 
 @router.get("/campaigns/example.yaml", tags=["jobs"], response_class=PlainTextResponse)
-def example_campaign_yaml(observer: Literal["ground", "network", "moon", "distant"] = "distant") -> PlainTextResponse:
+def example_campaign_yaml(observer: Literal["ground", "network", "moon", "distant", "moon_reflection"] = "distant"
+                          ) -> PlainTextResponse:
     """The example spec as YAML (``technomap campaign example --observer ...``)."""
     from mission.campaign.spec import dump_spec, example_spec
 
