@@ -47,7 +47,9 @@ def test_local_store_deleted_after_done_is_reported_not_done(tmp_path):
             shutil.rmtree(svc.data / "jobs" / a["id"] / "campaign.zarr")  # seen first by a GET of the job
             job = h.get(f"/jobs/{a['id']}").json()
             assert job["state"] == "failed" and "campaign.zarr" in job["error"], job
-            assert h.get(f"/jobs/{a['id']}/products").json() == []
+            listed = {p["name"] for p in h.get(f"/jobs/{a['id']}/products").json()}
+            assert not {n for n in listed if n.endswith(".nc")}, listed  # no group of the vanished store offered
+            assert h.get(f"/jobs/{a['id']}/products/map.nc").status_code == 404
         svc.stop()
         svc.start()
         with svc.http() as h:
