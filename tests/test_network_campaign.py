@@ -282,3 +282,85 @@ def test_service_validates_a_network_spec(tmp_path):
     site = schemas()["campaign.schema.json"]["$defs"]["SiteSpec"]
     assert {"telescope", "sefd", "band", "min_elevation", "utc_offset", "windows"} == set(site["properties"])
 
+
+
+def test_service_size_bound_counts_every_site():
+    """The service's pre-planning bound (every night a full 24 h) holds for each site of a network."""
+    from mission.service.security import estimate_size
+
+    one = estimate_size(example_spec("ground"))
+    three = estimate_size(parse_spec(network_dict()))
+    assert three == (3 * one[0], 3 * one[1])
+
+
+#: per-block brightest-pixel SNR of the end-to-end comparison (noise kind 'snr')
+E2E_SNR = 10.0
+
+
+@pytest.fixture(scope="module")
+def dask_client():
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as lc, \
+            Client(lc) as c:
+        yield c
+
+
+def _lm(lmax):
+    return np.array([(l, m) for l in range(lmax + 1) for m in range(-l, l + 1)])
+
+
+def _truth(spec, lmax):
+    from references import catalogue_alm
+
+    from workers.blocks import cached_catalog
+
+    return catalogue_alm(cached_catalog(spec.transmitters.catalog_spec(), spec.transmitters.min_population), lmax)
+
+
+def _run_map(sites, tmp_path, client):
+    """Run the ground example on ``sites`` end to end at E2E_SNR; (full-map correlation with the
+    sph_harm_y catalogue a_lm over every mode 1 <= l <= lmax, the same over the even l+m modes,
+    the map product's attrs)."""
+    import xarray as xr
+
+    from references import correlation
+
+    from mission.campaign.pipeline import run_campaign
+    from mission.campaign.planner import plan_campaign
+
+    spec = parse_spec(network_dict(sites, noise={"kind": "snr", "snr": E2E_SNR}))
+    store = str(tmp_path / f"{len(sites)}.zarr")
+    run_campaign(plan_campaign(spec), store, client, plots=False)
+    ds = xr.open_zarr(store, group="map", consolidated=False).load()
+    lm = _lm(int(ds.attrs["lmax"]))
+    alm = np.array([ds.alm.sel(l=l, m=m).item() for l, m in lm])
+    alm = np.where(np.isfinite(alm), alm, 0)
+    truth = _truth(spec, int(ds.attrs["lmax"]))
+    keep, even = lm[:, 0] >= 1, (lm[:, 0] >= 1) & ((lm[:, 0] + lm[:, 1]) % 2 == 0)
+    # Parseval: Σ a t* over the modes l >= 1 is the integral of the product of the two mean-free maps
+    return correlation(alm[keep], truth[keep]), correlation(alm[even], truth[even]), ds.attrs
+
+
+@pytest.mark.slow
+def test_full_map_of_the_ground_example_is_mirror_limited_not_coverage_limited(tmp_path, dask_client):
+    """Done-when 2, measured (SNR 10 per block): the ground example's axis is perpendicular to the
+    line of sight (tilt 0), so every odd l+m mode is invisible (the north-south mirror) whatever
+    the coverage. Its full-map correlation is then capped at √(Σ_even |t|² / Σ |t|²) of the
+    sph_harm_y truth (0.671 for l <= 8: the issue's 0.671 for one site is this cap, not the 68 %
+    coverage). One site (68 %) and three (100 %) both sit at the cap (measured 0.655 and 0.663);
+    the network raises the visible modes' correlation (0.976 -> 0.988) but cannot reach 0.9."""
+    spec = example_spec("ground")
+    lm, truth = _lm(spec.inversion.lmax), _truth(spec, spec.inversion.lmax)
+    keep, even = lm[:, 0] >= 1, (lm[:, 0] >= 1) & ((lm[:, 0] + lm[:, 1]) % 2 == 0)
+    cap = math.sqrt(np.sum(np.abs(truth[even]) ** 2) / np.sum(np.abs(truth[keep]) ** 2))
+    assert 0.66 < cap < 0.68
+    full1, even1, attrs1 = _run_map(["SKA1-Mid"], tmp_path, dask_client)
+    full3, even3, attrs3 = _run_map(list(SITES), tmp_path, dask_client)
+    for full, vis in ((full1, even1), (full3, even3)):
+        assert cap - 0.03 < full <= cap + 1e-6 and full == pytest.approx(cap * vis, abs=0.01)
+    assert even3 > even1 > 0.95
+    assert attrs1["unseen_longitude_fraction"] == pytest.approx(0.32, abs=0.02)
+    assert attrs3["unseen_longitude_fraction"] == 0.0 and attrs3["unseen_longitudes_deg"] == "none"
+    for a, c in ((attrs1, full1), (attrs3, full3)):  # the product's own full-map score agrees
+        assert a["truth_full_map_correlation"] == pytest.approx(c, abs=0.01)

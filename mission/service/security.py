@@ -273,7 +273,7 @@ def estimate_size(spec) -> tuple[int, float]:
     Moon and distant observers have fixed-length blocks, so ``nights x samples x channels``
     is a lower bound (the planner only widens the band). A ground campaign's windows depend
     on the sky; its bound is every night a full 24 hours at the requested resolution,
-    ``nights x 24 h / time_step x channels`` (the planner allocates the samples of every
+    ``nights x 24 h / time_step x channels`` per site of a network (the planner allocates the samples of every
     window before it can check the total, so a time step too fine for the campaign is refused
     here). Floats: a tiny ``time_step`` gives ``inf``.
     """
@@ -281,8 +281,9 @@ def estimate_size(spec) -> tuple[int, float]:
     kind = spec.observer.kind
     period_s = spec.target.planet.rotation_period * 3600.0 if kind == "distant" else 86164.0905
     step = obs.time_step if obs.time_step is not None else period_s / 1200.0
-    if kind == "ground":
-        return obs.nights, obs.nights * (86400.0 / step) * obs.channels
+    if kind == "ground":  # every site of a network observes on its own: its windows are separate blocks
+        sites = max(1, len(spec.observer.sites()))
+        return obs.nights * sites, sites * obs.nights * (86400.0 / step) * obs.channels
     return obs.nights, obs.nights * math.floor(min(obs.block_duration * 3600.0 / step, 1e300) + 1e-9) * obs.channels
 
 
