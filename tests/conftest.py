@@ -170,6 +170,11 @@ def turboseti_numpy2(monkeypatch):
     """turbo_seti 2.3.2 (the latest release) formats its one-element hit counter with "%i" in a
     debug line, which numpy >= 2.4 refuses ("only 0-dimensional arrays can be converted"); the
     counter is given an ``__index__`` here, nothing else changes."""
+    patch_turboseti(monkeypatch)
+
+
+def patch_turboseti(monkeypatch):
+    """The :func:`turboseti_numpy2` shim, callable outside pytest (benchmarks pass ``pytest.MonkeyPatch()``)."""
     fdm = outside("turbo_seti.find_doppler.find_doppler")
 
     class Counter(np.ndarray):

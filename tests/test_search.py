@@ -210,3 +210,36 @@ def test_injected_population_is_found_at_its_period(tmp_path):
     assert doc["detected"], doc
     lo, hi = doc["candidate"]["period_interval_s"]
     assert lo <= P <= hi, doc["candidate"]
+
+
+@pytest.mark.slow
+def test_search_reaches_3x_lower_eirp_than_turboseti_on_a_setigen_background(tmp_path, turboseti_numpy2):
+    """The issue's bar at one point (benchmarks/search_vs_turboseti.py measures the whole ladder):
+    on a setigen background with RFI, the population at EIRP E is detected by the search at FAP
+    0.05, while turboSETI (SNR 3 — it reports no in-band hit at all on 20 noise-only frames —,
+    max_drift 0.5 Hz/s, one coarse channel) finds no in-band hit that is not an RFI hit of the
+    uninjected file at 3 E, in the same setigen-written files."""
+    sb = pytest.importorskip("search_backgrounds")
+    pytest.importorskip("setigen")
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    import search_vs_turboseti as cmp
+
+    from workers.linkbudget import min_eirp
+
+    shape = dict(sb.SHAPE)
+    e1 = float(min_eirp(cmp.DIST_PC * cmp.PC, cmp.SEFD, 1.0, shape["dt"], shape["df"], cmp.NPOL))
+    f_c = shape["fch1"] - (shape["fchans"] / 2 - 0.5) * shape["df"]
+    half = sb.SPAN_HZ * 1.05
+    fr, bp = sb.frame(0, rfi=True)
+    base = np.array(fr.data)
+    fr.save_h5(str(tmp_path / "bg.h5"))
+    rfi = cmp.in_band(cmp.turbo_hits(tmp_path / "bg.h5", tmp_path, 3.0), f_c, half)
+    snr1 = cmp.population(0, shape)[:, ::-1] * (fr.noise_std * bp)[None, :]
+    for k, (e, want_search, want_turbo) in enumerate(((2 * e1, True, None), (6 * e1, None, False))):
+        fr.data = base + snr1 * e
+        p = tmp_path / f"inj{k}.h5"
+        fr.save_h5(str(p))
+        if want_search is not None:
+            assert (cmp.technomap_fap(p, 19) <= 0.05) is want_search
+        if want_turbo is not None:
+            assert bool(cmp.in_band(cmp.turbo_hits(p, tmp_path, 3.0), f_c, half, rfi)) is want_turbo
