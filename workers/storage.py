@@ -393,6 +393,24 @@ def _explain(exc: BaseException, url: str, bucket: str) -> str:
     return f"storage: {url}: probe failed at {where} ({name}: {text}); check {ep_var} and {_credentials_settings()}"
 
 
+#: top-level packages of the object-store client stack: their exceptions are storage failures
+_CLIENT_PACKAGES = ("botocore", "aiobotocore", "aiohttp", "s3fs", "urllib3")
+
+
+def storage_failure(exc: BaseException, url: str) -> str | None:
+    """One line (:func:`_explain`, naming the setting) when ``exc``, or an exception in its chain,
+    comes from the object-store client (botocore, aiohttp, s3fs ...: the S3 server went away or
+    refused mid-run); None for any other exception, which is not a storage failure."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if type(exc).__module__.split(".")[0] in _CLIENT_PACKAGES:
+            bucket = url.partition("://")[2].split("/", 1)[0] if "://" in url else ""
+            return _explain(exc, url, bucket)
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def _remote_url(url: str) -> tuple[str, str]:
     """(protocol, bucket) of a remote URL, after the checks that need no request."""
     protocol, _, rest = url.partition("://")

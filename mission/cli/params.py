@@ -120,7 +120,8 @@ def friendly_errors(func):
 
     ValueError/KeyError (bad values; damaged campaign blocks are a ValueError), OSError (a
     file that cannot be read or written), UnicodeError and RecursionError (a file that is not
-    UTF-8 text, or is nested too deeply to parse) — never a traceback.
+    UTF-8 text, or is nested too deeply to parse), and an object store that fails mid-run
+    (:func:`workers.storage.storage_failure`) — never a traceback.
     """
 
     @functools.wraps(func)
@@ -135,6 +136,15 @@ def friendly_errors(func):
             else:
                 msg = exc.args[0] if exc.args else str(exc)
             raise click.ClickException(str(msg).splitlines()[0] if msg else type(exc).__name__) from None
+        except Exception as exc:  # the object store failing mid-run (botocore, aiohttp ...): one line, else re-raised
+            from workers.storage import storage_failure
+
+            ctx = click.get_current_context(silent=True)
+            params = ctx.params if ctx is not None else {}
+            line = storage_failure(exc, str(params.get("out") or params.get("store") or "the object store"))
+            if line is None:
+                raise
+            raise click.ClickException(line) from None
 
     return wrapper
 
