@@ -277,17 +277,23 @@ def test_service_validates_a_moon_reflection_spec(tmp_path):
 
 @pytest.mark.slow
 def test_campaign_run_cli_rows_follow_the_two_leg_range_rate(tmp_path):
-    """``technomap campaign run`` on a moon_reflection spec; the stored observed-frame rows (``power`` and
-    ``freq`` of the store) of one transmitter follow astropy's two-leg range rate with slope 1 ± 0.005."""
+    """``technomap campaign run`` on a moon_reflection spec with two equatorial transmitters on opposite limbs
+    at different times (20° E and 160° E); each stored observed-frame row (``power`` and ``frequency`` of the
+    store) with one transmitter fully in its beam follows astropy's two-leg range rate of the transmitter that
+    has the Moon on its horizon (astropy vectors), slope 1 ± 0.005, every row within one channel."""
+    import astropy.units as u
     import xarray as xr
     import yaml
+    from astropy.coordinates import EarthLocation
+    from astropy.time import Time
     from click.testing import CliRunner
 
     from mission.campaign.planner import plan_campaign
     from mission.cli import main
 
+    sites = [(0.0, 20.0), (0.0, 160.0)]
     csv = tmp_path / "tx.csv"
-    csv.write_text(f"lat,lon,power\n{SITES[0][0]},{SITES[0][1]},1.0\n")
+    csv.write_text("lat,lon,power\n" + "".join(f"{a},{b},1.0\n" for a, b in sites))
     spec = _spec(csv, nights=3)
     path = tmp_path / "spec.yaml"
     path.write_text(yaml.safe_dump(spec.model_dump(mode="json")))
@@ -297,11 +303,26 @@ def test_campaign_run_cli_rows_follow_the_two_leg_range_rate(tmp_path):
     ds = xr.open_zarr(store, consolidated=False)
     plan = plan_campaign(spec)
     n = [int(np.sum(np.isfinite(ds["time"].values[i]))) for i in range(ds.sizes["block"])]
-    mjd, u = _row_centroids(plan, ds["power"].values, ds["freq"].values, n)
-    ref = _two_leg_u(SITES[0], plan.spec.observer.resolved_telescope(), mjd)
-    slope = np.polyfit(ref, u, 1)[0]
-    print(f"stored rows: slope {slope:.5f} over {u.size} rows")
+    mjd, got = _row_centroids(plan, ds["power"].values, ds["frequency"].values, n)
+    t = Time(mjd, format="mjd", scale="utc")
+    m = _moon_gcrs(t)
+    horizon = []
+    for lat, lon in sites:  # sin(elevation) of the Moon at each transmitter (a sphere of radius R⊕)
+        la, lo = math.radians(lat), math.radians(lon)
+        loc = EarthLocation.from_geocentric(R_EARTH * math.cos(la) * math.cos(lo), R_EARTH * math.cos(la) * math.sin(lo),
+                                            R_EARTH * math.sin(la), unit=u.m)
+        x = loc.get_gcrs(t).cartesian.xyz.to_value(u.m).T
+        horizon.append(np.abs(np.sum((m - x) * x, 1) / np.linalg.norm(m - x, axis=1) / np.linalg.norm(x, axis=1)))
+    which = np.argmin(np.stack(horizon), axis=0)
+    tel = plan.spec.observer.resolved_telescope()
+    ref = np.where(which == 0, _two_leg_u(sites[0], tel, mjd), _two_leg_u(sites[1], tel, mjd))
+    slope = np.polyfit(ref, got, 1)[0]
+    worst = float(np.max(np.abs(got - ref)) / plan.rest.step)
+    print(f"stored rows: slope {slope:.5f}, worst {worst:.2f} channels over {got.size} rows, both limbs: "
+          f"{np.bincount(which, minlength=2)}")
+    assert np.all(np.bincount(which, minlength=2) >= 3) and np.ptp(ref) > 100 * plan.rest.step
     assert slope == pytest.approx(1.0, abs=0.005)
+    assert worst < 1.0
     assert ds["v_receiver"].attrs["units"] == "m/s" and ds["lunar_spread"].attrs["units"] == "1"
 
 
@@ -320,7 +341,8 @@ def test_service_runner_maps_the_moon_bounce(tmp_path):
             Client(lc) as client:
         run_campaign(plan, store, client, plots=False)
     ds = xr.open_zarr(store, group="map", consolidated=False)
-    assert "truth_mode_correlation" in ds.attrs
+    assert -1.0 <= ds.attrs["truth_full_map_correlation"] <= 1.0
+    assert xr.open_zarr(store, consolidated=False)["lunar_spread"].max() > 0
 
 
 @pytest.mark.slow
