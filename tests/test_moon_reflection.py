@@ -370,3 +370,24 @@ def test_budget_moon_bounce_is_the_radar_equation():
     assert 3.5e8 < d1 < 4.1e8 and 3.5e8 < d2 < 4.1e8
     r = CliRunner().invoke(main, ["budget", "--moon-bounce", "--telescope", "MWA", "--f0", "98MHz"])
     assert r.exit_code != 0 and "needs --eirp-per-person" in r.output
+
+
+def test_spread_kernel_is_the_semicircle():
+    """Closed form: a uniformly bright disk with a linear velocity gradient gives the semicircle
+    w(x) ∝ sqrt(1 − x²/a²), variance a²/4; the kernel's moments on a fine lattice match, the
+    convolution keeps a line's power and centroid, and a zero width is the identity."""
+    from workers.moon_bounce import apply_spread, spread_kernel
+
+    a, step = 7.3, 0.05
+    w = spread_kernel(a, step)
+    x = (np.arange(w.size) - w.size // 2) * step
+    assert w.sum() == pytest.approx(1.0) and np.sum(w * x) == pytest.approx(0.0, abs=1e-12)
+    assert np.sum(w * x * x) == pytest.approx(a * a / 4, rel=1e-3)
+    grid = np.linspace(-a, a, 200001)
+    assert np.sum(w * x**4) == pytest.approx(np.trapezoid(grid**4 * np.sqrt(1 - (grid / a) ** 2), grid)
+                                             / (np.pi * a / 2), rel=1e-3)  # the shape, not only σ
+    row = np.zeros((1, 1001))
+    row[0, 500] = 3.0
+    out = apply_spread(row, [a * step], step * step)[0]
+    assert out.sum() == pytest.approx(3.0) and np.sum(out * np.arange(1001)) / 3.0 == pytest.approx(500.0)
+    assert np.array_equal(apply_spread(row, [0.0], 1.0), row)
