@@ -364,3 +364,11 @@ def test_full_map_of_the_ground_example_is_mirror_limited_not_coverage_limited(t
     assert attrs3["unseen_longitude_fraction"] == 0.0 and attrs3["unseen_longitudes_deg"] == "none"
     for a, c in ((attrs1, full1), (attrs3, full3)):  # the product's own full-map score agrees
         assert a["truth_full_map_correlation"] == pytest.approx(c, abs=0.01)
+    # an exported block names its own site's telescope (the filterbank header's telescope_id)
+    from mission.campaign.export import campaign_span
+    from mission.campaign.store import plan_from_store
+
+    store = str(tmp_path / "3.zarr")
+    plan = plan_from_store(store)
+    assert [campaign_span(store, block=b.index).attrs["telescope"] for b in plan.blocks] == \
+        [SITES[b.site] for b in plan.blocks]

@@ -190,6 +190,19 @@ def _shared_band(table: dict, blocks: list, width: float, option: str):
     return fs0, shift, lo, hi, notes
 
 
+def _network_site(store: str, attrs: dict, blocks: list) -> str:
+    """The telescope of the selected blocks of a network store (``site`` per block, the ``sites``
+    attribute); a selection across sites is refused (one file is one telescope's)."""
+    sites = json.loads(attrs["sites"])
+    site = np.asarray(cs._open(store, "site")[:])
+    chosen = sorted({int(site[b]) for b in blocks})
+    if len(chosen) > 1:
+        raise SpanError("--time-range", f"the selection spans blocks of {len(chosen)} sites "
+                        f"({', '.join(sites[k]['name'] for k in chosen)}); export one site's blocks at a time "
+                        "(--block N)")
+    return sites[chosen[0]]["name"].split(" #")[0]
+
+
 def campaign_span(store, *, block: int | None = None, time_range=None) -> CampaignSpan:
     """The spectra of one block or of a time range ([start, end] seconds since observation.start).
 
@@ -222,6 +235,8 @@ def campaign_span(store, *, block: int | None = None, time_range=None) -> Campai
            "source_name": attrs.get("source_name") or None,
            "ra_deg": attrs.get("ra_deg"), "dec_deg": attrs.get("dec_deg"),
            "telescope": attrs.get("telescope") or ("fake" if observer != "ground" else None)}
+    if len(json.loads(attrs.get("sites", "[]"))) > 1:  # a network: the selected blocks' own site
+        obs["telescope"] = _network_site(store, attrs, [b for b, _, _ in pieces])
     sig = np.array([table["noise_sigma"][b] for b, _, _ in pieces])
     sigma = None
     if np.all(np.isfinite(sig) & (sig > 0)):
