@@ -163,20 +163,21 @@ def study_section() -> str:
     return text[start:text.index("\n## ", start + 1)]
 
 
-def quoted_study() -> tuple[str, str, dict]:
-    """(the README's ``study answer`` command, its threshold, the quoted output block parsed)."""
+def quoted_study() -> tuple[str, str, dict, list]:
+    """(the README's ``study answer`` command, its threshold, the quoted output block parsed, the
+    ``--quality`` option the command names, as arguments)."""
     sec = study_section()
-    cmd = re.search(r"^(technomap study answer \S+ --threshold (\S+))", sec, flags=re.M)
+    cmd = re.search(r"^(technomap study answer \S+ --threshold (\S+)(?: --quality (\S+))?)", sec, flags=re.M)
     block = re.search(r"Output\s.*?\n```\n(.*?)```", sec, flags=re.S)
     assert cmd and block, "README: the trade study section lost its `study answer` command or its output block"
-    return cmd[1], cmd[2], parse_answer(block[1])
+    return cmd[1], cmd[2], parse_answer(block[1]), (["--quality", cmd[3]] if cmd[3] else [])
 
 
 @pytest.fixture(scope="module")
 def distant_study(tmp_path_factory):
     """The example study (``technomap study example``) at the distances README's output block quotes."""
     tmp = tmp_path_factory.mktemp("study")
-    _, threshold, quoted = quoted_study()
+    _, threshold, quoted, quality = quoted_study()
     spec = yaml.safe_load(technomap("study", "example"))
     lyr = {re.search(r"distance=(\S+) lyr", g)[1] for g, _, _ in quoted}
     spec["axes"]["distance"] = [f"{d} lyr" for d in sorted(lyr)]
@@ -184,9 +185,11 @@ def distant_study(tmp_path_factory):
     store = tmp / "telescope-trade.zarr"
     technomap("study", "run", tmp / "spec.yaml", "--out", store)
     never = sentence(r"the ceiling is ([\d.]+), so `--threshold ([\d.]+)` answers `never`")[2]
-    return {"text": technomap("study", "answer", store, "--threshold", threshold),
-            "json": json.loads(technomap("study", "answer", store, "--threshold", threshold, "--format", "json")),
-            "never": json.loads(technomap("study", "answer", store, "--threshold", never, "--format", "json")),
+    return {"text": technomap("study", "answer", store, "--threshold", threshold, *quality),
+            "json": json.loads(technomap("study", "answer", store, "--threshold", threshold, *quality, "--format",
+                                         "json")),
+            "never": json.loads(technomap("study", "answer", store, "--threshold", never, *quality, "--format",
+                                          "json")),
             "lyr": sorted(lyr)}
 
 
@@ -197,7 +200,7 @@ def group(doc: dict, telescope: str, distance: str) -> dict:
 @pytest.mark.slow
 def test_study_answer_block_is_the_output(distant_study):
     """Every line of README's quoted ``study answer`` output is that line of today's output."""
-    _, _, quoted = quoted_study()
+    _, _, quoted, _ = quoted_study()
     problems = compare_answer(quoted, parse_answer(distant_study["text"]))
     assert not problems, "README's study answer block drifted:\n  " + "\n  ".join(problems)
 

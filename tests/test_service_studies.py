@@ -86,7 +86,7 @@ def test_post_study_progress_report_and_plots(service):
         assert (units["distance"], units["eirp_per_person"], units["sefd_jy"], units["telescope"]) == ("lyr", "W", "Jy", None)
         assert units["nights"] == "blocks" and units["map_correlation_mean"] == "1" and units["n_done"] == "replicates"
         assert units["noise_sigma"] == ds["noise_sigma"].attrs["units"]
-        assert rep["requirements"] == json.loads(json.dumps(answer(ds, "map_correlation", 0.9, store)))
+        assert rep["requirements"] == json.loads(json.dumps(answer(ds, "full_map_correlation", 0.9, store)))
         (g,) = rep["requirements"]["groups"]
         assert g["labels"]["distance"] == "10 lyr" and {r["requirement"]["bound"] for r in g["min_eirp"]} <= {
             "at_most", "interpolated", "more_than", "above_ceiling"}

@@ -550,18 +550,20 @@ def test_the_one_map_correlation_equals_a_grid_correlation_made_with_scipy():
     sig = np.zeros((4, 2 * 4))
     got = sm.point_metrics(res, truth, signal=sig, row_weight=np.ones(4), sigma=1.0, modes=modes)
     corr = [k for k in sm.METRICS if "correlation" in k]
-    assert corr == ["map_correlation"], f"duplicate correlation metrics {corr}: they agree to " \
-        f"{abs(got.get('mode_correlation', 0) - got['map_correlation']):.1e} (one metric by Parseval)"
+    assert corr == ["map_correlation", "full_map_correlation"], f"correlation metrics {corr}: one per mode set " \
+        "(the constrained modes, every mode), never two of one set (one metric by Parseval)"
     n = 180
     lat = -np.pi / 2 + np.pi * (np.arange(n) + 0.5) / n
     lon = 2 * np.pi * (np.arange(2 * n) + 0.5) / (2 * n)
-    sel = modes & (l >= 1)
-    A, T = _sph_map(np.where(sel, alm, 0), lmax, lat, lon), _sph_map(np.where(sel, truth, 0), lmax, lat, lon)
-    w = np.cos(lat)[:, None] * np.ones_like(A)
-    A, T = A - np.average(A, weights=w), T - np.average(T, weights=w)
-    ref = np.average(A * T, weights=w) / np.sqrt(np.average(A * A, weights=w) * np.average(T * T, weights=w))
-    assert 0.3 < ref < 0.95  # a hard case: neither perfect nor noise
-    assert got["map_correlation"] == pytest.approx(ref, abs=2e-4)
+    refs = {}
+    for name, sel in (("map_correlation", modes & (l >= 1)), ("full_map_correlation", l >= 1)):
+        A, T = _sph_map(np.where(sel, alm, 0), lmax, lat, lon), _sph_map(np.where(sel, truth, 0), lmax, lat, lon)
+        w = np.cos(lat)[:, None] * np.ones_like(A)
+        A, T = A - np.average(A, weights=w), T - np.average(T, weights=w)
+        refs[name] = np.average(A * T, weights=w) / np.sqrt(np.average(A * A, weights=w) * np.average(T * T, weights=w))
+        assert 0.3 < refs[name] < 0.95  # a hard case: neither perfect nor noise
+        assert got[name] == pytest.approx(refs[name], abs=2e-4), name
+    assert abs(refs["map_correlation"] - refs["full_map_correlation"]) > 1e-3  # two different mode sets
 
 
 # --- issue 16: the planner's answer ----------------------------------------------------------------------
@@ -660,16 +662,19 @@ def test_answer_agrees_with_direct_campaign_runs_at_two_grid_points(answer_run, 
 @pytest.mark.cluster
 def test_answer_brackets_ceiling_and_units_from_the_cli(answer_run):
     s, store = answer_run
-    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.95", "--format", "json"])
+    # the bracket mechanics on the constrained quality (the figures below were measured with it)
+    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.95", "--quality", "constrained",
+                                  "--format", "json"])
     assert r.exit_code == 0, r.output
     ans = json.loads(r.output)
+    assert ans["quality"]["name"] == "constrained"
     (g,) = ans["groups"]
     assert ans["eirp_unit"] == "W" and ans["nights_unit"] == "blocks"
     bounds = {(row["eirp"], row["requirement"]["bound"]) for row in g["min_nights"]}
     # measured replicate means: q(300 W) = 0.80, 0.90 at 1, 3 blocks; q(3000 W) = 0.99 at both
     assert bounds == {(300.0, "more_than"), (3000.0, "at_most")}
     assert 0.95 < g["ceiling"] < 1.0 and g["lift"] == []  # measured 0.994
-    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.999"])
+    r = CliRunner().invoke(main, ["study", "answer", store, "--threshold", "0.999", "--quality", "constrained"])
     assert r.exit_code == 0, r.output
     assert "ABOVE the ceiling" in r.output and "never (threshold 0.999 > noise-free ceiling" in r.output
     assert "axes.lmax" in r.output and "SEFD only, continuous tracking" in r.output
@@ -683,7 +688,8 @@ def test_answer_brackets_ceiling_and_units_from_the_cli(answer_run):
     assert {float(x["distance [lyr]"]) for x in rows} == {10.0} and "map_correlation_mean [1]" in rows[0]
     assert {float(x["eirp_per_person [W]"]) for x in rows} == {300.0, 3000.0} and "sefd [Jy]" in rows[0]
     assert "distance [lyr]" in r.output and " 10 " in r.output and "3.066" not in r.output
-    assert "eirp_per_person [W]" in r.output and "map corr [1]" in r.output and "mode corr" not in r.output
+    assert "eirp_per_person [W]" in r.output and "mode corr" not in r.output
+    assert "full corr [1]" in r.output and "constrained corr [1]" in r.output
     import os
 
     assert os.path.exists(store.removesuffix(".zarr") + "_requirements.png")

@@ -24,7 +24,15 @@ Metrics (:func:`point_metrics`)
     how it is computed: exactly, with no grid. (The study once reported both as
     ``mode_correlation`` and ``map_correlation``; they agreed to 1e-7 in every row.) A mode
     the noise leaves unconstrained keeps its posterior mean ≈ 0 and lowers the
-    correlation; a mode no geometry can see is excluded.
+    correlation; a mode no geometry can see is excluded — so a site that sees two thirds of
+    the planet's longitudes can score 0.999 on the third it leaves out of the sum.
+``full_map_correlation``
+    The same correlation over *every* mode 1 ≤ l ≤ lmax: the whole recovered map against the
+    whole truth map (the campaign map's ``truth_full_map_correlation``,
+    :func:`mission.maps.report.score_lines`). Longitudes never seen hold the prior's ≈ 0 and
+    count against it, so it does not reward partial coverage: the ground example at one site
+    (68 % phase coverage) scores 0.671 where ``map_correlation`` says 0.9994 (issue 28). The
+    trade study's default quality.
 ``peaks_recovered``
     Fraction of the ``top_n`` true population centres recovered within the map's
     resolution (:func:`peak_recovery`).
@@ -70,7 +78,7 @@ __all__ = ["adjoint_rows", "noisy_normal_equations", "stack_snr", "metric_grid",
            "bracket_for_quality", "METRICS"]
 
 #: metric names returned by :func:`point_metrics`, in table order
-METRICS = ("snr_peak", "map_snr", "map_correlation", "peaks_recovered", "median_sigma")
+METRICS = ("snr_peak", "map_snr", "map_correlation", "full_map_correlation", "peaks_recovered", "median_sigma")
 
 
 # --- normal equations of signal + noise ------------------------------------------------------
@@ -363,6 +371,8 @@ def point_metrics(result, truth, *, signal, row_weight, sigma, modes=None, top_n
         "snr_peak": stack_snr(signal, row_weight, sigma),
         "map_snr": map_snr(rec, sig, lat),
         "map_correlation": mode_correlation(result.alm, truth, modes, lmax=lmax, l_min=1),  # = map space (Parseval)
+        "full_map_correlation": mode_correlation(np.where(np.isfinite(result.alm), result.alm, 0), truth, None,
+                                                 lmax=lmax, l_min=1),
         "peaks_recovered": peak_recovery(smooth.map(lat, lon), smooth.map_sigma(lat, lon), plat, plon, lat, lon, rad,
                                          mirror=mirror, significance=significance),
         "median_sigma": area_median(sig, lat),

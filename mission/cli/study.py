@@ -17,10 +17,28 @@ from .params import friendly_errors, load_or_exit
 from .progress import Progress
 
 #: report table columns: (metric, header, format)
-TABLE = (("snr_peak", "SNR [1]", "{:.3g}"), ("map_correlation", "map corr [1]", "{:.3f}"),
+TABLE = (("snr_peak", "SNR [1]", "{:.3g}"), ("full_map_correlation", "full corr [1]", "{:.3f}"),
+         ("map_correlation", "constrained corr [1]", "{:.3f}"),
          ("peaks_recovered", "peaks [fraction]", "{:.2f}"), ("median_sigma", "median sigma", "{:.3g}"))
 #: quality metrics a requirement can be asked for
-QUALITY = click.Choice(["map_correlation", "peaks_recovered"])
+QUALITY = click.Choice(["full_map_correlation", "map_correlation", "peaks_recovered"])
+
+
+def quality_options(f):
+    """``--quality full|constrained`` (the two correlations by name) and ``--metric`` (any quality)."""
+    f = click.option("--metric", type=QUALITY, default=None,
+                     help="Quality metric by its stored name (default: the one --quality names).")(f)
+    return click.option("--quality", type=click.Choice(["full", "constrained"]), default=None,
+                        help="full (default): the full-map correlation, unseen longitudes count; constrained: the "
+                             "correlation over the modes the coverage constrains only (the pre-issue-28 quality).")(f)
+
+
+def _metric(quality, metric) -> str:
+    from mission.study.store import DEFAULT_QUALITY, QUALITIES
+
+    if quality is not None and metric is not None and QUALITIES[quality] != metric:
+        raise click.UsageError(f"--quality {quality} is --metric {QUALITIES[quality]}, not {metric}; give one")
+    return metric or QUALITIES[quality or DEFAULT_QUALITY]
 #: phases of `study run`, in order (the last two are mission.study.run.PHASES)
 RUN_PHASES = ("plan", "cluster", "campaigns", "summary")
 
@@ -41,9 +59,10 @@ def _load(spec_path):
 @study.command()
 @click.option("--format", "fmt", type=click.Choice(["yaml", "json"]), default="yaml", show_default=True,
               help="Spec syntax to print (both load with `study validate`).")
-@click.option("--observer", type=click.Choice(["distant", "ground"]), default="distant", show_default=True,
+@click.option("--observer", type=click.Choice(["distant", "ground", "network"]), default="distant", show_default=True,
               help="distant: SEFD only, continuous tracking (108 campaigns); ground: SKA1-Mid, FAST and GBT at their "
-                   "sites with real observing windows on Ross 128 b (54 campaigns).")
+                   "sites with real observing windows on Ross 128 b (54 campaigns); network: the ground study over "
+                   "networks SKA1-Mid, +GBT, +GBT+FAST (18 campaigns).")
 def example(fmt, observer):
     """Print a small study spec (a few minutes on a laptop)."""
     from mission.campaign.spec import dump_spec
@@ -127,14 +146,14 @@ def run(spec, out, scheduler, n_workers, batch, cache, fmt):
 @click.argument("store", type=STORE)
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), help="Also export one row per grid point.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the two PNGs beside the store.")
-@click.option("--metric", type=QUALITY, default="map_correlation", show_default=True,
-              help="Quality metric of the plots and the requirements.")
+@quality_options
 @click.option("--threshold", type=click.FloatRange(-1, 1), default=0.9, show_default=True,
               help="Quality the requirements ask for.")
 @format_option
 @friendly_errors
-def report(store, csv_path, plots, metric, threshold, fmt):
+def report(store, csv_path, plots, quality, metric, threshold, fmt):
     """Print the table of STORE (replicate mean ± std), the requirements for a quality, and plots."""
+    metric = _metric(quality, metric)
     from mission.study import answer, answer_lines, open_study, summary_rows, write_csv
     from mission.study.report import missing_summary
     from mission.study.plots import plot_quality_vs_nights, plot_requirements
@@ -181,19 +200,23 @@ def report(store, csv_path, plots, metric, threshold, fmt):
 
 @study.command()
 @click.argument("store", type=STORE)
-@click.option("--metric", type=QUALITY, default="map_correlation", show_default=True, help="Quality metric.")
+@quality_options
 @click.option("--threshold", type=click.FloatRange(-1, 1), default=0.9, show_default=True,
               help="Quality the requirements ask for (replicate mean >= threshold).")
 @format_option
 @friendly_errors
-def answer(store, metric, threshold, fmt):
+def answer(store, quality, metric, threshold, fmt):
     """Minimum nights at each EIRP, minimum EIRP at each nights value and the quality ceiling, per telescope.
 
-    Every entry says how the grid brackets it: met at the lowest grid value (an upper bound),
-    interpolated between two grid points (both shown), not met on the grid (a lower bound),
-    or never (the threshold is above the noise-free ceiling).
+    The quality is the full-map correlation unless --quality constrained (or --metric) says
+    otherwise; the answer names the one it used. Every entry says how the grid brackets it:
+    met at the lowest grid value (an upper bound), interpolated between two grid points (both
+    shown), not met on the grid (a lower bound), or never (the threshold is above the
+    noise-free ceiling).
     """
     from mission.study import answer as study_answer, answer_lines, open_study
+
+    metric = _metric(quality, metric)
 
     ans = study_answer(open_study(store), metric, threshold, store)
     emit(fmt, ans, answer_lines(ans))
@@ -218,7 +241,7 @@ def _table(ds, rows, dims) -> list[str]:
         cells = [_fmt_label(r[d] * disp[d][1]) if isinstance(r[d], float) else _fmt_label(r[d]) for d in dims]
         cells += [str(r["n_done"])]
         for name, _, fmt in TABLE:
-            m, s = r[f"{name}_mean"], r[f"{name}_std"]
+            m, s = r.get(f"{name}_mean", math.nan), r.get(f"{name}_std", math.nan)  # (older stores lack some)
             cell = fmt.format(m) if math.isfinite(m) else "-"
             if math.isfinite(s) and name != "snr_peak":
                 cell += " ± " + fmt.format(s)

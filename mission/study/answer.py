@@ -1,7 +1,12 @@
 """The planner's answer from a study store: how many nights, how much EIRP, and the ceiling.
 
-``technomap study answer STORE --metric map_correlation --threshold 0.9`` prints
-:func:`answer` (``--format json`` gives it as is). Per *group* — each combination of the
+``technomap study answer STORE --threshold 0.9`` prints :func:`answer` (``--format json``
+gives it as is) for the study's default quality, the **full-map correlation** (every mode
+1 ≤ l ≤ lmax against the catalogue truth, so longitudes a site never sees count against it);
+``--quality constrained`` asks for the old one (the correlation over the modes the coverage
+constrains, which a site seeing two thirds of the planet can pass), ``--metric`` for any
+stored quality. Every answer names the quality it used (``quality`` in the JSON, the first
+line of the text). Per *group* — each combination of the
 swept axes other than EIRP, nights and the replicate (a telescope, a distance, a tilt, …):
 
 ``min_nights``
@@ -85,7 +90,24 @@ def requirement(x, mean, std, threshold: float, ceiling: float, unit: str, facto
 CEILING_AXES = ("tilt", "lmax", "emission")
 
 
-def lift_advice(threshold: float, ceiling: float, diag: list[dict], lmax: int) -> list[str]:
+#: what each quality is, in the answer's words (its key in the JSON: ``quality``)
+QUALITY_TEXT = {
+    "full_map_correlation": ("full", "full-map correlation: every mode 1 <= l <= lmax against the catalogue truth, "
+                                     "so longitudes never seen count against it"),
+    "map_correlation": ("constrained", "constrained-mode correlation: only the modes this coverage constrains, so "
+                                       "longitudes never seen are left out (a partial map can pass)"),
+    "peaks_recovered": ("peaks", "fraction of the top-N true population centres recovered"),
+}
+
+
+def quality_of(metric: str) -> dict:
+    """``{"metric", "name", "description"}`` of a quality metric (:data:`QUALITY_TEXT`)."""
+    name, text = QUALITY_TEXT.get(metric, (metric, metric))
+    return {"metric": metric, "name": name, "description": text}
+
+
+def lift_advice(threshold: float, ceiling: float, diag: list[dict], lmax: int,
+                metric: str = "full_map_correlation") -> list[str]:
     """What sets a ceiling below ``threshold`` (empty when the ceiling is above it).
 
     The ceiling is the noise-free fit's own error: the catalogue's structure above lmax
@@ -104,6 +126,11 @@ def lift_advice(threshold: float, ceiling: float, diag: list[dict], lmax: int) -
     if any(d.get("mirror") for d in diag):
         out.append("tilt: the observer is in the planet's equatorial plane; the north-south mirror leaves the odd "
                    "l+m modes unconstrained, and the correlation covers only the others")
+    elif lost > 0.05 and metric == "full_map_correlation":
+        out.append(f"coverage: {100 * lost:.0f}% of the truth's power (1 <= l <= {lmax}) is in modes this phase "
+                   "coverage leaves unconstrained, and this quality counts them; sites spread in longitude (a network), "
+                   "or windows at other rotation phases, constrain them — more nights at one site of a planet turning "
+                   "once a sidereal day add SNR but no new longitudes")
     elif lost > 0.05:
         out.append(f"nights: {100 * lost:.0f}% of the truth's power (1 <= l <= {lmax}) is in modes this phase coverage "
                    "leaves unconstrained (left out of the correlation); more nights or longer windows constrain them")
@@ -156,14 +183,18 @@ def _along(mean, std, ceil, sel: dict, dim: str):
     return m, sd, float(np.nanmax(c)) if np.isfinite(c).any() else float("nan")
 
 
-def answer(ds, metric: str = "map_correlation", threshold: float = 0.9, store: str | None = None) -> dict:
+def answer(ds, metric: str = "full_map_correlation", threshold: float = 0.9, store: str | None = None) -> dict:
     """The requirements table (module notes) of a loaded study dataset, JSON-ready.
 
-    ``store`` (the study store path) adds each forward product's ceiling diagnosis.
+    ``metric``: the quality (default the full-map correlation, module notes); the answer's
+    ``quality`` says which it is. ``store`` (the study store path) adds each forward
+    product's ceiling diagnosis.
     """
     if f"{metric}_mean" not in ds:
+        old = " (a store written before issue 28 has no full-map quality: use --quality constrained)" \
+            if metric == "full_map_correlation" else ""
         raise ValueError(f"metric: {metric!r} is not in the store; one of "
-                         f"{sorted(k[:-5] for k in ds.data_vars if k.endswith('_mean'))}")
+                         f"{sorted(k[:-5] for k in ds.data_vars if k.endswith('_mean'))}{old}")
     dims = json.loads(ds.attrs["dims"])[:-1]
     e_dim = eirp_axis(ds)
     n_dim = "nights" if "nights" in dims else None
@@ -177,7 +208,8 @@ def answer(ds, metric: str = "map_correlation", threshold: float = 0.9, store: s
     hours = ds["observing_time"] if "observing_time" in ds else None
     n_unit, _ = axis_display(ds, "nights") if n_dim else ("", 1.0)
     e_unit, e_fac = axis_display(ds, e_dim) if e_dim else ("W", 1.0)
-    out = {"study": ds.attrs.get("name"), "metric": metric, "threshold": threshold, "lmax": lmax,
+    out = {"study": ds.attrs.get("name"), "metric": metric, "quality": quality_of(metric), "threshold": threshold,
+           "lmax": lmax,
            "observer": spec.base.observer.kind,
            "nights_unit": n_unit, "eirp_axis": e_dim, "eirp_unit": e_unit,
            "replicates": int(ds.sizes["replicate"]), "campaigns_done": int(ds["done"].values.sum()),
@@ -193,7 +225,7 @@ def answer(ds, metric: str = "map_correlation", threshold: float = 0.9, store: s
         diag = [diag_by_key.get(keys[i], {}) for i in fid if i >= 0]
         bound = _ceiling_is_bound(g_mean, g_std, g_ceil)
         entry = {"labels": _group_label(ds, groups, sel), "ceiling": c_val if np.isfinite(c_val) else None,
-                 "lift": lift_advice(threshold, c_val, diag, lmax) if bound else [], "min_nights": [],
+                 "lift": lift_advice(threshold, c_val, diag, lmax, metric) if bound else [], "min_nights": [],
                  "min_eirp": [], "ceiling_is_bound": bound}
         if not bound:
             g_ceil = None  # a value noise beats is no ceiling: requirements fall back to "not met on the grid"
@@ -226,6 +258,28 @@ def answer(ds, metric: str = "map_correlation", threshold: float = 0.9, store: s
                 entry["min_eirp"].append(row)
         out["groups"].append(entry)
     _lifted_on_grid(out["groups"], threshold)
+    out["reaching"] = [reaching(g) for g in out["groups"]]
+    return out
+
+
+def reaching(group: dict) -> dict:
+    """Whether a group (a telescope, a network, ...) reaches the threshold on the grid, and how
+    cheaply: the fewest nights of any EIRP that meet it (``min_nights``), at the lowest such
+    EIRP. JSON-ready: ``labels``, ``reached``, ``nights`` (value, bound, text), ``eirp``, ``quality``
+    (the grid point's replicate mean), ``ceiling``."""
+    best = None
+    for row in group["min_nights"]:
+        req = row["requirement"]
+        if req["bound"] not in ("at_most", "interpolated"):
+            continue
+        key = (req["value"], row.get("eirp", 0.0))
+        if best is None or key < best[0]:
+            best = (key, row)
+    out = {"labels": group["labels"], "reached": best is not None, "ceiling": group["ceiling"]}
+    if best is not None:
+        row = best[1]
+        out.update(nights=row["requirement"]["value"], nights_bound=row["requirement"]["bound"],
+                   eirp=row.get("eirp"), quality=row["requirement"]["hi"]["quality"])
     return out
 
 
@@ -234,6 +288,8 @@ def answer_lines(ans: dict) -> list[str]:
     n_unit, e_unit = ans["nights_unit"], ans["eirp_unit"]
     lines = [f"{ans['study']}: what reaches {ans['metric']} >= {ans['threshold']:g} "
              f"(mean of {ans['replicates']} replicate(s); lmax {ans['lmax']}; observer {ans['observer']})"]
+    q = ans.get("quality") or quality_of(ans["metric"])
+    lines.append(f"  quality '{q['name']}' = {q['description']}")
     if ans["observer"] != "ground":
         lines.append("  (SEFD only, continuous tracking: a 'night' is one block of continuous observation, "
                      "no site or elevation limit)")
@@ -261,4 +317,15 @@ def answer_lines(ans: dict) -> list[str]:
                 lead = f"{r['nights']:>16d}  " if "nights" in r else " " * 18
                 hrs = f"{r['observing_hours']:9.1f}  " if "observing_hours" in r else " " * 11
                 lines.append(f"  {lead}{hrs}{r['requirement']['text']}")
+    if len(ans.get("reaching", [])) > 1:
+        lines.append(f"which reaches {ans['metric']} >= {ans['threshold']:g} (fewest nights, then lowest EIRP):")
+        for r in ans["reaching"]:
+            head = ", ".join(f"{k}={v}" for k, v in r["labels"].items() if k != "sefd") or "all points"
+            if r["reached"]:
+                sign = "≤ " if r["nights_bound"] == "at_most" else "≈ "
+                at = f" at {fmt_value(r['eirp'], e_unit)}" if r.get("eirp") is not None else ""
+                lines.append(f"  {head}: yes, {sign}{fmt_value(r['nights'], n_unit)}{at} (q={r['quality']:.3f})")
+            else:
+                c = f" (noise-free ceiling {r['ceiling']:.3f})" if r["ceiling"] is not None else ""
+                lines.append(f"  {head}: no, not on this grid{c}")
     return lines

@@ -37,10 +37,10 @@ from mission.campaign.stacking import mean_frame_rate
 #: (2: the noise-free quality ceiling, dimension names on every array; 3: CF units and long_name
 #: on every array, ``count`` stored as ``row_count``; 4: kernel and normal equations at the
 #: campaign's internal degree ``fit_lmax``, not lmax; 5: blocks and kernel with the observer
-#: frame's rotation, the Moon's range-rate Doppler)
-FORWARD_VERSION = 5
+#: frame's rotation, the Moon's range-rate Doppler; 6: the full-map correlation's ceiling)
+FORWARD_VERSION = 6
 #: quality metrics whose noise-free value (the ceiling) each forward product keeps
-CEILING_METRICS = ("map_correlation", "peaks_recovered")
+CEILING_METRICS = ("map_correlation", "full_map_correlation", "peaks_recovered")
 
 
 def forward_spec(spec: CampaignSpec) -> CampaignSpec:
@@ -97,7 +97,8 @@ class ForwardProduct:
     signal_sum : ndarray, shape (n_phase, n_rest)
         Σ of the Doppler-corrected noise-free rows folded into each phase bin [power units].
     count : ndarray, shape (n_phase,)
-        Rows per phase bin n_k.
+        Rows per phase bin n_k, each weighted by its block's relative weight
+        (:func:`block_weights`; 1 at one site, so then the number of rows).
     lmax, fit_lmax : int
         Reported degree (the map, the truth, ``modes``) and the internal degree the kernel
         and normal equations are built at (the campaign's, module notes).
@@ -167,6 +168,18 @@ class ForwardProduct:
         return NormalEquations(self.fit_lmax, self.H, self.rhs, self.dWd, self.n_data, True, False, self.eigen)
 
 
+def block_weights(plan) -> np.ndarray:
+    """Relative weight of each block's rows, (SEFD₀/SEFD_b)² [1]: a network's block b at a site
+    of SEFD_b has noise σ_b = σ₀·SEFD_b/SEFD₀ (σ₀ the first site's, the point's σ,
+    :func:`mission.study.plan.point_sigma`), and the campaign stack weights it by 1/σ_b²
+    (:func:`mission.campaign.stacking.stack_partial`). 1 for every block of one site."""
+    sites = getattr(plan, "sites", None) or []
+    if len(sites) < 2:
+        return np.ones(len(plan.blocks))
+    ref = sites[0].sefd_jy
+    return np.array([(ref / sites[b.site].sefd_jy) ** 2 for b in plan.blocks])
+
+
 def forward_info(plan, geom: Geometry) -> dict:
     """Small parameters of the reduce task of one forward product."""
     phase0 = 0.0  # the fold phase already holds phase_at_start (as in mission.campaign.stacking.stack_inputs)
@@ -188,7 +201,7 @@ def forward_info(plan, geom: Geometry) -> dict:
         "min_population": spec.transmitters.min_population, "mirror": geom.mirror,
         "blocks": {"index": np.array([b.index for b in plan.blocks]), "n_time": np.array([b.n_time for b in plan.blocks]),
                    "freq_start": np.array([b.freq_start for b in plan.blocks]), "beta": pad("beta"),
-                   "fold_phase": pad("fold_phase")},
+                   "fold_phase": pad("fold_phase"), "weight": block_weights(plan)},
         "n_blocks": nb,
     }
 
@@ -203,7 +216,7 @@ def forward_block_task(payload: dict, rest: tuple, n_phase: int):
     n = payload["n_time"]
     sig = block_signal(payload)[:n]
     rows = correct_rows(sig, payload["freq_start"], grid.step, np.asarray(payload["beta"], float), grid)
-    return fold(rows, np.asarray(payload["fold_phase"], float), 1.0, n_phase)
+    return fold(rows, np.asarray(payload["fold_phase"], float), payload.get("fold_weight", 1.0), n_phase)
 
 
 def sum_partials_task(*parts):
@@ -222,7 +235,7 @@ def forward_task(store: str | None, info: dict, *parts) -> ForwardProduct:
     from workers.inversion import NormalEquations, response_kernel
     from workers.inversion.regularized import default_fit_lmax, solve_map
 
-    sum_x, _, count = sum_partials_task(*parts)
+    sum_x, count, _ = sum_partials_task(*parts)  # Σ of the rows' relative weights (rows per bin at one site)
     rest = FrequencyGrid(*info["rest"])
     planet = Planet(info["radius"], info["period"], info["tilt"], info["azimuth"], info.get("frame_rate", 0.0))
     model = make_model(info["model"], **info["model_kwargs"])
@@ -231,8 +244,8 @@ def forward_task(store: str | None, info: dict, *parts) -> ForwardProduct:
     kernel = response_kernel(fit_lmax, planet, model, rest, phase0=info["phase0"])
     good = count > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.where(good[:, None], sum_x / np.maximum(count, 1)[:, None], np.nan)
-        row_sigma = np.where(good, 1.0 / np.sqrt(np.maximum(count, 1)), 1.0)
+        s = np.where(good[:, None], sum_x / np.where(good, count, 1.0)[:, None], np.nan)
+        row_sigma = np.where(good, 1.0 / np.sqrt(np.where(good, count, 1.0)), 1.0)
     ne = NormalEquations(fit_lmax).add_block(s, times, kernel, noise_sigma=row_sigma[:, None], mask=good)
     ne.eigen = {}  # the decompositions of H its noise-free solve makes, kept for every point's solve
     # the modes the geometry constrains: the noise-free inversion (noise scale = truncation error)
@@ -319,7 +332,8 @@ def _array_attrs(catalog: str) -> dict:
             "block_n_time": {"units": "1", "long_name": "spectra in the block"},
             "block_freq_start": {"units": "1", "long_name": "first observed channel's fractional offset"},
             "block_beta": {"units": "1", "long_name": "line-of-sight velocity / c (NaN padded)"},
-            "block_fold_phase": {"units": "rad", "long_name": "rotation phase of each spectrum (NaN padded)"}}
+            "block_fold_phase": {"units": "rad", "long_name": "rotation phase of each spectrum (NaN padded)"},
+            "block_weight": {"units": "1", "long_name": "relative weight of the block's rows (SEFD_0/SEFD_b)^2"}}
 
 
 def write_forward(store: str, fp: ForwardProduct) -> None:

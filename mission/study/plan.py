@@ -91,7 +91,10 @@ def _distance_m(spec: CampaignSpec) -> float | None:
 
 
 def _sefd_jy(spec: CampaignSpec) -> float:
-    """SEFD [Jy]: the telescope's receiver band holding observation.f0 (validated by the spec), or observer.sefd."""
+    """SEFD [Jy]: the telescope's receiver band holding observation.f0 (validated by the spec), a network's
+    first site's (its band and override), or observer.sefd."""
+    if spec.observer.network:  # a network: the first site's (block_weights scales the others' noise to it)
+        return float(spec.observer.sites()[0].receiver(spec.observation.f0)[1])
     tel = spec.observer.resolved_telescope()
     if tel is not None:
         return float(tel.sefd_at(spec.observation.f0, field="observation.f0").to_value("Jy"))

@@ -28,20 +28,22 @@ from .store import _write_maps
 
 
 def stacked_noise(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussian", dof=None) -> np.ndarray:
-    """Σ of the corrected, folded noise rows per phase bin — each block's noise drawn exactly as
-    :func:`workers.blocks.compute_block` draws it (``SeedSequence([seed, block])``)."""
+    """Σ of the corrected, folded noise rows per phase bin, each weighted by its block's relative
+    weight (:func:`mission.study.forward.block_weights`) — each block's noise drawn exactly as
+    :func:`workers.blocks.compute_block` draws it (``SeedSequence([seed, block])``, σ_b = σ/√w_b)."""
     from workers.blocks import block_noise
     from workers.grids import FrequencyGrid
     from workers.stacking import correct_rows, fold
 
     rest = FrequencyGrid(*fp.rest)
     b = fp.blocks
+    weight = b.get("weight", np.ones(len(b["index"])))  # a network's blocks: σ_b = σ/√w_b, folded with w_b
     out = np.zeros_like(fp.signal_sum)
     for j in range(len(b["index"])):
-        n = int(b["n_time"][j])
-        noise = block_noise((n, fp.n_chan), sigma, seed, int(b["index"][j]), kind, dof)
+        n, w = int(b["n_time"][j]), float(weight[j])
+        noise = block_noise((n, fp.n_chan), sigma / np.sqrt(w), seed, int(b["index"][j]), kind, dof)
         rows = correct_rows(noise, float(b["freq_start"][j]), rest.step, b["beta"][j, :n], rest)
-        out += fold(rows, b["fold_phase"][j, :n], 1.0, fp.n_phase)[0]
+        out += fold(rows, b["fold_phase"][j, :n], w, fp.n_phase)[0]
     return out
 
 
@@ -70,7 +72,7 @@ def solve_point(fp: ForwardProduct, sigma: float, seed: int, kind: str = "gaussi
     count = fp.count
     good = count > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        noise = np.where(good[:, None], stacked_noise(fp, sigma, seed, kind, dof) / np.maximum(count, 1)[:, None], 0.0)
+        noise = np.where(good[:, None], stacked_noise(fp, sigma, seed, kind, dof) / np.where(good, count, 1.0)[:, None], 0.0)
     signal = fp.signal
     kernel = fp.kernel()
     ne = noisy_normal_equations(fp.normal_equations(), signal, noise, fp.times(), kernel, count, sigma,

@@ -33,7 +33,8 @@ def open_study(store: str):
         from .store import summary_arrays
 
         for name, values in summary_arrays(store).items():
-            ds[name] = (ds[name].dims, np.asarray(values, ds[name].dtype), ds[name].attrs)
+            if name in ds:  # (a store written before a metric existed has no variable for it)
+                ds[name] = (ds[name].dims, np.asarray(values, ds[name].dtype), ds[name].attrs)
     return ds
 
 
@@ -116,6 +117,8 @@ def summary_rows(ds) -> list[dict]:
         row["n_done"] = int(ds["n_done"].values[idx]) if dims else int(ds["n_done"].values)
         row["noise_sigma"] = float(np.nanmean(ds["noise_sigma"].values[idx]))
         for name in METRICS:
+            if f"{name}_mean" not in ds:  # a store written before the metric existed
+                continue
             row[f"{name}_mean"] = float(ds[f"{name}_mean"].values[idx])
             row[f"{name}_std"] = float(ds[f"{name}_std"].values[idx])
         rows.append(row)

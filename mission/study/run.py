@@ -82,9 +82,10 @@ def _forward_inputs(plan: StudyPlan, key: str):
     info["metrics"] = {"top_n": m.top_n, "significance": m.peak_significance, "grid_lat": m.grid_lat,
                        "radius": math.radians(m.match_radius) if m.match_radius is not None else None}
     payloads = []
-    for b in cplan.blocks:
+    for b, w in zip(cplan.blocks, info["blocks"]["weight"]):
         payload = block_payload(cplan, b)
         payload["fold_phase"] = b.fold_phase.tolist()
+        payload["fold_weight"] = float(w)
         payloads.append((b.index, payload))
     return info, payloads
 

@@ -10,6 +10,7 @@ campaign fields they set:
 axis                sets                                          values
 =================== ============================================ =========================
 ``telescope``       ``observer.telescope``                        catalogue names or telescopes
+``network``         ``observer.network`` (ground; clears telescope) lists of names or site entries
 ``target``          ``target.name``                               catalogue target names
 ``distance``        ``target.distance``                           [pc] (``"10 lyr"`` accepted)
 ``nights``          ``observation.nights``                        ground: nights; else blocks
@@ -42,14 +43,14 @@ from typing import Annotated, Any, Iterator, Literal, Union
 from pydantic import Field, ValidationError, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from mission.campaign.spec import (Q, Name, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSpec, EmissionSpec, InversionSpec, NoiseSpec, ObservationSpec,
-                   ObserverSpec, PlanetSpec, TargetSpec, TelescopeSpec, _Model)
+from mission.campaign.spec import (MAX_SITES, Q, Name, SCHEMA_VERSION, SIDEREAL_DAY_H, CampaignSpec, EmissionSpec, InversionSpec, NoiseSpec, ObservationSpec,
+                   ObserverSpec, PlanetSpec, SiteSpec, TargetSpec, TelescopeSpec, _Model)
 
 #: axis names in grid order (``replicate``, from ``seed``, is always the last dimension)
-AXES = ("telescope", "target", "distance", "nights", "eirp_per_person", "eirp_total", "tilt", "lmax", "emission",
+AXES = ("telescope", "network", "target", "distance", "nights", "eirp_per_person", "eirp_total", "tilt", "lmax", "emission",
         "seed")
 #: units of the numeric axes (stored as the ``units`` attribute of the study store's coordinates)
-AXIS_UNITS = {"telescope": "1", "target": "1", "distance": "pc", "nights": "1", "eirp_per_person": "W",
+AXIS_UNITS = {"telescope": "1", "network": "1", "target": "1", "distance": "pc", "nights": "1", "eirp_per_person": "W",
               "eirp_total": "W", "tilt": "deg", "lmax": "1", "emission": "1", "seed": "1"}
 #: numeric axes whose values may be given with units (the unit of the first string is kept for printing)
 QUANTITY_AXES = ("distance", "eirp_per_person", "eirp_total", "tilt")
@@ -82,7 +83,14 @@ def raw_grid_points(data) -> int | None:
 
 
 def axis_label(name: str, value) -> Any:
-    """A printable, hashable label of one axis value (a telescope's name, a number, ...)."""
+    """A printable, hashable label of one axis value (a telescope's name, a number, a network's
+    sites joined by ``+``: ``SKA1-Mid+GBT``, ...)."""
+    if isinstance(value, (list, tuple)):
+        return "+".join(str(axis_label(name, v)) for v in value)
+    if isinstance(value, SiteSpec):
+        value = value.telescope
+    if isinstance(value, dict) and "telescope" in value:
+        value = value["telescope"]
     if isinstance(value, TelescopeSpec):
         return value.name
     if isinstance(value, dict) and "name" in value:
@@ -96,6 +104,12 @@ def _apply(data: dict, axis: str, value) -> dict:
         value = value.model_dump(mode="json")
     if axis == "telescope":
         data["observer"]["telescope"] = value
+        data["observer"]["network"] = None
+    elif axis == "network":  # a network of sites: names become site entries {telescope: name}
+        data["observer"]["network"] = [s.model_dump(mode="json") if isinstance(s, SiteSpec)
+                                       else {"telescope": s.model_dump(mode="json") if isinstance(s, TelescopeSpec)
+                                             else s} for s in value]
+        data["observer"]["telescope"] = None
     elif axis == "target":
         data["target"]["name"] = value
     elif axis == "distance":
@@ -130,6 +144,9 @@ class StudyAxes(_Model):
     telescope: list[Union[str, TelescopeSpec]] | None = _axis(
         "catalogue telescope names (see `technomap telescopes`) or user-defined telescopes; the SEFD enters the "
         "link budget (ground observers also take their site and elevation limit)")
+    network: list[Annotated[list[Union[str, SiteSpec]], Field(min_length=1, max_length=MAX_SITES)]] | None = _axis(
+        "ground networks, each a list of sites (catalogue telescope names or observer.network site entries); each "
+        "value sets observer.network (a one-name list is a network of one); exclusive with telescope")
     target: list[str] | None = _axis("catalogue target names (see `technomap targets`); exclusive with distance")
     distance: list[Q("pc", "target distance", gt=0, le=1e6)] | None = _axis("target distances; exclusive with target")
     nights: list[_Nights] | None = _axis("observation.nights values (ground: nights; moon/distant: blocks)")
@@ -171,7 +188,7 @@ class StudyAxes(_Model):
     @model_validator(mode="after")
     def _exclusive_and_unique(self):
         errors = []
-        for a, b in (("target", "distance"), ("eirp_per_person", "eirp_total")):
+        for a, b in (("target", "distance"), ("eirp_per_person", "eirp_total"), ("telescope", "network")):
             if getattr(self, a) is not None and getattr(self, b) is not None:
                 errors.append(((b,), f"sweep either '{a}' or '{b}', not both"))
         for name in AXES:
@@ -279,7 +296,7 @@ class StudySpec(_Model):
         if base.inversion.method != "regularized":
             errors.append((("base", "inversion", "method"), "a study inverts with the cached normal equations of the "
                                                             f"regularized solver: set 'regularized', got {base.inversion.method!r}"))
-        for name in ("telescope", "eirp_per_person", "eirp_total"):
+        for name in ("telescope", "network", "eirp_per_person", "eirp_total"):
             if getattr(axes, name) is not None and base.noise.kind != "link_budget":
                 errors.append((("axes", name), f"sweeping {name} needs base.noise.kind 'link_budget' (the SEFD and EIRP "
                                                f"enter only through the link budget), got {base.noise.kind!r}"))
@@ -372,7 +389,18 @@ def example_study(observer: str = "distant") -> StudySpec:
     the barycentric and orbital drifts of a real campaign. Three telescopes × three night
     counts × three EIRPs × two replicates (54 campaigns); the site sets the windows, so each
     telescope × nights is its own forward product (9).
+
+    ``"network"``: the ground study's Earth twin, base and grid, over networks of sites instead
+    of single telescopes — SKA1-Mid (21° E) alone, with GBT (80° W), and with GBT and FAST
+    (107° E) — each site with its own window, SEFD and elevation limit: 3 networks × 2 night
+    counts × 3 EIRPs, one replicate (18 campaigns, 6 forward products).
     """
+    if observer == "network":
+        ground = example_study("ground").model_dump(mode="json")
+        ground["axes"]["telescope"] = None
+        ground["axes"].update(network=[["SKA1-Mid"], ["SKA1-Mid", "GBT"], ["SKA1-Mid", "GBT", "FAST"]], nights=[1, 2])
+        ground.update(name="ground-network-trade", replicates=1)
+        return StudySpec.model_validate(ground)
     if observer == "ground":
         base = CampaignSpec(
             name="ross128-earth-twin",
@@ -386,7 +414,7 @@ def example_study(observer: str = "distant") -> StudySpec:
                                         eirp_per_person=["300 W", "3000 W", "30000 W"]),
                          replicates=2)
     if observer != "distant":
-        raise ValueError(f"observer: must be 'distant' or 'ground', got {observer!r}")
+        raise ValueError(f"observer: must be 'distant', 'ground' or 'network', got {observer!r}")
     base = CampaignSpec(
         name="earth-twin", target=TargetSpec(orbit="none", distance=5.0, planet=PlanetSpec(tilt=20.0)),
         emission=EmissionSpec(model="horizon"),

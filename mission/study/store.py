@@ -36,10 +36,15 @@ from .plan import StudyPlan, _sefd_jy
 from .spec import AXIS_UNITS, StudySpec, axis_label
 
 PRODUCT = "study"
+#: which quality each correlation is (stored as the ``quality`` attribute of its variables) and
+#: the study's default (``default_quality`` of the store; ``technomap study answer --quality``)
+QUALITIES = {"full": "full_map_correlation", "constrained": "map_correlation"}
+DEFAULT_QUALITY = "full"
 #: per-point variables written by the client (besides ``done``)
 POINT_VARS = METRICS + ("n_constrained",)
 #: CF long_name of each axis coordinate
-AXIS_LONG_NAMES = {"telescope": "telescope", "target": "target planet", "distance": "target distance",
+AXIS_LONG_NAMES = {"telescope": "telescope", "network": "ground network (its sites' telescopes joined by +)",
+                   "target": "target planet", "distance": "target distance",
                    "nights": "nights (ground observer) or blocks (moon, distant)",
                    "eirp_per_person": "EIRP per unit source power", "eirp_total": "total EIRP of all transmitters",
                    "tilt": "rotation-axis polar angle", "lmax": "band limit l_max of the inversion",
@@ -56,6 +61,9 @@ def _coords(study: StudySpec) -> dict:
         labels = [axis_label(name, v) for v in values]
         arr = np.array(labels, dtype=object) if isinstance(labels[0], str) else np.array(labels)
         coords[name] = (name, arr, {"units": AXIS_UNITS[name], "long_name": AXIS_LONG_NAMES[name]})
+        if name == "network":
+            coords["n_sites"] = ("network", np.array([len(v) for v in values]),
+                                 {"units": "1", "long_name": "sites in the network"})
         if name == "telescope":
             sefd = [_sefd_jy(study.base.model_copy(update={"observer": study.base.observer.model_copy(
                 update={"telescope": v})})) for v in values]
@@ -76,7 +84,10 @@ METRIC_ATTRS = {
     "snr_peak": ("1", "brightest-pixel SNR of the noise-free stack (max S sqrt(n_k)/sigma)"),
     "map_snr": ("1", "(brightest recovered pixel - map mean) / posterior sigma there"),
     "map_correlation": ("1", "area-weighted correlation of the recovered map with the truth over the constrained "
-                             "modes, l >= 1 (equal to the mode-space correlation by Parseval)"),
+                             "modes, l >= 1 (equal to the mode-space correlation by Parseval); unseen longitudes "
+                             "are left out"),
+    "full_map_correlation": ("1", "area-weighted correlation of the whole recovered map with the whole truth map, "
+                                  "every mode 1 <= l <= lmax: unseen longitudes count"),
     "peaks_recovered": ("1", "fraction of the top-N true population centres with a significant recovered maximum "
                              "within the match radius (mirror allowed for an equatorial observer)"),
     "median_sigma": (None, "area-weighted median of the posterior sigma map"),
@@ -111,15 +122,19 @@ def study_dataset(plan: StudyPlan):
     data = {"done": (dims, np.zeros(shape, np.int8), {"units": "1", "long_name": "1 when the point's metrics are written"}),
             "noise_sigma": (dims, sigma, {"units": unit, "long_name": "per-pixel noise sigma of every block"}),
             "forward_id": (dims, fid, {"units": "1", "long_name": "index into attrs forward_keys"})}
+    quality = {metric: {"quality": q} for q, metric in QUALITIES.items()}
     for name in POINT_VARS:
         u, long = METRIC_ATTRS[name]
-        data[name] = (dims, np.full(shape, np.nan), {"units": u or f"{unit} sr-1", "long_name": long})
+        data[name] = (dims, np.full(shape, np.nan), {"units": u or f"{unit} sr-1", "long_name": long,
+                                                      **quality.get(name, {})})
     for name in METRICS:
         u, long = METRIC_ATTRS[name]
         data[f"{name}_mean"] = (dims[:-1], np.full(shape[:-1], np.nan), {"units": u or f"{unit} sr-1",
-                                                                         "long_name": f"replicate mean of {name}"})
+                                                                         "long_name": f"replicate mean of {name}",
+                                                                         **quality.get(name, {})})
         data[f"{name}_std"] = (dims[:-1], np.full(shape[:-1], np.nan), {"units": u or f"{unit} sr-1",
-                                                                        "long_name": f"replicate sample std of {name}"})
+                                                                        "long_name": f"replicate sample std of {name}",
+                                                                        **quality.get(name, {})})
     data["n_done"] = (dims[:-1], np.zeros(shape[:-1], np.int32), {"units": "1", "long_name": "replicates done"})
     hours = np.full(shape[:-1], np.nan)
     for p in plan.points:
@@ -146,7 +161,9 @@ def study_dataset(plan: StudyPlan):
              "technomap_product": PRODUCT, "product_version": 1, "software_version": software_version(),
              "study": json.dumps(study.model_dump(mode="json")), "study_hash": plan.study_hash, "name": study.name,
              "dims": json.dumps(dims), "forward_keys": json.dumps(keys), "forward_version": FORWARD_VERSION,
-             "metric_definitions": "see workers.study_metrics"}
+             "metric_definitions": "see workers.study_metrics",
+             "default_quality": QUALITIES[DEFAULT_QUALITY],
+             "qualities": json.dumps(QUALITIES)}
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
@@ -168,6 +185,10 @@ def prepare_study_store(plan: StudyPlan, store: str) -> np.ndarray:
             raise StoreMismatch(f"store: {store} holds study {attrs.get('name')!r} with hash "
                                 f"{str(attrs.get('study_hash'))[:12]}, not {plan.study_hash[:12]}; refusing to "
                                 "overwrite (choose another --out or delete it)")
+        if "full_map_correlation" not in zarr.open_group(storage.zarr_store(store, read_only=True), mode="r",
+                                                         zarr_format=3):
+            raise StoreMismatch(f"store: {store} was written before the full-map quality (issue 28) and cannot be "
+                                "resumed; choose another --out (study report/answer still read it)")
         storage.drop_commit(store)  # written again from here on; committed once more when every point is done
         return np.asarray(zarr.open_array(storage.zarr_store(store, read_only=True), path="done", mode="r")[...], bool)
     ds = study_dataset(plan)
@@ -230,6 +251,8 @@ def summary_arrays(store: str, group=None) -> dict:
     done = np.asarray(g["done"][...], bool)
     out, n = {}, None
     for name in METRICS:
+        if name not in g:  # a store written before the metric existed
+            continue
         v = np.where(done, g[name][...], np.nan)
         out[f"{name}_mean"], out[f"{name}_std"], n = replicate_stats(v, axis=-1)
     out["n_done"] = np.asarray(n, np.int32)
