@@ -271,3 +271,28 @@ def test_job_routes_answer_503_with_a_reason_while_the_job_store_is_gone(tmp_pat
         (line,) = r.json()["detail"]
         assert "jobs.sqlite was deleted or replaced while the service ran" in line and line.endswith("retry later")
     assert c.get("/health", headers=auth).json()["status"] == "degraded"
+
+
+def test_idempotency_key_survives_a_rebuilt_job_database(tmp_path):
+    """Before (issue 26): the keys were not rebuilt with the job records, so a retry after
+    ``jobs.sqlite`` was lost and rebuilt from the job folders queued a duplicate job. The key
+    now lives in the job's folder too (``idempotency_key.json``) and comes back with its record."""
+    from mission.service.jobs import JobStore
+    from mission.service.queue import JobQueue
+    from test_service_support import small_spec
+
+    app = _app(tmp_path)
+    app.state.queue = JobQueue(app.state.store, tmp_path / "data", None, app.state.settings)  # not started
+    c = TestClient(app, base_url="http://127.0.0.1:8000")
+    first = c.post("/campaigns", json=small_spec(nights=1), headers={"Idempotency-Key": "retry-rebuilt"})
+    assert first.status_code == 201, first.text
+    app.state.store.close()
+    for p in (tmp_path / "data").glob("jobs.sqlite*"):
+        p.unlink()
+    store = JobStore(tmp_path / "data" / "jobs.sqlite")  # a fresh, empty database: the records are lost
+    queue = JobQueue(store, tmp_path / "data", None, app.state.settings)
+    assert store.ids() == set() and queue.rebuild() == [first.json()["id"]]
+    app.state.store, app.state.queue = store, queue
+    again = c.post("/campaigns", json=small_spec(nights=1), headers={"Idempotency-Key": "retry-rebuilt"})
+    assert again.status_code == 200 and again.json()["id"] == first.json()["id"], again.text
+    assert len(list((tmp_path / "data" / "jobs").iterdir())) == 1  # no duplicate folder either
