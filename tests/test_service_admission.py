@@ -115,6 +115,7 @@ def test_normal_campaign_still_goes_through(service):
         h.post(f"/jobs/{r.json()['id']}/cancel")
 
 
+@pytest.mark.slow
 def test_slow_planning_specs_do_not_delay_a_normal_post(service):
     """Six large ground specs, each planning up to the budget, are submitted at once; a normal
     small campaign submitted after them is admitted while most of them are still planning.

@@ -27,6 +27,7 @@ def _health(h, until, timeout=60.0):
         time.sleep(0.5)
 
 
+@pytest.mark.slow
 def test_local_store_deleted_after_done_is_reported_not_done(tmp_path):
     """Before: with the job's ``campaign.zarr`` deleted the job stayed ``done`` with products
     ``[]`` (also after a restart) and /health said ``ok``."""

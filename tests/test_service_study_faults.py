@@ -48,6 +48,7 @@ def test_study_cancel_acknowledged_then_sigkill_ends_cancelled(cluster, tmp_path
         svc.stop()
 
 
+@pytest.mark.slow
 def test_study_idempotency_key_and_product_symlinks(cluster, tmp_path):
     """Before: the ``Idempotency-Key`` was ignored (a retry queued a second study), and a
     ``requirements.png`` replaced by a symlink to ``studies.sqlite`` was served (200)."""
