@@ -180,6 +180,10 @@ def test_cli_refuses_bad_input_in_one_line(tmp_path):
     assert r.exit_code == 2 and "shorter to the longer" in r.stderr
     r = run("search", f, "--rotation-period", "30h", "--no-limit")
     assert r.exit_code == 1 and "rotation_period" in r.stderr
+    r = run("search", f, "--no-limit", "--eirp", "1e12W..1e9W")
+    assert r.exit_code == 2 and "--eirp" in r.stderr and "LO must be below HI" in r.stderr
+    r = run("search", f, "--no-limit", "--eirp", "1e9..1e12W")
+    assert r.exit_code == 2 and "--eirp" in r.stderr
     r = run("search", f)  # a limit needs a distance
     assert r.exit_code == 2 and "--target" in r.stderr
     r = run("search", tmp_path / "missing.h5", "--no-limit")

@@ -47,6 +47,8 @@ class PeriodRangeType(click.ParamType):
 @click.option("--limit/--no-limit", default=True, show_default=True,
               help="Inject the population at a ladder of EIRP and report the 90 %-detection EIRP "
                    "(needs a distance and an SEFD).")
+@click.option("--eirp", "eirp_range", help="EIRP ladder per transmitter, LO..HI with power units (e.g. 1e9W..1e12W; "
+              "9 geometric steps); default: 0.05-5 x the EIRP that gives one transmitter's pixel SNR 1.")
 @click.option("--trials", default=10, show_default=True, type=click.IntRange(1, 1000),
               help="Injected populations per EIRP step.")
 @click.option("--transmitters", default=1000, show_default=True, type=click.IntRange(1, 10**7),
@@ -63,7 +65,7 @@ class PeriodRangeType(click.ParamType):
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Dask threads.")
 @format_option
 @friendly_errors
-def search(files, period, center, target, distance, telescope, sefd, n_nulls, fap, limit, trials, transmitters,
+def search(files, period, center, target, distance, telescope, sefd, n_nulls, fap, limit, eirp_range, trials, transmitters,
            radius, beam_width, npol, plot_path, seed, block, workers, fmt):
     """Search FILES (FBH5 .h5 or sigproc .fil; one file, split files, several nights) for a rotating
     population of narrowband transmitters.
@@ -112,6 +114,22 @@ def search(files, period, center, target, distance, telescope, sefd, n_nulls, fa
     if limit and (dist_m is None or sefd_jy is None):
         raise click.UsageError("--limit needs a distance (--target or --distance) and an SEFD (--telescope, --sefd or "
                                "a telescope_id in the files); or pass --no-limit")
+    ladder = None
+    if eirp_range is not None:
+        import numpy as np
+
+        w = QuantityType("W", "power", "1e10W")
+        parts = str(eirp_range).split("..")
+        if len(parts) != 2:
+            raise click.BadParameter(f"must be LO..HI with power units (1e9W..1e12W), got {eirp_range!r}",
+                                     param_hint="--eirp")
+        try:
+            lo, hi = (w.convert(x.strip(), None, None).to_value("W") for x in parts)
+        except click.BadParameter as exc:
+            raise click.BadParameter(exc.message, param_hint="--eirp") from None
+        if not lo < hi:
+            raise click.BadParameter(f"LO must be below HI, got {eirp_range!r}", param_hint="--eirp")
+        ladder = np.geomspace(lo, hi, 9)
     p_range = None if period is None else period[:2]
     phases = ("search", *(("limit",) if limit else ()), *(("plot",) if plot_path else ()))
     with Progress(phases) as progress:
@@ -132,6 +150,7 @@ def search(files, period, center, target, distance, telescope, sefd, n_nulls, fa
             model = PopulationModel(transmitters, p_model, float(radius.to_value("m")),
                                     float(beam_width.to_value("deg")), npol)
             lim = upper_limit(obs, res, model, sefd_jy=sefd_jy, distance_m=dist_m, fap=fap, trials=trials, seed=seed,
+                              eirp_ladder=ladder,
                               block=block, workers=workers, on_progress=lambda d, n: progress.advance(d, n, "injections"))
         doc = search_doc(obs, res, fap_level=fap, target=tgt, limit=lim)
         if plot_path:
