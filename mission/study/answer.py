@@ -118,11 +118,13 @@ def lift_advice(threshold: float, ceiling: float, diag: list[dict], lmax: int,
     """
     if not np.isfinite(ceiling) or threshold <= ceiling:
         return []
-    out = [f"lmax, tilt: the ceiling {ceiling:.3f} is the noise-free fit's own error at lmax {lmax} (structure above "
+    lost = max((d.get("unconstrained_power", 0.0) or 0.0) for d in diag) if diag else 0.0
+    own = ("is the noise-free fit's own error" if metric != "full_map_correlation" or lost <= 0.05
+           else "also carries the noise-free fit's own error")
+    out = [f"lmax, tilt: the ceiling {ceiling:.3f} {own} at lmax {lmax} (structure above "
            "lmax aliases into the fitted modes, more at larger sub-observer latitudes); it does not depend on EIRP, "
            "SEFD or distance. Sweep axes.lmax (and axes.tilt) to find a setting that lifts it; for the Earth twin at "
            "tilt 20 deg, lmax 6/8/12/16 give 0.988/0.994/0.987/0.980 (README, 'trade study in five minutes')"]
-    lost = max((d.get("unconstrained_power", 0.0) or 0.0) for d in diag) if diag else 0.0
     if any(d.get("mirror") for d in diag):
         out.append("tilt: the observer is in the planet's equatorial plane; the north-south mirror leaves the odd "
                    "l+m modes unconstrained, and the correlation covers only the others")

@@ -390,13 +390,17 @@ def example_study(observer: str = "distant") -> StudySpec:
     counts × three EIRPs × two replicates (54 campaigns); the site sets the windows, so each
     telescope × nights is its own forward product (9).
 
-    ``"network"``: the ground study's Earth twin, base and grid, over networks of sites instead
-    of single telescopes — SKA1-Mid (21° E) alone, with GBT (80° W), and with GBT and FAST
-    (107° E) — each site with its own window, SEFD and elevation limit: 3 networks × 2 night
-    counts × 3 EIRPs, one replicate (18 campaigns, 6 forward products).
+    ``"network"``: the ground study's Earth twin over networks of sites instead of single
+    telescopes — SKA1-Mid (21° E) alone, with GBT (80° W), and with GBT and FAST (107° E) —
+    each site with its own window, SEFD and elevation limit: 3 networks × 2 night counts × 3
+    EIRPs, one replicate (18 campaigns, 6 forward products), on coarser grids than the ground
+    study (48 time bins per rotation, 24 channels, lmax 4) so that it runs in minutes: the
+    dense noise-free solve of a ground forward product grows as its internal degree cubed.
     """
     if observer == "network":
         ground = example_study("ground").model_dump(mode="json")
+        ground["base"]["observation"].update(time_step=f"{SIDEREAL_DAY_H * 3600 / 48!r} s", channels=24)
+        ground["base"]["inversion"]["lmax"] = 4
         ground["axes"]["telescope"] = None
         ground["axes"].update(network=[["SKA1-Mid"], ["SKA1-Mid", "GBT"], ["SKA1-Mid", "GBT", "FAST"]], nights=[1, 2])
         ground.update(name="ground-network-trade", replicates=1)
