@@ -89,5 +89,5 @@ def test_answer_says_which_network_reaches_the_threshold():
            "observer": "ground", "nights_unit": "1", "eirp_unit": "W", "eirp_axis": "eirp_per_person",
            "groups": [], "reaching": [r, reaching(g2)]}
     text = "\n".join(answer_lines(ans))
-    assert "network=A+B: yes, ≤ 1 at 3e+04 W (q=0.950)" in text
-    assert "network=A: no, not on this grid (noise-free ceiling 0.650)" in text
+    assert "yes  network=A+B: ≤ 1 at 3e+04 W (q=0.950)" in text
+    assert "no   network=A: not on this grid (noise-free ceiling 0.650)" in text

@@ -326,8 +326,8 @@ def answer_lines(ans: dict) -> list[str]:
             if r["reached"]:
                 sign = "≤ " if r["nights_bound"] == "at_most" else "≈ "
                 at = f" at {fmt_value(r['eirp'], e_unit)}" if r.get("eirp") is not None else ""
-                lines.append(f"  {head}: yes, {sign}{fmt_value(r['nights'], n_unit)}{at} (q={r['quality']:.3f})")
+                lines.append(f"  yes  {head}: {sign}{fmt_value(r['nights'], n_unit)}{at} (q={r['quality']:.3f})")
             else:
                 c = f" (noise-free ceiling {r['ceiling']:.3f})" if r["ceiling"] is not None else ""
-                lines.append(f"  {head}: no, not on this grid{c}")
+                lines.append(f"  no   {head}: not on this grid{c}")
     return lines
