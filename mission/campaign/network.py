@@ -261,7 +261,7 @@ def longitude_coverage(plan, n_phase: int = 72, peak: float | None = None) -> Co
 
 
 def _peak(plan) -> float:
-    from .planner import reference_peak
+    from .reference import reference_peak
 
     plan.peak_power = reference_peak(plan)
     return plan.peak_power

@@ -44,6 +44,7 @@ from workers.grids import FrequencyGrid
 from workers.orbit import C_M_S, kepler_radial_velocity, k_planet_from_star
 
 from .moon_reflection import MOON_KINDS
+from .reference import reference_peak  # noqa: F401  (planner.reference_peak: its old home)
 from .spec import CampaignSpec
 
 #: largest block × time × channel count one campaign may have (service limit too)
@@ -582,22 +583,6 @@ def _assign_noise(plan: CampaignPlan, telescope):
         dist = plan.distance_m if plan.spec.observer.kind != "moon" else float(np.mean(b.distance_m))
         sefd = plan.sites[b.site].sefd_jy if plan.sites else plan.sefd_jy
         b.noise_sigma = float(pixel_noise_sigma(sefd, dist, unit_w, dnu, plan.time_step, n.npol))
-
-
-def reference_peak(plan: CampaignPlan) -> float:
-    """Brightest pixel of a noise-free rotation at the first block's geometry (SNR convention)."""
-    from workers.blocks import cached_catalog
-    from workers.grids import TimeGrid
-    from workers.spectrogram import synthesize_catalog
-
-    b = plan.blocks[0]
-    planet = Planet(plan.planet.radius, plan.planet.period, float(np.mean(b.tilt)), float(np.mean(b.azimuth)),
-                    float(np.mean(b.frame_rate)) if b.frame_rate is not None else 0.0)
-    tx = cached_catalog(plan.spec.transmitters.catalog_spec(), plan.spec.transmitters.min_population)
-    n = max(8, int(round(planet.period / plan.time_step)))
-    model = at_distance(plan.model, plan.planet.radius / float(np.mean(b.distance_m)))
-    sig = synthesize_catalog(tx, model, planet, TimeGrid.rotations(planet.period, n), plan.rest)
-    return float(sig.max())
 
 
 #: why the Moon plan's theta differs from the paper's (printed once under the block lines)
