@@ -32,11 +32,12 @@ def test_s3_server_killed_mid_run_ends_in_one_line(tmp_path):
         proc = subprocess.Popen(["technomap", "campaign", "run", str(spec), "--out", out, "--workers", "1",
                                  "--no-plots"], env=_env(s3.env), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 cwd=tmp_path, text=True)
+        c = s3.client()
         deadline = time.monotonic() + 400
         while time.monotonic() < deadline and proc.poll() is None:  # some blocks written: the run is mid-way
-            if any(k.startswith(f"{BUCKET}/midrun.zarr/power/c/") for k in s3.stored_keys()):
+            if c.list_objects_v2(Bucket=BUCKET, Prefix="midrun.zarr/power/c/", MaxKeys=1).get("KeyCount"):
                 break
-            time.sleep(0.5)
+            time.sleep(0.2)
         assert proc.poll() is None, proc.communicate()
         s3.close()  # the object store goes away mid-run
         _, err = proc.communicate(timeout=600)
