@@ -106,7 +106,9 @@ def service_job(client, tmp_path_factory):
     jid = "cf" * 16
     job_store_path(root, jid).parent.mkdir(parents=True)
     store.add(jid, spec["name"], spec, plan.spec_hash, 1, plan.n_blocks)
-    q._run(store.get(jid), threading.Event(), TrackingClient(client))
+    job = store.claim()  # the run's claim: every write of a running job carries it (fencing)
+    assert job is not None and job.id == jid
+    q._run(job, threading.Event(), TrackingClient(client))
     assert store.get(jid).state == "done", store.get(jid)
     return root, jid, job_store_path(root, jid)
 
