@@ -50,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
+from scipy.ndimage import maximum_filter1d
 
 
 @dataclass(frozen=True)
@@ -164,8 +165,11 @@ def drifting(y, *, slopes=DRIFT_SLOPES, length: int = 6, threshold: float = 5.0)
     """Pixels on straight drifting tracks (RFI): a boolean mask, shape of ``y``.
 
     A track of slope s [channels/spectrum] is flagged where its sum over L = max(length,
-    length/|s|) spectra, D_s = Σ_{i<L} y(t + i, j + round(s i)) / √L, exceeds ``threshold`` and the
-    stationary sum D_0 at the same start; the L pixels of the track are flagged. A track holds at
+    length/|s|) spectra, D_s = Σ_{i<L} y(t + i, j + round(s i)) / √L, exceeds ``threshold`` and every
+    stationary sum D_0 from the same spectrum within the ±|s|L channels the track crosses; the L
+    pixels of the track are flagged (a bright population, whose crossings fill neighbouring
+    channels with stationary power, is not: without the neighbourhood a bright injection lost
+    a fifth of its pixels and was never detected). A track holds at
     most ⌈1/|s|⌉ pixels of any one channel, so a stationary crossing cannot raise it alone. A limb crossing drifts by
     ≲ B Ω γ (paper Eq. 3 near χ = ±π/2: 0.01 Hz/s for Earth at 1.4 GHz), far below the slopes
     tested, so its power is in D_0 and stays. Without this, two drifting tones of opposite
@@ -187,7 +191,11 @@ def drifting(y, *, slopes=DRIFT_SLOPES, length: int = 6, threshold: float = 5.0)
     for s in slopes:
         L = min(n, max(int(length), int(math.ceil(length / abs(s)))))  # ≤ 1/|s| + 1 spectra per channel
         hit = track(s, L)
-        hit = (hit > threshold) & (hit > track(0.0, L))
+        # the stationary alternative: the strongest D_0 over the columns the track crosses (a dense or
+        # bright population fills neighbouring channels with stationary crossings; a lone RFI tone does not)
+        reach = int(math.ceil(abs(s) * L))
+        d0 = maximum_filter1d(track(0.0, L), 2 * reach + 1, axis=1, mode="nearest")
+        hit = (hit > threshold) & (hit > d0)
         if not hit.any():
             continue
         for i in range(L):
