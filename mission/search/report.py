@@ -76,12 +76,13 @@ def plot_search(res, path, dnu_hz) -> str:
     g = res.grid
     z = np.where(np.isfinite(res.z), res.z, -np.inf)
     prof = z.max(axis=(1, 2))  # (n_real, n_lags)
+    prof = np.where(np.isfinite(prof), prof, np.nan)
     iw, isp, ik = res.best["index"]
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     P = g.periods
     ax[0].plot(P, prof[0], color="k", lw=1, label="data")
     if prof.shape[0] > 2:
-        ax[0].fill_between(P, np.percentile(prof[1:], 2.5, axis=0), np.percentile(prof[1:], 97.5, axis=0),
+        ax[0].fill_between(P, np.nanpercentile(prof[1:], 2.5, axis=0), np.nanpercentile(prof[1:], 97.5, axis=0),
                            color="0.8", label="nulls, 95 %")
     ax[0].axvline(P[ik], color="C3", ls=":", lw=1)
     ax[0].set_xlabel("trial rotation period [s]")

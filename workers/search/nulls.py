@@ -105,7 +105,8 @@ def standardise(stat: np.ndarray, mean=None, std=None, pool: int = 8):
     with np.errstate(invalid="ignore", divide="ignore"):
         z = (stat - m_loo) / np.sqrt(np.where(v_loo > 0, v_loo, np.nan))
     mean = s1 / n
-    std = np.sqrt(pooled(np.maximum(s2 / n - mean ** 2, 0.0) * n / max(n - 1, 1)))
+    with np.errstate(invalid="ignore"):  # NaN cells (boxcar wider than the lag) stay NaN
+        std = np.sqrt(pooled(np.maximum(s2 / n - mean ** 2, 0.0) * n / max(n - 1, 1)))
     return z, mean, std
 
 
