@@ -103,12 +103,13 @@ def _binding(store) -> tuple[bool, str | None]:
     return attrs.get("digest_binding") == DIGEST_BINDING, attrs.get("spec_hash")
 
 
-def array_digest(values, name: str, spec_hash: str | None) -> str:
+def array_digest(values, name: str, spec_hash: str | None, kind: str = "campaign") -> str:
     """BLAKE2b-128 (hex) of one product array as stored: its path, dtype, shape and bytes
-    (strings joined), bound to the campaign's spec hash."""
+    (strings joined), bound to the spec hash of the ``kind`` of product (a campaign's, a
+    study's), so an array copied from another array or another store does not verify."""
     arr = np.asarray(values)
     h = hashlib.blake2b(digest_size=16)
-    h.update(f"technomap {name} of campaign {spec_hash} {arr.dtype.str} {arr.shape}\n".encode())
+    h.update(f"technomap {name} of {kind} {spec_hash} {arr.dtype.str} {arr.shape}\n".encode())
     if arr.dtype.kind in "OUS":
         h.update("\0".join(map(str, arr.ravel())).encode())
     else:
@@ -124,13 +125,62 @@ def write_group(ds, store: str, group: str, spec_hash: str | None) -> None:
     (:func:`verify_groups`). Before (issue 26) these groups had no check at all."""
     import zarr
 
-    encoding = {name: {"compressors": checksummed(None, None)["compressors"]}  # the blocks' codecs, one definition
-                for name in ds.variables if ds[name].dtype.kind not in "OUS"}
     ds.to_zarr(storage.zarr_store(store), group=group, mode="w", zarr_format=3, consolidated=False,
-               encoding=encoding)
+               encoding=checksummed_encoding(ds))
     g = zarr.open_group(storage.zarr_store(store), path=group, mode="r+", zarr_format=3, use_consolidated=False)
-    digests = {name: array_digest(arr[...], f"{group}/{name}", spec_hash) for name, arr in sorted(g.arrays())}
+    record_digests(g, f"{group}/", spec_hash)
+
+
+def checksummed_encoding(ds, encoding: dict | None = None) -> dict:
+    """``encoding`` (``{variable: {...}}`` for ``to_zarr``) with the blocks' checksummed
+    compressors (:func:`checksummed`, one definition) on every numeric variable of ``ds``."""
+    out = {name: dict(v) for name, v in (encoding or {}).items()}
+    for name in ds.variables:
+        if ds[name].dtype.kind not in "OUS":
+            out.setdefault(name, {})["compressors"] = checksummed(None, None)["compressors"]
+    return out
+
+
+def record_digests(g, prefix: str, spec_hash: str | None, kind: str = "campaign", names=None,
+                   drop=()) -> dict:
+    """Read back the arrays ``names`` (default: all) of the zarr group ``g`` and record their
+    :func:`array_digest` (named ``prefix + name``) in its ``content_digests`` attribute, keeping
+    the other recorded digests except those in ``drop``. Returns the recorded digests."""
+    arrays = dict(g.arrays())
+    digests = {k: v for k, v in dict(g.attrs.get("content_digests") or {}).items() if k not in drop}
+    for name in sorted(arrays if names is None else names):
+        digests[name] = array_digest(arrays[name][...], f"{prefix}{name}", spec_hash, kind)
     g.update_attributes({"content_digests": digests})
+    return digests
+
+
+def verify_arrays(g, prefix: str, spec_hash: str | None, kind: str = "campaign", first_only: bool = False,
+                  skip=()) -> tuple[dict, list]:
+    """(``{name: reason}`` of every array of the zarr group ``g`` that does not decode, is
+    missing, or differs from its digest in ``content_digests``; the names with no digest
+    recorded, whose decoding is all that was checked). Arrays in ``skip`` are not read."""
+    want = dict(g.attrs.get("content_digests") or {})
+    arrays = {k: v for k, v in g.arrays() if k not in skip}
+    bad, unchecked = {}, []
+    for name in sorted(set(want) - set(arrays) - set(skip)):
+        bad[name] = f"array {prefix}{name} is missing"
+        if first_only:
+            return bad, unchecked
+    for name, arr in sorted(arrays.items()):
+        try:
+            values = arr[...]
+        except Exception as exc:  # noqa: BLE001 - checksum/zstd errors: a damaged chunk
+            bad[name] = f"unreadable chunk in {prefix}{name} ({type(exc).__name__})"
+        else:
+            if name not in want:  # written before digests existed (or not yet recorded)
+                unchecked.append(name)
+                continue
+            if array_digest(values, f"{prefix}{name}", spec_hash, kind) != want[name]:
+                bad[name] = (f"{prefix}{name} differs from its recorded digest (missing, replaced or altered "
+                             "chunk)")
+        if bad and first_only:
+            break
+    return bad, unchecked
 
 
 def has_group(store: str, group: str) -> bool:
@@ -167,24 +217,12 @@ def verify_groups(store: str) -> dict:
             bad[group] = f"unreadable group metadata ({type(exc).__name__})"
             continue
         want = dict(g.attrs.get("content_digests") or {})
-        arrays = dict(g.arrays())
-        for name in sorted(set(want) - set(arrays)):
-            bad[group] = f"array {group}/{name} is missing"
-            break
-        if group in bad:
-            continue
-        for name, arr in sorted(arrays.items()):
-            try:
-                values = arr[...]
-            except Exception as exc:  # noqa: BLE001 - checksum/zstd errors: a damaged chunk
-                bad[group] = f"unreadable chunk in {group}/{name} ({type(exc).__name__})"
-                break
-            if not want:  # a group written before digests existed: decoding is all we can check
-                continue
-            if name not in want or array_digest(values, f"{group}/{name}", spec_hash) != want[name]:
-                bad[group] = (f"{group}/{name} differs from its recorded digest (missing, replaced or altered "
-                              "chunk)")
-                break
+        reasons, unchecked = verify_arrays(g, f"{group}/", spec_hash, first_only=True)
+        if reasons:
+            bad[group] = next(iter(reasons.values()))
+        elif want and unchecked:  # an array the writer never recorded: planted
+            bad[group] = (f"{group}/{unchecked[0]} differs from its recorded digest (missing, replaced or altered "
+                          "chunk)")
     return bad
 
 

@@ -134,11 +134,13 @@ def run(spec, out, scheduler, n_workers, batch, cache, fmt):
     emit(fmt, {"store": out, "computed": len(res.computed), "skipped": len(res.skipped), "seconds": res.seconds,
                "campaigns_per_minute": res.campaigns_per_minute, "forward_computed": res.forward_computed,
                "forward_blocks": res.forward_blocks, "forward_shared": res.forward_shared,
-               "forward_loaded": res.forward_loaded, "phase_seconds": progress.durations},
+               "forward_loaded": res.forward_loaded, "repaired": res.repaired, "phase_seconds": progress.durations},
          [f"points: {len(res.computed)} computed, {len(res.skipped)} already done ({res.seconds:.1f} s, "
           f"{res.campaigns_per_minute:.0f} campaigns/min)",
           f"forward products: {res.forward_computed} computed ({res.forward_blocks} block tasks), "
           f"{res.forward_shared} points shared one computed in this run, {res.forward_loaded} read from the store",
+          *([f"recomputed damaged array(s) {', '.join(sorted(res.repaired))} (every point of a damaged point "
+             "array again)"] if res.repaired else []),
           f"wrote {out}; next: technomap study report {out}"])
 
 
@@ -220,6 +222,42 @@ def answer(store, quality, metric, threshold, fmt):
 
     ans = study_answer(open_study(store), metric, threshold, store)
     emit(fmt, ans, answer_lines(ans))
+
+
+@study.command()
+@click.argument("store", type=STORE)
+@format_option
+@friendly_errors
+def verify(store, fmt):
+    """Check every array of STORE (metrics, ``done``, summaries, coordinates, maps and the
+    forward products) against its chunk checksums and its digest bound to the study hash.
+
+    Exit status 0 when everything verifies, 1 when an array is damaged (one line each). A store
+    written before digests existed only decodes: that is said, never "verified".
+    """
+    from mission.study.store import DIGEST_BINDING, PRODUCT, _root, verify_study
+
+    attrs = dict(_root(store).attrs)
+    if attrs.get("technomap_product") != PRODUCT:
+        raise click.ClickException(f"store: {store} is not a study store (technomap_product "
+                                   f"{attrs.get('technomap_product')!r})")
+    bad, unchecked = verify_study(store)
+    incomplete_note(store)
+    for name, reason in sorted(bad.items()):
+        click.echo(f"{store}: array {name}: {reason}", err=True)
+    if bad:
+        raise click.ClickException(f"{store}: {len(bad)} damaged array(s): {', '.join(sorted(bad))}; "
+                                   "`technomap study run` on the same spec recomputes them")
+    if attrs.get("digest_binding") != DIGEST_BINDING:
+        line = (f"{store}: every chunk decodes, but the store records no digests (written before them): "
+                "content not checked")
+    elif unchecked:
+        line = (f"{store}: all verified except {', '.join(unchecked)}, which decode but record no digest yet "
+                "(an interrupted run): content not checked")
+    else:
+        line = f"{store}: all verified"
+    emit(fmt, {"store": store, "damaged_arrays": {}, "unchecked_arrays": unchecked,
+               "digests": attrs.get("digest_binding") == DIGEST_BINDING}, [line])
 
 
 # --- printing -------------------------------------------------------------------------------------

@@ -405,7 +405,8 @@ def cancel_study(study_id: str, q: StudyQueue = Depends(get_studies)):
 
 
 @router.get("/studies/{study_id}/report", responses={404: {"description": "no such study"},
-                                                     409: {"description": "no point finished yet"}})
+                                                     409: {"description": "no point finished yet, or the store is damaged "
+                                                                          "(the line names the array)"}})
 def study_report(study_id: str, metric: Literal["full_map_correlation", "map_correlation",
                                                 "peaks_recovered"] = "full_map_correlation",
                  threshold: float = Query(0.9, ge=-1, le=1), q: StudyQueue = Depends(get_studies)) -> dict[str, Any]:
@@ -418,7 +419,12 @@ def study_report(study_id: str, metric: Literal["full_map_correlation", "map_cor
     store = q.store(study_id)
     if job.done_points == 0 or not storage.exists(storage.join(store, "zarr.json")):
         raise HTTPException(409, "no grid point has finished yet; retry")
-    ds = open_study(store)
+    from mission.study.store import DamagedStudy
+
+    try:
+        ds = open_study(store)
+    except DamagedStudy as exc:  # never a report from damaged data; the line names the array
+        raise HTTPException(409, str(exc)) from None
 
     rows, units = report_rows(ds)
     return {"study": job.model_dump(), "rows": rows, "units": units,

@@ -336,9 +336,16 @@ def _array_attrs(catalog: str) -> dict:
             "block_weight": {"units": "1", "long_name": "relative weight of the block's rows (SEFD_0/SEFD_b)^2"}}
 
 
+#: the ``kind`` of product a forward group's array digests name (bound to its key)
+FORWARD_KIND = "study forward product"
+
+
 def write_forward(store: str, fp: ForwardProduct) -> None:
-    """Write ``forward/<key>`` (idempotent; ``complete`` is set last)."""
+    """Write ``forward/<key>`` (idempotent; ``complete`` is set last), every array with the
+    checksummed codecs and its digest bound to the key (:func:`workers.campaign_store.record_digests`)."""
     import zarr
+
+    from workers.campaign_store import checksummed, record_digests
 
     g = zarr.open_group(store, path=f"forward/{fp.key}", mode="w", zarr_format=3)
     # every array has dimension names (one per axis, unique per array) so that the whole store
@@ -349,8 +356,10 @@ def write_forward(store: str, fp: ForwardProduct) -> None:
     for name, a in arrays:
         arr = g.create_array(name, shape=a.shape, dtype=a.dtype, chunks=a.shape or None, overwrite=True,
                              dimension_names=[f"{name}_{i}" for i in range(a.ndim)],
-                             attributes=attrs.get(name, {"units": "1", "long_name": name.replace("_", " ")}))
+                             attributes=attrs.get(name, {"units": "1", "long_name": name.replace("_", " ")}),
+                             compressors=checksummed(None, None)["compressors"])
         arr[...] = a
+    record_digests(g, f"forward/{fp.key}/", fp.key, FORWARD_KIND)
     attrs = {k: (list(v) if isinstance(v, tuple) else v) for k, v in
              ((k, getattr(fp, k)) for k in _FP_SCALARS)}
     attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in attrs.items()}

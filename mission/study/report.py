@@ -17,15 +17,20 @@ from workers.study_metrics import METRICS
 from .store import PRODUCT
 
 def open_study(store: str):
-    """The study store as a loaded xarray Dataset (without the forward groups)."""
+    """The study store as a loaded xarray Dataset (without the forward groups), verified:
+    :class:`mission.study.store.DamagedStudy` (one line naming the array) if any array does not
+    decode or differs from its recorded digest."""
     import xarray as xr
 
     from workers.storage import zarr_store
+
+    from .store import check_study
 
     ds = xr.open_zarr(zarr_store(store, read_only=True), consolidated=False)
     if ds.attrs.get("technomap_product") != PRODUCT:
         raise ValueError(f"store: {store} is not a study store (technomap_product "
                          f"{ds.attrs.get('technomap_product')!r})")
+    check_study(store)  # never an answer from damaged data (issue 26)
     ds = ds.drop_vars([v for v in ("intensity", "intensity_sigma") if v in ds]).load()
     if storage.commit_info(store) is None:
         # an interrupted run (killed before its summary) leaves the replicate statistics as the

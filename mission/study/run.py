@@ -22,7 +22,7 @@ import os
 import threading
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from workers import storage
 from workers.cf import consolidate, unconsolidate
@@ -30,7 +30,7 @@ from workers.cf import consolidate, unconsolidate
 from .forward import complete_forward_keys, forward_block_task, forward_info, forward_task, sum_partials_task
 from .plan import PointPlan, StudyPlan, plan_study
 from .point import point_task
-from .store import PRODUCT, _flush, prepare_study_store, summarize_store
+from .store import PRODUCT, _flush, prepare_study_store, record_study_digests, summarize_store
 
 class StudyCancelled(RuntimeError):
     """The run was cancelled; finished points are flushed and ``done``."""
@@ -53,6 +53,8 @@ class StudyRunResult:
     forward_loaded: int
     forward_shared: int
     seconds: float
+    #: ``{path: reason}`` of the damaged arrays this resume found and recomputed
+    repaired: dict = field(default_factory=dict)
 
     @property
     def campaigns_per_minute(self) -> float:
@@ -157,7 +159,7 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
     storage.check_storage(store)  # before any task or key: a bad location fails here, in one line
     if on_phase:
         on_phase("campaigns")
-    done = prepare_study_store(plan, store)
+    done, repaired = prepare_study_store(plan, store)  # damaged arrays are rewritten, their points redone
     unconsolidate(store)  # a resumed store is written again; consolidated once more at the end
     todo = [p for p in plan.points if not done[p.index]]
     skipped = sorted(p.flat for p in plan.points if done[p.index])
@@ -233,8 +235,10 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
         if on_phase:
             on_phase("summary")
         summarize_store(store)
+        # the maps' digests only once every point is done (a cancelled task may still write one)
+        record_study_digests(store, maps=finished == total)
         consolidate(store)  # once, after the last write by this run (a cancelled store opens cleanly too)
     if finished == total:
         storage.write_commit(store, PRODUCT, plan.study_hash)  # last: every point done, metadata consolidated
     return StudyRunResult(store, sorted(computed), skipped, counts["computed"], counts["blocks"], counts["loaded"],
-                          counts["shared"], time.perf_counter() - t_start)
+                          counts["shared"], time.perf_counter() - t_start, repaired)

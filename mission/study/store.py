@@ -11,6 +11,20 @@ Store (``technomap_product = "study"``), one zarr v3 group
     Metrics and ``done`` are written only by the client (one writer), metrics first, in
     flushes of a few points, so a resumed run recomputes at most the unflushed points.
 
+Integrity (issue 26): every numeric array is stored with the campaign store's checksummed
+codecs (zstd frame checksum, then CRC32C: :func:`workers.campaign_store.checksummed`), so a
+flipped byte fails to decode, and the root attribute ``content_digests`` holds an
+:func:`workers.campaign_store.array_digest` of every array bound to the study hash and the
+array's name (``digest_binding`` = :data:`DIGEST_BINDING`), so a chunk copied from another
+array or another study decodes but does not verify. The client records them: the template's
+at creation, the metrics' and ``done``'s at each flush, all (maps included once every point is
+done) at the end of a run; a resumed run drops the maps' until it ends. Each ``forward/<key>``
+group records its arrays' digests bound to its key. :func:`verify_study` checks all of it
+(``technomap study verify``); :func:`open_study <mission.study.report.open_study>` refuses a
+damaged store in one line naming the array; :func:`prepare_study_store` rewrites damaged
+arrays on resume (every point is then recomputed: an array digest cannot tell which point
+changed) and marks damaged forward products incomplete so they are recomputed.
+
 Object storage (:mod:`workers.storage`): the template is written in place (no rename), each
 map chunk by its point's task only, the metric and ``done`` arrays by the client alone (each
 flush rewrites those whole-array objects: one writer, one atomic PUT each — single-writer,
@@ -31,11 +45,18 @@ import numpy as np
 from workers import cf, storage
 from workers.study_metrics import METRICS
 
-from .forward import CEILING_METRICS, FORWARD_VERSION, forward_ceilings
+from .forward import CEILING_METRICS, FORWARD_KIND, FORWARD_VERSION, forward_ceilings
 from .plan import StudyPlan, _sefd_jy
 from .spec import AXIS_UNITS, StudySpec, axis_label
 
 PRODUCT = "study"
+#: the ``digest_binding`` root attribute of study stores whose arrays carry digests
+#: (stores without it were written before digests existed: their content is not checked)
+DIGEST_BINDING = "array,study_hash"
+#: the ``kind`` of product the digests name (:func:`workers.campaign_store.array_digest`)
+DIGEST_KIND = "study"
+#: the per-point map variables, written by the point tasks (their digests are recorded last)
+MAP_VARS = ("intensity", "intensity_sigma")
 #: which quality each correlation is (stored as the ``quality`` attribute of its variables) and
 #: the study's default (``default_quality`` of the store; ``technomap study answer --quality``)
 QUALITIES = {"full": "full_map_correlation", "constrained": "map_correlation"}
@@ -159,7 +180,8 @@ def study_dataset(plan: StudyPlan):
     attrs = {**cf.global_attrs(f"technomap trade study {study.name}: campaign quality over a grid of "
                                f"{', '.join(dims[:-1]) or 'one point'}"),
              "technomap_product": PRODUCT, "product_version": 1, "software_version": software_version(),
-             "study": json.dumps(study.model_dump(mode="json")), "study_hash": plan.study_hash, "name": study.name,
+             "study": json.dumps(study.model_dump(mode="json")), "study_hash": plan.study_hash,
+             "digest_binding": DIGEST_BINDING, "name": study.name,
              "dims": json.dumps(dims), "forward_keys": json.dumps(keys), "forward_version": FORWARD_VERSION,
              "metric_definitions": "see workers.study_metrics",
              "default_quality": QUALITIES[DEFAULT_QUALITY],
@@ -167,8 +189,9 @@ def study_dataset(plan: StudyPlan):
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def prepare_study_store(plan: StudyPlan, store: str) -> np.ndarray:
-    """Create the template or check an existing store; return the ``done`` flags (grid shape)."""
+def prepare_study_store(plan: StudyPlan, store: str) -> tuple[np.ndarray, dict]:
+    """Create the template or check an existing store; return the ``done`` flags (grid shape)
+    and ``{path: reason}`` of the damaged arrays a resume rewrites (:func:`_repair`)."""
     import zarr
 
     from mission.campaign.store import StoreMismatch, _remote_exists
@@ -190,17 +213,113 @@ def prepare_study_store(plan: StudyPlan, store: str) -> np.ndarray:
             raise StoreMismatch(f"store: {store} was written before the full-map quality (issue 28) and cannot be "
                                 "resumed; choose another --out (study report/answer still read it)")
         storage.drop_commit(store)  # written again from here on; committed once more when every point is done
-        return np.asarray(zarr.open_array(storage.zarr_store(store, read_only=True), path="done", mode="r")[...], bool)
+        return _repair(plan, store)
     ds = study_dataset(plan)
-    enc = {name: {"chunks": ds[name].shape} for name in ds.data_vars if name not in ("intensity", "intensity_sigma")}
-    for name in ("intensity", "intensity_sigma"):
+    enc = {name: {"chunks": ds[name].shape} for name in ds.data_vars if name not in MAP_VARS}
+    for name in MAP_VARS:
         if name in ds:
             enc[name] = {"chunks": ds[name].data.chunksize, "fill_value": np.nan}
-    from workers.campaign_store import write_template
+    from workers.campaign_store import checksummed_encoding, write_template
 
-    write_template(ds, store, enc)
+    write_template(ds, store, checksummed_encoding(ds, enc))
     zarr.open_group(store, path="forward", mode="a", zarr_format=3)
-    return np.zeros(plan.shape, bool)
+    record_study_digests(store, maps=False)
+    return np.zeros(plan.shape, bool), {}
+
+
+class DamagedStudy(ValueError):
+    """A study store whose arrays do not decode or differ from their recorded digests."""
+
+    def __init__(self, store: str, reasons: dict):
+        self.store, self.reasons = str(store), dict(reasons)
+        names = sorted(self.reasons)
+        super().__init__(f"store: {self.store} is damaged: {len(names)} array(s) do not verify, first "
+                         f"{self.reasons[names[0]]}; `technomap study verify` lists them, `study run` recomputes them")
+
+
+def _root(store: str, write: bool = False):
+    import zarr
+
+    return zarr.open_group(storage.zarr_store(store, read_only=not write), mode="r+" if write else "r",
+                           zarr_format=3, use_consolidated=False)
+
+
+def record_study_digests(store: str, names=None, maps: bool = True) -> None:
+    """Record the digests of the root arrays ``names`` (default: all; without ``maps`` the
+    maps' are dropped instead, as while point tasks may still write them). Client only."""
+    from workers.campaign_store import record_digests
+
+    g = _root(store, write=True)
+    if g.attrs.get("digest_binding") != DIGEST_BINDING:
+        return  # a store written before digests existed stays unchecked (never half-recorded)
+    if names is None:
+        names = [n for n, _ in g.arrays() if maps or n not in MAP_VARS]
+    record_digests(g, "", g.attrs.get("study_hash"), DIGEST_KIND, names, drop=() if maps else MAP_VARS)
+
+
+def verify_study(store: str) -> tuple[dict, list]:
+    """(``{path: reason}`` of every array of the study store — root arrays and ``forward/<key>``
+    arrays — that does not decode, is missing, or differs from its recorded digest; the paths
+    whose content could not be checked: no digest recorded, as in stores written before digests
+    existed or maps of an interrupted run, whose chunks were only decoded)."""
+    from workers.campaign_store import verify_arrays
+
+    root = _root(store)
+    study_hash = root.attrs.get("study_hash")
+    bad, unchecked = verify_arrays(root, "", study_hash, DIGEST_KIND, skip=("forward",))
+    if root.attrs.get("digest_binding") == DIGEST_BINDING:  # every array but the maps must have a digest
+        for name in [n for n in unchecked if n not in MAP_VARS]:
+            bad[name] = f"{name} has no recorded digest (an array the writer never recorded)"
+        unchecked = [n for n in unchecked if n in MAP_VARS]
+    try:
+        forward = dict(root["forward"].groups())
+    except KeyError:
+        forward = {}
+    for key, sub in sorted(forward.items()):
+        if not sub.attrs.get("complete"):
+            continue
+        fbad, func = verify_arrays(sub, f"forward/{key}/", key, FORWARD_KIND)
+        if func and root.attrs.get("digest_binding") == DIGEST_BINDING:  # written since digests exist
+            fbad.update({n: f"forward/{key}/{n} has no recorded digest" for n in func})
+            func = []
+        bad.update({f"forward/{key}/{n}": r for n, r in fbad.items()})
+        unchecked += [f"forward/{key}/{n}" for n in func]
+    return bad, unchecked
+
+
+def check_study(store: str) -> None:
+    """Raise :class:`DamagedStudy` (one line naming the first array) unless every array verifies."""
+    bad, _ = verify_study(store)
+    if bad:
+        raise DamagedStudy(store, bad)
+
+
+def _repair(plan: StudyPlan, store: str) -> tuple[np.ndarray, dict]:
+    """Resume check: rewrite every damaged root array from the plan's template (the point
+    metrics, ``done`` and maps reset, so every point is recomputed: an array digest cannot tell
+    which point changed; the summary is rewritten at the end anyway), mark damaged forward
+    products incomplete (recomputed), drop the maps' digests (written by the point tasks from
+    here on). Returns (the ``done`` flags, ``{path: reason}`` of what was damaged)."""
+    import zarr
+
+    bad, _ = verify_study(store)
+    g = _root(store, write=True)
+    root_bad = [n for n in bad if not n.startswith("forward/")]
+    for key in {n.split("/")[1] for n in bad if n.startswith("forward/")}:
+        g[f"forward/{key}"].update_attributes({"complete": False})
+    if root_bad:
+        ds = study_dataset(plan)
+        names = set(root_bad)
+        if names & {"done", *POINT_VARS, *MAP_VARS}:  # a point array: every point again
+            names |= {"done", *POINT_VARS, *MAP_VARS} & set(dict(g.arrays()))
+        for name in sorted(names):
+            values = ds[name].values if name in ds.variables else None
+            g[name][...] = values if values is not None else np.zeros(g[name].shape, g[name].dtype)
+        record_study_digests(store, maps=False)
+    elif g.attrs.get("digest_binding") == DIGEST_BINDING:
+        record_study_digests(store, names=[], maps=False)
+    done = np.asarray(zarr.open_array(storage.zarr_store(store, read_only=True), path="done", mode="r")[...], bool)
+    return done, bad
 
 
 def _flush(store: str, results: list) -> None:
@@ -221,6 +340,7 @@ def _flush(store: str, results: list) -> None:
     for idx, _ in results:
         a[idx] = 1
     done[...] = a
+    record_study_digests(store, ["done", *POINT_VARS])
 
 
 def _write_maps(store: str, index: tuple, result, n_lat: int) -> None:
