@@ -26,10 +26,10 @@ from mission.study import run_study
 from test_study import small_study
 
 
-def tiny():
+def tiny(**update):
     """1 telescope × 1 night count × 1 replicate of test_study's small study, with maps."""
-    return small_study(axes={"telescope": ["GBT"], "nights": [1]}, replicates=1,
-                       outputs={"maps": True, "map_lat": 8})
+    return small_study(**{"axes": {"telescope": ["GBT"], "nights": [1]}, "replicates": 1,
+                          "outputs": {"maps": True, "map_lat": 8}, **update})
 
 
 @pytest.fixture(scope="module")
@@ -163,3 +163,23 @@ def test_resume_recomputes_damaged_points_and_forward_products(reference, client
     for name in ("snr_peak", "full_map_correlation", "intensity", "done"):
         np.testing.assert_array_equal(b[name][...], a[name][...])
     np.testing.assert_array_equal(b[f"forward/{key}/H"][...], a[f"forward/{key}/H"][...])
+
+
+def test_an_array_and_digest_copied_from_another_study_are_refused(reference, client, tmp_path):
+    """Study B (SKA1-Mid in place of GBT: same shapes, other values, another study hash): its
+    ``snr_peak`` chunk and recorded digest copied into A decode cleanly, but A's digests bind
+    A's study hash."""
+    other = str(tmp_path / "other.zarr")
+    run_study(tiny(name="other", axes={"telescope": ["SKA1-Mid"], "nights": [1]}), other, client)
+    store = copy(reference, tmp_path)
+    src, dst = chunk_files(other, "snr_peak")[0], chunk_files(store, "snr_peak")[0]
+    assert open(src, "rb").read() != open(dst, "rb").read()
+    shutil.copyfile(src, dst)
+    meta_path = os.path.join(store, "zarr.json")
+    meta = json.load(open(meta_path))
+    meta["attributes"]["content_digests"]["snr_peak"] = json.load(open(os.path.join(other, "zarr.json")))[
+        "attributes"]["content_digests"]["snr_peak"]
+    json.dump(meta, open(meta_path, "w"))
+    res = cli("verify", store)
+    assert res.exit_code == 1 and "array snr_peak:" in res.output and "differs" in res.output, res.output
+    one_line_refusal(cli("answer", store), "snr_peak")
