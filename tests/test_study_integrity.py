@@ -70,6 +70,22 @@ def flip_byte(path: str) -> None:
         f.write(data)
 
 
+def transplant(src_store: str, src: str, store: str, dst: str) -> None:
+    """Copy ``src``'s chunk file and recorded digest over ``dst``'s (file I/O on the store's
+    files), then check that verify names ``dst`` as differing and answer refuses in one line."""
+    a, b = chunk_files(src_store, src)[0], chunk_files(store, dst)[0]
+    assert open(a, "rb").read() != open(b, "rb").read()
+    shutil.copyfile(a, b)
+    meta_path = os.path.join(store, "zarr.json")
+    meta = json.load(open(meta_path))
+    meta["attributes"]["content_digests"][dst] = json.load(open(os.path.join(src_store, "zarr.json")))[
+        "attributes"]["content_digests"][src]
+    json.dump(meta, open(meta_path, "w"))
+    res = cli("verify", store)
+    assert res.exit_code == 1 and f"array {dst}:" in res.output and "differs" in res.output, res.output
+    one_line_refusal(cli("answer", store), dst)
+
+
 def cli(*args):
     return CliRunner().invoke(main, ["study", *args])
 
@@ -120,18 +136,8 @@ def test_a_chunk_and_digest_copied_from_another_array_are_refused(reference, tmp
     """``map_snr_mean``'s chunk and recorded digest copied over ``snr_peak_mean``'s (same shape
     and dtype): the chunk decodes cleanly, but the digest binds the array's name."""
     store = copy(reference, tmp_path)
-    src, dst = chunk_files(store, "map_snr_mean")[0], chunk_files(store, "snr_peak_mean")[0]
-    assert open(src, "rb").read() != open(dst, "rb").read()
-    shutil.copyfile(src, dst)
-    meta_path = os.path.join(store, "zarr.json")
-    meta = json.load(open(meta_path))
-    digests = meta["attributes"]["content_digests"]
-    digests["snr_peak_mean"] = digests["map_snr_mean"]
-    json.dump(meta, open(meta_path, "w"))
-    res = cli("verify", store)
-    assert res.exit_code == 1 and "array snr_peak_mean:" in res.output and "differs" in res.output, res.output
-    assert "array map_snr_mean:" not in res.output
-    one_line_refusal(cli("answer", store), "snr_peak_mean")
+    transplant(store, "map_snr_mean", store, "snr_peak_mean")
+    assert "array map_snr_mean:" not in cli("verify", store).output
 
 
 def test_a_store_without_digests_is_not_called_verified(reference, tmp_path):
@@ -171,15 +177,4 @@ def test_an_array_and_digest_copied_from_another_study_are_refused(reference, cl
     A's study hash."""
     other = str(tmp_path / "other.zarr")
     run_study(tiny(name="other", axes={"telescope": ["SKA1-Mid"], "nights": [1]}), other, client)
-    store = copy(reference, tmp_path)
-    src, dst = chunk_files(other, "snr_peak")[0], chunk_files(store, "snr_peak")[0]
-    assert open(src, "rb").read() != open(dst, "rb").read()
-    shutil.copyfile(src, dst)
-    meta_path = os.path.join(store, "zarr.json")
-    meta = json.load(open(meta_path))
-    meta["attributes"]["content_digests"]["snr_peak"] = json.load(open(os.path.join(other, "zarr.json")))[
-        "attributes"]["content_digests"]["snr_peak"]
-    json.dump(meta, open(meta_path, "w"))
-    res = cli("verify", store)
-    assert res.exit_code == 1 and "array snr_peak:" in res.output and "differs" in res.output, res.output
-    one_line_refusal(cli("answer", store), "snr_peak")
+    transplant(other, "snr_peak", copy(reference, tmp_path), "snr_peak")
