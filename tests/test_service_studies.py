@@ -102,11 +102,13 @@ def test_post_study_progress_report_and_plots(service):
         assert any(s["id"] == job["id"] for s in http.get("/studies").json())
         assert http.get("/studies/" + "0" * 32).status_code == 404 and http.get("/studies/nope").status_code == 404
         # a byte flipped on disk in a stored array (issue 26): the report is refused, naming the array
-        # (before, open_study, which the route reads, answered from the damaged value); the one chunk file of the array, found on disk
+        # (before, open_study, which the route reads, answered from the damaged value); the array's one
+        # chunk file, found on disk
         import glob
         import os
 
-        (chunk,) = [f for f in glob.glob(f"{store}/full_map_correlation_mean/c/**", recursive=True) if os.path.isfile(f)]
+        (chunk,) = [f for f in glob.glob(f"{store}/full_map_correlation_mean/c/**", recursive=True)
+                    if os.path.isfile(f)]
         data = bytearray(open(chunk, "rb").read())
         data[len(data) // 2] ^= 0x5A
         open(chunk, "wb").write(data)
