@@ -178,3 +178,20 @@ def test_an_array_and_digest_copied_from_another_study_are_refused(reference, cl
     other = str(tmp_path / "other.zarr")
     run_study(tiny(name="other", axes={"telescope": ["SKA1-Mid"], "nights": [1]}), other, client)
     transplant(other, "snr_peak", copy(reference, tmp_path), "snr_peak")
+
+
+@pytest.mark.slow  # ~25 s: a moto server and a study written to it object by object
+def test_on_object_storage_a_flipped_byte_is_named_and_refused(s3_server, client):
+    """The same store on S3 (a moto server process): the digests are recorded there too, and a
+    chunk object rewritten with one byte flipped (through boto3, the outside view) is named."""
+    store = "s3://technomap/integrity/tiny.zarr"
+    run_study(tiny(), store, client)
+    assert cli("verify", store).output.strip().endswith("all verified")
+    s3 = s3_server.client()
+    (key,) = [k for k in s3_server.objects("technomap", "integrity/tiny.zarr/snr_peak/c")]
+    data = bytearray(s3.get_object(Bucket="technomap", Key=key)["Body"].read())
+    data[len(data) // 2] ^= 0x5A
+    s3.put_object(Bucket="technomap", Key=key, Body=bytes(data))
+    res = cli("verify", store)
+    assert res.exit_code == 1 and "array snr_peak:" in res.output, res.output
+    one_line_refusal(cli("answer", store), "snr_peak")

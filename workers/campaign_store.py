@@ -142,14 +142,20 @@ def checksummed_encoding(ds, encoding: dict | None = None) -> dict:
 
 
 def record_digests(g, prefix: str, spec_hash: str | None, kind: str = "campaign", names=None,
-                   drop=()) -> dict:
-    """Read back the arrays ``names`` (default: all) of the zarr group ``g`` and record their
-    :func:`array_digest` (named ``prefix + name``) in its ``content_digests`` attribute, keeping
-    the other recorded digests except those in ``drop``. Returns the recorded digests."""
-    arrays = dict(g.arrays())
+                   drop=(), values: dict | None = None) -> dict:
+    """Record the :func:`array_digest` (named ``prefix + name``) of the arrays ``names``
+    (default: all) of the zarr group ``g`` in its ``content_digests`` attribute, keeping the other
+    recorded digests except those in ``drop``. Each array is read back, unless it is numeric and
+    ``values`` holds what was just written to it (cast to the array's dtype, as stored: one
+    read fewer per array on object storage). Returns the recorded digests."""
+    arrays = dict(g.arrays()) if names is None else {n: g[n] for n in names}  # (no listing when named)
+    values = values or {}
     digests = {k: v for k, v in dict(g.attrs.get("content_digests") or {}).items() if k not in drop}
     for name in sorted(arrays if names is None else names):
-        digests[name] = array_digest(arrays[name][...], f"{prefix}{name}", spec_hash, kind)
+        arr = arrays[name]
+        data = (np.asarray(values[name], arr.dtype) if name in values and arr.dtype.kind in "biuf"
+                else arr[...])
+        digests[name] = array_digest(data, f"{prefix}{name}", spec_hash, kind)
     g.update_attributes({"content_digests": digests})
     return digests
 

@@ -30,7 +30,7 @@ from workers.cf import consolidate, unconsolidate
 from .forward import complete_forward_keys, forward_block_task, forward_info, forward_task, sum_partials_task
 from .plan import PointPlan, StudyPlan, plan_study
 from .point import point_task
-from .store import PRODUCT, _flush, prepare_study_store, record_study_digests, summarize_store
+from .store import MAP_VARS, PRODUCT, _flush, prepare_study_store, record_study_digests, summarize_store
 
 class StudyCancelled(RuntimeError):
     """The run was cancelled; finished points are flushed and ``done``."""
@@ -234,9 +234,10 @@ def run_study(study, store: str, client, *, batch: int = 64, cache: bool = True,
         ac.clear()
         if on_phase:
             on_phase("summary")
-        summarize_store(store)
-        # the maps' digests only once every point is done (a cancelled task may still write one)
-        record_study_digests(store, maps=finished == total)
+        summary = summarize_store(store)
+        # the summary's digests, and the maps' only once every point is done (a cancelled task may
+        # still write one); the metrics' and done's were recorded at each flush, the template's at creation
+        record_study_digests(store, [*summary, *MAP_VARS], maps=finished == total, values=summary)
         consolidate(store)  # once, after the last write by this run (a cancelled store opens cleanly too)
     if finished == total:
         storage.write_commit(store, PRODUCT, plan.study_hash)  # last: every point done, metadata consolidated

@@ -223,7 +223,8 @@ def prepare_study_store(plan: StudyPlan, store: str) -> tuple[np.ndarray, dict]:
 
     write_template(ds, store, checksummed_encoding(ds, enc))
     zarr.open_group(store, path="forward", mode="a", zarr_format=3)
-    record_study_digests(store, maps=False)
+    record_study_digests(store, [n for n in ds.variables if n not in MAP_VARS], maps=False,
+                         values={n: ds[n].values for n in ds.variables if n not in MAP_VARS})
     return np.zeros(plan.shape, bool), {}
 
 
@@ -244,17 +245,20 @@ def _root(store: str, write: bool = False):
                            zarr_format=3, use_consolidated=False)
 
 
-def record_study_digests(store: str, names=None, maps: bool = True) -> None:
-    """Record the digests of the root arrays ``names`` (default: all; without ``maps`` the
-    maps' are dropped instead, as while point tasks may still write them). Client only."""
+def record_study_digests(store: str, names=None, maps: bool = True, values: dict | None = None) -> None:
+    """Record the digests of the root arrays ``names`` (default: all; those absent are skipped),
+    from ``values`` where it holds what was just written (:func:`workers.campaign_store.record_digests`).
+    Without ``maps`` the maps' digests are dropped instead, as while point tasks may still write
+    them. Client only."""
     from workers.campaign_store import record_digests
 
     g = _root(store, write=True)
     if g.attrs.get("digest_binding") != DIGEST_BINDING:
         return  # a store written before digests existed stays unchecked (never half-recorded)
-    if names is None:
-        names = [n for n, _ in g.arrays() if maps or n not in MAP_VARS]
-    record_digests(g, "", g.attrs.get("study_hash"), DIGEST_KIND, names, drop=() if maps else MAP_VARS)
+    names = [n for n, _ in g.arrays()] if names is None else [n for n in names if n in g]
+    names = [n for n in names if maps or n not in MAP_VARS]
+    record_digests(g, "", g.attrs.get("study_hash"), DIGEST_KIND, names, drop=() if maps else MAP_VARS,
+                   values=values)
 
 
 def verify_study(store: str) -> tuple[dict, list]:
@@ -329,18 +333,19 @@ def _flush(store: str, results: list) -> None:
     if not results:
         return
     g = zarr.open_group(store, mode="r+", zarr_format=3)
+    written = {}
     for name in POINT_VARS:
         arr = g[name]
         a = arr[...]
         for idx, m in results:
             a[idx] = m[name]
-        arr[...] = a
+        arr[...] = written[name] = a
     done = g["done"]
     a = done[...]
     for idx, _ in results:
         a[idx] = 1
-    done[...] = a
-    record_study_digests(store, ["done", *POINT_VARS])
+    done[...] = written["done"] = a
+    record_study_digests(store, list(written), values=written)
 
 
 def _write_maps(store: str, index: tuple, result, n_lat: int) -> None:
@@ -385,10 +390,12 @@ def summary_arrays(store: str, group=None) -> dict:
     return out
 
 
-def summarize_store(store: str) -> None:
-    """Write :func:`summary_arrays` into the store."""
+def summarize_store(store: str) -> dict:
+    """Write :func:`summary_arrays` into the store; return them."""
     import zarr
 
     g = zarr.open_group(store, mode="r+", zarr_format=3)
-    for name, values in summary_arrays(store, g).items():
+    out = summary_arrays(store, g)
+    for name, values in out.items():
         g[name][...] = values
+    return out
