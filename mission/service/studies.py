@@ -123,17 +123,23 @@ class _Running:
 
 
 class StudyQueue:
-    """Runs recorded studies one at a time on the shared Dask client (module notes)."""
+    """Runs recorded studies one at a time on the shared Dask client (module notes). ``kind``:
+    the folder under the data root and the records' file (:class:`.searches.SearchQueue` is a
+    second kind on the same machinery)."""
+
+    kind, what = "studies", "study"
+    records_type = StudyRecords
 
     def __init__(self, root: Path, client, settings):
         self.client, self.settings = client, settings
         self.remote = isinstance(root, str)  # the data root on object storage: folders are keys under the URL
         self.root = root if self.remote else Path(root)
         if not self.remote:
-            (self.root / "studies").mkdir(parents=True, exist_ok=True)
-        db = settings.database_url.get_secret_value() if settings.database_url else settings.records_dir / "studies.sqlite"
-        self.records = StudyRecords(db, replica=settings.replica_name, lease=settings.lease_seconds)
-        self._leases = LeaseKeeper(self.records, self._cancelled_elsewhere, "studies")
+            (self.root / self.kind).mkdir(parents=True, exist_ok=True)
+        db = (settings.database_url.get_secret_value() if settings.database_url
+              else settings.records_dir / f"{self.kind}.sqlite")
+        self.records = self.records_type(db, replica=settings.replica_name, lease=settings.lease_seconds)
+        self._leases = LeaseKeeper(self.records, self._cancelled_elsewhere, self.kind)
         self._cond = threading.Condition()
         self._running: dict[str, _Running] = {}
         self._stopping = False
@@ -142,8 +148,8 @@ class StudyQueue:
     def folder(self, study_id: str):
         """``<data>/studies/<id>``: a contained local path, or a URL on object storage."""
         if self.remote:
-            return f"{self.root}/studies/{check_job_id(study_id)}"
-        return under_root(self.root, "studies", check_job_id(study_id))
+            return f"{self.root}/{self.kind}/{check_job_id(study_id)}"
+        return under_root(self.root, self.kind, check_job_id(study_id))
 
     def store(self, study_id: str) -> str:
         return f"{self.folder(study_id)}/{STUDY_STORE}"
@@ -151,13 +157,13 @@ class StudyQueue:
     def has(self, study_id: str, name: str) -> bool:
         """Whether the study folder holds ``name`` (a plot) as a regular file reached through no
         symlink, or an object (the job routes' rule, :func:`.guards.offered_file`)."""
-        return offered_file(self.root, "studies", check_job_id(study_id), name)
+        return offered_file(self.root, self.kind, check_job_id(study_id), name)
 
     def start(self) -> list[str]:
         """Rebuild lost records from the study folders, honour cancels acknowledged before a
         crash, queue again the studies a killed service left running (they resume), then start;
         return the ids that resume."""
-        resumed = recover_at_start(self.records, self.root, "studies", self.rebuild)
+        resumed = recover_at_start(self.records, self.root, self.kind, self.rebuild)
         self._thread.start()
         if self.records.shared:
             self._leases.start()
@@ -200,24 +206,28 @@ class StudyQueue:
 
                 g = zarr.open_group(storage.zarr_store(store, read_only=True), mode="r", zarr_format=3)
                 done = int(np.asarray(g["done"][...], bool).sum())
-            state = ("cancelled" if cancel_requested(self.root, study_id, "studies")
+            state = ("cancelled" if cancel_requested(self.root, study_id, self.kind)
                      else "done" if done == plan.n_points and storage.commit_info(store) else "queued")
             self.records.restore(study_id, spec, state, done, plan.n_points, len(plan.geometry_blocks), mtime,
                                  cancel_note(state))
             return spec.spec_hash()
 
-        return rebuild(self.records, self.root, "studies", restore_one, min_age=60.0 if self.records.shared else 0.0)
+        return rebuild(self.records, self.root, self.kind, restore_one, min_age=60.0 if self.records.shared else 0.0)
+
+    def admit(self, data):
+        """``(spec, total points, forward products)`` of an admitted study (:func:`admit_study`)."""
+        spec, plan = admit_study(data, self.settings)
+        return spec, plan.n_points, len(plan.geometry_blocks)
 
     def submit(self, data, key: str | None = None) -> StudyJob:
         """Admit, then record a study (the job queue's :func:`.guards.record_new`: folder first, the
         ``Idempotency-Key`` in the record's transaction, nothing left on a refusal)."""
-        check_writable(self.records, "study records")
-        spec, plan = admit_study(data, self.settings)
+        check_writable(self.records, f"{self.what} records")
+        spec, total, n_forward = self.admit(data)
         text = json.dumps(spec.model_dump(mode="json"), indent=1)
-        job = record_new(self.root, "studies", text,
-                         lambda study_id: self.records.add(study_id, spec, plan.n_points, len(plan.geometry_blocks),
-                                                           key=key),
-                         self.records, spec.spec_hash(), key, "study")
+        job = record_new(self.root, self.kind, text,
+                         lambda study_id: self.records.add(study_id, spec, total, n_forward, key=key),
+                         self.records, spec.spec_hash(), key, self.what)
         self._wake()
         return job
 
@@ -234,7 +244,7 @@ class StudyQueue:
         if job is None or job.state in ("done", "failed", "cancelled"):
             return job
         try:
-            persist_cancel(self.root, study_id, "studies")
+            persist_cancel(self.root, study_id, self.kind)
         except OSError as exc:
             raise Rejected(503, [f"cancel: cannot record the cancel request ({exc}); retry"]) from None
         with self._cond:
@@ -254,9 +264,13 @@ class StudyQueue:
             log.info("study %s: cancel requested through another replica", study_id)
             run.interrupt()
 
-    def _loop(self) -> None:
+    def _tracker(self):
+        """What a cancel stops for one run (:class:`_Running`): the client that tracks its futures."""
         from .queue import TrackingClient
 
+        return TrackingClient(self.client)
+
+    def _loop(self) -> None:
         while True:
             with self._cond:
                 if self._stopping:
@@ -269,10 +283,10 @@ class StudyQueue:
                 if job is None:
                     self._cond.wait(timeout=2.0)
                     continue
-                if cancel_requested(self.root, job.id, "studies"):  # cancelled while it was being claimed
+                if cancel_requested(self.root, job.id, self.kind):  # cancelled while it was being claimed
                     self.records.finish(job.id, "cancelled")
                     continue
-                run = _Running(threading.Event(), TrackingClient(self.client))
+                run = _Running(threading.Event(), self._tracker())
                 self._running[job.id] = run
             try:
                 self._run(job, run.cancel, run.client)
@@ -323,11 +337,11 @@ class StudyQueue:
                 ans = answer(ds, "full_map_correlation", 0.9, store)
                 if ans["eirp_axis"]:
                     plot_requirements(ans, f"{folder}/{PLOTS[1]}")
-            final("cancelled" if cancel_requested(self.root, job.id, "studies") else "done")
+            final("cancelled" if cancel_requested(self.root, job.id, self.kind) else "done")
         except BaseException as exc:  # noqa: BLE001 - every outcome is recorded; the service goes on
-            if self._stopping and not cancel_requested(self.root, job.id, "studies"):
+            if self._stopping and not cancel_requested(self.root, job.id, self.kind):
                 self.records.requeue(job.id)
-            elif cancel.is_set() or isinstance(exc, StudyCancelled) or cancel_requested(self.root, job.id, "studies"):
+            elif cancel.is_set() or isinstance(exc, StudyCancelled) or cancel_requested(self.root, job.id, self.kind):
                 final("cancelled")
             else:
                 log.error("study %s failed:\n%s", job.id, traceback.format_exc())

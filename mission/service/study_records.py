@@ -60,7 +60,8 @@ class StudyRecords(Leased):
     table, order, key_table = "studies", "seq", "study_keys"  # its own key table: a study key never names a job
 
     def __init__(self, target, replica: str = "local", lease: float = LEASE_SECONDS):
-        self._leased_init(open_database(target, _SCHEMA), replica, lease)
+        schema = _SCHEMA.replace(" studies (", f" {self.table} (").replace(" study_keys (", f" {self.key_table} (")
+        self._leased_init(open_database(target, schema), replica, lease)
 
     def _exec(self, sql, args=()):
         return self.db.execute(sql, args).rows
@@ -74,7 +75,7 @@ class StudyRecords(Leased):
         with self.db.transaction():
             if key is not None:
                 self._take_key(key, study_id, spec.spec_hash())
-            self._exec("INSERT INTO studies (id, name, state, spec, spec_hash, total_points, forward_products, "
+            self._exec(f"INSERT INTO {self.table} (id, name, state, spec, spec_hash, total_points, forward_products, "
                        "submitted_at) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?)",
                        (study_id, spec.name, json.dumps(spec.model_dump(mode="json")), spec.spec_hash(), total,
                         n_forward, time.time()))
@@ -83,22 +84,22 @@ class StudyRecords(Leased):
     def restore(self, study_id, spec, state: StudyState, done: int, total: int, n_forward: int, submitted_at: float,
                 error: str | None = None) -> None:
         """Re-create a lost record (rebuilt from a study folder at startup, :func:`.recovery.rebuild`)."""
-        self._exec("INSERT INTO studies (id, name, state, spec, spec_hash, done_points, total_points, "
+        self._exec(f"INSERT INTO {self.table} (id, name, state, spec, spec_hash, done_points, total_points, "
                    "forward_products, submitted_at, finished_at, error) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
                    "ON CONFLICT (id) DO NOTHING",
                    (study_id, spec.name, state, json.dumps(spec.model_dump(mode="json")), spec.spec_hash(), done,
                     total, n_forward, submitted_at, time.time() if state != "queued" else None, error))
 
     def get(self, study_id) -> StudyJob | None:
-        rows = self._exec("SELECT * FROM studies WHERE id=?", (study_id,))
+        rows = self._exec(f"SELECT * FROM {self.table} WHERE id=?", (study_id,))
         return StudyJob.from_row(rows[0]) if rows else None
 
     def spec(self, study_id) -> dict:
-        return json.loads(self._exec("SELECT spec FROM studies WHERE id=?", (study_id,))[0]["spec"])
+        return json.loads(self._exec(f"SELECT spec FROM {self.table} WHERE id=?", (study_id,))[0]["spec"])
 
     def list(self, limit=100, offset=0) -> list[StudyJob]:
         return [StudyJob.from_row(r) for r in
-                self._exec("SELECT * FROM studies ORDER BY seq DESC LIMIT ? OFFSET ?", (limit, offset))]
+                self._exec(f"SELECT * FROM {self.table} ORDER BY seq DESC LIMIT ? OFFSET ?", (limit, offset))]
 
     def claim(self) -> StudyJob | None:
         row = self._claim_row()
@@ -111,16 +112,16 @@ class StudyRecords(Leased):
             if val is not None:
                 sets.append(f"{col}=?")
                 args.append(val)
-        self._fenced(f"UPDATE studies SET {', '.join(sets)} WHERE id=?", (*args, study_id), token)
+        self._fenced(f"UPDATE {self.table} SET {', '.join(sets)} WHERE id=?", (*args, study_id), token)
 
     def finish(self, study_id, state, error=None, token: int | None = None):
-        self._fenced("UPDATE studies SET state=?, error=?, finished_at=? WHERE id=?",
+        self._fenced(f"UPDATE {self.table} SET state=?, error=?, finished_at=? WHERE id=?",
                      (state, error, time.time(), study_id), token)
 
     def cancel_queued(self, study_id) -> None:
-        self._exec("UPDATE studies SET state='cancelled', finished_at=? WHERE id=? AND state='queued'",
+        self._exec(f"UPDATE {self.table} SET state='cancelled', finished_at=? WHERE id=? AND state='queued'",
                    (time.time(), study_id))
 
     def requeue(self, study_id) -> None:
         """A study interrupted by a graceful shutdown goes back to the queue (it resumes at the next start)."""
-        self._exec("UPDATE studies SET state='queued' WHERE id=? AND state='running'", (study_id,))
+        self._exec(f"UPDATE {self.table} SET state='queued' WHERE id=? AND state='running'", (study_id,))
