@@ -56,6 +56,7 @@ from .security import (
 )
 from .settings import Settings
 from .timeouts import BodyTimeout
+from .searches import SearchQueue, router as searches_router
 from .studies import StudyQueue, router as studies_router
 
 log = logging.getLogger("technomap.service")
@@ -391,13 +392,16 @@ async def lifespan(app: FastAPI):
         queue = JobQueue(store, root, client, settings)
         app.state.store, app.state.client, app.state.queue = store, client, queue
         app.state.studies = StudyQueue(root, client, settings)  # trade studies: mission/service/studies.py
+        app.state.searches = SearchQueue(root, client, settings)  # technomap search: mission/service/searches.py
         app.state.data_probe = DataRootProbe(root, lambda: _vanished(app))
         await asyncio.to_thread(start_planner)  # the planners' forkserver (mission/service/admission.py)
         await asyncio.to_thread(queue.start)
         await asyncio.to_thread(app.state.studies.start)
+        await asyncio.to_thread(app.state.searches.start)
         log.info("technomap service: data %s, dask %s", root, client.scheduler.address)
         logging.getLogger("uvicorn.error").info("dask dashboard: %s", client.dashboard_link)
         yield
+        await asyncio.to_thread(app.state.searches.stop)
         await asyncio.to_thread(app.state.studies.stop)
         await asyncio.to_thread(queue.stop)
     finally:
@@ -465,6 +469,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(public)
     app.include_router(api)
     app.include_router(studies_router, dependencies=[Depends(require_token)])
+    app.include_router(searches_router, dependencies=[Depends(require_token)])
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     install_docs(app)
     app.include_router(details_router)

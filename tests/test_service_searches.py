@@ -1,0 +1,93 @@
+"""``POST /searches`` (issue 29): a search through the service gives the same JSON document as
+``technomap search --format json`` on the same file and seed; files outside the data root
+(absolute, ``..``, a symlink out) and bad fields are refused with one-line 422s naming them;
+``Idempotency-Key``, cancel and the result's 409 before it finishes."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from test_search import noise_file, run  # noqa: E402
+from test_service_hardening import _app  # noqa: E402
+
+from mission.service.searches import SearchQueue  # noqa: E402
+
+BODY = {"files": ["inputs/n.h5"], "nulls": 19, "fap": 0.05, "limit": False, "seed": 3}
+
+
+def _service(tmp_path, start=False):
+    app = _app(tmp_path)
+    q = app.state.searches = SearchQueue(tmp_path / "data", None, app.state.settings)
+    if start:
+        q.start()
+    (tmp_path / "data" / "inputs").mkdir(parents=True, exist_ok=True)
+    noise_file(tmp_path / "data" / "inputs", seed=5)
+    return app, TestClient(app, base_url="http://127.0.0.1:8000")
+
+
+def test_search_route_result_equals_the_cli_json(tmp_path):
+    app, c = _service(tmp_path, start=True)
+    try:
+        r = c.post("/searches", json=BODY, headers={"Idempotency-Key": "k1"})
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        again = c.post("/searches", json=BODY, headers={"Idempotency-Key": "k1"})
+        assert again.status_code == 200 and again.json()["id"] == sid  # the retry gets the first record
+        for _ in range(600):
+            job = c.get(f"/searches/{sid}").json()
+            if job["state"] not in ("queued", "running"):
+                break
+            time.sleep(0.2)
+        assert job["state"] == "done", job
+        assert job["done_points"] == job["total_points"] == 1 and job["progress"] == 1.0
+        got = c.get(f"/searches/{sid}/result").json()
+        assert [j["id"] for j in c.get("/searches").json()] == [sid]
+    finally:
+        app.state.searches.stop()
+    path = (tmp_path / "data" / "inputs" / "n.h5").resolve()
+    cli = run("search", path, "--nulls", "19", "--fap", "0.05", "--no-limit", "--seed", "3", "--format", "json")
+    assert cli.exit_code == 0, cli.output
+    assert got == json.loads(cli.stdout)
+
+
+def test_files_outside_the_data_root_are_refused_in_one_line(tmp_path):
+    app, c = _service(tmp_path)
+    outside = noise_file(tmp_path, name="outside.h5")
+    (tmp_path / "data" / "inputs" / "link.h5").symlink_to(outside)
+    for name in (str(outside), "../outside.h5", "inputs/link.h5", "inputs/missing.h5"):
+        r = c.post("/searches", json=dict(BODY, files=["inputs/n.h5", name]))
+        assert r.status_code == 422, (name, r.text)
+        (line,) = r.json()["detail"]
+        assert line.startswith("files.1: ") and repr(name) in line and "\n" not in line, line
+    r = c.post("/searches", json=["inputs/n.h5"])
+    assert r.status_code == 422 and r.json()["detail"][0].startswith("<root>: "), r.text
+    assert c.get("/searches").json() == [] and not any((tmp_path / "data" / "searches").iterdir())
+
+
+@pytest.mark.parametrize("field,value", [("nulls", 0), ("fap", 1.5), ("rotation_period", "2h..1h"),
+                                         ("rotation_period", "banana"), ("sefd", "3 m"), ("files", []),
+                                         ("turbo", 1)])
+def test_a_bad_field_is_a_422_naming_it(tmp_path, field, value):
+    _, c = _service(tmp_path)
+    r = c.post("/searches", json=dict(BODY, **{field: value}))
+    assert r.status_code == 422, r.text
+    (line,) = r.json()["detail"]
+    assert line.startswith(f"{field}: ") and "\n" not in line, line
+
+
+def test_cancel_a_queued_search_and_no_result(tmp_path):
+    _, c = _service(tmp_path)  # the queue is not started: the search stays queued
+    sid = c.post("/searches", json=BODY).json()["id"]
+    assert c.get(f"/searches/{sid}/result").status_code == 409
+    r = c.post(f"/searches/{sid}/cancel")
+    assert r.status_code == 200 and r.json()["state"] == "cancelled", r.text
+    assert c.get(f"/searches/{sid}").json()["state"] == "cancelled"
+    assert c.get("/searches/" + "0" * 32).status_code == 404
+    assert c.get("/studies").json() == []  # a search is not a study: its own records
