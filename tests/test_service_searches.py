@@ -47,6 +47,7 @@ def test_search_route_result_equals_the_cli_json(tmp_path):
             time.sleep(0.2)
         assert job["state"] == "done", job
         assert job["done_points"] == job["total_points"] == 1 and job["progress"] == 1.0
+        assert "finished in" in job["last_progress"], job  # the CLI's progress log, its last line
         got = c.get(f"/searches/{sid}/result").json()
         assert [j["id"] for j in c.get("/searches").json()] == [sid]
     finally:
@@ -91,3 +92,28 @@ def test_cancel_a_queued_search_and_no_result(tmp_path):
     assert c.get(f"/searches/{sid}").json()["state"] == "cancelled"
     assert c.get("/searches/" + "0" * 32).status_code == 404
     assert c.get("/studies").json() == []  # a search is not a study: its own records
+
+
+def test_cancel_a_running_search_kills_its_process(tmp_path):
+    app, c = _service(tmp_path, start=True)
+    try:
+        sid = c.post("/searches", json=dict(BODY, nulls=5000, fap=0.001)).json()["id"]  # minutes of work
+        for _ in range(300):
+            job = c.get(f"/searches/{sid}").json()
+            if job["state"] == "running" and job["last_progress"]:
+                break
+            time.sleep(0.1)
+        assert job["state"] == "running", job
+        proc = app.state.searches._running[sid].client.proc
+        assert c.post(f"/searches/{sid}/cancel").status_code == 200
+        assert proc.wait(timeout=30) != 0  # killed, not finished
+        for _ in range(100):
+            job = c.get(f"/searches/{sid}").json()
+            if job["state"] != "running":
+                break
+            time.sleep(0.1)
+        assert job["state"] == "cancelled", job
+        assert c.get(f"/searches/{sid}/result").status_code == 409
+        assert c.post(f"/searches/{sid}/cancel").json()["state"] == "cancelled"
+    finally:
+        app.state.searches.stop()

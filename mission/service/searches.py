@@ -32,11 +32,11 @@ import threading
 from pathlib import PurePosixPath
 from typing import Any
 
-from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from .body import NOT_A_MAPPING
+from .body import NOT_A_MAPPING, spec_body, spec_request_body
 from .guards import IdempotencyKey, check_data_root, record_or_404, refuse_finished
 from .recovery import cancel_note, cancel_requested, rebuild
 from .security import Rejected, regular_file_under
@@ -45,7 +45,7 @@ from .study_records import StudyJob, StudyRecords
 
 log = logging.getLogger("technomap.service")
 
-RESULT = "result.json"
+RESULT, LOG = "result.json", "search.log"
 MAX_FILES = 64
 
 
@@ -158,10 +158,22 @@ def confined_files(root, files: list[str]) -> list[str]:
     return out
 
 
+class SearchJob(StudyJob):
+    """A search's record, with the last progress line of its ``technomap search`` process."""
+
+    last_progress: str | None = Field(None, description="the newest progress line of the running search "
+                                                          "(phase, items done/total, time left)")
+
+
 class SearchRecords(StudyRecords):
     """Search rows: the study records' schema and leases in their own table."""
 
     table, key_table = "searches", "search_keys"
+
+
+def _last_line(path) -> str | None:
+    lines = path.read_text(errors="replace").strip().splitlines()
+    return lines[-1] if lines else None
 
 
 class _Kill:
@@ -223,7 +235,7 @@ class SearchQueue(StudyQueue):
             spec = SearchRequest.model_validate(self.records.spec(job.id))
             paths = confined_files(self.root, spec.files)  # again: the tree may have changed since admission
             cmd = [sys.executable, "-c", "from mission.cli import main; main()", *spec.argv(paths)]
-            with open(folder / "search.log", "wb") as err:
+            with open(folder / LOG, "wb") as err:
                 kill.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, cwd=folder)
                 if cancel.is_set():
                     kill.cancel_all()
@@ -231,8 +243,7 @@ class SearchQueue(StudyQueue):
             if cancel.is_set() or cancel_requested(self.root, job.id, self.kind):
                 final("cancelled")
             elif kill.proc.returncode != 0:
-                lines = (folder / "search.log").read_text(errors="replace").strip().splitlines()
-                final("failed", lines[-1] if lines else f"technomap search exited with {kill.proc.returncode}")
+                final("failed", _last_line(folder / LOG) or f"technomap search exited with {kill.proc.returncode}")
             else:
                 json.loads(out)  # one JSON document, or the search failed
                 tmp = folder / f".{RESULT}.tmp"
@@ -261,8 +272,10 @@ def get_searches(request: Request) -> SearchQueue:
 @router.post("/searches", response_model=StudyJob, status_code=201,
              responses={422: {"description": "invalid request or a file outside the data root: one 'field: message' "
                                              "line per error"},
-                        503: {"description": "the search records are unreachable; retry after Retry-After"}})
-def submit_search(request: Request, body: Any = Body(...), idempotency_key: IdempotencyKey = None,
+                        503: {"description": "the search records are unreachable; retry after Retry-After"}},
+             openapi_extra=spec_request_body(SearchRequest.model_json_schema(), "the options of technomap search, "
+                                             "JSON or YAML"))
+def submit_search(request: Request, body: Any = Depends(spec_body), idempotency_key: IdempotencyKey = None,
                   q: SearchQueue = Depends(get_searches)):
     """Queue ``technomap search`` on files under the data root (JSON body: :class:`SearchRequest`);
     return the record (poll ``/searches/{id}``)."""
@@ -280,10 +293,14 @@ def list_searches(limit: int = Query(100, ge=1, le=1000), offset: int = Query(0,
     return q.records.list(limit, offset)
 
 
-@router.get("/searches/{search_id}", response_model=StudyJob, responses={404: {"description": "no such search"}})
+@router.get("/searches/{search_id}", response_model=SearchJob, responses={404: {"description": "no such search"}})
 def get_search(search_id: str, q: SearchQueue = Depends(get_searches)):
-    """State and progress (``done_points`` 1 of 1 once the result is written; ``error`` when it failed)."""
-    return record_or_404(q.records, search_id, "search")
+    """State and progress: ``done_points`` is 1 of 1 once the result is written, ``last_progress``
+    the search process's newest progress line (``[1/1] search 12/40 blocks (30%), about 20 s left``),
+    ``error`` the reason a search failed."""
+    rec = record_or_404(q.records, search_id, "search")
+    line = _last_line(regular_file_under(q.root, q.kind, search_id, LOG)) if q.has(search_id, LOG) else None
+    return SearchJob(**rec.model_dump(), last_progress=line)
 
 
 @router.post("/searches/{search_id}/cancel", response_model=StudyJob,
