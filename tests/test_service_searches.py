@@ -117,3 +117,20 @@ def test_cancel_a_running_search_kills_its_process(tmp_path):
         assert c.post(f"/searches/{sid}/cancel").json()["state"] == "cancelled"
     finally:
         app.state.searches.stop()
+
+
+def test_lost_records_are_rebuilt_from_the_search_folders(tmp_path):
+    """``searches.sqlite`` deleted: each folder's record comes back (a result → done, a cancel
+    request → cancelled, otherwise queued), and its Idempotency-Key still names it."""
+    app, c = _service(tmp_path)
+    ids = [c.post("/searches", json=dict(BODY, seed=s), headers={"Idempotency-Key": f"k{s}"}).json()["id"]
+           for s in range(3)]
+    c.post(f"/searches/{ids[1]}/cancel")
+    (tmp_path / "data" / "searches" / ids[2] / "result.json").write_text("{}")
+    app.state.searches.records.close()
+    (tmp_path / "data" / "searches.sqlite").unlink()
+    q = app.state.searches = SearchQueue(tmp_path / "data", None, app.state.settings)
+    assert sorted(q.rebuild()) == sorted(ids)
+    assert [c.get(f"/searches/{i}").json()["state"] for i in ids] == ["queued", "cancelled", "done"]
+    again = c.post("/searches", json=dict(BODY, seed=0), headers={"Idempotency-Key": "k0"})
+    assert again.status_code == 200 and again.json()["id"] == ids[0]
