@@ -134,3 +134,18 @@ def test_lost_records_are_rebuilt_from_the_search_folders(tmp_path):
     assert [c.get(f"/searches/{i}").json()["state"] for i in ids] == ["queued", "cancelled", "done"]
     again = c.post("/searches", json=dict(BODY, seed=0), headers={"Idempotency-Key": "k0"})
     assert again.status_code == 200 and again.json()["id"] == ids[0]
+
+
+def test_a_search_the_cli_refuses_fails_with_its_one_line_error(tmp_path):
+    app, c = _service(tmp_path, start=True)
+    try:
+        sid = c.post("/searches", json=dict(BODY, limit=True, target="--no-such-target", sefd="10 Jy")).json()["id"]
+        for _ in range(300):
+            job = c.get(f"/searches/{sid}").json()
+            if job["state"] not in ("queued", "running"):
+                break
+            time.sleep(0.1)
+        assert job["state"] == "failed" and "--no-such-target" in job["error"] and "\n" not in job["error"], job
+        assert c.get(f"/searches/{sid}/result").status_code == 409
+    finally:
+        app.state.searches.stop()

@@ -136,7 +136,7 @@ class SearchRequest(BaseModel):
                    "npol": self.npol, "seed": self.seed, "block": self.block, "workers": self.workers}
         for opt, val in options.items():
             if val is not None:
-                out += [f"--{opt}", str(val)]
+                out.append(f"--{opt}={val}")  # one token: a value starting with "-" stays a value
         return out
 
 
