@@ -38,7 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from .body import NOT_A_MAPPING, spec_body, spec_request_body
 from .guards import IdempotencyKey, check_data_root, record_or_404, refuse_finished
-from .recovery import cancel_note, cancel_requested, rebuild
+from .recovery import _durable_write, cancel_note, cancel_requested, rebuild
 from .security import Rejected, regular_file_under
 from .studies import StudyQueue, _as_422
 from .study_records import StudyJob, StudyRecords
@@ -205,9 +205,6 @@ class SearchQueue(StudyQueue):
         confined_files(self.root, spec.files)
         return spec, 1, 0
 
-    def result_path(self, search_id: str):
-        return self.folder(search_id) / RESULT
-
     def rebuild(self) -> list[str]:
         """Lost records from the search folders: a cancel request → ``cancelled``, a result → ``done``,
         otherwise ``queued`` (it runs again)."""
@@ -246,9 +243,8 @@ class SearchQueue(StudyQueue):
                 final("failed", _last_line(folder / LOG) or f"technomap search exited with {kill.proc.returncode}")
             else:
                 json.loads(out)  # one JSON document, or the search failed
-                tmp = folder / f".{RESULT}.tmp"
-                tmp.write_bytes(out)
-                os.replace(tmp, folder / RESULT)
+                _durable_write(folder, f".{RESULT}.tmp", out.decode())  # fsynced, then renamed: never half a result
+                os.replace(folder / f".{RESULT}.tmp", folder / RESULT)
                 self.records.progress(job.id, 1, computed=1, resumed=0, token=token)
                 final("done")
         except Rejected as exc:
