@@ -40,6 +40,7 @@ class _FakeClient:
 def _app(tmp_path, **kw):
     """The app with what its lifespan would set up, but no Dask and no queue threads."""
     from mission.service.guards import DataRootProbe
+    from mission.service.searches import SearchQueue
     from mission.service.studies import StudyQueue
 
     app = create_app(Settings(data=tmp_path / "data", **kw))
@@ -47,6 +48,7 @@ def _app(tmp_path, **kw):
     app.state.store = JobStore(tmp_path / "data" / "jobs.sqlite")
     app.state.queue, app.state.client = _FakeQueue(), _FakeClient()
     app.state.studies = StudyQueue(tmp_path / "data", None, app.state.settings)  # not started
+    app.state.searches = SearchQueue(tmp_path / "data", None, app.state.settings)  # not started
     app.state.data_probe = DataRootProbe(tmp_path / "data")
     return app
 

@@ -24,9 +24,8 @@ BODY = {"files": ["inputs/n.h5"], "nulls": 19, "fap": 0.05, "limit": False, "see
 
 def _service(tmp_path, start=False):
     app = _app(tmp_path)
-    q = app.state.searches = SearchQueue(tmp_path / "data", None, app.state.settings)
     if start:
-        q.start()
+        app.state.searches.start()
     (tmp_path / "data" / "inputs").mkdir(parents=True, exist_ok=True)
     noise_file(tmp_path / "data" / "inputs", seed=5)
     return app, TestClient(app, base_url="http://127.0.0.1:8000")
@@ -149,3 +148,13 @@ def test_a_search_the_cli_refuses_fails_with_its_one_line_error(tmp_path):
         assert c.get(f"/searches/{sid}/result").status_code == 409
     finally:
         app.state.searches.stop()
+
+
+def test_health_reports_the_search_records(tmp_path):
+    app, c = _service(tmp_path)
+    assert c.get("/health").json()["search_store"]["status"] == "ok"
+    (tmp_path / "data" / "searches.sqlite").unlink()
+    health = c.get("/health").json()
+    assert health["status"] == "degraded" and health["search_store"]["status"] == "missing", health
+    r = c.post("/searches", json=BODY)
+    assert r.status_code == 503 and r.json()["detail"][0].startswith("search records: missing"), r.text

@@ -104,6 +104,8 @@ class Health(BaseModel):
     job_store: dict[str, Any] | None = Field(None, description="the job database: ok, unwritable or missing, and why")
     study_store: dict[str, Any] | None = Field(None, description="the study records (studies.sqlite or the shared "
                                                                  "database): ok, unwritable, missing or unreachable")
+    search_store: dict[str, Any] | None = Field(None, description="the search records (searches.sqlite or the shared "
+                                                                  "database), as study_store")
     data_root: dict[str, Any] | None = Field(None, description="the data root (a local directory or object storage), "
                                                                "probed with a write, read and delete: ok or "
                                                                "unreachable; 'vanished': finished jobs and studies "
@@ -203,9 +205,11 @@ def health(request: Request, store: JobStore = Depends(get_store), queue: JobQue
         dask, status = {"status": "unreachable", "error": f"{type(exc).__name__}: {exc}"}, "degraded"
     db = store.health()
     studies = request.app.state.studies.records.health()
+    searches = request.app.state.searches.records.health()
     data = request.app.state.data_probe()
     unrecorded = queue.unrecorded()
-    if db["status"] != "ok" or studies["status"] != "ok" or data["status"] != "ok" or data["vanished"] or unrecorded:
+    if (db["status"] != "ok" or studies["status"] != "ok" or searches["status"] != "ok" or data["status"] != "ok"
+            or data["vanished"] or unrecorded):
         status = "degraded"
     if not authorized:
         return Health(status=status, version=version("technomap"))
@@ -214,7 +218,7 @@ def health(request: Request, store: JobStore = Depends(get_store), queue: JobQue
     except Exception:  # noqa: BLE001 - a read may fail too when the file is gone
         counts = None
     return Health(status=status, version=version("technomap"), dask=dask, job_store=db, study_store=studies,
-                  data_root=data, jobs=counts, running=queue.running(), unrecorded=unrecorded)
+                  search_store=searches, data_root=data, jobs=counts, running=queue.running(), unrecorded=unrecorded)
 
 
 @public.get("/", include_in_schema=False)
