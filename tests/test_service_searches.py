@@ -22,6 +22,16 @@ from mission.service.searches import SearchQueue  # noqa: E402
 BODY = {"files": ["inputs/n.h5"], "nulls": 19, "fap": 0.05, "limit": False, "seed": 3}
 
 
+def _wait(http, sid, until=lambda job: job["state"] not in ("queued", "running"), tries=1200):
+    """The search's record once ``until`` holds (polled every 0.1 s), or as it is after ``tries`` polls."""
+    for _ in range(tries):
+        job = http.get(f"/searches/{sid}").json()
+        if until(job):
+            break
+        time.sleep(0.1)
+    return job
+
+
 def _service(tmp_path, start=False):
     app = _app(tmp_path)
     if start:
@@ -39,11 +49,7 @@ def test_search_route_result_equals_the_cli_json(tmp_path):
         sid = r.json()["id"]
         again = c.post("/searches", json=BODY, headers={"Idempotency-Key": "k1"})
         assert again.status_code == 200 and again.json()["id"] == sid  # the retry gets the first record
-        for _ in range(600):
-            job = c.get(f"/searches/{sid}").json()
-            if job["state"] not in ("queued", "running"):
-                break
-            time.sleep(0.2)
+        job = _wait(c, sid)
         assert job["state"] == "done", job
         assert job["done_points"] == job["total_points"] == 1 and job["progress"] == 1.0
         assert "finished in" in job["last_progress"], job  # the CLI's progress log, its last line
@@ -97,20 +103,12 @@ def test_cancel_a_running_search_kills_its_process(tmp_path):
     app, c = _service(tmp_path, start=True)
     try:
         sid = c.post("/searches", json=dict(BODY, nulls=5000, fap=0.001)).json()["id"]  # minutes of work
-        for _ in range(300):
-            job = c.get(f"/searches/{sid}").json()
-            if job["state"] == "running" and job["last_progress"]:
-                break
-            time.sleep(0.1)
+        job = _wait(c, sid, lambda j: j["state"] == "running" and j["last_progress"], 300)
         assert job["state"] == "running", job
         proc = app.state.searches._running[sid].client.proc
         assert c.post(f"/searches/{sid}/cancel").status_code == 200
         assert proc.wait(timeout=30) != 0  # killed, not finished
-        for _ in range(100):
-            job = c.get(f"/searches/{sid}").json()
-            if job["state"] != "running":
-                break
-            time.sleep(0.1)
+        job = _wait(c, sid, lambda j: j["state"] != "running", 300)
         assert job["state"] == "cancelled", job
         assert c.get(f"/searches/{sid}/result").status_code == 409
         assert c.post(f"/searches/{sid}/cancel").json()["state"] == "cancelled"
@@ -139,11 +137,7 @@ def test_a_search_the_cli_refuses_fails_with_its_one_line_error(tmp_path):
     app, c = _service(tmp_path, start=True)
     try:
         sid = c.post("/searches", json=dict(BODY, limit=True, target="--no-such-target", sefd="10 Jy")).json()["id"]
-        for _ in range(300):
-            job = c.get(f"/searches/{sid}").json()
-            if job["state"] not in ("queued", "running"):
-                break
-            time.sleep(0.1)
+        job = _wait(c, sid)
         assert job["state"] == "failed" and "--no-such-target" in job["error"] and "\n" not in job["error"], job
         assert c.get(f"/searches/{sid}/result").status_code == 409
     finally:
@@ -158,3 +152,34 @@ def test_health_reports_the_search_records(tmp_path):
     assert health["status"] == "degraded" and health["search_store"]["status"] == "missing", health
     r = c.post("/searches", json=BODY)
     assert r.status_code == 503 and r.json()["detail"][0].startswith("search records: missing"), r.text
+
+
+@pytest.mark.slow
+@pytest.mark.cluster
+def test_a_real_serve_runs_a_search_and_keeps_its_record_across_a_restart(tmp_path):
+    """``technomap serve`` (its lifespan starts and stops the search queue): the route's result is
+    the CLI's document, and after a restart the record and result are still there."""
+    from test_service_support import Service
+
+    data = tmp_path / "data"
+    (data / "inputs").mkdir(parents=True)
+    noise_file(data / "inputs", seed=5)
+    svc = Service(data, env={"TECHNOMAP_N_WORKERS": "1"}).start()
+    try:
+        with svc.http() as h:
+            sid = h.post("/searches", json=BODY).json()["id"]
+            job = _wait(h, sid)
+            assert job["state"] == "done", job
+            got = h.get(f"/searches/{sid}/result").json()
+    finally:
+        svc.stop()
+    svc.start()
+    try:
+        with svc.http() as h:
+            assert h.get(f"/searches/{sid}").json()["state"] == "done"
+            assert h.get(f"/searches/{sid}/result").json() == got
+    finally:
+        svc.stop()
+    cli = run("search", (data / "inputs" / "n.h5").resolve(), "--nulls", "19", "--fap", "0.05", "--no-limit",
+              "--seed", "3", "--format", "json")
+    assert got == json.loads(cli.stdout)
