@@ -17,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from test_search import noise_file, run  # noqa: E402
 from test_service_hardening import _app  # noqa: E402
 
+from mission.service.recovery import cancel_requested  # noqa: E402
 from mission.service.searches import SearchQueue  # noqa: E402
 
 BODY = {"files": ["inputs/n.h5"], "nulls": 19, "fap": 0.05, "limit": False, "seed": 3}
@@ -183,3 +184,20 @@ def test_a_real_serve_runs_a_search_and_keeps_its_record_across_a_restart(tmp_pa
     cli = run("search", (data / "inputs" / "n.h5").resolve(), "--nulls", "19", "--fap", "0.05", "--no-limit",
               "--seed", "3", "--format", "json")
     assert got == json.loads(cli.stdout)
+
+
+def test_a_shutdown_requeues_a_running_search_instead_of_cancelling_it(tmp_path):
+    app, c = _service(tmp_path, start=True)
+    q = app.state.searches
+    sid = c.post("/searches", json=dict(BODY, nulls=5000, fap=0.001)).json()["id"]  # minutes of work
+    job = _wait(c, sid, lambda j: j["state"] == "running", 300)
+    assert job["state"] == "running", job
+    proc = q._running[sid].client.proc
+    q.stop()
+    assert proc.poll() is not None  # the search process is gone with the service
+    q2 = SearchQueue(tmp_path / "data", None, app.state.settings)  # not started: the record as a restart finds it
+    try:
+        assert q2.records.get(sid).state == "queued"
+        assert not cancel_requested(tmp_path / "data", sid, "searches")
+    finally:
+        q2.records.close()

@@ -237,7 +237,9 @@ class SearchQueue(StudyQueue):
                 if cancel.is_set():
                     kill.cancel_all()
                 out, _ = kill.proc.communicate()
-            if cancel.is_set() or cancel_requested(self.root, job.id, self.kind):
+            if self._stopping and not cancel_requested(self.root, job.id, self.kind):
+                self.records.requeue(job.id)  # a shutdown, not a cancel: it runs again at the next start
+            elif cancel.is_set() or cancel_requested(self.root, job.id, self.kind):
                 final("cancelled")
             elif kill.proc.returncode != 0:
                 final("failed", _last_line(folder / LOG) or f"technomap search exited with {kill.proc.returncode}")

@@ -174,10 +174,10 @@ class StudyQueue:
         with self._cond:
             self._stopping = True
             self._cond.notify_all()
-            ids = list(self._running)
-        for study_id in ids:
+            runs = dict(self._running)
+        for study_id, run in runs.items():  # interrupted, not cancelled: no cancel request is persisted
             try:
-                self.cancel(study_id)
+                run.interrupt()
             except Exception:  # noqa: BLE001 - the scheduler may already be gone
                 log.warning("study %s: could not cancel its tasks at shutdown", study_id)
         self._thread.join(timeout)
