@@ -38,8 +38,9 @@ def interrupted(cluster, tmp_path_factory):
     client = cluster.client()
     mp = pytest.MonkeyPatch()
     # killed before its summary: no replicate statistics, no consolidated metadata
-    mp.setattr(run, "summarize_store", lambda store: None)
+    mp.setattr(run, "summarize_store", lambda store: {})
     mp.setattr(run, "consolidate", lambda store: None)
+    mp.setattr(run, "record_study_digests", lambda *a, **k: None)  # the summary's digests are part of that step
     try:
         with pytest.raises(StudyCancelled):
             run_study(s, store, client, batch=2, flush_every=1, cancel=cancel,
