@@ -203,7 +203,11 @@ def test_sigkill_mid_study_then_restart_resumes(dask_procs, tmp_path):
         after = read_group(store, None, "map_correlation")
         np.testing.assert_array_equal(after[done_before], before[done_before])  # finished points kept, not redone
         ref_store = svc.data / "studies" / ref["id"] / "study.zarr"
-        np.testing.assert_allclose(after, read_group(ref_store, None, "map_correlation"), rtol=1e-12, atol=0)
+        # the points redone after the restart agree with a fresh run to rounding, not bitwise: since
+        # issue 28 every point's solve shares the forward product's eigen-decompositions, which a
+        # resumed run recomputes from the stored H on another worker process (measured: 1.4e-12
+        # relative on 1 of 36 points under load, which failed the old rtol of 1e-12)
+        np.testing.assert_allclose(after, read_group(ref_store, None, "map_correlation"), rtol=1e-10, atol=0)
     finally:
         svc.stop()
 
